@@ -92,6 +92,23 @@ class GraphIndex:
         result._check_simple_connected()
         return result
 
+    @classmethod
+    def from_edges(cls, n: int, u: np.ndarray, v: np.ndarray) -> GraphIndex:
+        """Nodes ``0..n-1`` and undirected edges ``(u[k], v[k])``, with the checks of
+        :meth:`from_networkx` plus no repeated edge; no networkx object is built."""
+        u = np.asarray(u, dtype=np.int64).ravel()
+        v = np.asarray(v, dtype=np.int64).ravel()
+        if u.shape != v.shape:
+            raise InvalidProblem(f"edge arrays differ in length ({u.size} vs {v.size})")
+        if n < 2 or (u.size and (min(u.min(), v.min()) < 0 or max(u.max(), v.max()) >= n)):
+            raise InvalidProblem(f"edges must join nodes 0..{n - 1} of a graph with n >= 2")
+        key = np.sort(np.minimum(u, v) * n + np.maximum(u, v))
+        if np.any(key[1:] == key[:-1]):
+            raise InvalidProblem("an edge is listed twice; pass each undirected edge once")
+        result = cls(nodes=tuple(range(n)), edge_u=u, edge_v=v)
+        result._check_simple_connected()
+        return result
+
     def _check_simple_connected(self) -> None:
         loops = np.flatnonzero(self.edge_u == self.edge_v)
         if loops.size:

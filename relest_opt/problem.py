@@ -147,7 +147,7 @@ class Problem:
     @classmethod
     def simulate(
         cls,
-        graph: nx.Graph,
+        graph: nx.Graph | GraphIndex,
         seed: int | None = 0,
         noise: str | NoiseModel = "uniform",
         states: np.ndarray | Mapping[Hashable, float] | None = None,
@@ -157,7 +157,8 @@ class Problem:
         Parameters
         ----------
         graph
-            A connected undirected networkx graph.
+            A connected undirected networkx graph, or a :class:`GraphIndex` (e.g. from
+            :func:`relest_opt.edges.index_from_spec`, which skips networkx for large graphs).
         seed
             Seed of the ``numpy.random.default_rng`` used for the states and the noise.
         noise
@@ -170,7 +171,7 @@ class Problem:
         Each edge ``{i, j}`` gets ``x~_ij = x_j - x_i + e_ij`` and ``x~_ji = x_i - x_j + e_ji``
         with independent noise draws, and unit weights.
         """
-        index = GraphIndex.from_networkx(graph)
+        index = graph if isinstance(graph, GraphIndex) else GraphIndex.from_networkx(graph)
         model = parse_noise(noise)
         rng = np.random.default_rng(seed)
         truth = rng.uniform(-1.0, 1.0, index.n) if states is None else _states_vector(index, states)
@@ -184,7 +185,7 @@ class Problem:
             dst,
             values,
             np.ones(src.size),
-            graph=graph,
+            graph=None if isinstance(graph, GraphIndex) else graph,
             true_states=truth,
             origin=origin,
         )

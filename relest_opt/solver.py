@@ -56,11 +56,16 @@ class Status(str, enum.Enum):
 
 @dataclass(frozen=True)
 class Trace:
-    """Per-iteration history of an iterative solver; entry ``t`` describes ``x(t)``."""
+    """History of an iterative solver: entry ``k`` describes ``x(k * every)``.
+
+    ``every`` is 1 unless the solver checks its iterate only every few steps (the distributed
+    schemes' ``check_every``); the last entry may then describe the final iterate.
+    """
 
     cost: np.ndarray
     residual: np.ndarray
     states: np.ndarray | None = None
+    every: int = 1
 
 
 @dataclass(frozen=True)

@@ -18,11 +18,13 @@ from __future__ import annotations
 import inspect
 import math
 from collections.abc import Callable, Sequence
+from typing import Any
 
 import networkx as nx
 import numpy as np
 import scipy.sparse.linalg as spla
 
+from relest_opt.edges import expander
 from relest_opt.errors import InvalidProblem
 
 MAX_TRIES = 1000
@@ -308,6 +310,7 @@ FAMILIES: dict[str, Callable[..., nx.Graph]] = {
     "er": erdos_renyi,
     "ws": watts_strogatz,
     "regular": random_regular,
+    "expander": expander,
     "ramanujan": ramanujan,
     "cayley-cyclic": cayley_cyclic,
     "cayley-dihedral": cayley_dihedral,
@@ -332,8 +335,17 @@ def from_spec(spec: str) -> nx.Graph:
     """A graph from a spec string: ``family:arg:arg:key=value``.
 
     Arguments are positional in the order of the family's function; lists are written
-    ``1,2``. ``relest-opt spectral --help`` lists every family's form.
+    ``1,2``. ``relest-opt spectral --help`` lists every family's form. For large graphs,
+    :func:`relest_opt.edges.index_from_spec` reads the same specs into index arrays.
     """
+    family, args, kwargs = parse_spec(spec)
+    graph = FAMILIES[family](*args, **kwargs)
+    graph.graph["spec"] = spec.strip()
+    return graph
+
+
+def parse_spec(spec: str) -> tuple[str, list[Any], dict[str, Any]]:
+    """``"family:arg:key=value"`` -> ``(family, args, kwargs)``, checked against the family."""
     if not isinstance(spec, str) or not spec.strip():
         raise InvalidProblem("empty graph spec; write e.g. 'ring:36' or 'er:36:0.2:seed=3'")
     family, *tokens = spec.strip().split(":")
@@ -354,9 +366,7 @@ def from_spec(spec: str) -> nx.Graph:
         raise InvalidProblem(
             f"graph spec {spec!r} does not fit {spec_usage(family)} ({exc})"
         ) from None
-    graph = FAMILIES[family](*args, **kwargs)
-    graph.graph["spec"] = spec.strip()
-    return graph
+    return family, args, kwargs
 
 
 def _parse_token(token: str) -> int | float | str | tuple[int | float | str, ...]:

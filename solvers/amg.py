@@ -1,0 +1,73 @@
+"""``amg-cg``: algebraic multigrid (pyamg) as the preconditioner of conjugate gradients.
+
+The hierarchy is built from ``L`` (build time), smoothed aggregation by default
+(``method="ruge_stuben"`` for classical AMG; ``seed`` fixes pyamg's random start
+vectors), then ``pyamg``'s CG with one V-cycle per
+iteration solves ``L x = x~ / 2`` (eq. 4). Multigrid is near-optimal on grids and meshes;
+on expanders its coarsening is poor (measured at 10^6 nodes: 28 s of set-up on a random
+4-regular graph against 2 s on a 1000 x 1000 grid), where approximate Cholesky is faster.
+"""
+
+from __future__ import annotations
+
+import warnings
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+
+from relest_opt import InvalidOption, Problem
+from relest_opt import options as check
+from relest_opt.iterative import ITERATIVE_DEFAULTS, LaplacianIteration
+
+METHODS = ("smoothed_aggregation", "ruge_stuben")
+
+
+class AMGCG(LaplacianIteration):
+    name = "amg-cg"
+    summary = "pyamg multigrid-preconditioned CG on L x = x~/2"
+    requires = ("pyamg",)
+    backend = "pyamg"
+    defaults: Mapping[str, Any] = {
+        **ITERATIVE_DEFAULTS,
+        "method": "smoothed_aggregation",
+        "seed": 0,
+    }
+
+    def validate(self, problem: Problem, options: dict[str, Any]) -> dict[str, Any]:
+        options = super().validate(problem, options)
+        if options["method"] not in METHODS:
+            raise InvalidOption(
+                f"amg-cg: method must be one of {', '.join(METHODS)}, got {options['method']!r}"
+            )
+        options["seed"] = check.count(self.name, "seed", options["seed"])
+        return options
+
+    def prepare(self, problem: Problem, options: Mapping[str, Any]) -> Any:
+        import pyamg
+
+        L = problem.normal.L
+        # pyamg draws the start vectors of its spectral-radius estimates from numpy's global
+        # generator; a fixed seed (and the caller's state put back) makes runs repeatable.
+        state = np.random.get_state()
+        np.random.seed(options["seed"])
+        try:
+            if options["method"] == "ruge_stuben":
+                return pyamg.ruge_stuben_solver(L)
+            return pyamg.smoothed_aggregation_solver(L, symmetry="symmetric")
+        finally:
+            np.random.set_state(state)
+
+    def iterate(
+        self, model: Any, b: np.ndarray, x0: np.ndarray | None, rtol: float, max_iter: int
+    ) -> tuple[np.ndarray, int, bool]:
+        residuals: list[float] = []
+        with warnings.catch_warnings():
+            # pyamg's CG warns of an "indefinite preconditioner" when round-off on the singular
+            # L makes a curvature slightly negative near convergence; the residual, checked
+            # after this call, is what decides.
+            warnings.filterwarnings("ignore", "Indefinite preconditioner", UserWarning)
+            x = model.solve(b, x0=x0, tol=rtol, maxiter=max_iter, accel="cg", residuals=residuals)
+        used = max(len(residuals) - 1, 0)
+        scale = float(np.linalg.norm(b)) or 1.0
+        return x, used, bool(residuals) and residuals[-1] <= rtol * scale

@@ -1,0 +1,54 @@
+"""``approx-chol-cg``: CG preconditioned by the randomized approximate Cholesky factor of
+``L`` from the ``approx-chol`` package (Gao, Kyng and Spielman's AC / AC(k)).
+
+Build time is the factorization of ``L`` (``seed`` and ``split``, the AC(k) multiplicity,
+are options); each CG iteration (scipy's ``cg``) applies the factor once. Near-linear time
+on every graph family, expanders included.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+import scipy.sparse.linalg as spla
+
+from relest_opt import Problem
+from relest_opt import options as check
+from relest_opt.iterative import ITERATIVE_DEFAULTS, LaplacianIteration
+
+
+class ApproxCholCG(LaplacianIteration):
+    name = "approx-chol-cg"
+    summary = "CG with the approx-chol approximate Cholesky preconditioner"
+    requires = ("approx_chol",)
+    backend = "approx-chol"
+    defaults: Mapping[str, Any] = {**ITERATIVE_DEFAULTS, "seed": 0, "split": None}
+
+    def validate(self, problem: Problem, options: dict[str, Any]) -> dict[str, Any]:
+        options = super().validate(problem, options)
+        options["seed"] = check.count(self.name, "seed", options["seed"])
+        if options["split"] is not None:
+            options["split"] = check.count(self.name, "split", options["split"], 1)
+        return options
+
+    def prepare(self, problem: Problem, options: Mapping[str, Any]) -> Any:
+        import approx_chol
+
+        config = approx_chol.Config(seed=options["seed"], split=options["split"])
+        return problem.normal.L, approx_chol.factorize(problem.normal.L, config=config)
+
+    def iterate(
+        self, model: Any, b: np.ndarray, x0: np.ndarray | None, rtol: float, max_iter: int
+    ) -> tuple[np.ndarray, int, bool]:
+        L, factor = model
+        count = [0]
+
+        def tick(_: np.ndarray) -> None:
+            count[0] += 1
+
+        x, info = spla.cg(
+            L, b, x0=x0, rtol=rtol, atol=0.0, maxiter=max_iter, M=factor, callback=tick
+        )
+        return x, count[0], info == 0

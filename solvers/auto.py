@@ -1,0 +1,67 @@
+"""``auto``: the fastest exact method for the problem at hand, chosen from its size.
+
+Measured on this project's grids and random 4-regular graphs (2-core machine, residual 1e-8;
+``reports/performance/``): up to about 2000 nodes a sparse factorization is exact and takes
+milliseconds; beyond, factorization fill grows quickly (a random 4-regular graph of 10^4
+nodes: 2.9 s against 0.02 s for approximate-Cholesky CG), and approximate Cholesky is the
+fastest family on both grids and expanders: ``approx-chol-cg`` below 2 x 10^5 nodes and
+``apxchol-pcg`` (compiled PCG loop) above. When a package is missing the next candidate
+(``amg-cg``, then ``cg``) is used. ``info["chosen"]`` names the solver that ran; its options
+are the chosen solver's defaults, with ``tol`` passed through.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+from relest_opt import DEFAULT_RESIDUAL_TOL, Outcome, Problem, Solver, get_solver
+from relest_opt import options as check
+from relest_opt.solver import registry
+
+DIRECT_MAX_NODES = 2000
+COMPILED_MIN_NODES = 200_000
+
+
+def candidates(n: int) -> list[str]:
+    """Solver names in order of preference for a problem of ``n`` nodes."""
+    if n <= DIRECT_MAX_NODES:
+        return ["sparse-direct", "approx-chol-cg", "cg"]
+    if n < COMPILED_MIN_NODES:
+        return ["approx-chol-cg", "apxchol-pcg", "amg-cg", "cg"]
+    return ["apxchol-pcg", "approx-chol-cg", "amg-cg", "cg"]
+
+
+class Auto(Solver):
+    name = "auto"
+    summary = "picks the fastest exact method for the problem's size (see its docstring)"
+    backend = "relest-opt"
+    defaults: Mapping[str, Any] = {"tol": DEFAULT_RESIDUAL_TOL}
+
+    def validate(self, problem: Problem, options: dict[str, Any]) -> dict[str, Any]:
+        options["tol"] = check.positive(self.name, "tol", options["tol"])
+        return options
+
+    def build(self, problem: Problem, options: Mapping[str, Any]) -> Any:
+        known = registry()
+        name = next(c for c in candidates(problem.n) if c in known and known[c].available)
+        chosen = get_solver(name)()
+        chosen_options = dict(chosen.defaults)
+        if "tol" in chosen_options:
+            chosen_options["tol"] = options["tol"]
+        chosen_options = chosen.validate(problem, chosen_options)
+        return name, chosen, chosen_options, chosen.build(problem, chosen_options)
+
+    def run(self, problem: Problem, model: Any, options: Mapping[str, Any]) -> Outcome:
+        name, chosen, chosen_options, inner = model
+        outcome = chosen.run(problem, inner, chosen_options)
+        info = {**outcome.info, "chosen": name}
+        return Outcome(
+            x=outcome.x,
+            claimed_converged=outcome.claimed_converged,
+            backend_status=f"{name}: {outcome.backend_status}",
+            iterations=outcome.iterations,
+            trace=outcome.trace,
+            message=outcome.message,
+            info=info,
+        )

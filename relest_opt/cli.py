@@ -1,4 +1,5 @@
-"""The ``relest-opt`` command line: solvers, spectral, solve, compare.
+"""The ``relest-opt`` command line: solvers, spectral, solve, compare, scaling, bench, speed,
+report, reproduce.
 
 Every command prints a plain aligned table, or JSON with ``--json``. Bad input ends with a
 one-line ``error: ...`` and exit status 2, never a traceback.
@@ -225,6 +226,75 @@ def cmd_scaling(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_bench(args: argparse.Namespace) -> int:
+    from tqdm import tqdm
+
+    from relest_opt import executors
+    from relest_opt.store import ResultStore
+    from relest_opt.sweep import load_definition, pending, run_sweep
+
+    definition = load_definition(args.definition)  # every entry checked before any run
+    if args.executor == "dask":
+        if not args.scheduler:
+            raise RelestError("--executor dask needs --scheduler ADDRESS (tcp://host:port)")
+        execute = executors.dask(args.scheduler)
+    else:
+        execute = executors.local(args.jobs)
+    store = ResultStore(args.store)
+    total = len(definition.tasks())
+    todo = len(pending(definition, store))
+    print(
+        f"sweep {definition.name} ({definition.source}): {total} runs, {total - todo} already "
+        f"in {store.path}, {todo} to do",
+        file=sys.stderr,
+    )
+    failures = 0
+    with tqdm(total=todo, unit="run", file=sys.stderr, disable=args.quiet) as bar:
+
+        def progress(record: dict[str, Any]) -> None:
+            nonlocal failures
+            failures += not record["success"]
+            bar.set_postfix_str(
+                f"{record['label']} {record['family']} n={record['n']}: {record['status']}"
+            )
+            bar.update()
+
+        run_sweep(definition, store, execute, progress=progress)
+    print(
+        f"done: {len(store)} runs in {store.path}; {failures} of {todo} new runs did not "
+        "succeed (see relest-opt report)",
+        file=sys.stderr,
+    )
+    return 0
+
+
+def cmd_report(args: argparse.Namespace) -> int:
+    from relest_opt.report import write_performance_report
+    from relest_opt.store import ResultStore
+
+    store = ResultStore(args.store) if Path(args.store).exists() else None
+    if store is None:
+        raise RelestError(f"no results store at {args.store}; run relest-opt bench first")
+    paths = write_performance_report(store, Path(args.out), sweep=args.sweep)
+    print("wrote " + ", ".join(str(p) for p in paths))
+    return 0
+
+
+def cmd_speed(args: argparse.Namespace) -> int:
+    from relest_opt.speed import measure_speed
+    from relest_opt.store import ResultStore
+
+    store = ResultStore(args.store)
+    measure_speed(
+        store,
+        grid_side=args.grid_side,
+        expander_n=args.expander_n,
+        steps=args.steps,
+        log=lambda text: print(text, file=sys.stderr, flush=True),
+    )
+    return 0
+
+
 def cmd_reproduce(args: argparse.Namespace) -> int:
     from relest_opt.reproduce import reproduce
 
@@ -342,6 +412,33 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", default="reports/backends", help="output folder")
     p.set_defaults(command=cmd_scaling)
+
+    p = sub.add_parser("bench", help="run a sweep definition into a results store")
+    p.add_argument(
+        "definition",
+        nargs="?",
+        default="quick",
+        help="a sweep .toml, or a name in benchmarks/ (quick, full); default quick",
+    )
+    p.add_argument("--store", default="results.sqlite", help="SQLite results store")
+    p.add_argument("--executor", choices=("local", "dask"), default="local")
+    p.add_argument("--scheduler", help="Dask scheduler address for --executor dask")
+    p.add_argument("--jobs", type=int, default=1, help="local runs at a time (default 1)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(command=cmd_bench)
+
+    p = sub.add_parser("speed", help="speed ratios at 10^6 nodes, side by side, into a store")
+    p.add_argument("--store", default="results.sqlite", help="SQLite results store")
+    p.add_argument("--grid-side", type=int, default=1000, help="grid side (default 1000)")
+    p.add_argument("--expander-n", type=int, default=10**6, help="random 4-regular graph size")
+    p.add_argument("--steps", type=int, default=10**4, help="distributed steps for the memory run")
+    p.set_defaults(command=cmd_speed)
+
+    p = sub.add_parser("report", help="performance report (Markdown, PNG) from a results store")
+    p.add_argument("--store", default="results.sqlite", help="SQLite results store")
+    p.add_argument("--sweep", help="only this sweep's runs (default: all)")
+    p.add_argument("--out", default="reports/performance", help="output folder")
+    p.set_defaults(command=cmd_report)
 
     p = sub.add_parser("reproduce", help="the paper's Tables I-II and Figures 1-4")
     p.add_argument("--out", default="reports/paper", help="output folder")

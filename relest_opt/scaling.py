@@ -2,7 +2,8 @@
 
 ``relest-opt scaling`` runs every solver (or a chosen list; ``NAME:key=value`` selects
 options, e.g. ``cvxpy-clarabel:formulation=sum_squares``) on one graph family at growing
-sizes. Each run happens in a fresh process with a wall-clock and an address-space limit, so
+sizes. Each run happens in a fresh process with a wall-clock and an address-space limit
+(:func:`relest_opt.runner.run_isolated`, the machinery of ``relest-opt bench``), so
 a solver that hangs, crashes or exhausts memory is recorded with the reason; a solver that
 exceeds the time limit at one size is not run at larger ones, and the report says so.
 Every run is checked: the core's status, the residual, and agreement with ``sparse-direct``
@@ -13,10 +14,6 @@ from __future__ import annotations
 
 import csv
 import math
-import multiprocessing as mp
-import resource
-import signal
-import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -25,6 +22,7 @@ from typing import Any
 from relest_opt.environment import describe_machine, machine_info
 from relest_opt.errors import InvalidProblem
 from relest_opt.options import parse_assignments
+from relest_opt.runner import Reference, Task, run_isolated
 
 REFERENCE = "sparse-direct"
 FAMILIES: dict[str, Callable[[int], str]] = {
@@ -84,7 +82,7 @@ def scaling(
                     note=f"exceeded {time_limit:g} s at n={too_slow[entry]}",
                 )
             else:
-                run = _isolated(entry, family, size, seed, time_limit, memory_limit_gib)
+                run = _measure(entry, family, size, seed, time_limit, memory_limit_gib)
                 if run.status == "timeout":
                     too_slow[entry] = size
             runs.append(run)
@@ -93,108 +91,38 @@ def scaling(
     return runs
 
 
-def _isolated(
+def _measure(
     entry: str, family: str, size: int, seed: int, time_limit: float, memory_gib: float
 ) -> Run:
-    context = mp.get_context("spawn")
-    queue = context.Queue()
-    process = context.Process(
-        target=_child, args=(queue, entry, family, size, seed, int(memory_gib * 2**30))
+    """One isolated run (:func:`relest_opt.runner.run_isolated`) as a row of the report."""
+    name, options = parse_solver(entry)
+    task = Task(
+        sweep="scaling",
+        family=family,
+        size=size,
+        graph=FAMILIES[family](size),
+        seed=seed,
+        label=entry,
+        solver=name,
+        options=options,
+        references=(Reference(REFERENCE),),
+        time_limit=time_limit,
+        memory_limit_gib=memory_gib,
     )
-    process.start()
-    deadline = time.monotonic() + time_limit
-    try:
-        result = _receive(queue, process, deadline)
-        if result is None:
-            if process.is_alive():
-                return Run(entry, family, size, size, "timeout", note=f"> {time_limit:g} s")
-            return Run(entry, family, size, size, "crashed", note=_exit_reason(process.exitcode))
-        if "agree" in result:  # the run ended in an error: nothing to check
-            return Run(**result)
-        check = _receive(queue, process, deadline)
-        if check is None:
-            return Run(**result, note=f"no {REFERENCE} reference within {time_limit:g} s")
-        return Run(**result, **check)
-    finally:
-        if process.is_alive():
-            process.kill()
-        process.join()
-
-
-def _exit_reason(code: int | None) -> str:
-    if code is not None and code < 0:
-        name = signal.Signals(-code).name
-        hint = (
-            " (native abort: allocation failures under the memory limit end so)"
-            if name == "SIGABRT"
-            else ""
-        )
-        return f"killed by {name}{hint}"
-    return f"process exited with code {code}"
-
-
-def _receive(queue: Any, process: Any, deadline: float) -> dict[str, Any] | None:
-    """The child's next message, or None at the deadline or when the child died."""
-    while time.monotonic() < deadline:
-        try:
-            return queue.get(timeout=0.2)
-        except Exception:  # queue.Empty: keep waiting unless the child died
-            if not process.is_alive() and queue.empty():
-                return None
-    return None
-
-
-def _child(queue: Any, entry: str, family: str, size: int, seed: int, memory_bytes: int) -> None:
-    """Send the run's own result first, then its check against the reference: a slow
-    reference must not be mistaken for a slow solver."""
-    resource.setrlimit(resource.RLIMIT_AS, (memory_bytes, memory_bytes))
-    import relest_opt as ro
-
-    base = {"solver": entry, "family": family, "size": size, "n": size}
-    try:
-        name, options = parse_solver(entry)
-        graph = ro.topologies.from_spec(FAMILIES[family](size))
-        problem = ro.Problem.simulate(graph, seed=seed)
-        base["n"] = problem.n
-        sol = ro.solve(problem, name, **options)
-    except MemoryError:
-        queue.put(
-            {
-                **base,
-                "status": "out of memory",
-                "agree": None,
-                "note": f"over {memory_bytes / 2**30:g} GiB",
-            }
-        )
-        return
-    except ro.InvalidProblem as exc:
-        queue.put({**base, "status": "refused", "agree": None, "note": str(exc)[:160]})
-        return
-    except Exception as exc:
-        queue.put(
-            {
-                **base,
-                "status": "failed",
-                "agree": None,
-                "note": f"{type(exc).__name__}: {exc}"[:160],
-            }
-        )
-        return
-    queue.put(
-        {
-            **base,
-            "status": str(sol.status),
-            "build_time": sol.build_time,
-            "solve_time": sol.solve_time,
-            "residual": sol.residual,
-            "iterations": sol.iterations,
-        }
+    record = run_isolated(task)
+    return Run(
+        solver=entry,
+        family=family,
+        size=size,
+        n=record["n"] or size,
+        status=record["status"],
+        build_time=record["build_time"],
+        solve_time=record["solve_time"],
+        residual=record["residual"],
+        agree=record["agree"],
+        iterations=record["iterations"],
+        note=" ".join(str(record["note"]).split())[:160],
     )
-    try:
-        reference = sol if name == REFERENCE else ro.solve(problem, REFERENCE)
-        queue.put({"agree": ro.agreement(problem, reference, sol).agree, "note": sol.message[:120]})
-    except Exception as exc:
-        queue.put({"agree": None, "note": f"reference failed: {type(exc).__name__}"[:120]})
 
 
 def write_report(

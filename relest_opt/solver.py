@@ -276,9 +276,7 @@ def solve(problem: Problem, solver: str | type[Solver] | Solver, **options: Any)
             f"expected a relest_opt.Problem, got {type(problem).__name__}; build one with "
             "Problem.simulate or Problem.from_measurements"
         )
-    impl = instantiate(solver)
-    merged = _merge_options(impl, options)
-    merged = impl.validate(problem, merged)
+    impl, merged = checked_options(problem, solver, options)
     start = time.perf_counter()
     model = _guarded(impl, "build", impl.build, problem, merged)
     built = time.perf_counter()
@@ -339,6 +337,15 @@ def judge(
         message=message,
         info=dict(outcome.info),
     )
+
+
+def checked_options(
+    problem: Problem, solver: str | type[Solver] | Solver, options: Mapping[str, Any]
+) -> tuple[Solver, dict[str, Any]]:
+    """The solver instance and its options merged with the defaults and validated for
+    ``problem``: what :func:`solve` does before any work (raises InvalidOption)."""
+    impl = instantiate(solver)
+    return impl, impl.validate(problem, _merge_options(impl, options))
 
 
 def instantiate(solver: str | type[Solver] | Solver) -> Solver:

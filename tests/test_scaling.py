@@ -1,6 +1,7 @@
 """The isolated-run machinery behind `relest-opt scaling`."""
 
-from relest_opt.scaling import _exit_reason, scaling, write_report
+from relest_opt.runner import exit_reason as _exit_reason
+from relest_opt.scaling import scaling, write_report
 
 
 def test_runs_are_isolated_checked_limited_and_reported(tmp_path):

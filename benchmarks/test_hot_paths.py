@@ -1,65 +1,79 @@
-"""Hot paths of the foundation, timed with pytest-benchmark: ``pytest benchmarks/``.
+"""Hot paths timed with pytest-benchmark: ``pytest benchmarks/`` (``--benchmark-only``).
 
-Speed is judged by ratios within one run: the ``distributed-step`` group times 100 steps of
-Sigma_0 next to 100 bare scipy CSR mat-vecs of the same matrix.
+Speed is judged by ratios within one run, never by a clock in the test suite: compare the
+groups' rows side by side (``distributed-step`` times a Sigma_0 step next to a bare scipy
+CSR mat-vec of the same matrix; ``laplacian-solvers`` the suite's solvers next to direct
+package calls). ``relest-opt speed`` makes the 10^6-node versions of these comparisons.
 """
 
 import numpy as np
 import pytest
 
 import relest_opt as ro
+from relest_opt.edges import index_from_spec
 
-SIZES = [10**4, 10**5]
+SPECS = ["grid:316:316", "expander:100000:4:seed=0"]
+FAST_SOLVERS = ["auto", "apxchol-pcg", "approx-chol-cg", "amg-cg", "cg", "sparse-direct"]
 
 
-@pytest.fixture(scope="module", params=SIZES, ids=lambda n: f"n={n}")
-def ring_graph(request):
-    return ro.topologies.ring(request.param)
+@pytest.fixture(scope="module", params=SPECS)
+def problem(request):
+    prob = ro.Problem.simulate(index_from_spec(request.param), seed=0)
+    for view in ("normal", "quadratic", "distributed", "least_squares"):
+        getattr(prob, view)  # views are built once, outside the timings
+    prob.origin["spec"] = request.param
+    return prob
 
 
 @pytest.mark.benchmark(group="problem-build")
-@pytest.mark.parametrize("n", [*SIZES, 10**6], ids=lambda n: f"n={n}")
-def test_problem_and_views(benchmark, n):
-    graph = ro.topologies.ring(n)
+@pytest.mark.parametrize("spec", ["grid:1000:1000", "expander:1000000:4:seed=0"])
+def test_problem_and_views_1e6(benchmark, spec):
+    index = index_from_spec(spec)
 
     def build():
-        prob = ro.Problem.simulate(graph, seed=0)
+        prob = ro.Problem.simulate(index, seed=0)
         return prob.normal, prob.quadratic, prob.distributed, prob.least_squares
 
     benchmark.pedantic(build, rounds=3)
 
 
 @pytest.mark.benchmark(group="spectral")
-def test_spectral_summary(benchmark, ring_graph):
-    summary = benchmark(ro.spectral_summary, ring_graph)
+def test_spectral_summary(benchmark):
+    graph = ro.topologies.ring(10**5)
+    summary = benchmark.pedantic(ro.spectral_summary, args=(graph,), rounds=3)
     assert summary.lambda_1 > 0
 
 
-@pytest.mark.benchmark(group="sparse-direct")
-def test_sparse_direct(benchmark, ring_graph):
-    prob = ro.Problem.simulate(ring_graph, seed=0)
-    prob.normal  # noqa: B018  (views are built once, outside the timing)
-    sol = benchmark(ro.solve, prob, "sparse-direct")
+@pytest.mark.benchmark(group="laplacian-solvers")
+@pytest.mark.parametrize("name", FAST_SOLVERS)
+def test_solver(benchmark, problem, name):
+    if name == "sparse-direct" and problem.origin["spec"].startswith("expander"):
+        pytest.skip("sparse-direct needs minutes on a 10^5-node expander (fill-in)")
+    sol = benchmark.pedantic(ro.solve, args=(problem, name), rounds=3)
     assert sol.converged
 
 
-@pytest.fixture(scope="module")
-def step_problem():
-    prob = ro.Problem.simulate(ro.topologies.random_regular(10**5, 4, seed=0), seed=0)
-    prob.distributed  # noqa: B018
-    return prob
+@pytest.mark.benchmark(group="laplacian-solvers")
+def test_apxchol_direct_call(benchmark, problem):
+    import apxchol
+
+    b = 0.5 * problem.normal.xt
+    result = benchmark.pedantic(apxchol.solve, args=(problem.normal.L, b - b.mean()), rounds=3)
+    assert result.converged
 
 
 @pytest.mark.benchmark(group="distributed-step")
-def test_sigma0_100_steps(benchmark, step_problem):
-    sol = benchmark(ro.solve, step_problem, "sigma0", max_iter=100, tol=1e-300)
+@pytest.mark.parametrize("scheme", ["sigma0", "sigma-eta"])
+def test_100_steps(benchmark, problem, scheme):
+    extra = {"eta": 0.3} if scheme == "sigma-eta" else {}
+    sol = benchmark(ro.solve, problem, scheme, max_iter=100, tol=1e-300, **extra)
     assert sol.iterations == 100
 
 
 @pytest.mark.benchmark(group="distributed-step")
-def test_bare_csr_matvec_100_times(benchmark, step_problem):
-    F = step_problem.distributed.F0
-    x = np.random.default_rng(0).normal(size=step_problem.n)
+def test_100_bare_csr_matvecs(benchmark, problem):
+    F = problem.distributed.F0
+    x = np.random.default_rng(0).normal(size=problem.n)
 
     def bare():
         y = x

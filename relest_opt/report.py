@@ -98,7 +98,8 @@ def _summary(records: Sequence[dict]) -> list[str]:
         f"gauge. Shifted geometric mean of build + solve time, shift {SHIFT * 1000:g} ms, "
         "unsuccessful runs charged the time limit.",
         "",
-        "| solver | runs | success | success rate | shifted geo. mean time (s) | largest n solved |",
+        "| solver | runs | success | success rate | shifted geo. mean time (s) "
+        "| largest n solved |",
         "|---|---|---|---|---|---|",
     ]
     rows = []

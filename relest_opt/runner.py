@@ -139,6 +139,7 @@ def base_record(task: Task) -> dict[str, Any]:
         "wall_time": None,
         "note": "",
         "host": socket.gethostname(),
+        "runner_pid": None,
         "machine": None,
         "finished_at": None,
     }
@@ -183,7 +184,7 @@ def run_isolated(task: Task) -> dict[str, Any]:
     record["wall_time"] = time.monotonic() - started
     record["success"] = record["status"] == "converged" and record["agree"] is True
     record["finished_at"] = time.strftime("%Y-%m-%dT%H:%M:%S%z")
-    record["host"] = record["host"] or socket.gethostname()
+    record["runner_pid"] = os.getpid()
     return record
 
 
@@ -267,6 +268,11 @@ def _child(task: Task, send: Any) -> None:
         solutions = [ro.solve(problem, solver, **task.options) for _ in range(task.repeats)]
     except MemoryError:
         send({"status": "out of memory", "note": f"over {task.memory_limit_gib:g} GiB"})
+        return
+    except ro.SolverFailed as exc:
+        oom = isinstance(exc.__cause__, MemoryError)
+        status = "out of memory" if oom else "failed"
+        send({"status": status, "note": f"{exc} (limit {task.memory_limit_gib:g} GiB)"[:300]})
         return
     except (ro.InvalidProblem, ro.UnknownSolver, ro.SolverUnavailable) as exc:
         send({"status": "refused", "note": str(exc)[:300]})

@@ -53,7 +53,7 @@ def measure_speed(
     for spec in graphs:
         log(f"{spec}: building the problem")
         index = index_from_spec(spec)
-        build_times = [_timed(lambda: _problem_with_views(index))[0] for _ in range(repeats)]
+        build_times = [_timed(lambda i=index: _problem_with_views(i))[0] for _ in range(repeats)]
         problem = _problem_with_views(index)
         log(f"{spec}: exact solvers and direct package calls")
         rows = _exact(problem, spec, repeats)
@@ -126,9 +126,7 @@ def _exact(problem: Problem, spec: str, repeats: int) -> list[list[Any]]:
             sol = solve(problem, name, tol=TOL)
             label = f"relest-opt {name}" + (f" ({sol.info['chosen']})" if name == "auto" else "")
             if sol.converged:
-                timings.setdefault(label, []).append(
-                    (sol.build_time, sol.solve_time, sol.residual)
-                )
+                timings.setdefault(label, []).append((sol.build_time, sol.solve_time, sol.residual))
         for label, call in direct.items():
             built, solved, x = call(L, b)
             residual = float(np.linalg.norm(L @ x - b) / np.linalg.norm(b))

@@ -1,0 +1,107 @@
+"""Edge-array graphs, the Laplacian solvers, `auto`, and the fused distributed step."""
+
+import networkx as nx
+import numpy as np
+import pytest
+from relest_opt.solvers.auto import candidates
+
+import relest_opt as ro
+from relest_opt import edges
+from relest_opt.graphs import GraphIndex
+
+
+def _edge_set(index):
+    return {frozenset(e) for e in zip(index.edge_u.tolist(), index.edge_v.tolist(), strict=True)}
+
+
+@pytest.mark.parametrize("spec", ["ring:9", "grid:4:7", "grid:1:5", "circulant:12:1,3"])
+def test_array_builders_give_the_networkx_graphs(spec):
+    direct = edges.index_from_spec(spec)
+    via_networkx = GraphIndex.from_networkx(ro.topologies.from_spec(spec))
+    assert direct.n == via_networkx.n and _edge_set(direct) == _edge_set(via_networkx)
+
+
+def test_expander_is_a_simple_connected_regular_graph():
+    index = edges.index_from_spec("expander:500:6:seed=3")
+    degrees = np.bincount(np.concatenate([index.edge_u, index.edge_v]))
+    assert set(degrees.tolist()) == {6} and len(_edge_set(index)) == index.m
+    graph = ro.topologies.from_spec("expander:500:6:seed=3")
+    assert nx.is_connected(graph) and _edge_set(index) == {frozenset(e) for e in graph.edges}
+    # an expander: the spectral gap does not close as n grows (lambda_1 of a ring does)
+    assert ro.spectral_summary(graph).lambda_1 > 0.2
+
+
+@pytest.mark.parametrize(
+    ("spec", "message"),
+    [("expander:100:3", "even"), ("ring:2", ">= 3"), ("grid:0:3", ">= 1")],
+)
+def test_bad_array_specs_are_refused(spec, message):
+    with pytest.raises(ro.InvalidProblem, match=message):
+        edges.index_from_spec(spec)
+
+
+def test_from_edges_refuses_repeated_edges_and_disconnection():
+    with pytest.raises(ro.InvalidProblem, match="twice"):
+        GraphIndex.from_edges(3, [0, 1, 1], [1, 2, 0])
+    with pytest.raises(ro.InvalidProblem, match="disconnected"):
+        GraphIndex.from_edges(4, [0, 2], [1, 3])
+    with pytest.raises(ro.InvalidProblem, match=r"0\.\.2"):
+        GraphIndex.from_edges(3, [0, 1], [1, 3])
+
+
+def test_a_problem_from_an_index_has_the_graph_and_states_of_the_networkx_one():
+    # same Laplacian and true states; the edges are listed in another order, so each edge
+    # gets other noise draws
+    a = ro.Problem.simulate(edges.index_from_spec("grid:5:6"), seed=4)
+    b = ro.Problem.simulate(ro.topologies.grid(5, 6), seed=4)
+    assert a.graph is None
+    assert np.array_equal(a.true_states, b.true_states)
+    assert abs(a.normal.L - b.normal.L).max() == 0
+
+
+@pytest.mark.parametrize("name", ["cg", "lsqr", "amg-cg", "approx-chol-cg", "apxchol-pcg", "auto"])
+def test_laplacian_solvers_match_numpy_lstsq(name):
+    prob = ro.Problem.simulate(ro.topologies.erdos_renyi(60, 0.1, seed=2), seed=1)
+    ls = prob.least_squares
+    x_ref = np.linalg.lstsq(ls.C.toarray(), -ls.y, rcond=None)[0]
+    sol = ro.solve(prob, name)
+    assert sol.converged and sol.gauge == "min-norm" and abs(sol.x.mean()) < 1e-12
+    assert np.max(np.abs(sol.x - (x_ref - x_ref.mean()))) < 1e-6
+
+
+def test_an_iteration_limit_is_reported_not_converged():
+    prob = ro.Problem.simulate(ro.topologies.grid(30, 30), seed=0)
+    sol = ro.solve(prob, "cg", max_iter=3, refinements=0)
+    assert sol.status is ro.Status.NOT_CONVERGED and sol.iterations == 3
+
+
+def test_auto_picks_by_size_and_says_which():
+    assert candidates(100)[0] == "sparse-direct"
+    assert candidates(10**4)[0] == "approx-chol-cg"
+    assert candidates(10**6)[0] == "apxchol-pcg"
+    small = ro.solve(ro.Problem.simulate(ro.topologies.ring(20), seed=0), "auto")
+    big = ro.solve(ro.Problem.simulate(edges.index_from_spec("grid:60:60"), seed=0), "auto")
+    assert small.info["chosen"] == "sparse-direct" and big.info["chosen"] == "approx-chol-cg"
+    assert small.converged and big.converged
+
+
+@pytest.mark.parametrize("scheme", ["sigma0", "sigma-eta"])
+def test_the_fused_step_is_the_papers_iteration(scheme):
+    prob = ro.Problem.simulate(ro.topologies.erdos_renyi(40, 0.2, seed=1), seed=0)
+    sol = ro.solve(prob, scheme, max_iter=25, tol=1e-300, check_every=1)
+    eta = sol.info["eta"]
+    F, u = prob.distributed.system(eta)
+    x = np.zeros(prob.n)
+    for _ in range(25):
+        x = F @ x + u  # eq. (10)
+    assert np.allclose(sol.x, x, rtol=0, atol=1e-13) and sol.iterations == 25
+    every = ro.solve(prob, scheme, max_iter=25, tol=1e-300, check_every=10)
+    assert np.array_equal(every.x, sol.x)
+    assert every.trace.every == 10 and len(every.trace.residual) == 4  # t = 0, 10, 20, 25
+    assert np.allclose(every.trace.residual[:3], sol.trace.residual[[0, 10, 20]])
+
+
+def test_check_every_is_validated():
+    prob = ro.Problem.simulate(ro.topologies.ring(7), seed=0)
+    with pytest.raises(ro.InvalidOption, match="check_every"):
+        ro.solve(prob, "sigma0", check_every=0)

@@ -1,0 +1,64 @@
+"""`relest-opt report`: a results store as Markdown and PNG."""
+
+import pytest
+
+from relest_opt import executors
+from relest_opt.errors import RelestError
+from relest_opt.report import _sgm, write_performance_report
+from relest_opt.store import ResultStore
+from relest_opt.sweep import parse_definition, run_sweep
+
+
+def test_report_states_success_accuracy_iterations_machine_and_speed(tmp_path):
+    definition = parse_definition(
+        {
+            "name": "r",
+            "seeds": [0, 1],
+            "repeats": 2,
+            "graphs": [
+                {"family": "grid", "spec": "grid:{side}:{side}", "sizes": [16, 64]},
+                {"family": "expander", "spec": "expander:{n}:4:seed={seed}", "sizes": [50]},
+            ],
+            "solvers": [{"name": "sparse-direct"}, {"name": "osqp"}, {"name": "sigma-eta"}],
+        }
+    )
+    store = ResultStore(tmp_path / "r.sqlite")
+    run_sweep(definition, store, executors.local())
+    store.add_measurement(
+        {
+            "title": "Distributed step against a bare mat-vec",
+            "description": "test.",
+            "columns": ["graph", "ratio"],
+            "rows": [["ring:10", 1.05]],
+            "machine": "here",
+            "findings": ["- a finding."],
+            "finished_at": "now",
+        }
+    )
+    paths = write_performance_report(store, tmp_path / "out")
+    text = paths[0].read_text()
+    for section in (
+        "## Machines and versions",
+        "## Summary per solver",
+        "## grid: build + solve time",
+        "## expander: build + solve time",
+        "## Accuracy against the reference",
+        "## Distributed schemes: iterations to the tolerance",
+        "### Distributed step against a bare mat-vec",
+    ):
+        assert section in text
+    assert "| `osqp` | 6 | 0 | 0% |" in text  # inaccurate at its defaults: never a success
+    assert "| `sparse-direct` | 6 | 6 | 100% |" in text
+    assert "inaccurate" in text and "- a finding." in text and "seeds: 0, 1" in text
+    assert all(p.exists() and p.stat().st_size > 1000 for p in paths[1:])
+
+
+def test_an_empty_store_is_refused(tmp_path):
+    with pytest.raises(RelestError, match="no runs"):
+        write_performance_report(ResultStore(tmp_path / "e.sqlite"), tmp_path / "out")
+
+
+def test_shifted_geometric_mean():
+    assert _sgm([1.0, 1.0]) == pytest.approx(1.0)
+    assert _sgm([0.0, 0.0]) == pytest.approx(0.0)
+    assert _sgm([0.09, 0.99]) == pytest.approx((0.1 * 1.0) ** 0.5 - 0.01)

@@ -1,0 +1,242 @@
+"""Sweeps: definitions checked before any run, isolated runs, crash-safe resumable store."""
+
+import os
+import signal
+import sqlite3
+import subprocess
+import sys
+import textwrap
+import time
+
+import pytest
+
+from relest_opt import executors
+from relest_opt.runner import Reference, Task, run_isolated
+from relest_opt.store import InvalidStore, ResultStore
+from relest_opt.sweep import InvalidDefinition, load_definition, parse_definition, run_sweep
+
+BAD_SOLVERS = """
+import os, time
+import numpy as np
+import relest_opt as ro
+from relest_opt import Outcome, Solver
+
+class _Base(Solver):
+    backend = "numpy"
+    def build(self, problem, options):
+        return None
+
+class Raises(_Base):
+    name = "raises"
+    def run(self, problem, model, options):
+        raise RuntimeError("solver bug")
+
+class Segfaults(_Base):
+    name = "segfaults"
+    def run(self, problem, model, options):
+        os.kill(os.getpid(), 11)
+
+class Hangs(_Base):
+    name = "hangs"
+    def run(self, problem, model, options):
+        time.sleep(600)
+
+class Hogs(_Base):
+    name = "hogs"
+    def run(self, problem, model, options):
+        return Outcome(x=np.ones(2**31), claimed_converged=True, backend_status="ok")
+
+class Slow(_Base):
+    name = "slow"
+    def run(self, problem, model, options):
+        time.sleep(1.0)
+        x = ro.solve(problem, "sparse-direct").x
+        return Outcome(x=x, claimed_converged=True, backend_status="ok")
+"""
+
+
+@pytest.fixture
+def bad_solvers(tmp_path, monkeypatch):
+    (tmp_path / "bad_solvers.py").write_text(BAD_SOLVERS)
+    monkeypatch.syspath_prepend(str(tmp_path))
+    path = os.environ.get("PYTHONPATH", "")
+    monkeypatch.setenv("PYTHONPATH", f"{tmp_path}{os.pathsep}{path}" if path else str(tmp_path))
+    return "bad_solvers"
+
+
+def _definition(solvers, sizes=(30,), **extra):
+    data = {
+        "name": "t",
+        "time_limit": 20,
+        "memory_limit_gib": 3,
+        "graphs": [{"family": "ring", "spec": "ring:{n}", "sizes": list(sizes)}],
+        "solvers": [{"name": s} for s in solvers],
+        **extra,
+    }
+    return parse_definition(data)
+
+
+def test_every_run_is_checked_and_each_crash_is_recorded_with_its_reason(bad_solvers, tmp_path):
+    names = ["sparse-direct", "cg"] + [
+        f"{bad_solvers}:{c}" for c in ("Raises", "Segfaults", "Hangs", "Hogs")
+    ]
+    definition = _definition(names, time_limit=8)
+    store = ResultStore(tmp_path / "r.sqlite")
+    run_sweep(definition, store, executors.local())
+    by = {r["label"].split(":")[-1]: r for r in store.records()}
+    assert by["sparse-direct"]["success"] and by["cg"]["success"]
+    assert by["cg"]["agree"] and by["cg"]["reference"] == "sparse-direct"
+    assert by["cg"]["residual"] <= 1e-8 and by["cg"]["peak_rss_mib"] > 0
+    assert len(by["cg"]["solve_times"]) == 1 and by["cg"]["machine"]["cpus"]
+    assert by["Raises"]["status"] == "failed" and "solver bug" in by["Raises"]["note"]
+    assert by["Segfaults"]["status"] == "crashed" and "SIGSEGV" in by["Segfaults"]["note"]
+    assert by["Hangs"]["status"] == "timeout"
+    assert by["Hogs"]["status"] == "out of memory"
+    assert not any(by[k]["success"] for k in ("Raises", "Segfaults", "Hangs", "Hogs"))
+
+
+def test_a_converged_claim_is_not_success_without_agreement(tmp_path):
+    task = Task("t", "ring", 30, "ring:30", 0, "osqp", "osqp", {}, (Reference("sparse-direct"),))
+    record = run_isolated(task)
+    assert record["status"] == "inaccurate" and not record["success"]
+    unchecked = run_isolated(Task("t", "ring", 30, "ring:30", 0, "cg", "cg", {}, ()))
+    assert unchecked["status"] == "converged" and unchecked["agree"] is None
+    assert not unchecked["success"] and "unchecked" in unchecked["note"]
+
+
+def test_a_timed_out_solver_is_skipped_at_larger_sizes(bad_solvers, tmp_path):
+    definition = _definition([f"{bad_solvers}:Hangs"], sizes=(20, 30, 40), time_limit=3)
+    store = ResultStore(tmp_path / "r.sqlite")
+    records = run_sweep(definition, store, executors.local())
+    assert [r["status"] for r in records] == ["timeout", "skipped", "skipped"]
+    assert "size 20" in records[1]["note"]
+
+
+def test_sigkill_loses_no_finished_run_and_a_rerun_finishes_the_rest(bad_solvers, tmp_path):
+    (tmp_path / "d.toml").write_text(
+        textwrap.dedent(
+            f"""
+            name = "resume"
+            time_limit = 30
+            [[graphs]]
+            family = "ring"
+            spec = "ring:{{n}}"
+            sizes = [20, 30, 40, 50]
+            [[solvers]]
+            name = "{bad_solvers}:Slow"
+            """
+        )
+    )
+    store_path = tmp_path / "r.sqlite"
+    command = [sys.executable, "-m", "relest_opt.cli", "bench", "d.toml", "--store", "r.sqlite"]
+    first = subprocess.Popen(command, cwd=tmp_path, start_new_session=True, stderr=subprocess.PIPE)
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline:
+        if store_path.exists() and _count(store_path) >= 2:
+            break
+        time.sleep(0.2)
+    os.killpg(first.pid, signal.SIGKILL)
+    first.wait()
+    before = {r["key"]: r["finished_at"] for r in ResultStore(store_path).records()}
+    assert 2 <= len(before) < 4
+    second = subprocess.run(command, cwd=tmp_path, capture_output=True, text=True, timeout=120)
+    assert second.returncode == 0, second.stderr
+    assert f"{len(before)} already in" in second.stderr
+    after = ResultStore(store_path).records()
+    assert len(after) == 4 and all(r["success"] for r in after)
+    assert all(before[r["key"]] == r["finished_at"] for r in after if r["key"] in before)
+
+
+def _count(path):
+    try:
+        with sqlite3.connect(path) as db:
+            return db.execute("SELECT COUNT(*) FROM runs").fetchone()[0]
+    except sqlite3.Error:
+        return 0
+
+
+def test_the_same_sweep_runs_on_a_dask_cluster_of_worker_processes(tmp_path):
+    distributed = pytest.importorskip("distributed")
+    with (
+        distributed.LocalCluster(
+            n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None
+        ) as cluster,
+        distributed.Client(cluster) as client,
+    ):
+        worker_pids = set(client.run(os.getpid).values())
+        definition = _definition(["sparse-direct", "cg"], sizes=(30, 40))
+        store = ResultStore(tmp_path / "r.sqlite")
+        records = run_sweep(definition, store, executors.dask(cluster.scheduler_address))
+    assert len(records) == 4 and all(r["success"] for r in records)
+    assert {r["runner_pid"] for r in records} <= worker_pids
+    assert os.getpid() not in {r["runner_pid"] for r in records}
+
+
+# ---------------------------------------------------------------------- bad input
+@pytest.mark.parametrize(
+    ("change", "named"),
+    [
+        ({"solvers": [{"name": "no-such-solver"}]}, "no-such-solver"),
+        ({"solvers": [{"name": "cg", "options": {"tolerance": 1}}]}, "tolerance"),
+        ({"solvers": [{"name": "cg", "options": {"tol": -1}}]}, "tol"),
+        ({"solvers": [{"name": "cg", "colour": "red"}]}, "colour"),
+        ({"graphs": [{"family": "x", "spec": "moebius:{n}", "sizes": [10]}]}, "moebius"),
+        ({"graphs": [{"family": "x", "spec": "ring:{nodes}", "sizes": [10]}]}, "nodes"),
+        ({"graphs": [{"family": "x", "spec": "ring:{n}", "sizes": [1]}]}, "sizes"),
+        ({"references": [{"solver": "nope"}]}, "nope"),
+        ({"seeds": [-1]}, "seeds"),
+        ({"speed": 3}, "speed"),
+    ],
+)
+def test_a_bad_definition_is_refused_naming_the_entry(change, named):
+    data = {
+        "name": "t",
+        "graphs": [{"family": "ring", "spec": "ring:{n}", "sizes": [10]}],
+        "solvers": [{"name": "cg"}],
+        **change,
+    }
+    with pytest.raises(InvalidDefinition, match=named):
+        parse_definition(data)
+
+
+def test_the_cli_refuses_a_bad_definition_before_creating_the_store(tmp_path):
+    (tmp_path / "bad.toml").write_text(
+        'name = "b"\n[[graphs]]\nfamily = "g"\nspec = "ring:{n}"\nsizes = [10]\n'
+        '[[solvers]]\nname = "cg"\n[[solvers]]\nname = "sparse_direct"\n'
+    )
+    result = subprocess.run(
+        [sys.executable, "-m", "relest_opt.cli", "bench", "bad.toml", "--store", "r.sqlite"],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+    )
+    assert result.returncode == 2 and "sparse_direct" in result.stderr
+    assert "Traceback" not in result.stderr and not (tmp_path / "r.sqlite").exists()
+
+
+def test_shipped_definitions_load():
+    for name in ("benchmarks/quick.toml", "benchmarks/full.toml"):
+        definition = load_definition(name)
+        assert definition.tasks()
+
+
+def test_foreign_or_damaged_files_are_refused_and_left_untouched(tmp_path):
+    text = tmp_path / "notes.txt"
+    text.write_text("my notes\n")
+    with pytest.raises(InvalidStore, match="not an SQLite"):
+        ResultStore(text)
+    assert text.read_text() == "my notes\n"
+    other = tmp_path / "other.sqlite"
+    with sqlite3.connect(other) as db:
+        db.execute("CREATE TABLE people (name TEXT)")
+    size = other.stat().st_size
+    with pytest.raises(InvalidStore, match="not a relest-opt results store"):
+        ResultStore(other)
+    assert other.stat().st_size == size
+    good = tmp_path / "good.sqlite"
+    ResultStore(good).add({"key": "k", "sweep": "s", "status": "converged", "success": True})
+    damaged = tmp_path / "damaged.sqlite"
+    damaged.write_bytes(good.read_bytes()[:100] + b"\x00" * 50)
+    with pytest.raises(InvalidStore):
+        ResultStore(damaged)
+    assert ResultStore(good).records()[0]["success"] is True

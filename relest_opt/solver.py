@@ -86,7 +86,8 @@ class Solution:
     """A solver's result as judged by the core.
 
     ``x`` is exactly what the solver computed (a distributed scheme: its last iterate), in
-    the solver's own ``gauge`` (``"min-norm"``: mean zero; ``"degree-weighted"``: ``d^T x``
+    the solver's own ``gauge`` (``"min-norm"``: mean zero; ``"free"``: a constant the scheme
+    does not pin, e.g. over lossy links; ``"degree-weighted"``: ``d^T x``
     kept at its initial value). Compare solutions with :func:`relest_opt.agreement`.
     """
 

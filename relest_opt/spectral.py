@@ -104,6 +104,16 @@ def spectral_summary(
     if diameter not in ("auto", "exact", "bound"):
         raise InvalidProblem(f"diameter must be 'auto', 'exact' or 'bound', got {diameter!r}")
     if isinstance(graph, Problem):
+        # a Problem never changes, so its summary is computed once per (method, diameter)
+        cache = graph.__dict__.setdefault("_spectral_summaries", {})
+        if (method, diameter) not in cache:
+            cache[method, diameter] = _summary(graph, method, diameter)
+        return cache[method, diameter]
+    return _summary(graph, method, diameter)
+
+
+def _summary(graph: nx.Graph | Problem, method: str, diameter: str) -> SpectralSummary:
+    if isinstance(graph, Problem):
         L = graph.normal.L
         adjacency = sp.csr_array(sp.diags_array(L.diagonal()) - L)
         hops = graph.structure.adjacency

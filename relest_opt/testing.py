@@ -185,6 +185,10 @@ class _Checks:
                 abs(d @ sol.x - start) <= 1e-7 * scale * d.sum(),
                 f"declares degree-weighted but d^T x = {d @ sol.x:.2e} != {start:.2e}",
             )
+        elif sol.gauge == "free":
+            return (
+                "free: the constant is left to the scheme's randomness (checked in a common gauge)"
+            )
         else:
             raise _CheckFailed(f"unknown gauge {sol.gauge!r}")
         return sol.gauge

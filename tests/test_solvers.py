@@ -82,10 +82,11 @@ def test_trace_records_cost_and_residual(er_problem):
 
 def test_timings_and_backend_fields_are_filled(er_problem):
     for name in ro.available_solvers():
-        sol = ro.solve(er_problem, name)
+        budget = {"max_iter": 10**4} if name == "gossip-edge" else {}  # ergodic: slow by nature
+        sol = ro.solve(er_problem, name, **budget)
         assert sol.build_time >= 0 and sol.solve_time > 0
         assert sol.backend and sol.backend_version != "unknown"
-        assert sol.gauge in ("min-norm", "degree-weighted")
+        assert sol.gauge in ("min-norm", "degree-weighted", "free")
 
 
 class Liar(Solver):

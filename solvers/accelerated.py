@@ -1,0 +1,171 @@
+"""Accelerated synchronous schemes: ``over-relaxation``, ``heavy-ball``, ``chebyshev``.
+
+Each step is the exchange of Sigma_eta (one value per neighbour, one local mat-vec row) and a
+local update, in the loop of :class:`relest_opt.consensus.ConsensusScheme`. With
+``g = F0 x + u0 - x`` (agent ``i`` computes ``g_i`` from its neighbours' values and its own
+measurements) and ``kappa = l_{n-1} / l_1`` of the normalized Laplacian:
+
+- ``over-relaxation``: ``x+ = x + (1 - eta) g``, Sigma_eta with ``eta < 0`` allowed;
+  optimal ``eta = 1 - 2 / (l_1 + l_{n-1})``, rate ``(kappa - 1) / (kappa + 1)``. Stable for
+  ``1 - 2 / l_{n-1} < eta < 1``. Global scalar: ``eta``.
+- ``heavy-ball``: ``x+ = x + alpha g + beta (x - x-)``, two registers per agent (the current
+  and previous value); optimal ``alpha, beta`` give rate ``(sqrt kappa - 1)/(sqrt kappa + 1)``.
+  Stable for ``0 <= beta < 1`` and ``0 < alpha < 2 (1 + beta) / l_{n-1}``. Global scalars:
+  ``alpha``, ``beta``.
+- ``chebyshev``: Chebyshev semi-iteration, ``x+ = omega_t (x + gamma g) + (1 - omega_t) x-``
+  with ``gamma = 2 / (a + b)`` and ``omega_t`` from the three-term Chebyshev recurrence, for
+  bounds ``[a, b]`` on ``[l_1, l_{n-1}]``. Global scalars: ``a``, ``b`` and the step count
+  ``t`` (a common clock). Rate ``(sqrt(b/a) - 1)/(sqrt(b/a) + 1)``: loose bounds (``a`` below
+  ``l_1`` or ``b`` above ``l_{n-1}``) still converge, at the rate of the wider interval;
+  bounds that exclude part of the spectrum are refused, since eigenvalues above ``a + b``
+  make the iteration diverge.
+
+Parameters default to ``"optimal"`` (from :func:`relest_opt.acceleration.accelerated_parameters`
+on the problem's spectrum); user-given ones are checked against the spectrum before the run.
+All three keep ``d^T x`` at its start, so their limit from ``x0 = 0`` is Sigma_eta's: the
+degree-weighted gauge.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+
+from relest_opt import InvalidOption, Problem, spectral_summary
+from relest_opt.acceleration import (
+    accelerated_parameters,
+    chebyshev_rate,
+    heavy_ball_rate,
+    relaxation_rate,
+)
+from relest_opt.consensus import CONSENSUS_DEFAULTS, ConsensusScheme, Plan
+
+
+def _number_or_optimal(solver: str, name: str, value: Any) -> float | str:
+    if value == "optimal":
+        return value
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise InvalidOption(f"{solver}: {name} must be 'optimal' or a finite number, got {value!r}")
+    return float(value)
+
+
+class OverRelaxation(ConsensusScheme):
+    name = "over-relaxation"
+    summary = "Sigma_eta with eta < 0 allowed: rate (kappa-1)/(kappa+1) on every graph"
+    defaults: Mapping[str, Any] = {**CONSENSUS_DEFAULTS, "eta": "optimal"}
+
+    def validate(self, problem: Problem, options: dict[str, Any]) -> dict[str, Any]:
+        options = super().validate(problem, options)
+        options["eta"] = eta = _number_or_optimal(self.name, "eta", options["eta"])
+        if eta != "optimal":
+            s = spectral_summary(problem)
+            if relaxation_rate(eta, s.lambda_1, s.lambda_max) >= 1.0:
+                raise InvalidOption(
+                    f"over-relaxation: eta={eta:g} is unstable on this graph: the iteration "
+                    f"converges only for {1 - 2 / s.lambda_max:.6g} < eta < 1 "
+                    f"(l_max = {s.lambda_max:.6g}); use eta='optimal'"
+                )
+        return options
+
+    def plan(self, problem: Problem, options: Mapping[str, Any], x0: np.ndarray) -> Plan:
+        s = spectral_summary(problem)
+        if options["eta"] == "optimal":
+            p = accelerated_parameters(s)
+            return Plan(eta=p.over_relaxation_eta, predicted_rate=p.rate_over_relaxation)
+        eta = options["eta"]
+        return Plan(eta=eta, predicted_rate=relaxation_rate(eta, s.lambda_1, s.lambda_max))
+
+
+class HeavyBall(ConsensusScheme):
+    name = "heavy-ball"
+    summary = "heavy ball, two registers per agent: rate (sqrt(kappa)-1)/(sqrt(kappa)+1)"
+    defaults: Mapping[str, Any] = {**CONSENSUS_DEFAULTS, "alpha": "optimal", "beta": "optimal"}
+
+    def validate(self, problem: Problem, options: dict[str, Any]) -> dict[str, Any]:
+        options = super().validate(problem, options)
+        alpha = _number_or_optimal(self.name, "alpha", options["alpha"])
+        beta = _number_or_optimal(self.name, "beta", options["beta"])
+        if (alpha == "optimal") != (beta == "optimal"):
+            raise InvalidOption("heavy-ball: give both alpha and beta, or neither ('optimal')")
+        if alpha != "optimal":
+            s = spectral_summary(problem)
+            if not (0.0 <= beta < 1.0 and 0.0 < alpha < 2.0 * (1.0 + beta) / s.lambda_max):
+                raise InvalidOption(
+                    f"heavy-ball: alpha={alpha:g}, beta={beta:g} is unstable on this graph: "
+                    f"it needs 0 <= beta < 1 and 0 < alpha < 2 (1 + beta) / l_max = "
+                    f"{2 * (1 + beta) / s.lambda_max:.6g}; use the optimal values"
+                )
+        options["alpha"], options["beta"] = alpha, beta
+        return options
+
+    def plan(self, problem: Problem, options: Mapping[str, Any], x0: np.ndarray) -> Plan:
+        s = spectral_summary(problem)
+        if options["alpha"] == "optimal":
+            p = accelerated_parameters(s)
+            alpha, beta, predicted = p.heavy_ball_alpha, p.heavy_ball_beta, p.rate_heavy_ball
+        else:
+            alpha, beta = options["alpha"], options["beta"]
+            predicted = heavy_ball_rate(alpha, beta, s.lambda_1, s.lambda_max)
+
+        def update(t: int, x: np.ndarray, y: np.ndarray, prev: np.ndarray, out: Any) -> None:
+            # y = x + alpha g (the exchange with eta = 1 - alpha); out = y + beta (x - x-)
+            np.subtract(x, prev, out=out)
+            out *= beta
+            out += y
+
+        info = {"alpha": alpha, "beta": beta}
+        return Plan(eta=1.0 - alpha, update=update, predicted_rate=predicted, info=info)
+
+
+class Chebyshev(ConsensusScheme):
+    name = "chebyshev"
+    summary = "Chebyshev semi-iteration from spectral bounds [a, b]"
+    defaults: Mapping[str, Any] = {**CONSENSUS_DEFAULTS, "lower": "optimal", "upper": "optimal"}
+
+    def validate(self, problem: Problem, options: dict[str, Any]) -> dict[str, Any]:
+        options = super().validate(problem, options)
+        lower = _number_or_optimal(self.name, "lower", options["lower"])
+        upper = _number_or_optimal(self.name, "upper", options["upper"])
+        if lower != "optimal" or upper != "optimal":
+            s = spectral_summary(problem)
+            low = s.lambda_1 if lower == "optimal" else lower
+            high = s.lambda_max if upper == "optimal" else upper
+            if not 0.0 < low <= high:
+                raise InvalidOption(
+                    f"chebyshev: bounds must satisfy 0 < lower <= upper, got [{low:g}, {high:g}]"
+                )
+            tiny = 1e-12 * s.lambda_max
+            if low > s.lambda_1 + tiny or high < s.lambda_max - tiny:
+                raise InvalidOption(
+                    f"chebyshev: the bounds [{low:.6g}, {high:.6g}] exclude part of the "
+                    f"spectrum [l_1, l_max] = [{s.lambda_1:.6g}, {s.lambda_max:.6g}]; the "
+                    "iteration can then diverge. Widen them, or use 'optimal'"
+                )
+        options["lower"], options["upper"] = lower, upper
+        return options
+
+    def plan(self, problem: Problem, options: Mapping[str, Any], x0: np.ndarray) -> Plan:
+        s = spectral_summary(problem)
+        low = s.lambda_1 if options["lower"] == "optimal" else options["lower"]
+        high = s.lambda_max if options["upper"] == "optimal" else options["upper"]
+        gamma = 2.0 / (low + high)
+        mu2 = ((high - low) / (high + low)) ** 2
+        omega = [1.0]  # omega_1 = 1: the first step is plain relaxation
+
+        def update(t: int, x: np.ndarray, y: np.ndarray, prev: np.ndarray, out: Any) -> None:
+            # y = x + gamma g (exchange with eta = 1 - gamma); out = w y + (1 - w) x-
+            if t == 0:
+                w = 1.0
+            else:
+                w = 1.0 / (1.0 - 0.5 * mu2) if t == 1 else 1.0 / (1.0 - 0.25 * mu2 * omega[0])
+            omega[0] = w
+            np.multiply(y, w, out=out)
+            out += (1.0 - w) * prev
+
+        info = {"lower": low, "upper": high}
+        return Plan(
+            eta=1.0 - gamma, update=update, predicted_rate=chebyshev_rate(low, high), info=info
+        )

@@ -1,0 +1,64 @@
+"""``min-norm-consensus``: Sigma_eta* with a concurrent average consensus, so that the agents'
+estimates tend to the centralized minimum-norm ``x*`` itself.
+
+Sigma_eta keeps ``d^T x`` at its start, so from ``x0 = 0`` it reaches
+``x_inf = x* - (d^T x* / 1^T d) 1`` (DESIGN section 2). Since ``1^T x* = 0``, the missing
+constant is the plain average of ``x_inf``. Each agent therefore also runs dynamic average
+consensus on its own state, ``z(t+1) = W z(t) + x(t+1) - x(t)`` with ``z(0) = x(0)`` and
+Metropolis weights ``W_ij = 1 / (1 + max(d_i, d_j))`` (symmetric and doubly stochastic, so
+``1^T z(t) = 1^T x(t)`` at every step), and reports ``x_i - z_i``: when ``x`` settles, ``z``
+tends to ``mean(x_inf) 1`` and the reported vector to ``x*``. Per step each agent sends two
+values (``x_i``, ``z_i``) to its neighbours; global scalars: ``eta*`` (as Sigma_eta*). The
+rate is the slower of Sigma_eta*'s and the consensus's (second largest ``|eigenvalue|`` of W).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+import scipy.sparse as sp
+
+from relest_opt import Problem, spectral_summary
+from relest_opt.consensus import ConsensusScheme, Plan
+
+
+def metropolis_weights(problem: Problem) -> sp.csr_array:
+    """``W`` with ``W_ij = 1 / (1 + max(d_i, d_j))`` on edges and the rest on the diagonal."""
+    index = problem.structure
+    degree = np.asarray(index.adjacency.sum(axis=1)).ravel()
+    u, v = index.edge_u, index.edge_v
+    w = 1.0 / (1.0 + np.maximum(degree[u], degree[v]))
+    off = sp.coo_array(
+        (np.concatenate([w, w]), (np.concatenate([u, v]), np.concatenate([v, u]))),
+        shape=(problem.n, problem.n),
+    ).tocsr()
+    diagonal = 1.0 - np.asarray(off.sum(axis=1)).ravel()
+    return sp.csr_array(off + sp.diags_array(diagonal))
+
+
+class MinNormConsensus(ConsensusScheme):
+    name = "min-norm-consensus"
+    summary = "Sigma_eta* plus dynamic average consensus: the limit is x* itself"
+    gauge = "min-norm"
+
+    def plan(self, problem: Problem, options: Mapping[str, Any], x0: np.ndarray) -> Plan:
+        s = spectral_summary(problem)
+        W = metropolis_weights(problem)
+        z = x0.copy()  # z(0) = x(0)
+
+        def update(t: int, x: np.ndarray, y: np.ndarray, prev: np.ndarray, out: Any) -> None:
+            np.copyto(out, y)  # x(t+1) = Sigma_eta* step
+            z[:] = W @ z + (y - x)  # z tracks the average of x
+
+        def output(x: np.ndarray) -> np.ndarray:
+            return x - z
+
+        return Plan(
+            eta=s.eta_star,
+            update=update,
+            output=output,
+            predicted_rate=s.rate_eta_star,
+            info={"consensus": "Metropolis"},
+        )

@@ -1,5 +1,5 @@
 """The ``relest-opt`` command line: solvers, spectral, solve, compare, scaling, bench, speed,
-report, reproduce.
+report, estimators, reproduce.
 
 Every command prints a plain aligned table, or JSON with ``--json``. Bad input ends with a
 one-line ``error: ...`` and exit status 2, never a traceback.
@@ -295,6 +295,14 @@ def cmd_speed(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_estimators(args: argparse.Namespace) -> int:
+    from relest_opt.estimators import write_report
+
+    paths = write_report(Path(args.out), log=lambda text: print(text, file=sys.stderr, flush=True))
+    print("wrote " + ", ".join(str(p) for p in paths))
+    return 0
+
+
 def cmd_reproduce(args: argparse.Namespace) -> int:
     from relest_opt.reproduce import reproduce
 
@@ -439,6 +447,10 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--sweep", help="only this sweep's runs (default: all)")
     p.add_argument("--out", default="reports/performance", help="output folder")
     p.set_defaults(command=cmd_report)
+
+    p = sub.add_parser("estimators", help="distributed estimators: iterations, rates, messages")
+    p.add_argument("--out", default="reports/estimators", help="output folder")
+    p.set_defaults(command=cmd_estimators)
 
     p = sub.add_parser("reproduce", help="the paper's Tables I-II and Figures 1-4")
     p.add_argument("--out", default="reports/paper", help="output folder")

@@ -125,34 +125,35 @@ class ConsensusScheme(Solver):
         residuals: list[float] = []
         states: list[np.ndarray] | None = [] if options["record_states"] else None
         converged = diverged = False
-        t = 0
-        while True:
-            exchange(x, y)
-            if t % every == 0 or t == max_iter:
-                shown = x if output is None else output(x)
-                if output is None and self.step_reveals_residual:
-                    gradient = view.gradient_from_step(y - x, eta)
+        with np.errstate(over="ignore", invalid="ignore"):  # divergence is reported
+            t = 0
+            while True:
+                exchange(x, y)
+                if t % every == 0 or t == max_iter:
+                    shown = x if output is None else output(x)
+                    if output is None and self.step_reveals_residual:
+                        gradient = view.gradient_from_step(y - x, eta)
+                    else:
+                        gradient = problem.gradient(shown)
+                    residual = float(np.linalg.norm(gradient)) / problem.residual_scale
+                    costs.append(problem.cost(shown, gradient))
+                    residuals.append(residual)
+                    if states is not None:
+                        states.append(shown.copy())
+                    if residual <= tol:
+                        converged = True
+                        break
+                    if not math.isfinite(residual):
+                        diverged = True
+                        break
+                if t == max_iter:
+                    break
+                if update is None:
+                    x, y = y, x
                 else:
-                    gradient = problem.gradient(shown)
-                residual = float(np.linalg.norm(gradient)) / problem.residual_scale
-                costs.append(problem.cost(shown, gradient))
-                residuals.append(residual)
-                if states is not None:
-                    states.append(shown.copy())
-                if residual <= tol:
-                    converged = True
-                    break
-                if not math.isfinite(residual):
-                    diverged = True
-                    break
-            if t == max_iter:
-                break
-            if update is None:
-                x, y = y, x
-            else:
-                update(t, x, y, prev, out)
-                prev, x, out = x, out, prev
-            t += 1
+                    update(t, x, y, prev, out)
+                    prev, x, out = x, out, prev
+                t += 1
         trace = Trace(
             cost=np.array(costs),
             residual=np.array(residuals),

@@ -18,6 +18,7 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+from relest_opt.plotting import pyplot
 from relest_opt.store import ResultStore
 
 SHIFT = 0.01
@@ -215,7 +216,7 @@ def _speed(measurements: Sequence[dict]) -> list[str]:
 
 # ---------------------------------------------------------------------- figures
 def _time_figure(records: Sequence[dict], family: str, out: Path) -> Path:
-    plt = _pyplot()
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(8, 5.5))
     subset = [r for r in records if r["family"] == family and r["success"]]
     for label in dict.fromkeys(r["label"] for r in subset):
@@ -239,7 +240,7 @@ def _time_figure(records: Sequence[dict], family: str, out: Path) -> Path:
 
 def _split_figure(records: Sequence[dict], out: Path) -> Path:
     """Build/solve split per solver at the largest size each solved on each family."""
-    plt = _pyplot()
+    plt = pyplot()
     rows = []
     for family in dict.fromkeys(r["family"] for r in records):
         for label in dict.fromkeys(r["label"] for r in records):
@@ -271,15 +272,6 @@ def _median_by_n(runs: Sequence[dict], value: Any) -> list[tuple[int, float]]:
     for r in runs:
         by_n.setdefault(r["n"], []).append(value(r))
     return [(n, statistics.median(v)) for n, v in sorted(by_n.items())]
-
-
-def _pyplot() -> Any:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
 
 
 # ---------------------------------------------------------------------- numbers

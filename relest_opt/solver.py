@@ -305,11 +305,15 @@ def judge(
         )
     tol = impl.residual_tol(options)
     message = outcome.message
+    with np.errstate(over="ignore", invalid="ignore"):
+        residual = problem.relative_residual(x) if np.all(np.isfinite(x)) else float("inf")
     if not np.all(np.isfinite(x)):
-        status, residual = Status.DIVERGED, float("inf")
+        status = Status.DIVERGED
         message = message or "the returned x has NaN or infinite entries"
+    elif not np.isfinite(residual):
+        status = Status.DIVERGED
+        message = message or "the returned x is so large that its residual overflows"
     else:
-        residual = problem.relative_residual(x)
         if not outcome.claimed_converged:
             status = Status.NOT_CONVERGED
         elif residual <= tol:

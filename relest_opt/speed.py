@@ -9,7 +9,7 @@ measured next to its baseline, interleaved, in the same process, and reported as
    approx-chol, apxchol), to relative residual 1e-8, on a 1000 x 1000 grid and a random
    4-regular graph of 10^6 nodes;
 2. building the Problem and all its views against one solve by the fastest solver;
-3. one distributed step (Sigma_0, Sigma_eta*) against one bare scipy CSR mat-vec ``F @ x`` of
+3. one distributed step (Sigma_0, Sigma_eta) against one bare scipy CSR mat-vec ``F @ x`` of
    the same matrix;
 4. peak memory of 10^4 Sigma_0 steps on the 10^6-node graph (an isolated run).
 """
@@ -85,8 +85,9 @@ def measure_speed(
         _measurement(
             "Distributed step against a bare mat-vec",
             f"Seconds per step over {STEPS} steps (median of {repeats * 2}, interleaved); "
-            "`bare` = scipy `F @ x` of the same matrix F (F0 for Sigma_0, F_eta* for "
-            "Sigma_eta*). `check_every=auto` (the default) tests the tolerance every 10th step "
+            "`bare` = scipy `F @ x` of the same matrix F (F0 for Sigma_0, F_eta for "
+            "Sigma_eta, eta = 0.5: the cost of a step does not depend on eta). "
+            "`check_every=auto` (the default) tests the tolerance every 10th step "
             "at this size; `check_every=1` every step.",
             ["graph", "scheme", "check_every", "step (ms)", "bare F @ x (ms)", "ratio"],
             step_rows,
@@ -172,9 +173,9 @@ def _apxchol(L: sp.csr_array, b: np.ndarray) -> tuple[float, float, np.ndarray]:
 
 
 def _steps(problem: Problem, spec: str, repeats: int) -> list[list[Any]]:
-    from relest_opt.spectral import spectral_summary
-
-    eta = spectral_summary(problem).eta_star
+    # a step costs the same for every eta in (0, 1); a fixed one spares the spectrum of a
+    # 10^6-node graph (minutes of Lanczos), which eta* would need
+    eta = 0.5
     rows = []
     for scheme, options, F in (
         ("sigma0", {}, problem.distributed.F0),

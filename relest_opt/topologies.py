@@ -136,6 +136,22 @@ def watts_strogatz(n: int, k: int, p: float, seed: int | None = 0) -> nx.Graph:
     )
 
 
+def geometric(n: int, radius: float, seed: int | None = 0) -> nx.Graph:
+    """Random geometric graph: ``n`` points uniform in the unit square, joined when closer than
+    ``radius``; conditioned on being connected (connected with high probability once
+    ``pi radius^2 n`` exceeds ``log n``). Node attribute ``pos`` holds the points."""
+    _at_least("geometric", "n", n, 2)
+    if not 0 < radius <= math.sqrt(2):
+        raise InvalidProblem(f"geometric radius must lie in (0, sqrt 2], got {radius}")
+    return _first_connected(
+        lambda rng_seed: nx.random_geometric_graph(n, radius, seed=rng_seed),
+        seed,
+        f"RGG({n}, {radius})",
+        f"raise the radius (about {math.sqrt(math.log(n) / (math.pi * n)):.3g} is the "
+        "connectivity threshold)",
+    )
+
+
 def random_regular(n: int, d: int, seed: int | None = 0) -> nx.Graph:
     """Uniform random ``d``-regular graph, conditioned on being connected."""
     _check_regular(n, d)
@@ -310,6 +326,7 @@ FAMILIES: dict[str, Callable[..., nx.Graph]] = {
     "er": erdos_renyi,
     "ws": watts_strogatz,
     "regular": random_regular,
+    "geometric": geometric,
     "expander": expander,
     "ramanujan": ramanujan,
     "cayley-cyclic": cayley_cyclic,

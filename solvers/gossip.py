@@ -6,7 +6,9 @@ neighbours' current values (``d_i`` messages) and sets its own to the minimizer 
 the cost, ``x_i <- (F0 x + u0)_i`` (eqs. 7-9, one row): randomized Gauss-Seidel on
 ``2 L x = x~``. Each update lowers ``phi``; the plain iterate converges linearly, in expected
 ``phi``-gap by at least ``1 - lambda_1(L) / (n d_max)`` per tick, to a least-squares solution
-whose constant depends on the draws: gauge ``"free"``. Global scalars: none.
+whose constant depends on the draws: gauge ``"free"``. Global scalars: none. Options: ``x0``,
+``max_iter`` (ticks), ``tol``, ``seed``, ``check_every`` (default ``2 n`` ticks),
+``record_states``; ``info`` counts messages as ``gossip-edge`` does.
 
 ``gossip-edge``: no common clock; at each tick one edge ``{i, j}`` wakes, drawn with
 probability proportional to its measurement weight ``w_ij + w_ji`` (uniformly for the paper's
@@ -27,9 +29,9 @@ therefore also keeps the running average of its own value over the ticks,
 (``not_converged``). Since every update keeps ``sum(x)``, from ``x0 = 0`` the estimate has mean
 zero: the minimum-norm gauge. Options: ``x0`` (shifted to mean 0, for that reason),
 ``max_iter`` (ticks), ``tol``, ``seed``, ``check_every`` (ticks between residual checks,
-default ``10 m``), ``average`` (False: return the plain iterate). ``info["messages"]`` counts
-the values sent (2 per tick). On a tree the equations are consistent and the plain iterate
-converges.
+default ``10 m``), ``average`` (False: return the plain iterate), ``record_states``.
+``info["messages"]`` counts the values sent (2 per tick), ``info["messages_at_checks"]`` at
+each check. On a tree the equations are consistent and the plain iterate converges.
 
 Ticks are applied in runs of consecutive draws that do not interact (disjoint edges; distinct,
 non-adjacent nodes), whose updates commute, each run as a few vector operations: the result is
@@ -61,12 +63,14 @@ class EdgeGossip(Solver):
         "seed": 0,
         "check_every": None,
         "average": True,
+        "record_states": False,
     }
 
     def validate(self, problem: Problem, options: dict[str, Any]) -> dict[str, Any]:
         options["max_iter"] = check.count(self.name, "max_iter", options["max_iter"])
         options["tol"] = check.positive(self.name, "tol", options["tol"])
         options["seed"] = check.count(self.name, "seed", options["seed"])
+        options["record_states"] = check.flag(self.name, "record_states", options["record_states"])
         options["average"] = check.flag(self.name, "average", options["average"])
         if options["check_every"] is not None:
             options["check_every"] = check.count(
@@ -106,7 +110,8 @@ class EdgeGossip(Solver):
         total = np.zeros(problem.n)  # sum over past ticks of x(t), t < ticks
         ticks, max_ticks, tol = 0, options["max_iter"], options["tol"]
         every = options["check_every"] or 10 * u.size
-        next_check, residuals, costs = 0, [], []
+        next_check, residuals, costs, sent = 0, [], [], []
+        states: list[np.ndarray] | None = [] if options["record_states"] else None
         converged = False
         batch = max(8, int(2 * math.sqrt(problem.n)))
         pending = draw(batch)
@@ -117,6 +122,9 @@ class EdgeGossip(Solver):
                 residual = float(np.linalg.norm(gradient)) / problem.residual_scale
                 residuals.append(residual)
                 costs.append(problem.cost(estimate, gradient))
+                sent.append(2 * ticks)
+                if states is not None:
+                    states.append(estimate.copy())
                 next_check += every
                 if residual <= tol:
                     converged = True
@@ -144,11 +152,25 @@ class EdgeGossip(Solver):
             x=estimate,
             claimed_converged=converged,
             iterations=ticks,
-            trace=Trace(cost=np.array(costs), residual=np.array(residuals), every=every),
+            trace=_trace(costs, residuals, states, every),
             backend_status="tolerance reached" if converged else "tick limit",
             message="" if converged else f"tolerance not reached in {ticks} ticks",
-            info={"messages": 2 * ticks, "ticks": ticks, "averaged": options["average"]},
+            info={
+                "messages": 2 * ticks,
+                "messages_at_checks": sent,
+                "ticks": ticks,
+                "averaged": options["average"],
+            },
         )
+
+
+def _trace(costs: list, residuals: list, states: list | None, every: int) -> Trace:
+    return Trace(
+        cost=np.array(costs),
+        residual=np.array(residuals),
+        states=None if states is None else np.array(states),
+        every=every,
+    )
 
 
 def _disjoint_prefix(a: np.ndarray, b: np.ndarray) -> int:
@@ -175,12 +197,14 @@ class NodeGossip(Solver):
         "tol": 1e-8,
         "seed": 0,
         "check_every": None,
+        "record_states": False,
     }
 
     def validate(self, problem: Problem, options: dict[str, Any]) -> dict[str, Any]:
         options["max_iter"] = check.count(self.name, "max_iter", options["max_iter"])
         options["tol"] = check.positive(self.name, "tol", options["tol"])
         options["seed"] = check.count(self.name, "seed", options["seed"])
+        options["record_states"] = check.flag(self.name, "record_states", options["record_states"])
         if options["check_every"] is not None:
             options["check_every"] = check.count(
                 self.name, "check_every", options["check_every"], 1
@@ -201,7 +225,8 @@ class NodeGossip(Solver):
         degree = np.diff(F.indptr)
         ticks, max_ticks, tol = 0, options["max_iter"], options["tol"]
         every = options["check_every"] or 2 * problem.n
-        next_check, residuals, costs, messages = 0, [], [], 0
+        next_check, residuals, costs, messages, sent = 0, [], [], 0, []
+        states: list[np.ndarray] | None = [] if options["record_states"] else None
         converged = False
         batch = max(8, int(2 * math.sqrt(problem.n)))
         pending = rng.integers(0, problem.n, batch)
@@ -211,6 +236,9 @@ class NodeGossip(Solver):
                 residual = float(np.linalg.norm(gradient)) / problem.residual_scale
                 residuals.append(residual)
                 costs.append(problem.cost(x, gradient))
+                sent.append(messages)
+                if states is not None:
+                    states.append(x.copy())
                 next_check += every
                 if residual <= tol:
                     converged = True
@@ -228,10 +256,10 @@ class NodeGossip(Solver):
             x=x,
             claimed_converged=converged,
             iterations=ticks,
-            trace=Trace(cost=np.array(costs), residual=np.array(residuals), every=every),
+            trace=_trace(costs, residuals, states, every),
             backend_status="tolerance reached" if converged else "tick limit",
             message="" if converged else f"tolerance not reached in {ticks} ticks",
-            info={"messages": messages, "ticks": ticks},
+            info={"messages": messages, "messages_at_checks": sent, "ticks": ticks},
         )
 
 

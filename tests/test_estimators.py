@@ -1,0 +1,189 @@
+"""The distributed estimators of issue 6: rates, limits, gauges, losses, bad parameters."""
+
+import numpy as np
+import pytest
+
+import relest_opt as ro
+from relest_opt.acceleration import accelerated_parameters, heavy_ball_rate, relaxation_rate
+from relest_opt.estimators import measured_rate, relative_errors, run_synchronous
+
+
+@pytest.fixture(scope="module")
+def c36():
+    prob = ro.Problem.simulate(ro.topologies.circulant(36, [1, 2]), seed=0)
+    return prob, ro.solve(prob, "sparse-direct").x
+
+
+@pytest.fixture(scope="module")
+def nonregular():
+    prob = ro.Problem.simulate(ro.topologies.erdos_renyi(30, 0.2, seed=5), seed=1)
+    return prob, ro.solve(prob, "sparse-direct").x
+
+
+def test_optimal_parameters_follow_from_the_spectrum():
+    s = ro.spectral_summary(ro.topologies.ring(100))
+    p = accelerated_parameters(s)
+    kappa = s.lambda_max / s.lambda_1
+    assert p.rate_over_relaxation == pytest.approx((kappa - 1) / (kappa + 1))
+    assert p.rate_heavy_ball == pytest.approx((kappa**0.5 - 1) / (kappa**0.5 + 1))
+    # the optimal parameters are where the general rate formulas are smallest
+    assert relaxation_rate(p.over_relaxation_eta, s.lambda_1, s.lambda_max) == pytest.approx(
+        p.rate_over_relaxation
+    )
+    hb = heavy_ball_rate(p.heavy_ball_alpha, p.heavy_ball_beta, s.lambda_1, s.lambda_max)
+    assert hb == pytest.approx(p.rate_heavy_ball, rel=1e-6)
+    for da in (0.97, 1.03):
+        assert (
+            heavy_ball_rate(p.heavy_ball_alpha * da, p.heavy_ball_beta, s.lambda_1, s.lambda_max)
+            >= hb - 1e-12
+        )
+
+
+@pytest.mark.parametrize("name", ["over-relaxation", "heavy-ball", "chebyshev"])
+def test_measured_rates_match_the_predicted_ones(c36, name):
+    prob, x_star = c36
+    sol, errors, steps = run_synchronous(prob, name, x_star)
+    predicted = sol.info["predicted_rate"]
+    assert abs(measured_rate(errors, steps) - predicted) / predicted < 0.02
+
+
+def test_acceleration_needs_far_fewer_iterations_than_sigma_eta_star(c36):
+    prob, x_star = c36
+
+    def iterations(name):
+        _, errors, steps = run_synchronous(prob, name, x_star)
+        return steps[np.flatnonzero(errors <= 1e-8)[0]]
+
+    base = iterations("sigma-eta")
+    assert iterations("heavy-ball") * 5 <= base and iterations("chebyshev") * 5 <= base
+
+
+def test_over_relaxation_beats_sigma_eta_where_eta_star_is_zero(c36):
+    prob, x_star = c36
+    assert ro.spectral_summary(prob).eta_star == 0.0  # sigma <= 1: Sigma_eta* is Sigma_0
+    relaxed, errors, steps = run_synchronous(prob, "over-relaxation", x_star)
+    paper, paper_errors, paper_steps = run_synchronous(prob, "sigma-eta", x_star)
+    assert relaxed.info["eta"] < 0
+    assert measured_rate(errors, steps) < 0.99 * measured_rate(paper_errors, paper_steps)
+
+
+@pytest.mark.parametrize(
+    "name", ["over-relaxation", "heavy-ball", "chebyshev", "sigma-eta", "lossy-sigma-eta"]
+)
+def test_limits_are_the_optimum_in_the_degree_weighted_or_free_gauge(nonregular, name):
+    prob, x_star = nonregular
+    extra = {"loss": 0.3} if name.startswith("lossy") else {}
+    sol = ro.solve(prob, name, tol=1e-11, max_iter=100_000, **extra)
+    assert sol.converged
+    check = ro.agreement(prob, x_star, sol)
+    assert check.agree
+    if sol.gauge == "degree-weighted":  # the offset DESIGN section 2 predicts, exactly
+        assert np.allclose(sol.x, prob.distributed.limit(x_star), atol=1e-8)
+
+
+def test_the_minimum_norm_variant_reaches_x_star_itself(nonregular):
+    prob, x_star = nonregular
+    plain = ro.solve(prob, "sigma-eta", tol=1e-11)
+    fixed = ro.solve(prob, "min-norm-consensus", tol=1e-11)
+    assert abs(plain.x.mean()) > 1e-3  # Sigma_eta* lands beside x*, by d^T x*/1^T d
+    assert np.max(np.abs(fixed.x - x_star)) < 1e-8  # raw, no gauge removed
+
+
+def test_gossip_converges_and_counts_messages(nonregular):
+    prob, x_star = nonregular
+    sol = ro.solve(prob, "gossip", tol=1e-9)
+    assert sol.converged and ro.agreement(prob, x_star, sol).agree
+    assert sol.info["messages"] >= sol.iterations  # every wake reads >= 1 neighbour
+
+
+def test_edge_gossip_average_approaches_x_star_while_the_iterate_does_not(nonregular):
+    prob, x_star = nonregular
+    averaged = ro.solve(prob, "gossip-edge", max_iter=200_000, record_states=True)
+    plain = ro.solve(prob, "gossip-edge", max_iter=200_000, average=False)
+    err = relative_errors(averaged.trace.states, x_star)
+    assert abs(averaged.x.mean()) < 1e-12  # sum(x) is kept: minimum-norm gauge
+    assert err[-1] < 0.5 * err[len(err) // 10]  # keeps improving, ~1/sqrt(ticks)
+    plain_err = relative_errors(plain.x[None, :], x_star)[0]
+    assert err[-1] < 0.3 * plain_err  # the plain iterate stays in its noise ball
+    assert averaged.status is ro.Status.NOT_CONVERGED  # 1e-8 is out of reach: said so
+
+
+def test_a_tree_makes_edge_gossip_exact():
+    prob = ro.Problem.simulate(ro.topologies.path(15), seed=2)
+    sol = ro.solve(prob, "gossip-edge", average=False, max_iter=10**5, tol=1e-9)
+    assert sol.converged
+
+
+@pytest.mark.parametrize("loss", [0.0, 0.5])
+def test_lossy_links_converge_at_half_packet_loss(nonregular, loss):
+    prob, x_star = nonregular
+    sol = ro.solve(prob, "lossy-sigma-eta", loss=loss, tol=1e-10, max_iter=100_000)
+    assert sol.converged and ro.agreement(prob, x_star, sol).agree
+    assert sol.info["messages"] == 2 * prob.m * (sol.iterations + 1)
+    delivered = sol.info["delivered"] / sol.info["messages"]
+    assert abs(delivered - (1 - loss)) < 0.02
+
+
+def test_link_failures_that_come_and_go(nonregular):
+    prob, x_star = nonregular
+    sol = ro.solve(prob, "lossy-sigma-eta", failure=0.05, recovery=0.5, tol=1e-10)
+    assert sol.converged and ro.agreement(prob, x_star, sol).agree
+    # a link is down a share failure / (failure + recovery) ~ 9% of the time
+    lost = 1 - sol.info["delivered"] / sol.info["messages"]
+    assert 0.05 < lost < 0.14
+
+
+def test_weighted_measurements_give_the_weighted_optimum_for_every_scheme():
+    graph = ro.topologies.circulant(20, [1, 3])
+    rng = np.random.default_rng(0)
+    meas = {(i, j): rng.normal() for i, j in graph.edges} | {
+        (j, i): rng.normal() for i, j in graph.edges
+    }
+    weights = {k: rng.uniform(0.5, 20) for k in meas}
+    prob = ro.Problem.from_measurements(graph, meas, weights)
+    unweighted = ro.Problem.from_measurements(graph, meas)
+    x_w = ro.solve(prob, "sparse-direct").x
+    assert np.max(np.abs(x_w - ro.solve(unweighted, "sparse-direct").x)) > 1e-2
+    for name in ("heavy-ball", "chebyshev", "over-relaxation", "min-norm-consensus", "gossip"):
+        sol = ro.solve(prob, name, tol=1e-10, max_iter=10**6)
+        assert sol.converged and ro.agreement(prob, x_w, sol).agree, name
+
+
+@pytest.mark.parametrize(
+    ("name", "options", "message"),
+    [
+        ("over-relaxation", {"eta": -5.0}, "unstable"),
+        ("heavy-ball", {"alpha": 3.0, "beta": 0.5}, "unstable"),
+        ("heavy-ball", {"alpha": 0.5}, "both"),
+        ("chebyshev", {"lower": 0.5}, "exclude"),
+        ("chebyshev", {"upper": 1.0}, "exclude"),
+        ("chebyshev", {"lower": 2.0, "upper": 1.0}, "lower <= upper"),
+        ("lossy-sigma-eta", {"loss": 1.0}, r"\[0, 1\)"),
+        ("lossy-sigma-eta", {"loss": -0.1}, r"\[0, 1\)"),
+        ("lossy-chebyshev", {"recovery": 0.0}, "recovery"),
+    ],
+)
+def test_unstable_parameters_are_refused(c36, name, options, message):
+    prob, _ = c36
+    with pytest.raises(ro.InvalidOption, match=message):
+        ro.solve(prob, name, **options)
+
+
+def test_loose_chebyshev_bounds_converge_at_the_wider_rate(c36):
+    prob, _ = c36
+    s = ro.spectral_summary(prob)
+    loose = ro.solve(prob, "chebyshev", lower=s.lambda_1 / 4, upper=2.0, tol=1e-10)
+    tight = ro.solve(prob, "chebyshev", tol=1e-10)
+    assert loose.converged and loose.iterations > tight.iterations
+    assert loose.info["predicted_rate"] > tight.info["predicted_rate"]
+
+
+def test_an_unstable_run_that_cannot_be_checked_in_advance_reports_divergence(c36):
+    # stable without losses (checked up front), unstable with stale values: only the run
+    # can tell, and it says so
+    prob, _ = c36
+    s = ro.spectral_summary(prob)
+    options = {"alpha": 0.98 * 2 * 1.9 / s.lambda_max, "beta": 0.9, "max_iter": 20_000}
+    assert ro.solve(prob, "heavy-ball", **options).converged
+    sol = ro.solve(prob, "lossy-heavy-ball", loss=0.5, **options)
+    assert sol.status is ro.Status.DIVERGED and "diverged" in sol.message

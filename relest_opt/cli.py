@@ -259,7 +259,10 @@ def cmd_bench(args: argparse.Namespace) -> int:
             )
             bar.update()
 
-        run_sweep(definition, store, execute, progress=progress)
+        try:
+            run_sweep(definition, store, execute, progress=progress)
+        finally:
+            getattr(execute, "close", lambda: None)()
     print(
         f"done: {len(store)} runs in {store.path}; {failures} of {todo} new runs did not "
         "succeed (see relest-opt report)",

@@ -40,6 +40,7 @@ CONSENSUS_DEFAULTS: Mapping[str, Any] = {
     "check_every": "auto",
 }
 AUTO_CHECK_EVERY_FROM = 50_000
+AUTO_CHECK_EVERY = 25  # at and above that size: a check costs ~11 vector passes
 
 Update = Callable[[int, np.ndarray, np.ndarray, np.ndarray, np.ndarray], None]
 
@@ -74,7 +75,7 @@ class ConsensusScheme(Solver):
 
     Options: ``x0`` (zeros), ``max_iter``, ``tol`` (on ``||2 L x - x~|| / ||x~||``),
     ``record_states`` (keep every checked iterate), ``check_every`` (``"auto"``: every step
-    below 50 000 nodes, every 10th above; the reported iteration count is the first checked
+    below 50 000 nodes, every 25th above; the reported iteration count is the first checked
     one that meets the tolerance). Subclasses write :meth:`plan` and may add options.
     """
 
@@ -119,7 +120,7 @@ class ConsensusScheme(Solver):
         max_iter, tol = options["max_iter"], options["tol"]
         every = check_interval(options["check_every"], problem.n)
         exchange = self.exchange(problem, model, options)
-        x, y = model.x0.copy(), np.empty(problem.n)
+        x, y, work = model.x0.copy(), np.empty(problem.n), np.empty(problem.n)
         prev, out = (model.x0.copy(), np.empty(problem.n)) if update else (None, None)
         costs: list[float] = []
         residuals: list[float] = []
@@ -132,11 +133,12 @@ class ConsensusScheme(Solver):
                 if t % every == 0 or t == max_iter:
                     shown = x if output is None else output(x)
                     if output is None and self.step_reveals_residual:
-                        gradient = view.gradient_from_step(y - x, eta)
+                        residual, cost = view.check_from_step(x, y, eta, work)
                     else:
                         gradient = problem.gradient(shown)
-                    residual = float(np.linalg.norm(gradient)) / problem.residual_scale
-                    costs.append(problem.cost(shown, gradient))
+                        residual = float(np.linalg.norm(gradient)) / problem.residual_scale
+                        cost = problem.cost(shown, gradient)
+                    costs.append(cost)
                     residuals.append(residual)
                     if states is not None:
                         states.append(shown.copy())
@@ -189,7 +191,7 @@ class ConsensusScheme(Solver):
 
 def check_interval(check_every: int | str, n: int) -> int:
     if check_every == "auto":
-        return 1 if n < AUTO_CHECK_EVERY_FROM else 10
+        return 1 if n < AUTO_CHECK_EVERY_FROM else AUTO_CHECK_EVERY
     return int(check_every)
 
 

@@ -36,6 +36,8 @@ SYNCHRONOUS = (
     "min-norm-consensus",
 )
 MAX_STEPS = 200_000
+MAX_STATES = 2000
+NON_CONVERGENT_STEPS = 5000
 GOSSIP_MAX_TICKS = 2_000_000
 
 
@@ -79,10 +81,10 @@ def measured_rate(errors: np.ndarray, steps: np.ndarray) -> float | None:
 def run_synchronous(problem: ro.Problem, name: str, x_star: np.ndarray, **options: Any) -> Any:
     """Run a scheme until error 1e-12 (or its budget) and return its errors per checked step."""
     predicted = _predicted(problem, name)
-    every = 1 if problem.n <= 1000 else 10
-    budget = MAX_STEPS
+    budget = NON_CONVERGENT_STEPS  # enough to show a scheme that cannot converge
     if predicted is not None and predicted < 1:
         budget = min(MAX_STEPS, int(1.5 * math.log(1e-13) / math.log(predicted)) + 200)
+    every = max(1, budget // MAX_STATES)  # at most MAX_STATES states kept
     sol = ro.solve(
         problem,
         name,
@@ -254,11 +256,12 @@ def write_report(out: Path, log: Callable[[str], None] = lambda _: None) -> list
         "and random graph. Machine: " + describe_machine(machine_info()) + ".",
         "",
         "Error = max |x - x*| after removing each vector's mean, relative to the spread of x* "
-        "(`sparse-direct`). Iterations: first step with error <= 1e-8 (checked every step up "
-        "to 1000 nodes, every 10th above). Measured rate: slope of log error while it falls "
-        "from 1e-4 to 1e-12; predicted: from l_1 and l_max (relest_opt.acceleration). Raw "
-        "offset: |mean(x) - mean(x*)| of the estimate as returned (0 for the minimum-norm "
-        "variant; d^T x* / 1^T d for the others).",
+        "(`sparse-direct`). Iterations: first checked step with error <= 1e-8 (runs keep at "
+        "most 2000 states, so long runs are checked every k-th step, k = budget / 2000). "
+        "Measured rate: slope of log error while it falls from 1e-4 to 1e-12; predicted: "
+        "from l_1 and l_max (relest_opt.acceleration). Raw offset: |mean(x) - mean(x*)| "
+        "of the estimate as returned (0 for the minimum-norm variant; d^T x* / 1^T d for "
+        "the others).",
         "",
         *_findings(results),
         "",

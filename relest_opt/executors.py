@@ -39,7 +39,8 @@ def dask(scheduler: str) -> Executor:
     """Runs on the Dask cluster whose scheduler listens at ``scheduler`` (``tcp://host:port``).
 
     Workers need relest-opt installed (and the solvers' packages); results come back to this
-    process, which writes the store. Needs ``pip install 'relest-opt[dask]'``.
+    process, which writes the store. Call ``execute.close()`` when done (it closes the
+    client). Needs ``pip install 'relest-opt[dask]'``.
     """
     try:
         from distributed import Client
@@ -59,4 +60,5 @@ def dask(scheduler: str) -> Executor:
         for future in dask_completed(futures):
             yield future.result()
 
+    execute.close = client.close  # type: ignore[attr-defined]  # the caller ends the session
     return execute

@@ -144,8 +144,9 @@ def symmetric_adjacency(n: int, u: np.ndarray, v: np.ndarray, weight: np.ndarray
 
     Repeated pairs are summed, which is how two directed measurements of one edge combine.
     """
-    rows = np.concatenate([u, v])
-    cols = np.concatenate([v, u])
+    index = np.int32 if n < 2**31 - 1 else np.int64  # 32-bit indices: less memory traffic
+    rows = np.concatenate([u, v]).astype(index)
+    cols = np.concatenate([v, u]).astype(index)
     vals = np.concatenate([weight, weight])
     return sp.csr_array(sp.coo_array((vals, (rows, cols)), shape=(n, n)))
 

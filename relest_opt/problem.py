@@ -80,6 +80,9 @@ class Distributed:
     F0: sp.csr_array
     u0: np.ndarray
     degrees: np.ndarray
+    xt: np.ndarray
+    const: float
+    residual_scale: float
 
     def system(self, eta: float) -> tuple[sp.csr_array, np.ndarray]:
         """``(F_eta, u_eta) = (eta I + (1 - eta) F0, (1 - eta) u0)``, eq. (10)."""
@@ -95,6 +98,23 @@ class Distributed:
         ``-(1 - eta)/2 D^-1 grad``: the residual of every iterate comes free with the step.
         """
         return step * (-2.0 / (1.0 - eta)) * self.degrees
+
+    def check_from_step(
+        self, x: np.ndarray, x_next: np.ndarray, eta: float, work: np.ndarray
+    ) -> tuple[float, float]:
+        """Relative residual and cost ``phi`` of ``x`` from one step ``x_next`` of eq. (10),
+        in place in ``work`` (no allocation: at 10^6 nodes fresh arrays cost page faults).
+
+        Same formulas as :meth:`gradient_from_step` and ``Problem.cost``:
+        ``grad = -s D (x_next - x)`` with ``s = 2 / (1 - eta)``, and
+        ``phi = 1/2 x^T grad - 1/2 x^T x~ + const``.
+        """
+        np.subtract(x_next, x, out=work)
+        work *= self.degrees
+        scale = 2.0 / (1.0 - eta)
+        residual = scale * float(np.linalg.norm(work)) / self.residual_scale
+        cost = 0.5 * (-scale * float(x @ work) - float(x @ self.xt)) + self.const
+        return residual, cost
 
     def limit(self, x_star: np.ndarray, x0: np.ndarray | None = None) -> np.ndarray:
         """Where Sigma_0 and Sigma_eta go from ``x0`` (zeros by default): DESIGN section 2.
@@ -310,7 +330,14 @@ class Problem:
         F0 = sp.csr_array(sp.diags_array(1.0 / degrees) @ A)
         F0.eliminate_zeros()
         u0 = 0.5 * self.normal.xt / degrees
-        return Distributed(F0=F0, u0=_frozen(u0), degrees=_frozen(degrees))
+        return Distributed(
+            F0=F0,
+            u0=_frozen(u0),
+            degrees=_frozen(degrees),
+            xt=self.normal.xt,
+            const=self.quadratic.const,
+            residual_scale=self.residual_scale,
+        )
 
     # ------------------------------------------------------------------ objective
     def gradient(self, x: np.ndarray) -> np.ndarray:

@@ -3,8 +3,12 @@ preconditioned CG on ``L x = x~ / 2`` (eq. 4).
 
 ``L`` is symmetric, so its CSR arrays are its CSC arrays: the factorization gets them without
 the conversion ``apxchol`` would otherwise make. ``keep_factor=False`` (the package's own
-choice for one-shot solves) skips the factor export copy. Build time is the factorization,
-solve time the PCG loop.
+choice for one-shot solves) skips the factor export copy. ``exact_clique_max_degree`` (an
+option of the package's core) is 2 here: eliminating degree-<=2 vertices exactly, measured
+interleaved at 10^6 nodes, cut build + solve by 13% on a 1000 x 1000 grid (1.94 against
+2.22 s, median of 5) and 6% on a random 4-regular graph (6.36 against 6.74 s) against the
+package default, at the same residual. Build time is the factorization, solve time the PCG
+loop.
 """
 
 from __future__ import annotations
@@ -25,11 +29,14 @@ class ApxcholPCG(LaplacianIteration):
     summary = "apxchol approximate Cholesky + compiled PCG"
     requires = ("apxchol",)
     backend = "apxchol"
-    defaults: Mapping[str, Any] = {**ITERATIVE_DEFAULTS, "seed": 42}
+    defaults: Mapping[str, Any] = {**ITERATIVE_DEFAULTS, "seed": 42, "exact_clique_max_degree": 2}
 
     def validate(self, problem: Problem, options: dict[str, Any]) -> dict[str, Any]:
         options = super().validate(problem, options)
         options["seed"] = check.count(self.name, "seed", options["seed"])
+        options["exact_clique_max_degree"] = check.count(
+            self.name, "exact_clique_max_degree", options["exact_clique_max_degree"]
+        )
         return options
 
     def prepare(self, problem: Problem, options: Mapping[str, Any]) -> Any:
@@ -37,7 +44,12 @@ class ApxcholPCG(LaplacianIteration):
 
         L = problem.normal.L
         csc = sp.csc_matrix((L.data, L.indices, L.indptr), shape=L.shape)  # = L, as L = L^T
-        return apxchol.factorize(csc, seed=options["seed"], keep_factor=False)
+        return apxchol.factorize(
+            csc,
+            seed=options["seed"],
+            keep_factor=False,
+            exact_clique_max_degree=options["exact_clique_max_degree"],
+        )
 
     def iterate(
         self, model: Any, b: np.ndarray, x0: np.ndarray | None, rtol: float, max_iter: int

@@ -62,7 +62,7 @@ def test_over_relaxation_beats_sigma_eta_where_eta_star_is_zero(c36):
     prob, x_star = c36
     assert ro.spectral_summary(prob).eta_star == 0.0  # sigma <= 1: Sigma_eta* is Sigma_0
     relaxed, errors, steps = run_synchronous(prob, "over-relaxation", x_star)
-    paper, paper_errors, paper_steps = run_synchronous(prob, "sigma-eta", x_star)
+    _, paper_errors, paper_steps = run_synchronous(prob, "sigma-eta", x_star)
     assert relaxed.info["eta"] < 0
     assert measured_rate(errors, steps) < 0.99 * measured_rate(paper_errors, paper_steps)
 

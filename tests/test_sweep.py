@@ -166,7 +166,9 @@ def test_the_same_sweep_runs_on_a_dask_cluster_of_worker_processes(tmp_path):
         worker_pids = set(client.run(os.getpid).values())
         definition = _definition(["sparse-direct", "cg"], sizes=(30, 40))
         store = ResultStore(tmp_path / "r.sqlite")
-        records = run_sweep(definition, store, executors.dask(cluster.scheduler_address))
+        execute = executors.dask(cluster.scheduler_address)
+        records = run_sweep(definition, store, execute)
+        execute.close()
     assert len(records) == 4 and all(r["success"] for r in records)
     assert {r["runner_pid"] for r in records} <= worker_pids
     assert os.getpid() not in {r["runner_pid"] for r in records}

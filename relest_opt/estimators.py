@@ -264,6 +264,7 @@ def write_report(out: Path, log: Callable[[str], None] = lambda _: None) -> list
         "the others).",
         "",
         *_findings(results),
+        *_loss_findings(curves),
         "",
         "## Iterations to error 1e-8",
         "",
@@ -331,6 +332,32 @@ def _findings(results: Sequence[Result]) -> list[str]:
                     f"{r.measured_rate:.4f} vs predicted {r.predicted_rate:.4f} "
                     f"({100 * gap:.1f}% apart)."
                 )
+    return lines
+
+
+def _loss_findings(curves: Mapping[str, Mapping[str, Any]]) -> list[str]:
+    lines = []
+    any_bad = False
+    for label, runs in curves.items():
+        at_half = {run.split()[0]: status for run, (_, _, status) in runs.items() if "0.5" in run}
+        good = sorted(k for k, v in at_half.items() if v == "converged")
+        bad = sorted(k for k, v in at_half.items() if v != "converged")
+        text = f"- {label}, 50% packet loss: converged: {', '.join(good) or 'none'}"
+        if bad:
+            any_bad = True
+            text += f"; did not: {', '.join(f'{k} ({at_half[k]})' for k in bad)}"
+        lines.append(text + ".")
+    lines.append(
+        "- Heavy ball's optimal parameters put a double root on the extreme eigenvalues, so "
+        "its error falls like t r^t: over a short run the measured rate sits a little above "
+        "r (most on the small, fast graphs); Chebyshev has no such factor."
+    )
+    plain_ok = all(runs["lossy-sigma-eta loss=0.5"][2] == "converged" for runs in curves.values())
+    if any_bad and plain_ok:
+        lines.append(
+            "- Momentum schemes tuned for exact exchanges can diverge with stale values; "
+            "Sigma_eta (no memory) converged at the same loss on every network here."
+        )
     return lines
 
 

@@ -9,7 +9,8 @@ Metropolis weights ``W_ij = 1 / (1 + max(d_i, d_j))`` (symmetric and doubly stoc
 ``1^T z(t) = 1^T x(t)`` at every step), and reports ``x_i - z_i``: when ``x`` settles, ``z``
 tends to ``mean(x_inf) 1`` and the reported vector to ``x*``. Per step each agent sends two
 values (``x_i``, ``z_i``) to its neighbours; global scalars: ``eta*`` (as Sigma_eta*). The
-rate is the slower of Sigma_eta*'s and the consensus's (second largest ``|eigenvalue|`` of W).
+predicted rate is the slower of Sigma_eta*'s and the consensus's (second largest
+``|eigenvalue|`` of W, :func:`consensus_rate`).
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ from typing import Any
 
 import numpy as np
 import scipy.sparse as sp
+import scipy.sparse.linalg as spla
 
 from relest_opt import Problem, spectral_summary
 from relest_opt.consensus import ConsensusScheme, Plan
@@ -55,10 +57,26 @@ class MinNormConsensus(ConsensusScheme):
         def output(x: np.ndarray) -> np.ndarray:
             return x - z
 
+        consensus = consensus_rate(W)
         return Plan(
             eta=s.eta_star,
             update=update,
             output=output,
-            predicted_rate=s.rate_eta_star,
-            info={"consensus": "Metropolis"},
+            predicted_rate=None if consensus is None else max(s.rate_eta_star, consensus),
+            info={"consensus": "Metropolis", "consensus_rate": consensus},
         )
+
+
+def consensus_rate(W: sp.csr_array) -> float | None:
+    """Second largest ``|eigenvalue|`` of the symmetric ``W`` (its eigenvalue 1 has the
+    eigenvector ``1``): dense up to 1000 nodes, Lanczos above; None if Lanczos fails."""
+    n = W.shape[0]
+    if n <= 1000:
+        values = np.linalg.eigvalsh(W.toarray())
+        return float(max(values[-2], -values[0]))
+    try:
+        top = spla.eigsh(W, k=2, which="LA", tol=1e-8, return_eigenvectors=False)
+        bottom = spla.eigsh(W, k=1, which="SA", tol=1e-8, return_eigenvectors=False)
+    except spla.ArpackError:
+        return None
+    return float(max(np.sort(top)[0], -bottom[0]))

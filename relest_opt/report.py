@@ -68,9 +68,7 @@ def _header(store: ResultStore, records: Sequence[dict], sweep: str | None) -> l
             machines[key] = info
     sweeps = sorted({r["sweep"] for r in records})
     seeds = sorted({r["seed"] for r in records})
-    command = (
-        "relest-opt report --store " + store.path.name + (f" --sweep {sweep}" if sweep else "")
-    )
+    command = f"relest-opt report --store {store.path}" + (f" --sweep {sweep}" if sweep else "")
     lines = [
         "# Solver performance",
         "",

@@ -86,6 +86,8 @@ class Distributed:
 
     def system(self, eta: float) -> tuple[sp.csr_array, np.ndarray]:
         """``(F_eta, u_eta) = (eta I + (1 - eta) F0, (1 - eta) u0)``, eq. (10)."""
+        if eta == 0.0:  # Sigma_0 itself: no diagonal to store (it would be explicit zeros)
+            return self.F0, self.u0
         n = self.degrees.size
         F = sp.csr_array(eta * sp.eye_array(n, format="csr") + (1.0 - eta) * self.F0)
         F.sort_indices()
@@ -296,16 +298,18 @@ class Problem:
     # ------------------------------------------------------------------ views
     @cached_property
     def least_squares(self) -> LeastSquares:
-        k = np.arange(self.n_measurements)
+        # row k of C is sqrt(w_k) (e_src - e_dst): two entries per row, written straight in CSR
         root_w = np.sqrt(self.weights)
-        C = sp.coo_array(
-            (
-                np.concatenate([root_w, -root_w]),
-                (np.concatenate([k, k]), np.concatenate([self.src, self.dst])),
-            ),
-            shape=(self.n_measurements, self.n),
-        )
-        return LeastSquares(C=sp.csr_array(C), y=_frozen(root_w * self.values))
+        rows = self.n_measurements
+        index = np.int32 if self.n < 2**31 - 1 else np.int64
+        indices = np.empty(2 * rows, dtype=index)
+        indices[0::2], indices[1::2] = self.src, self.dst
+        data = np.empty(2 * rows)
+        data[0::2], data[1::2] = root_w, -root_w
+        indptr = np.arange(0, 2 * rows + 1, 2, dtype=index)
+        C = sp.csr_array((data, indices, indptr), shape=(rows, self.n))
+        C.sort_indices()
+        return LeastSquares(C=C, y=_frozen(root_w * self.values))
 
     @cached_property
     def normal(self) -> NormalEquations:

@@ -6,7 +6,19 @@ import importlib.metadata as metadata
 import os
 import platform
 
-PACKAGES = ("relest-opt", "numpy", "scipy", "networkx", "cvxpy", "clarabel", "osqp", "casadi")
+PACKAGES = (
+    "relest-opt",
+    "numpy",
+    "scipy",
+    "networkx",
+    "cvxpy",
+    "clarabel",
+    "osqp",
+    "casadi",
+    "pyamg",
+    "approx-chol",
+    "apxchol",
+)
 
 
 def machine_info() -> dict[str, object]:

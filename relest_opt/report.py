@@ -97,23 +97,37 @@ def _summary(records: Sequence[dict]) -> list[str]:
         f"gauge. Shifted geometric mean of build + solve time, shift {SHIFT * 1000:g} ms, "
         "unsuccessful runs charged the time limit.",
         "",
-        "| solver | runs | success | success rate | shifted geo. mean time (s) "
-        "| largest n solved |",
-        "|---|---|---|---|---|---|",
+        "| solver | runs | success | success rate | shifted geo. mean time (s), "
+        "common instances | same, all its runs | largest n solved |",
+        "|---|---|---|---|---|---|---|",
     ]
+    labels = list(dict.fromkeys(r["label"] for r in records))
+    instances = {label: {_instance(r) for r in records if r["label"] == label} for label in labels}
+    common = set.intersection(*instances.values())
     rows = []
-    for label in dict.fromkeys(r["label"] for r in records):
+    for label in labels:
         runs = [r for r in records if r["label"] == label]
         wins = [r for r in runs if r["success"]]
-        times = [_charged_time(r) for r in runs]
+        shared = _sgm([_charged_time(r) for r in runs if _instance(r) in common] or [math.nan])
         largest = max((r["n"] for r in wins), default=None)
-        rows.append((label, len(runs), len(wins), _sgm(times), largest))
-    for label, count, wins, sgm, largest in sorted(rows, key=lambda row: row[3]):
+        overall = _sgm([_charged_time(r) for r in runs])
+        rows.append((label, len(runs), len(wins), shared, overall, largest))
+    for label, count, wins, shared, overall, largest in sorted(rows, key=lambda row: row[3]):
         lines.append(
-            f"| `{label}` | {count} | {wins} | {wins / count:.0%} | {sgm:.3g} | "
-            f"{largest if largest is not None else '-'} |"
+            f"| `{label}` | {count} | {wins} | {wins / count:.0%} | {shared:.3g} | "
+            f"{overall:.3g} | {largest if largest is not None else '-'} |"
         )
+    lines += [
+        "",
+        f"Common instances: the {len(common)} (graph, seed) pairs every solver was given; the "
+        "next column covers each solver's own runs (larger sizes for the fast solvers), so "
+        "compare rows there only between solvers with the same largest size.",
+    ]
     return [*lines, ""]
+
+
+def _instance(record: Mapping[str, Any]) -> tuple[str, int]:
+    return record["graph"], record["seed"]
 
 
 def _family_table(records: Sequence[dict], family: str) -> list[str]:

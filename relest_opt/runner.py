@@ -248,6 +248,7 @@ def _child(task: Task, send: Any) -> None:
     resource.setrlimit(resource.RLIMIT_AS, (limit, limit))
     import relest_opt as ro
     from relest_opt.edges import index_from_spec
+    from relest_opt.spectral import forget
 
     try:
         start = time.perf_counter()
@@ -265,7 +266,10 @@ def _child(task: Task, send: Any) -> None:
             }
         )
         solver = resolve_solver(task.solver)
-        solutions = [ro.solve(problem, solver, **task.options) for _ in range(task.repeats)]
+        solutions = []
+        for _ in range(task.repeats):
+            forget(problem)  # each repeat designs its parameters anew (no cached spectrum)
+            solutions.append(ro.solve(problem, solver, **task.options))
     except MemoryError:
         send({"status": "out of memory", "note": f"over {task.memory_limit_gib:g} GiB"})
         return

@@ -112,6 +112,11 @@ def spectral_summary(
     return _summary(graph, method, diameter)
 
 
+def forget(problem: Problem) -> None:
+    """Drop the summaries cached on ``problem`` (benchmarks time each solve from scratch)."""
+    problem.__dict__.pop("_spectral_summaries", None)
+
+
 def _summary(graph: nx.Graph | Problem, method: str, diameter: str) -> SpectralSummary:
     if isinstance(graph, Problem):
         L = graph.normal.L

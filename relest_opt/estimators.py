@@ -101,18 +101,8 @@ def run_synchronous(problem: ro.Problem, name: str, x_star: np.ndarray, **option
 
 
 def _predicted(problem: ro.Problem, name: str) -> float | None:
-    from relest_opt.acceleration import accelerated_parameters
-
-    s = ro.spectral_summary(problem)
-    p = accelerated_parameters(s)
-    return {
-        "sigma0": s.rate_sigma0,
-        "sigma-eta": s.rate_eta_star,
-        "min-norm-consensus": s.rate_eta_star,
-        "over-relaxation": p.rate_over_relaxation,
-        "heavy-ball": p.rate_heavy_ball,
-        "chebyshev": p.rate_chebyshev,
-    }.get(name)
+    """The rate the scheme itself predicts (its ``info``), from a zero-step run."""
+    return ro.solve(problem, name, max_iter=0).info.get("predicted_rate")
 
 
 def iteration_table(log: Callable[[str], None]) -> list[Result]:

@@ -251,7 +251,9 @@ def write_report(out: Path, log: Callable[[str], None] = lambda _: None) -> list
         "Measured rate: slope of log error while it falls from 1e-4 to 1e-12; predicted: "
         "from l_1 and l_max (relest_opt.acceleration). Raw offset: |mean(x) - mean(x*)| "
         "of the estimate as returned (0 for the minimum-norm variant; d^T x* / 1^T d for "
-        "the others).",
+        "the others). Status: the run's own, which asks for residual 1e-14 so that the rate "
+        "can be measured below 1e-8; `not_converged` means its budget (1.5 x the predicted "
+        "steps to 1e-13, or 5000 steps for a scheme predicted not to converge) ended first.",
         "",
         *_findings(results),
         *_loss_findings(curves),

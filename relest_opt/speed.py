@@ -32,7 +32,7 @@ from relest_opt.runner import Task, run_isolated
 from relest_opt.solver import solve
 from relest_opt.store import ResultStore
 
-SUITE = ("auto", "apxchol-pcg", "approx-chol-cg", "amg-cg")
+SUITE = ("auto", "apxchol-pcg", "approx-chol-cg", "amg-cg", "cg")
 TOL = 1e-8
 STEPS = 100
 

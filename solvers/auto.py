@@ -1,13 +1,16 @@
-"""``auto``: the fastest exact method for the problem at hand, chosen from its size.
+"""``auto``: the fastest exact method for the problem at hand, chosen from its size and shape.
 
 Measured on this project's grids and random 4-regular graphs (2-core machine, residual 1e-8;
 ``reports/performance/``): up to about 2000 nodes a sparse factorization is exact and takes
 milliseconds; beyond, factorization fill grows quickly (a random 4-regular graph of 10^4
 nodes: 2.9 s against 0.02 s for approximate-Cholesky CG), and approximate Cholesky is the
-fastest family on both grids and expanders: ``approx-chol-cg`` below 2 x 10^5 nodes and
-``apxchol-pcg`` (compiled PCG loop) above. When a package is missing the next candidate
-(``amg-cg``, then ``cg``) is used. ``info["chosen"]`` names the solver that ran; its options
-are the chosen solver's defaults, with ``tol`` passed through.
+fastest family on grids and other geometric graphs: ``approx-chol-cg`` below 2 x 10^5 nodes
+and ``apxchol-pcg`` (compiled PCG loop) above. Expander-like graphs (diameter at most
+``4 log2 n``, by a double BFS sweep) are well conditioned and plain Jacobi ``cg`` beats
+them all (10^5-node random 4-regular graph: 0.076 s against 0.49 s for approx-chol-cg). When a
+package is missing the next candidate (``amg-cg``, then ``cg``) is used. ``info["chosen"]``
+names the solver that ran; its options are the chosen solver's defaults, with ``tol`` passed
+through.
 """
 
 from __future__ import annotations
@@ -18,15 +21,18 @@ from typing import Any
 from relest_opt import DEFAULT_RESIDUAL_TOL, Outcome, Problem, Solver, get_solver
 from relest_opt import options as check
 from relest_opt.solver import registry
+from relest_opt.spectral import is_expander_like
 
 DIRECT_MAX_NODES = 2000
 COMPILED_MIN_NODES = 200_000
 
 
-def candidates(n: int) -> list[str]:
+def candidates(n: int, expander_like: bool = False) -> list[str]:
     """Solver names in order of preference for a problem of ``n`` nodes."""
     if n <= DIRECT_MAX_NODES:
         return ["sparse-direct", "approx-chol-cg", "cg"]
+    if expander_like:
+        return ["cg", "approx-chol-cg", "apxchol-pcg"]
     if n < COMPILED_MIN_NODES:
         return ["approx-chol-cg", "apxchol-pcg", "amg-cg", "cg"]
     return ["apxchol-pcg", "approx-chol-cg", "amg-cg", "cg"]
@@ -44,7 +50,8 @@ class Auto(Solver):
 
     def build(self, problem: Problem, options: Mapping[str, Any]) -> Any:
         known = registry()
-        name = next(c for c in candidates(problem.n) if c in known and known[c].available)
+        expander = problem.n > DIRECT_MAX_NODES and is_expander_like(problem.structure.adjacency)
+        name = next(c for c in candidates(problem.n, expander) if c in known and known[c].available)
         chosen = get_solver(name)()
         chosen_options = dict(chosen.defaults)
         if "tol" in chosen_options:

@@ -79,6 +79,9 @@ def test_auto_picks_by_size_and_says_which():
     assert candidates(100)[0] == "sparse-direct"
     assert candidates(10**4)[0] == "approx-chol-cg"
     assert candidates(10**6)[0] == "apxchol-pcg"
+    assert candidates(10**6, expander_like=True)[0] == "cg"
+    expander = ro.Problem.simulate(edges.index_from_spec("expander:5000:4"), seed=0)
+    assert ro.solve(expander, "auto").info["chosen"] == "cg"
     small = ro.solve(ro.Problem.simulate(ro.topologies.ring(20), seed=0), "auto")
     big = ro.solve(ro.Problem.simulate(edges.index_from_spec("grid:60:60"), seed=0), "auto")
     assert small.info["chosen"] == "sparse-direct" and big.info["chosen"] == "approx-chol-cg"

@@ -300,10 +300,7 @@ def _solver(data: Any, where: str) -> SolverEntry:
     name = _text(data, "name", where)
     options = data.get("options", {})
     _check_solver(name, options, where)
-    max_n = data.get("max_n")
-    if max_n is not None and not _is_int(max_n, 2):
-        raise InvalidDefinition(f"{where}: max_n must be an integer >= 2, got {max_n!r}")
-    return SolverEntry(name, str(data.get("label", name)), dict(options), max_n)
+    return SolverEntry(name, str(data.get("label", name)), dict(options), _max_n(data, where))
 
 
 def _reference(data: Any, where: str) -> Reference:
@@ -311,10 +308,14 @@ def _reference(data: Any, where: str) -> Reference:
     name = _text(data, "solver", where)
     options = data.get("options", {})
     _check_solver(name, options, where)
+    return Reference(name, dict(options), _max_n(data, where))
+
+
+def _max_n(data: Mapping[str, Any], where: str) -> int | None:
     max_n = data.get("max_n")
     if max_n is not None and not _is_int(max_n, 2):
         raise InvalidDefinition(f"{where}: max_n must be an integer >= 2, got {max_n!r}")
-    return Reference(name, dict(options), max_n)
+    return max_n
 
 
 def _check_solver(name: str, options: Any, where: str) -> None:

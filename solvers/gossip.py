@@ -51,18 +51,16 @@ from relest_opt import Outcome, Problem, Solver, Trace
 from relest_opt import options as check
 
 
-class EdgeGossip(Solver):
-    name = "gossip-edge"
-    summary = "asynchronous randomized edge gossip, time-averaged (ergodic) estimate"
+class _Gossip(Solver):
+    """Options and checks shared by the two gossip schemes."""
+
     backend = "numpy"
-    gauge = "min-norm"
     defaults: Mapping[str, Any] = {
         "x0": None,
-        "max_iter": 10**5,
+        "max_iter": 10**7,
         "tol": 1e-8,
         "seed": 0,
         "check_every": None,
-        "average": True,
         "record_states": False,
     }
 
@@ -71,14 +69,26 @@ class EdgeGossip(Solver):
         options["tol"] = check.positive(self.name, "tol", options["tol"])
         options["seed"] = check.count(self.name, "seed", options["seed"])
         options["record_states"] = check.flag(self.name, "record_states", options["record_states"])
-        options["average"] = check.flag(self.name, "average", options["average"])
         if options["check_every"] is not None:
             options["check_every"] = check.count(
                 self.name, "check_every", options["check_every"], 1
             )
         if options["x0"] is not None:
-            x0 = problem.check_vector(options["x0"], "x0")
-            options["x0"] = x0 - x0.mean()  # the gauge: sum(x) is kept, so start at mean 0
+            options["x0"] = problem.check_vector(options["x0"], "x0")
+        return options
+
+
+class EdgeGossip(_Gossip):
+    name = "gossip-edge"
+    summary = "asynchronous randomized edge gossip, time-averaged (ergodic) estimate"
+    gauge = "min-norm"
+    defaults: Mapping[str, Any] = {**_Gossip.defaults, "max_iter": 10**5, "average": True}
+
+    def validate(self, problem: Problem, options: dict[str, Any]) -> dict[str, Any]:
+        options = super().validate(problem, options)
+        options["average"] = check.flag(self.name, "average", options["average"])
+        if options["x0"] is not None:
+            options["x0"] = options["x0"] - options["x0"].mean()  # sum(x) is kept: mean 0
         return options
 
     def build(self, problem: Problem, options: Mapping[str, Any]) -> Any:
@@ -186,32 +196,10 @@ def _disjoint_prefix(a: np.ndarray, b: np.ndarray) -> int:
     return max(first_repeat // 2, 1)
 
 
-class NodeGossip(Solver):
+class NodeGossip(_Gossip):
     name = "gossip"
     summary = "asynchronous randomized node gossip (Gauss-Seidel on eq. 4), plain iterate"
-    backend = "numpy"
     gauge = "free"
-    defaults: Mapping[str, Any] = {
-        "x0": None,
-        "max_iter": 10**7,
-        "tol": 1e-8,
-        "seed": 0,
-        "check_every": None,
-        "record_states": False,
-    }
-
-    def validate(self, problem: Problem, options: dict[str, Any]) -> dict[str, Any]:
-        options["max_iter"] = check.count(self.name, "max_iter", options["max_iter"])
-        options["tol"] = check.positive(self.name, "tol", options["tol"])
-        options["seed"] = check.count(self.name, "seed", options["seed"])
-        options["record_states"] = check.flag(self.name, "record_states", options["record_states"])
-        if options["check_every"] is not None:
-            options["check_every"] = check.count(
-                self.name, "check_every", options["check_every"], 1
-            )
-        if options["x0"] is not None:
-            options["x0"] = problem.check_vector(options["x0"], "x0")
-        return options
 
     def build(self, problem: Problem, options: Mapping[str, Any]) -> Any:
         view = problem.distributed

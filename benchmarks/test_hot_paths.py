@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 import relest_opt as ro
-from relest_opt.edges import index_from_spec
+from relest_opt.graphs import index_from_spec
 
 SPECS = ["grid:316:316", "expander:100000:4:seed=0"]
 FAST_SOLVERS = ["auto", "apxchol-pcg", "approx-chol-cg", "amg-cg", "cg", "sparse-direct"]

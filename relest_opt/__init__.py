@@ -9,11 +9,20 @@ centralized and distributed solvers behind one interface, and compared in a comm
 >>> sol = ro.solve(prob, "sigma-eta", eta="optimal", max_iter=5000)
 >>> ro.agreement(prob, ro.solve(prob, "pinv"), sol).agree
 True
+
+The package is built in wings (``docs/design.md``): :mod:`relest_opt.core` (problem, views,
+solver interface, registry, options, agreement, spectral), :mod:`relest_opt.graphs` (graph
+families), :mod:`relest_opt.kit` (bases and checks for solver authors),
+:mod:`relest_opt.bench` (the benchmark lab), :mod:`relest_opt.reports` (report writers) and
+:mod:`relest_opt.cli`; the built-in solvers are :mod:`relest_opt.solvers`.
 """
 
-from relest_opt import errors, noise, options, topologies
-from relest_opt.agreement import Agreement, agreement
-from relest_opt.errors import (
+import importlib
+
+from relest_opt import _moved, graphs
+from relest_opt.core import errors, noise, options
+from relest_opt.core.agreement import Agreement, agreement
+from relest_opt.core.errors import (
     InvalidOption,
     InvalidProblem,
     RelestError,
@@ -21,20 +30,21 @@ from relest_opt.errors import (
     SolverUnavailable,
     UnknownSolver,
 )
-from relest_opt.problem import Problem
-from relest_opt.solver import (
-    DEFAULT_RESIDUAL_TOL,
-    Outcome,
-    Solution,
-    Solver,
-    Status,
-    Trace,
-    available_solvers,
-    get_solver,
-    registry,
-    solve,
-)
-from relest_opt.spectral import SpectralSummary, ring_closed_form, spectral_summary
+from relest_opt.core.problem import Problem
+from relest_opt.core.registry import available_solvers, get_solver, refresh_registry, registry
+from relest_opt.core.solve import solve
+from relest_opt.core.solver import DEFAULT_RESIDUAL_TOL, Outcome, Solution, Solver, Status, Trace
+from relest_opt.core.spectral import SpectralSummary, ring_closed_form, spectral_summary
+
+topologies = graphs  # the name the first version used, kept
+_moved.install()
+
+
+def __getattr__(name: str) -> object:
+    """``ro.spectral``, ``ro.testing``, ...: the modules that moved, loaded on first use."""
+    if f"relest_opt.{name}" in _moved.MOVED:
+        return importlib.import_module(f"relest_opt.{name}")
+    raise AttributeError(f"module 'relest_opt' has no attribute {name!r}")
 
 __version__ = "0.1.0"
 
@@ -58,8 +68,10 @@ __all__ = [
     "available_solvers",
     "errors",
     "get_solver",
+    "graphs",
     "noise",
     "options",
+    "refresh_registry",
     "registry",
     "ring_closed_form",
     "solve",

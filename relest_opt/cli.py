@@ -16,15 +16,18 @@ from typing import Any
 
 import numpy as np
 
-from relest_opt.compare import compare, describe_problem
-from relest_opt.environment import describe_machine, machine_info
-from relest_opt.errors import InvalidProblem, RelestError
-from relest_opt.options import parse_assignments
-from relest_opt.problem import Problem
-from relest_opt.solver import registry, solve
-from relest_opt.spectral import spectral_summary
-from relest_opt.tables import format_table
-from relest_opt.topologies import FAMILIES, from_spec, spec_usage
+from relest_opt import __version__
+from relest_opt.bench.compare import compare
+from relest_opt.core.environment import describe_machine, machine_info
+from relest_opt.core.errors import InvalidProblem, RelestError
+from relest_opt.core.options import options_for, parse_assignments
+from relest_opt.core.problem import Problem
+from relest_opt.core.record import Record
+from relest_opt.core.registry import get_solver, is_available, registered_names, registry
+from relest_opt.core.solve import solve
+from relest_opt.core.spectral import spectral_summary
+from relest_opt.core.tables import format_table
+from relest_opt.graphs import FAMILIES, from_spec, spec_usage
 
 DEFAULT_GRAPHS = (
     "ring:36",
@@ -47,6 +50,8 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 # ---------------------------------------------------------------------- commands
 def cmd_solvers(args: argparse.Namespace) -> int:
+    if args.options:
+        return _print_schema(args.options, args.json)
     rows = []
     for name, info in registry().items():
         summary = info.solver.summary if info.solver is not None else ""
@@ -74,6 +79,22 @@ def cmd_solvers(args: argparse.Namespace) -> int:
     return 0
 
 
+def _print_schema(name: str, as_json: bool) -> int:
+    solver = get_solver(name)
+    rows = solver.option_schema().rows()
+    if as_json:
+        keys = ("name", "default", "accepts", "help")
+        _print_json(
+            {"solver": name, "options": [dict(zip(keys, row, strict=True)) for row in rows]}
+        )
+        return 0
+    print(f"{name}: {solver.summary}")
+    print(format_table(["option", "default", "accepts", "meaning"], rows))
+    if solver.tight_options:
+        print(f"\ntight settings (reach the core's 1e-8): {dict(solver.tight_options)}")
+    return 0
+
+
 def cmd_spectral(args: argparse.Namespace) -> int:
     graph = from_spec(args.graph)
     summary = spectral_summary(graph, method=args.method)
@@ -87,50 +108,44 @@ def cmd_spectral(args: argparse.Namespace) -> int:
 
 def cmd_solve(args: argparse.Namespace) -> int:
     problem = _problem(args.graph, args)
-    sol = solve(problem, args.solver, **parse_assignments(args.option))
-    record = {
-        "problem": describe_problem(problem),
-        "solver": sol.solver,
-        "status": str(sol.status),
-        "converged": sol.converged,
-        "residual": sol.residual,
-        "iterations": sol.iterations,
-        "build_time": sol.build_time,
-        "solve_time": sol.solve_time,
-        "backend": sol.backend,
-        "backend_version": sol.backend_version,
-        "backend_status": sol.backend_status,
-        "gauge": sol.gauge,
-        "message": sol.message,
-        "info": dict(sol.info),
-        "x": problem.states_by_label(sol.x) if args.states else None,
-    }
+    options = _options_by_solver(args.option, [args.solver])[args.solver]
+    sol = solve(problem, args.solver, **options)
+    record = Record.from_solution(sol).describe(problem)
     if args.json:
-        _print_json(record)
+        _print_json(
+            {**record.as_dict(), "x": problem.states_by_label(sol.x) if args.states else None}
+        )
         return 0
-    shown = {k: v for k, v in record.items() if k not in ("problem", "info", "x")}
-    print(_problem_line(describe_problem(problem)))
-    print(format_table(["field", "value"], list(shown.items())))
+    print(_problem_line(record))
+    print(format_table(["field", "value"], [[k, getattr(record, k)] for k in SOLVE_FIELDS]))
     if args.states:
         print()
-        print(format_table(["node", "x"], list(record["x"].items())))
+        print(format_table(["node", "x"], list(problem.states_by_label(sol.x).items())))
     return 0
+
+
+SOLVE_FIELDS = (
+    "solver",
+    "status",
+    "converged",
+    "residual",
+    "iterations",
+    "build_time",
+    "solve_time",
+    "backend",
+    "backend_version",
+    "backend_status",
+    "gauge",
+    "message",
+)
 
 
 def cmd_compare(args: argparse.Namespace) -> int:
     specs = args.graph or list(DEFAULT_GRAPHS)
-    options = {}
-    for entry in args.option:
-        solver, sep, rest = entry.partition(".")
-        if not sep:
-            raise InvalidProblem(
-                f"compare options are written SOLVER.KEY=VALUE (e.g. sigma-eta.max_iter=500), "
-                f"got {entry!r}"
-            )
-        options.setdefault(solver, {}).update(parse_assignments([rest]))
-    solvers = args.solver or None
+    solvers = args.solver or registered_names()
+    options = _options_by_solver(args.option, solvers)
     results = [
-        compare(_problem(spec, args), solvers, reference=args.reference, options=options)
+        compare(_problem(spec, args), args.solver, reference=args.reference, options=options)
         for spec in specs
     ]
     machine = machine_info()
@@ -138,41 +153,15 @@ def cmd_compare(args: argparse.Namespace) -> int:
         _print_json({"machine": machine, "comparisons": [r.as_dict() for r in results]})
         return 0
     print(f"machine: {describe_machine(machine)}")
+    columns = ["solver", "status", "agree", "max_abs_diff", "gauge_offset", "residual"]
+    columns += ["iterations", "build_time", "solve_time", "note"]
+    headers = ["solver", "status", "agree", "max|diff|", "gauge offset", "residual", "iters"]
+    headers += ["build s", "solve s", "note"]
     for result in results:
-        p = result.problem
         print()
-        print(f"{_problem_line(p)}; reference: {result.reference}")
-        print(
-            format_table(
-                [
-                    "solver",
-                    "status",
-                    "agree",
-                    "max|diff|",
-                    "gauge offset",
-                    "residual",
-                    "iters",
-                    "build s",
-                    "solve s",
-                    "note",
-                ],
-                [
-                    [
-                        r.solver,
-                        r.status,
-                        r.agree,
-                        r.max_abs_diff,
-                        r.gauge_offset,
-                        r.residual,
-                        r.iterations,
-                        r.build_time,
-                        r.solve_time,
-                        r.note,
-                    ]
-                    for r in result.rows
-                ],
-            )
-        )
+        print(f"{_problem_line(result.problem)}; reference: {result.reference}")
+        rows = [[getattr(r, c) for c in columns] for r in result.rows]
+        print(format_table(headers, rows))
     print()
     print(
         "agree: max |difference| after removing each estimate's mean <= 1e-9 + 1e-6 x "
@@ -182,58 +171,84 @@ def cmd_compare(args: argparse.Namespace) -> int:
 
 
 def cmd_scaling(args: argparse.Namespace) -> int:
-    from relest_opt.scaling import scaling, write_report
-    from relest_opt.solver import available_solvers
+    from relest_opt.bench import executors
+    from relest_opt.bench.store import ResultStore
+    from relest_opt.bench.sweep import parse_definition, read_definition, run_sweep
+    from relest_opt.reports import backends
 
-    solvers = args.solver or available_solvers()
-    sizes = [int(size) for size in args.sizes.split(",")]
-    families = args.family.split(",")
-    total = len(solvers) * len(sizes) * len(families)
+    data, source = read_definition("backends")
+    known = [g["family"] for g in data["graphs"]]
+    families = args.family.split(",") if args.family else known
+    unknown = sorted(set(families) - set(known))
+    if unknown:
+        raise InvalidProblem(
+            f"unknown family {', '.join(unknown)}; the backends sweep has {', '.join(known)}"
+        )
+    sizes = [_size(size) for size in args.sizes.split(",")] if args.sizes else None
+    data["graphs"] = [
+        {**g, "sizes": sizes or g["sizes"]} for g in data["graphs"] if g["family"] in families
+    ]
+    if args.solver:
+        data["solvers"] = [{"name": name} for name in args.solver]
+    names = [entry["name"] for entry in data["solvers"]]
+    options = _options_by_solver(args.option, list(dict.fromkeys(names)))
+    for entry in data["solvers"]:
+        entry["options"] = {**entry.get("options", {}), **options[entry["name"]]}
+    data.update(seeds=[args.seed], time_limit=args.time_limit, memory_limit_gib=args.memory_gib)
+    definition = parse_definition(data, source=source)  # every entry checked before any run
+    store = ResultStore(args.store)
+    tasks = definition.tasks()
+    print(f"backends: {len(tasks)} runs into {store.path}", file=sys.stderr)
     done = 0
 
-    def progress(run: Any) -> None:
+    def progress(record: Record) -> None:
         nonlocal done
         done += 1
         print(
-            f"[{done}/{total}] {run.family} n={run.n} {run.solver}: {run.status}",
+            f"[{done}/{len(tasks)}] {record.family} n={record.n} {record.label}: {record.status}",
             file=sys.stderr,
             flush=True,
         )
 
-    runs = [
-        run
-        for family in families
-        for run in scaling(
-            solvers,
-            family,
-            sizes,
-            seed=args.seed,
-            time_limit=args.time_limit,
-            memory_limit_gib=args.memory_gib,
-            progress=progress,
-        )
-    ]
+    run_sweep(definition, store, executors.local(1), progress=progress)
+    keys = {task.key for task in tasks}
+    records = [r for r in store.records(definition.name) if r.key in keys]
     settings = {
-        "families": args.family,
-        "sizes": args.sizes,
+        "families": ",".join(families),
+        "sizes": args.sizes or "as in backends.toml",
         "seed": args.seed,
         "time limit s": args.time_limit,
         "memory limit GiB": args.memory_gib,
     }
     command = "relest-opt " + " ".join(sys.argv[1:])
-    paths = write_report(runs, Path(args.out), settings, command)
+    paths = backends.write(Path(args.out), records, settings, command)
     print("wrote " + ", ".join(str(p) for p in paths))
     return 0
+
+
+def _size(text: str) -> int:
+    try:
+        return int(text)
+    except ValueError:
+        raise InvalidProblem(f"--sizes takes integers, got {text!r}") from None
 
 
 def cmd_bench(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
-    from relest_opt import executors
-    from relest_opt.store import ResultStore
-    from relest_opt.sweep import load_definition, pending, run_sweep
+    from relest_opt.bench import executors
+    from relest_opt.bench.store import ResultStore
+    from relest_opt.bench.sweep import load_definition, pending, run_sweep
 
     definition = load_definition(args.definition)  # every entry checked before any run
+    if args.dry_run:
+        tasks = definition.tasks()
+        print(
+            f"sweep {definition.name} ({definition.source}): {len(tasks)} runs of "
+            f"{len(definition.solvers)} solver entries on {len(definition.graphs)} graph "
+            f"families, sizes {sorted({t.size for t in tasks})}; checked, nothing run"
+        )
+        return 0
     if args.executor == "dask":
         if not args.scheduler:
             raise RelestError("--executor dask needs --scheduler ADDRESS (tcp://host:port)")
@@ -251,12 +266,10 @@ def cmd_bench(args: argparse.Namespace) -> int:
     failures = 0
     with tqdm(total=todo, unit="run", file=sys.stderr, disable=args.quiet) as bar:
 
-        def progress(record: dict[str, Any]) -> None:
+        def progress(record: Record) -> None:
             nonlocal failures
-            failures += not record["success"]
-            bar.set_postfix_str(
-                f"{record['label']} {record['family']} n={record['n']}: {record['status']}"
-            )
+            failures += not record.success
+            bar.set_postfix_str(f"{record.label} {record.family} n={record.n}: {record.status}")
             bar.update()
 
         try:
@@ -272,20 +285,20 @@ def cmd_bench(args: argparse.Namespace) -> int:
 
 
 def cmd_report(args: argparse.Namespace) -> int:
-    from relest_opt.report import write_performance_report
-    from relest_opt.store import ResultStore
+    from relest_opt.bench.store import ResultStore
+    from relest_opt.reports import performance
 
     store = ResultStore(args.store) if Path(args.store).exists() else None
     if store is None:
         raise RelestError(f"no results store at {args.store}; run relest-opt bench first")
-    paths = write_performance_report(store, Path(args.out), sweep=args.sweep)
+    paths = performance.write(Path(args.out), store, sweep=args.sweep)
     print("wrote " + ", ".join(str(p) for p in paths))
     return 0
 
 
 def cmd_speed(args: argparse.Namespace) -> int:
-    from relest_opt.speed import measure_speed
-    from relest_opt.store import ResultStore
+    from relest_opt.bench.speed import measure_speed
+    from relest_opt.bench.store import ResultStore
 
     store = ResultStore(args.store)
     measure_speed(
@@ -299,20 +312,23 @@ def cmd_speed(args: argparse.Namespace) -> int:
 
 
 def cmd_estimators(args: argparse.Namespace) -> int:
-    from relest_opt.estimators import write_report
+    from relest_opt.reports import estimators
 
-    paths = write_report(Path(args.out), log=lambda text: print(text, file=sys.stderr, flush=True))
+    paths = estimators.write(Path(args.out), log=_log)
     print("wrote " + ", ".join(str(p) for p in paths))
     return 0
 
 
 def cmd_reproduce(args: argparse.Namespace) -> int:
-    from relest_opt.reproduce import reproduce
+    from relest_opt.reports import paper
 
-    reproduce(
-        Path(args.out), draws=args.draws, log=lambda text: print(text, file=sys.stderr, flush=True)
-    )
+    paths = paper.write(Path(args.out), draws=args.draws, log=_log)
+    print("wrote " + ", ".join(str(p) for p in paths))
     return 0
+
+
+def _log(text: str) -> None:
+    print(text, file=sys.stderr, flush=True)
 
 
 # ---------------------------------------------------------------------- helpers
@@ -320,11 +336,36 @@ def _problem(spec: str, args: argparse.Namespace) -> Problem:
     return Problem.simulate(from_spec(spec), seed=args.seed, noise=args.noise)
 
 
-def _problem_line(p: dict[str, Any]) -> str:
-    return (
-        f"graph {p['graph']}: n={p['n']}, edges={p['edges']}, seed={p.get('seed')}, "
-        f"noise={p.get('noise')}"
+def _problem_line(p: Record) -> str:
+    return f"graph {p.graph}: n={p.n}, edges={p.edges}, seed={p.seed}, noise={p.noise}"
+
+
+def _options_by_solver(entries: Sequence[str], solvers: Sequence[str]) -> dict[str, dict[str, Any]]:
+    """``-o [SOLVER.]KEY=VALUE`` entries as options per solver: a prefixed key goes to its
+    solver, an unprefixed one to every solver of the command that accepts it (refused when
+    none does); a prefix naming a solver the command does not run is refused."""
+    if not entries:
+        return {name: {} for name in solvers}
+    assignments = parse_assignments(entries)
+    strangers = sorted(
+        str(name) for name in assignments if name is not None and name not in solvers
     )
+    if strangers:
+        raise InvalidProblem(
+            f"-o names solver(s) {', '.join(strangers)}, which this command does not run "
+            f"(it runs {', '.join(solvers)})"
+        )
+    if len(solvers) == 1:  # every unprefixed key is the one solver's; the core checks them
+        return {solvers[0]: {**assignments.get(None, {}), **assignments.get(solvers[0], {})}}
+    accepted = {name: get_solver(name).schema for name in solvers if is_available(name)}
+    orphans = sorted(
+        key
+        for key in assignments.get(None, {})
+        if not any(key in schema for schema in accepted.values())
+    )
+    if orphans:
+        raise InvalidProblem(f"no solver of this command accepts option(s) {', '.join(orphans)}")
+    return {name: options_for(assignments, name, list(accepted.get(name, {}))) for name in solvers}
 
 
 def _print_json(payload: dict[str, Any]) -> None:
@@ -339,16 +380,25 @@ def _json_default(value: Any) -> Any:
     return str(value)
 
 
+OPTION_HELP = (
+    "solver option [SOLVER.]KEY=VALUE, repeatable; without SOLVER. it goes to every solver "
+    "of the command that accepts it (e.g. -o max_iter=500 -o osqp.eps_abs=1e-9); "
+    "'relest-opt solvers --options NAME' lists a solver's options"
+)
+
+
 def _parser() -> argparse.ArgumentParser:
     families = "\n".join(f"  {spec_usage(name)}" for name in FAMILIES)
-    graph_help = "graph spec, e.g. ring:36, er:36:0.2:seed=3 (see 'relest-opt spectral -h')"
+    graph_help = "graph spec, e.g. ring:36, er:36:0.2:seed=3 (families: relest-opt spectral -h)"
     parser = argparse.ArgumentParser(
         prog="relest-opt",
         description="Estimation from relative measurements: solvers compared in a common gauge.",
     )
+    parser.add_argument("--version", action="version", version=f"relest-opt {__version__}")
     sub = parser.add_subparsers(required=True, metavar="COMMAND")
 
     p = sub.add_parser("solvers", help="list registered solvers and whether they can run here")
+    p.add_argument("--options", metavar="NAME", help="list one solver's options instead")
     p.add_argument("--json", action="store_true", help="print JSON")
     p.set_defaults(command=cmd_solvers)
 
@@ -371,14 +421,6 @@ def _parser() -> argparse.ArgumentParser:
         if name == "solve":
             p.add_argument("--graph", required=True, help=graph_help)
             p.add_argument("--solver", required=True, help="solver name (relest-opt solvers)")
-            p.add_argument(
-                "-o",
-                "--option",
-                action="append",
-                default=[],
-                metavar="KEY=VALUE",
-                help="solver option, repeatable (e.g. -o eta=0.2 -o max_iter=500)",
-            )
             p.add_argument("--states", action="store_true", help="print the estimate")
         else:
             p.add_argument(
@@ -392,14 +434,14 @@ def _parser() -> argparse.ArgumentParser:
                 default=None,
                 help="reference solver (default: pinv, or sparse-direct if too big)",
             )
-            p.add_argument(
-                "-o",
-                "--option",
-                action="append",
-                default=[],
-                metavar="SOLVER.KEY=VALUE",
-                help="solver option, repeatable",
-            )
+        p.add_argument(
+            "-o",
+            "--option",
+            action="append",
+            default=[],
+            metavar="[SOLVER.]KEY=VALUE",
+            help=OPTION_HELP,
+        )
         p.add_argument("--seed", type=int, default=0, help="simulation seed (default 0)")
         p.add_argument(
             "--noise",
@@ -408,19 +450,30 @@ def _parser() -> argparse.ArgumentParser:
         )
         p.add_argument("--json", action="store_true", help="print JSON")
         p.set_defaults(command=func)
-    p = sub.add_parser("scaling", help="build/solve time against size, isolated runs")
-    p.add_argument(
-        "--family", default="grid", help="comma-separated: grid, regular, ring (default grid)"
+
+    p = sub.add_parser(
+        "scaling",
+        help="build/solve time against size: the backends sweep, then reports/backends",
     )
-    p.add_argument("--sizes", default="100,1000,10000,100000", help="comma-separated sizes")
+    p.add_argument("--family", help="comma-separated subset of grid, regular, ring (default all)")
+    p.add_argument("--sizes", help="comma-separated sizes (default: backends.toml's)")
+    p.add_argument("--solver", action="append", help="restrict to these solvers (repeatable)")
     p.add_argument(
-        "--solver",
+        "-o",
+        "--option",
         action="append",
-        help="NAME or NAME:key=value,... (repeatable; default: all available)",
+        default=[],
+        metavar="[SOLVER.]KEY=VALUE",
+        help=OPTION_HELP,
     )
-    p.add_argument("--time-limit", type=float, default=60.0, help="seconds per run")
-    p.add_argument("--memory-gib", type=float, default=8.0, help="address-space limit per run")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--time-limit", type=float, default=60.0, help="seconds per run (default 60)")
+    p.add_argument(
+        "--memory-gib", type=float, default=8.0, help="address-space limit per run (default 8)"
+    )
+    p.add_argument("--seed", type=int, default=0, help="problem seed (default 0)")
+    p.add_argument(
+        "--store", default="scaling.sqlite", help="results store (default scaling.sqlite)"
+    )
     p.add_argument("--out", default="reports/backends", help="output folder")
     p.set_defaults(command=cmd_scaling)
 
@@ -429,15 +482,17 @@ def _parser() -> argparse.ArgumentParser:
         "definition",
         nargs="?",
         default="quick",
-        help="a sweep .toml, or a name in benchmarks/ (quick, full); default quick",
+        help="a sweep .toml, or a shipped name (quick, full, backends); default quick",
     )
     p.add_argument("--store", default="results.sqlite", help="SQLite results store")
     p.add_argument("--executor", choices=("local", "dask"), default="local")
     p.add_argument("--scheduler", help="Dask scheduler address for --executor dask")
     p.add_argument("--jobs", type=int, default=1, help="local runs at a time (default 1)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument(
+        "--dry-run", action="store_true", help="check the definition, print the plan, run nothing"
+    )
     p.set_defaults(command=cmd_bench)
-
     p = sub.add_parser("speed", help="speed ratios at 10^6 nodes, side by side, into a store")
     p.add_argument("--store", default="results.sqlite", help="SQLite results store")
     p.add_argument("--grid-side", type=int, default=1000, help="grid side (default 1000)")

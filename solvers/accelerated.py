@@ -1,7 +1,7 @@
 """Accelerated synchronous schemes: ``over-relaxation``, ``heavy-ball``, ``chebyshev``.
 
 Each step is the exchange of Sigma_eta (one value per neighbour, one local mat-vec row) and a
-local update, in the loop of :class:`relest_opt.consensus.ConsensusScheme`. With
+local update, in the loop of :class:`relest_opt.kit.ConsensusScheme`. With
 ``g = F0 x + u0 - x`` (agent ``i`` computes ``g_i`` from its neighbours' values and its own
 measurements) and ``kappa = l_{n-1} / l_1`` of the normalized Laplacian:
 
@@ -20,7 +20,7 @@ measurements) and ``kappa = l_{n-1} / l_1`` of the normalized Laplacian:
   bounds that exclude part of the spectrum are refused, since eigenvalues above ``a + b``
   make the iteration diverge.
 
-Parameters default to ``"optimal"`` (from :func:`relest_opt.acceleration.accelerated_parameters`
+Parameters default to ``"optimal"`` (from :func:`relest_opt.kit.accelerated_parameters`
 on the problem's spectrum); user-given ones are checked against the spectrum before the run.
 All three keep ``d^T x`` at its start, so their limit from ``x0 = 0`` is Sigma_eta's: the
 degree-weighted gauge.
@@ -28,38 +28,38 @@ degree-weighted gauge.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
 
-from relest_opt import InvalidOption, Problem, spectral_summary
-from relest_opt.acceleration import (
+from relest_opt import InvalidOption, Problem, options, spectral_summary
+from relest_opt.kit import (
+    CONSENSUS_OPTIONS,
+    ConsensusScheme,
+    Plan,
     accelerated_parameters,
     chebyshev_rate,
     heavy_ball_rate,
     relaxation_rate,
 )
-from relest_opt.consensus import CONSENSUS_DEFAULTS, ConsensusScheme, Plan
 
 
-def _number_or_optimal(solver: str, name: str, value: Any) -> float | str:
-    if value == "optimal":
-        return value
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        raise InvalidOption(f"{solver}: {name} must be 'optimal' or a finite number, got {value!r}")
-    return float(value)
+def _optimal(help: str) -> options.Number:
+    """A parameter that defaults to its optimal value from the spectrum."""
+    return options.Number("optimal", help, words=("optimal",))
 
 
 class OverRelaxation(ConsensusScheme):
     name = "over-relaxation"
     summary = "Sigma_eta with eta < 0 allowed: rate (kappa-1)/(kappa+1) on every graph"
-    defaults: Mapping[str, Any] = {**CONSENSUS_DEFAULTS, "eta": "optimal"}
+    schema: Mapping[str, Any] = {
+        **CONSENSUS_OPTIONS,
+        "eta": _optimal("relaxation; stable for 1 - 2 / l_max < eta < 1"),
+    }
 
     def validate(self, problem: Problem, options: dict[str, Any]) -> dict[str, Any]:
-        options = super().validate(problem, options)
-        options["eta"] = eta = _number_or_optimal(self.name, "eta", options["eta"])
+        eta = options["eta"]
         if eta != "optimal":
             s = spectral_summary(problem)
             if relaxation_rate(eta, s.lambda_1, s.lambda_max) >= 1.0:
@@ -82,12 +82,14 @@ class OverRelaxation(ConsensusScheme):
 class HeavyBall(ConsensusScheme):
     name = "heavy-ball"
     summary = "heavy ball, two registers per agent: rate (sqrt(kappa)-1)/(sqrt(kappa)+1)"
-    defaults: Mapping[str, Any] = {**CONSENSUS_DEFAULTS, "alpha": "optimal", "beta": "optimal"}
+    schema: Mapping[str, Any] = {
+        **CONSENSUS_OPTIONS,
+        "alpha": _optimal("step; stable for 0 < alpha < 2 (1 + beta) / l_max"),
+        "beta": _optimal("momentum; stable for 0 <= beta < 1"),
+    }
 
     def validate(self, problem: Problem, options: dict[str, Any]) -> dict[str, Any]:
-        options = super().validate(problem, options)
-        alpha = _number_or_optimal(self.name, "alpha", options["alpha"])
-        beta = _number_or_optimal(self.name, "beta", options["beta"])
+        alpha, beta = options["alpha"], options["beta"]
         if (alpha == "optimal") != (beta == "optimal"):
             raise InvalidOption("heavy-ball: give both alpha and beta, or neither ('optimal')")
         if alpha != "optimal":
@@ -98,7 +100,6 @@ class HeavyBall(ConsensusScheme):
                     f"it needs 0 <= beta < 1 and 0 < alpha < 2 (1 + beta) / l_max = "
                     f"{2 * (1 + beta) / s.lambda_max:.6g}; use the optimal values"
                 )
-        options["alpha"], options["beta"] = alpha, beta
         return options
 
     def plan(self, problem: Problem, options: Mapping[str, Any], x0: np.ndarray) -> Plan:
@@ -123,12 +124,14 @@ class HeavyBall(ConsensusScheme):
 class Chebyshev(ConsensusScheme):
     name = "chebyshev"
     summary = "Chebyshev semi-iteration from spectral bounds [a, b]"
-    defaults: Mapping[str, Any] = {**CONSENSUS_DEFAULTS, "lower": "optimal", "upper": "optimal"}
+    schema: Mapping[str, Any] = {
+        **CONSENSUS_OPTIONS,
+        "lower": _optimal("lower spectral bound a, at most l_1 ('optimal': l_1)"),
+        "upper": _optimal("upper spectral bound b, at least l_max ('optimal': l_max)"),
+    }
 
     def validate(self, problem: Problem, options: dict[str, Any]) -> dict[str, Any]:
-        options = super().validate(problem, options)
-        lower = _number_or_optimal(self.name, "lower", options["lower"])
-        upper = _number_or_optimal(self.name, "upper", options["upper"])
+        lower, upper = options["lower"], options["upper"]
         if lower != "optimal" or upper != "optimal":
             s = spectral_summary(problem)
             low = s.lambda_1 if lower == "optimal" else lower
@@ -144,7 +147,6 @@ class Chebyshev(ConsensusScheme):
                     f"spectrum [l_1, l_max] = [{s.lambda_1:.6g}, {s.lambda_max:.6g}]; the "
                     "iteration can then diverge. Widen them, or use 'optimal'"
                 )
-        options["lower"], options["upper"] = lower, upper
         return options
 
     def plan(self, problem: Problem, options: Mapping[str, Any], x0: np.ndarray) -> Plan:

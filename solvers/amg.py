@@ -16,9 +16,8 @@ from typing import Any
 
 import numpy as np
 
-from relest_opt import InvalidOption, Problem
-from relest_opt import options as check
-from relest_opt.iterative import ITERATIVE_DEFAULTS, LaplacianIteration
+from relest_opt import Problem, options
+from relest_opt.kit import LAPLACIAN_OPTIONS, LaplacianIteration
 
 METHODS = ("smoothed_aggregation", "ruge_stuben")
 
@@ -28,20 +27,11 @@ class AMGCG(LaplacianIteration):
     summary = "pyamg multigrid-preconditioned CG on L x = x~/2"
     requires = ("pyamg",)
     backend = "pyamg"
-    defaults: Mapping[str, Any] = {
-        **ITERATIVE_DEFAULTS,
-        "method": "smoothed_aggregation",
-        "seed": 0,
+    schema: Mapping[str, Any] = {
+        **LAPLACIAN_OPTIONS,
+        "method": options.Choice("smoothed_aggregation", "AMG flavour", choices=METHODS),
+        "seed": options.Count(0, "seed of pyamg's random start vectors"),
     }
-
-    def validate(self, problem: Problem, options: dict[str, Any]) -> dict[str, Any]:
-        options = super().validate(problem, options)
-        if options["method"] not in METHODS:
-            raise InvalidOption(
-                f"amg-cg: method must be one of {', '.join(METHODS)}, got {options['method']!r}"
-            )
-        options["seed"] = check.count(self.name, "seed", options["seed"])
-        return options
 
     def prepare(self, problem: Problem, options: Mapping[str, Any]) -> Any:
         import pyamg

@@ -14,9 +14,8 @@ from typing import Any
 import numpy as np
 import scipy.sparse.linalg as spla
 
-from relest_opt import Problem
-from relest_opt import options as check
-from relest_opt.iterative import ITERATIVE_DEFAULTS, LaplacianIteration
+from relest_opt import Problem, options
+from relest_opt.kit import LAPLACIAN_OPTIONS, LaplacianIteration
 
 
 class ApproxCholCG(LaplacianIteration):
@@ -24,14 +23,13 @@ class ApproxCholCG(LaplacianIteration):
     summary = "CG with the approx-chol approximate Cholesky preconditioner"
     requires = ("approx_chol",)
     backend = "approx-chol"
-    defaults: Mapping[str, Any] = {**ITERATIVE_DEFAULTS, "seed": 0, "split": None}
-
-    def validate(self, problem: Problem, options: dict[str, Any]) -> dict[str, Any]:
-        options = super().validate(problem, options)
-        options["seed"] = check.count(self.name, "seed", options["seed"])
-        if options["split"] is not None:
-            options["split"] = check.count(self.name, "split", options["split"], 1)
-        return options
+    schema: Mapping[str, Any] = {
+        **LAPLACIAN_OPTIONS,
+        "seed": options.Count(0, "seed of the randomized factorization"),
+        "split": options.Count(
+            None, "AC(k) multiplicity (None: the package's AC)", low=1, nullable=True
+        ),
+    }
 
     def prepare(self, problem: Problem, options: Mapping[str, Any]) -> Any:
         import approx_chol

@@ -19,9 +19,8 @@ from typing import Any
 import numpy as np
 import scipy.sparse as sp
 
-from relest_opt import Problem
-from relest_opt import options as check
-from relest_opt.iterative import ITERATIVE_DEFAULTS, LaplacianIteration
+from relest_opt import Problem, options
+from relest_opt.kit import LAPLACIAN_OPTIONS, LaplacianIteration
 
 
 class ApxcholPCG(LaplacianIteration):
@@ -29,15 +28,13 @@ class ApxcholPCG(LaplacianIteration):
     summary = "apxchol approximate Cholesky + compiled PCG"
     requires = ("apxchol",)
     backend = "apxchol"
-    defaults: Mapping[str, Any] = {**ITERATIVE_DEFAULTS, "seed": 42, "exact_clique_max_degree": 2}
-
-    def validate(self, problem: Problem, options: dict[str, Any]) -> dict[str, Any]:
-        options = super().validate(problem, options)
-        options["seed"] = check.count(self.name, "seed", options["seed"])
-        options["exact_clique_max_degree"] = check.count(
-            self.name, "exact_clique_max_degree", options["exact_clique_max_degree"]
-        )
-        return options
+    schema: Mapping[str, Any] = {
+        **LAPLACIAN_OPTIONS,
+        "seed": options.Count(42, "seed of the randomized factorization"),
+        "exact_clique_max_degree": options.Count(
+            2, "vertices of at most this degree are eliminated exactly"
+        ),
+    }
 
     def prepare(self, problem: Problem, options: Mapping[str, Any]) -> Any:
         import apxchol

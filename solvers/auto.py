@@ -18,10 +18,9 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import Any
 
-from relest_opt import DEFAULT_RESIDUAL_TOL, Outcome, Problem, Solver, get_solver
-from relest_opt import options as check
-from relest_opt.solver import registry
-from relest_opt.spectral import is_expander_like
+from relest_opt import DEFAULT_RESIDUAL_TOL, Outcome, Problem, Solver, get_solver, options
+from relest_opt.core.registry import is_available
+from relest_opt.core.spectral import is_expander_like
 
 DIRECT_MAX_NODES = 2000
 COMPILED_MIN_NODES = 200_000
@@ -42,21 +41,16 @@ class Auto(Solver):
     name = "auto"
     summary = "picks the fastest exact method for the problem's size (see its docstring)"
     backend = "relest-opt"
-    defaults: Mapping[str, Any] = {"tol": DEFAULT_RESIDUAL_TOL}
-
-    def validate(self, problem: Problem, options: dict[str, Any]) -> dict[str, Any]:
-        options["tol"] = check.positive(self.name, "tol", options["tol"])
-        return options
+    schema: Mapping[str, Any] = {
+        "tol": options.Positive(DEFAULT_RESIDUAL_TOL, "relative residual to reach"),
+    }
 
     def build(self, problem: Problem, options: Mapping[str, Any]) -> Any:
-        known = registry()
         expander = problem.n > DIRECT_MAX_NODES and is_expander_like(problem.structure.adjacency)
-        name = next(c for c in candidates(problem.n, expander) if c in known and known[c].available)
+        name = next(c for c in candidates(problem.n, expander) if is_available(c))
         chosen = get_solver(name)()
-        chosen_options = dict(chosen.defaults)
-        if "tol" in chosen_options:
-            chosen_options["tol"] = options["tol"]
-        chosen_options = chosen.validate(problem, chosen_options)
+        given = {"tol": options["tol"]} if "tol" in chosen.schema else {}
+        chosen_options = chosen.validate(problem, chosen.option_schema().merge(given, problem))
         return name, chosen, chosen_options, chosen.build(problem, chosen_options)
 
     def run(self, problem: Problem, model: Any, options: Mapping[str, Any]) -> Outcome:

@@ -35,8 +35,7 @@ from typing import Any, ClassVar
 import numpy as np
 import scipy.sparse as sp
 
-from relest_opt import DEFAULT_RESIDUAL_TOL, Outcome, Problem, Solver
-from relest_opt import options as check
+from relest_opt import DEFAULT_RESIDUAL_TOL, Outcome, Problem, Solver, options
 
 
 @dataclass
@@ -85,7 +84,12 @@ class _Casadi(Solver):
     backend = "casadi"
     plugin: ClassVar[str]
     quiet: ClassVar[Mapping[str, Any]] = {}
-    defaults: Mapping[str, Any] = {"backend_options": None, "tol": DEFAULT_RESIDUAL_TOL}
+    schema: Mapping[str, Any] = {
+        "backend_options": options.Backend(None, "merged into the CasADi options dict"),
+        "tol": options.Positive(
+            DEFAULT_RESIDUAL_TOL, "residual the core requires to call the run converged"
+        ),
+    }
 
     @classmethod
     def unavailable_reason(cls) -> str | None:
@@ -101,13 +105,6 @@ class _Casadi(Solver):
     @classmethod
     def _has_plugin(cls, casadi: Any) -> bool:
         return bool(casadi.has_conic(cls.plugin))
-
-    def validate(self, problem: Problem, options: dict[str, Any]) -> dict[str, Any]:
-        options["backend_options"] = check.mapping(
-            self.name, "backend_options", options["backend_options"]
-        )
-        options["tol"] = check.positive(self.name, "tol", options["tol"])
-        return options
 
     def _options(self, options: Mapping[str, Any]) -> dict[str, Any]:
         return _merge({"error_on_fail": False, **self.quiet}, options["backend_options"])
@@ -176,6 +173,9 @@ class CasadiOSQP(_Casadi):
     summary = "CasADi conic with OSQP"
     plugin = "osqp"
     quiet: ClassVar[Mapping[str, Any]] = {"osqp": {"verbose": False}, "print_time": False}
+    tight_options: ClassVar[Mapping[str, Any]] = {
+        "backend_options": {"osqp": {"eps_abs": 1e-10, "eps_rel": 1e-10, "polish": True}}
+    }
 
 
 class CasadiQpoases(_Casadi):
@@ -198,6 +198,9 @@ class CasadiHighs(_Casadi):
     summary = "CasADi conic with HiGHS"
     plugin = "highs"
     quiet: ClassVar[Mapping[str, Any]] = {"highs": {"output_flag": False}, "print_time": False}
+    tight_options: ClassVar[Mapping[str, Any]] = {
+        "backend_options": {"highs": {"qp_regularization_value": 0.0}}
+    }
 
 
 class CasadiProxqp(_Casadi):
@@ -205,6 +208,7 @@ class CasadiProxqp(_Casadi):
     summary = "CasADi conic with PROXQP (proximal augmented Lagrangian)"
     plugin = "proxqp"
     quiet: ClassVar[Mapping[str, Any]] = {"print_time": False}
+    tight_options: ClassVar[Mapping[str, Any]] = {"backend_options": {"proxqp": {"eps_abs": 1e-11}}}
 
 
 class CasadiDaqp(_Casadi):
@@ -212,3 +216,4 @@ class CasadiDaqp(_Casadi):
     summary = "CasADi conic with DAQP (dense active set)"
     plugin = "daqp"
     quiet: ClassVar[Mapping[str, Any]] = {"print_time": False, "daqp": {"eps_prox": 1e-6}}
+    tight_options: ClassVar[Mapping[str, Any]] = {"backend_options": {"daqp": {"eps_prox": 1e-12}}}

@@ -15,8 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from relest_opt import DEFAULT_RESIDUAL_TOL, InvalidOption, Outcome, Problem, Solver
-from relest_opt import options as check
+from relest_opt import DEFAULT_RESIDUAL_TOL, InvalidOption, Outcome, Problem, Solver, options
 
 TOLERANCES = ("tol_gap_abs", "tol_gap_rel", "tol_feas")
 
@@ -26,22 +25,14 @@ class Clarabel(Solver):
     summary = "Clarabel interior-point QP, native API"
     requires = ("clarabel",)
     backend = "clarabel"
-    defaults: Mapping[str, Any] = {
-        **dict.fromkeys(TOLERANCES),
-        "max_iter": None,
-        "verbose": False,
-        "tol": DEFAULT_RESIDUAL_TOL,
+    schema: Mapping[str, Any] = {
+        **{key: options.Positive(None, f"Clarabel's {key}", nullable=True) for key in TOLERANCES},
+        "max_iter": options.Count(None, "Clarabel's iteration limit", nullable=True),
+        "verbose": options.Flag(False, "Clarabel's log"),
+        "tol": options.Positive(
+            DEFAULT_RESIDUAL_TOL, "residual the core requires to call the run converged"
+        ),
     }
-
-    def validate(self, problem: Problem, options: dict[str, Any]) -> dict[str, Any]:
-        for key in TOLERANCES:
-            if options[key] is not None:
-                options[key] = check.positive(self.name, key, options[key])
-        if options["max_iter"] is not None:
-            options["max_iter"] = check.count(self.name, "max_iter", options["max_iter"])
-        options["verbose"] = check.flag(self.name, "verbose", options["verbose"])
-        options["tol"] = check.positive(self.name, "tol", options["tol"])
-        return options
 
     def build(self, problem: Problem, options: Mapping[str, Any]) -> Any:
         import clarabel

@@ -23,8 +23,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
-from relest_opt import DEFAULT_RESIDUAL_TOL, InvalidOption, Outcome, Problem, Solver
-from relest_opt import options as check
+from relest_opt import DEFAULT_RESIDUAL_TOL, Outcome, Problem, Solver, options
 
 FORMULATIONS = ("quad_form", "sum_squares")
 
@@ -42,10 +41,12 @@ class _Cvxpy(Solver):
     requires = ("cvxpy",)
     backend = "cvxpy"
     cvxpy_solver: ClassVar[str]
-    defaults: Mapping[str, Any] = {
-        "formulation": "quad_form",
-        "solver_options": None,
-        "tol": DEFAULT_RESIDUAL_TOL,
+    schema: Mapping[str, Any] = {
+        "formulation": options.Choice("quad_form", "the cvxpy model", choices=FORMULATIONS),
+        "solver_options": options.Backend(None, "passed to the backend unchanged"),
+        "tol": options.Positive(
+            DEFAULT_RESIDUAL_TOL, "residual the core requires to call the run converged"
+        ),
     }
 
     @classmethod
@@ -58,18 +59,6 @@ class _Cvxpy(Solver):
         if cls.cvxpy_solver not in cvxpy.installed_solvers():
             return f"cvxpy has no {cls.cvxpy_solver} solver installed"
         return None
-
-    def validate(self, problem: Problem, options: dict[str, Any]) -> dict[str, Any]:
-        if options["formulation"] not in FORMULATIONS:
-            raise InvalidOption(
-                f"{self.name}: formulation must be one of {', '.join(FORMULATIONS)}, got "
-                f"{options['formulation']!r}"
-            )
-        options["solver_options"] = check.mapping(
-            self.name, "solver_options", options["solver_options"]
-        )
-        options["tol"] = check.positive(self.name, "tol", options["tol"])
-        return options
 
     def build(self, problem: Problem, options: Mapping[str, Any]) -> Compiled:
         import cvxpy as cp
@@ -121,3 +110,6 @@ class CvxpySCS(_Cvxpy):
     name = "cvxpy-scs"
     summary = "cvxpy model solved by SCS (splitting conic solver)"
     cvxpy_solver = "SCS"
+    tight_options: ClassVar[Mapping[str, Any]] = {
+        "solver_options": {"eps_abs": 1e-10, "eps_rel": 1e-10}
+    }

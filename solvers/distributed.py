@@ -6,24 +6,24 @@ each agent averages its neighbours' states and corrects with its own measurement
 ``F_eta = eta I + (1 - eta) F0``; ``eta="optimal"`` uses eq. (22). Each step is one pass of
 a compiled CSR kernel writing ``F x + u`` into a reused buffer (``benchmarks/`` and
 ``reports/performance/`` compare it with one bare scipy mat-vec ``F @ x``); the loop, the
-residual check and the options are those of :class:`relest_opt.consensus.ConsensusScheme`.
+residual check and the options are those of :class:`relest_opt.kit.ConsensusScheme`.
 
 The returned ``x`` is the last iterate, untouched: its gauge is the degree-weighted one,
 ``d^T x = d^T x0`` for every ``t``, so from ``x0 = 0`` it tends to ``x* - (d^T x* / 1^T d) 1``
-rather than the minimum-norm ``x*`` (DESIGN section 2). Sigma_0 does not converge on
+rather than the minimum-norm ``x*`` (``docs/design.md``, "The gauge"). Sigma_0 does not converge on
 bipartite graphs (``F0`` has the eigenvalue -1); it runs and reports so.
 """
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
 
-from relest_opt import InvalidOption, Problem, spectral_summary
-from relest_opt.consensus import CONSENSUS_DEFAULTS, ConsensusScheme, Plan
+from relest_opt import InvalidOption, Problem, options, spectral_summary
+from relest_opt.core.iteration import Run
+from relest_opt.kit import CONSENSUS_OPTIONS, ConsensusScheme, Plan
 
 
 class Sigma0(ConsensusScheme):
@@ -34,43 +34,38 @@ class Sigma0(ConsensusScheme):
     def plan(self, problem: Problem, options: Mapping[str, Any], x0: np.ndarray) -> Plan:
         return Plan(eta=0.0)
 
-    def message(
-        self, problem: Problem, plan: Plan, converged: bool, diverged: bool, max_iter: int
-    ) -> str:
-        if not converged and not diverged and problem.is_bipartite:
+    def message(self, problem: Problem, plan: Plan, run: Run) -> str:
+        if not run.converged and not run.diverged and problem.is_bipartite:
             return (
                 "the graph is bipartite, so F0 has the eigenvalue -1 and Sigma_0 oscillates "
                 "without converging; use sigma-eta with eta in (0, 1)"
             )
-        return super().message(problem, plan, converged, diverged, max_iter)
+        return super().message(problem, plan, run)
 
 
 class SigmaEta(ConsensusScheme):
     name = "sigma-eta"
     summary = "distributed Sigma_eta: x <- F_eta x + u_eta (eq. 10), eta='optimal' by eq. 22"
-    defaults: Mapping[str, Any] = {**CONSENSUS_DEFAULTS, "eta": "optimal"}
+    schema: Mapping[str, Any] = {
+        **CONSENSUS_OPTIONS,
+        "eta": options.Number(
+            "optimal",
+            "memory: the share of its own state each agent keeps (eq. 10); 'optimal': eq. (22)",
+            low=0.0,
+            high=1.0,
+            high_open=True,
+            words=("optimal",),
+            hint="the range of eq. (10): eta >= 1 makes no progress and eta < 0 is "
+            "over-relaxation (solver 'over-relaxation')",
+        ),
+    }
 
     def validate(self, problem: Problem, options: dict[str, Any]) -> dict[str, Any]:
-        options = super().validate(problem, options)
-        eta = options["eta"]
-        if eta == "optimal":
-            return options
-        if isinstance(eta, bool) or not isinstance(eta, (int, float)) or not math.isfinite(eta):
-            raise InvalidOption(
-                f"sigma-eta: eta must be 'optimal' or a number in [0, 1), got {eta!r}"
-            )
-        if not 0.0 <= eta < 1.0:
-            raise InvalidOption(
-                f"sigma-eta: eta={eta} is outside [0, 1), the range of eq. (10): eta >= 1 "
-                "makes no progress and eta < 0 is over-relaxation (solver 'over-relaxation'); "
-                "use eta='optimal' or a value in [0, 1)"
-            )
-        if eta == 0.0 and problem.is_bipartite:
+        if options["eta"] == 0.0 and problem.is_bipartite:
             raise InvalidOption(
                 "sigma-eta: eta=0 is Sigma_0, which is not stable on this bipartite graph "
                 "(F0 has the eigenvalue -1); choose eta in (0, 1), e.g. eta='optimal'"
             )
-        options["eta"] = float(eta)
         return options
 
     def plan(self, problem: Problem, options: Mapping[str, Any], x0: np.ndarray) -> Plan:

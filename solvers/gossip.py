@@ -47,46 +47,72 @@ from typing import Any
 import numpy as np
 import scipy.sparse as sp
 
-from relest_opt import Outcome, Problem, Solver, Trace
-from relest_opt import options as check
+from relest_opt import Outcome, Problem, Solver, options
+from relest_opt.core.iteration import Steps, iterate
+
+GOSSIP_OPTIONS: Mapping[str, Any] = {
+    "x0": options.Vector(None, "start, one value per node (default zeros)"),
+    "max_iter": options.Count(10**7, "ticks at most"),
+    "tol": options.Positive(1e-8, "relative residual to reach"),
+    "seed": options.Count(0, "seed of the wake-up draws"),
+    "check_every": options.Count(
+        None, "ticks between residual checks (None: the scheme's default)", low=1, nullable=True
+    ),
+    "record_states": options.Flag(False, "keep every checked estimate in the trace"),
+}
 
 
 class _Gossip(Solver):
-    """Options and checks shared by the two gossip schemes."""
+    """What the two gossip schemes share: options, the core's loop, the report."""
 
     backend = "numpy"
-    defaults: Mapping[str, Any] = {
-        "x0": None,
-        "max_iter": 10**7,
-        "tol": 1e-8,
-        "seed": 0,
-        "check_every": None,
-        "record_states": False,
-    }
+    schema: Mapping[str, Any] = GOSSIP_OPTIONS
 
-    def validate(self, problem: Problem, options: dict[str, Any]) -> dict[str, Any]:
-        options["max_iter"] = check.count(self.name, "max_iter", options["max_iter"])
-        options["tol"] = check.positive(self.name, "tol", options["tol"])
-        options["seed"] = check.count(self.name, "seed", options["seed"])
-        options["record_states"] = check.flag(self.name, "record_states", options["record_states"])
-        if options["check_every"] is not None:
-            options["check_every"] = check.count(
-                self.name, "check_every", options["check_every"], 1
-            )
-        if options["x0"] is not None:
-            options["x0"] = problem.check_vector(options["x0"], "x0")
-        return options
+    def _run(
+        self, problem: Problem, steps: Steps, every: int, options: Mapping[str, Any]
+    ) -> Outcome:
+        run = iterate(
+            problem,
+            steps,
+            max_iter=options["max_iter"],
+            tol=options["tol"],
+            check_every=every,
+            record_states=options["record_states"],
+        )
+        return Outcome(
+            x=run.x.copy(),
+            claimed_converged=run.converged,
+            iterations=run.iterations,
+            trace=run.trace,
+            backend_status="tolerance reached" if run.converged else "tick limit",
+            message=run.message("ticks"),
+            info={**steps.info(), "ticks": run.iterations},  # type: ignore[attr-defined]
+        )
 
 
 class EdgeGossip(_Gossip):
     name = "gossip-edge"
     summary = "asynchronous randomized edge gossip, time-averaged (ergodic) estimate"
     gauge = "min-norm"
-    defaults: Mapping[str, Any] = {**_Gossip.defaults, "max_iter": 10**5, "average": True}
+    schema: Mapping[str, Any] = {
+        **GOSSIP_OPTIONS,
+        "max_iter": options.Count(10**5, "ticks at most"),
+        "average": options.Flag(True, "report the running average (False: the plain iterate)"),
+    }
+    expected_failures: Mapping[str, str] = dict.fromkeys(
+        (
+            "agrees-regular",
+            "agrees-non-regular",
+            "agrees-weighted",
+            "agrees-one-way",
+            "agrees-labels",
+            "bipartite",
+        ),
+        "the ergodic average's error falls as O(1/sqrt(ticks)): no affordable run reaches "
+        "the residual 1e-8 the check asks for",
+    )
 
     def validate(self, problem: Problem, options: dict[str, Any]) -> dict[str, Any]:
-        options = super().validate(problem, options)
-        options["average"] = check.flag(self.name, "average", options["average"])
         if options["x0"] is not None:
             options["x0"] = options["x0"] - options["x0"].mean()  # sum(x) is kept: mean 0
         return options
@@ -94,57 +120,50 @@ class EdgeGossip(_Gossip):
     def build(self, problem: Problem, options: Mapping[str, Any]) -> Any:
         """Per undirected edge: its ends and the combined measurement ``m_ij``."""
         s = problem.structure
-        u, v = s.edge_u, s.edge_v
-        n = problem.n
-        key = np.minimum(problem.src, problem.dst) * n + np.maximum(problem.src, problem.dst)
-        edge_key = np.minimum(u, v) * n + np.maximum(u, v)
-        slot = np.searchsorted(np.sort(edge_key), key)
-        order = np.argsort(edge_key)
-        edge_of = order[slot]  # the undirected edge of each measured pair
+        edge_of = problem.edge_of_measurement
         # measured x_dst - x_src, as an estimate of x_v - x_u of its edge
-        sign = np.where(problem.src == u[edge_of], 1.0, -1.0)
+        sign = np.where(problem.src == s.edge_u[edge_of], 1.0, -1.0)
         w = problem.weights
         num = np.bincount(edge_of, w * sign * problem.values, s.m)
         den = np.bincount(edge_of, w, s.m)
         cdf = np.cumsum(den)
-        return u, v, num / den, cdf / cdf[-1]
+        return s.edge_u, s.edge_v, num / den, cdf / cdf[-1]
 
     def run(self, problem: Problem, model: Any, options: Mapping[str, Any]) -> Outcome:
-        u, v, m, cdf = model
-        rng = np.random.default_rng(options["seed"])
+        steps = _EdgeTicks(problem, model, options)
+        return self._run(problem, steps, options["check_every"] or 10 * model[0].size, options)
 
-        def draw(count: int) -> np.ndarray:
-            return np.minimum(np.searchsorted(cdf, rng.random(count)), u.size - 1)
 
-        x = np.zeros(problem.n) if options["x0"] is None else np.array(options["x0"])
-        total = np.zeros(problem.n)  # sum over past ticks of x(t), t < ticks
-        ticks, max_ticks, tol = 0, options["max_iter"], options["tol"]
-        every = options["check_every"] or 10 * u.size
-        next_check, residuals, costs, sent = 0, [], [], []
-        states: list[np.ndarray] | None = [] if options["record_states"] else None
-        converged = False
-        batch = max(8, int(2 * math.sqrt(problem.n)))
-        pending = draw(batch)
-        while True:
-            if ticks >= next_check or ticks >= max_ticks:
-                estimate = total / ticks if (options["average"] and ticks) else x
-                gradient = problem.gradient(estimate)
-                residual = float(np.linalg.norm(gradient)) / problem.residual_scale
-                residuals.append(residual)
-                costs.append(problem.cost(estimate, gradient))
-                sent.append(2 * ticks)
-                if states is not None:
-                    states.append(estimate.copy())
-                next_check += every
-                if residual <= tol:
-                    converged = True
-                    break
-                if ticks >= max_ticks:
-                    break
-            run_length = _disjoint_prefix(u[pending], v[pending])
-            run_length = min(run_length, max_ticks - ticks, next_check - ticks)
-            edges = pending[:run_length]
-            pending = np.concatenate([pending[run_length:], draw(run_length)])
+class _EdgeTicks(Steps):
+    """Edge gossip ticks, applied in runs of disjoint edges, and their running average."""
+
+    def __init__(self, problem: Problem, model: Any, options: Mapping[str, Any]) -> None:
+        self.u, self.v, self.m, self.cdf = model
+        self.rng = np.random.default_rng(options["seed"])
+        self.x = np.zeros(problem.n) if options["x0"] is None else np.array(options["x0"])
+        self.total = np.zeros(problem.n)  # sum over past ticks of x(t), t < ticks
+        self.ticks = 0
+        self.average = options["average"]
+        self.sent: list[int] = []
+        self.pending = self._draw(max(8, int(2 * math.sqrt(problem.n))))
+
+    def _draw(self, count: int) -> np.ndarray:
+        return np.minimum(np.searchsorted(self.cdf, self.rng.random(count)), self.u.size - 1)
+
+    def estimate(self) -> np.ndarray:
+        return self.total / self.ticks if (self.average and self.ticks) else self.x
+
+    def measure(self, problem: Problem) -> tuple[float, float]:
+        self.sent.append(2 * self.ticks)
+        return super().measure(problem)
+
+    def advance(self, count: int) -> None:
+        u, v, m, x, total = self.u, self.v, self.m, self.x, self.total
+        done = 0
+        while done < count:
+            run_length = min(_disjoint_prefix(u[self.pending], v[self.pending]), count - done)
+            edges = self.pending[:run_length]
+            self.pending = np.concatenate([self.pending[run_length:], self._draw(run_length)])
             a, b = u[edges], v[edges]
             old_a, old_b = x[a], x[b]
             mean = 0.5 * (old_a + old_b)
@@ -156,31 +175,15 @@ class EdgeGossip(_Gossip):
             total[a] += later * (new_a - old_a)  # a run's nodes are distinct
             total[b] += later * (new_b - old_b)
             x[a], x[b] = new_a, new_b
-            ticks += run_length
-        estimate = total / ticks if (options["average"] and ticks) else x.copy()
-        return Outcome(
-            x=estimate,
-            claimed_converged=converged,
-            iterations=ticks,
-            trace=_trace(costs, residuals, states, every),
-            backend_status="tolerance reached" if converged else "tick limit",
-            message="" if converged else f"tolerance not reached in {ticks} ticks",
-            info={
-                "messages": 2 * ticks,
-                "messages_at_checks": sent,
-                "ticks": ticks,
-                "averaged": options["average"],
-            },
-        )
+            done += run_length
+        self.ticks += count
 
-
-def _trace(costs: list, residuals: list, states: list | None, every: int) -> Trace:
-    return Trace(
-        cost=np.array(costs),
-        residual=np.array(residuals),
-        states=None if states is None else np.array(states),
-        every=every,
-    )
+    def info(self) -> dict[str, Any]:
+        return {
+            "messages": 2 * self.ticks,
+            "messages_at_checks": self.sent,
+            "averaged": self.average,
+        }
 
 
 def _disjoint_prefix(a: np.ndarray, b: np.ndarray) -> int:
@@ -207,48 +210,44 @@ class NodeGossip(_Gossip):
         return view.F0, view.u0, sp.csr_array(conflicts, dtype=np.int8)
 
     def run(self, problem: Problem, model: Any, options: Mapping[str, Any]) -> Outcome:
-        F, u, conflicts = model
-        rng = np.random.default_rng(options["seed"])
-        x = np.zeros(problem.n) if options["x0"] is None else np.array(options["x0"])
-        degree = np.diff(F.indptr)
-        ticks, max_ticks, tol = 0, options["max_iter"], options["tol"]
-        every = options["check_every"] or 2 * problem.n
-        next_check, residuals, costs, messages, sent = 0, [], [], 0, []
-        states: list[np.ndarray] | None = [] if options["record_states"] else None
-        converged = False
-        batch = max(8, int(2 * math.sqrt(problem.n)))
-        pending = rng.integers(0, problem.n, batch)
-        while True:
-            if ticks >= next_check or ticks >= max_ticks:
-                gradient = problem.gradient(x)
-                residual = float(np.linalg.norm(gradient)) / problem.residual_scale
-                residuals.append(residual)
-                costs.append(problem.cost(x, gradient))
-                sent.append(messages)
-                if states is not None:
-                    states.append(x.copy())
-                next_check += every
-                if residual <= tol:
-                    converged = True
-                    break
-                if ticks >= max_ticks:
-                    break
-            run_length = _independent_prefix(conflicts, pending)
-            run_length = min(run_length, max_ticks - ticks, next_check - ticks)
-            nodes = pending[:run_length]
-            pending = np.concatenate([pending[run_length:], rng.integers(0, problem.n, run_length)])
-            x[nodes] = F[nodes] @ x + u[nodes]  # non-adjacent agents: order does not matter
-            messages += int(degree[nodes].sum())
-            ticks += run_length
-        return Outcome(
-            x=x,
-            claimed_converged=converged,
-            iterations=ticks,
-            trace=_trace(costs, residuals, states, every),
-            backend_status="tolerance reached" if converged else "tick limit",
-            message="" if converged else f"tolerance not reached in {ticks} ticks",
-            info={"messages": messages, "messages_at_checks": sent, "ticks": ticks},
-        )
+        steps = _NodeTicks(problem, model, options)
+        return self._run(problem, steps, options["check_every"] or 2 * problem.n, options)
+
+
+class _NodeTicks(Steps):
+    """Node gossip ticks, applied in runs of distinct, non-adjacent nodes."""
+
+    def __init__(self, problem: Problem, model: Any, options: Mapping[str, Any]) -> None:
+        self.F, self.u, self.conflicts = model
+        self.n = problem.n
+        self.rng = np.random.default_rng(options["seed"])
+        self.x = np.zeros(problem.n) if options["x0"] is None else np.array(options["x0"])
+        self.degree = np.diff(self.F.indptr)
+        self.messages = 0
+        self.sent: list[int] = []
+        self.pending = self.rng.integers(0, problem.n, max(8, int(2 * math.sqrt(problem.n))))
+
+    def estimate(self) -> np.ndarray:
+        return self.x
+
+    def measure(self, problem: Problem) -> tuple[float, float]:
+        self.sent.append(self.messages)
+        return super().measure(problem)
+
+    def advance(self, count: int) -> None:
+        done = 0
+        while done < count:
+            run_length = min(_independent_prefix(self.conflicts, self.pending), count - done)
+            nodes = self.pending[:run_length]
+            fresh = self.rng.integers(0, self.n, run_length)
+            self.pending = np.concatenate([self.pending[run_length:], fresh])
+            # non-adjacent agents: the order of their updates does not matter
+            self.x[nodes] = self.F[nodes] @ self.x + self.u[nodes]
+            self.messages += int(self.degree[nodes].sum())
+            done += run_length
+
+    def info(self) -> dict[str, Any]:
+        return {"messages": self.messages, "messages_at_checks": self.sent}
 
 
 def _independent_prefix(conflicts: sp.csr_array, nodes: np.ndarray) -> int:

@@ -1,12 +1,12 @@
 """``cg`` and ``lsqr``: scipy's Krylov methods on the normal equations and the least squares.
 
-``cg`` is conjugate gradients on ``L x = x~ / 2`` (eq. 4) with the Jacobi (degree)
-preconditioner by default (``preconditioner="none"`` for plain CG); ``L`` is singular, but CG
-on a consistent right-hand side orthogonal to ``1`` stays in the range of ``L``. ``lsqr`` works
-on the least-squares view ``min ||C x + y||`` (DESIGN section 1) without forming ``L``; its
-stopping test ``||C^T r|| <= atol ||C|| ||r||`` is set so that it implies the core's
-``||2 L x - x~|| / ||x~|| <= tol`` (with ``||C|| <= ||C||_F`` and ``||r|| <= ||y||``).
-Iterations needed grow like ``sqrt(lambda_max / lambda_1)``: good on expanders, slow on grids.
+``cg`` is conjugate gradients on ``L x = x~ / 2`` (eq. 4) with the Jacobi (degree) preconditioner by
+default (``preconditioner="none"`` for plain CG); ``L`` is singular, but CG on a consistent
+right-hand side orthogonal to ``1`` stays in the range of ``L``. ``lsqr`` works on the least-squares
+view ``min ||C x + y||`` (``docs/design.md``, "The views") without forming ``L``; its stopping test
+``||C^T r|| <= atol ||C|| ||r||`` is set so that it implies the core's ``||2 L x - x~|| / ||x~|| <=
+tol`` (with ``||C|| <= ||C||_F`` and ``||r|| <= ||y||``). Iterations needed grow like
+``sqrt(lambda_max / lambda_1)``: good on expanders, slow on grids.
 """
 
 from __future__ import annotations
@@ -18,23 +18,20 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from relest_opt import InvalidOption, Problem
-from relest_opt.iterative import ITERATIVE_DEFAULTS, LaplacianIteration
+from relest_opt import Problem, options
+from relest_opt.kit import LAPLACIAN_OPTIONS, LaplacianIteration
 
 
 class CG(LaplacianIteration):
     name = "cg"
     summary = "scipy conjugate gradients on L x = x~/2, Jacobi preconditioner"
     backend = "scipy"
-    defaults: Mapping[str, Any] = {**ITERATIVE_DEFAULTS, "preconditioner": "jacobi"}
-
-    def validate(self, problem: Problem, options: dict[str, Any]) -> dict[str, Any]:
-        options = super().validate(problem, options)
-        if options["preconditioner"] not in ("jacobi", "none"):
-            raise InvalidOption(
-                f"cg: preconditioner must be 'jacobi' or 'none', got {options['preconditioner']!r}"
-            )
-        return options
+    schema: Mapping[str, Any] = {
+        **LAPLACIAN_OPTIONS,
+        "preconditioner": options.Choice(
+            "jacobi", "'jacobi' (the degrees) or 'none' (plain CG)", choices=("jacobi", "none")
+        ),
+    }
 
     def prepare(self, problem: Problem, options: Mapping[str, Any]) -> Any:
         L = problem.normal.L

@@ -29,11 +29,36 @@ import numpy as np
 from relest_opt.solvers.accelerated import Chebyshev, HeavyBall, OverRelaxation
 from relest_opt.solvers.distributed import Sigma0, SigmaEta
 
-from relest_opt import InvalidOption, Problem
-from relest_opt import options as check
-from relest_opt.consensus import ConsensusScheme, Model
+from relest_opt import Problem, options
+from relest_opt.kit import ConsensusScheme, Model
 
-LINK_DEFAULTS = {"loss": 0.0, "failure": 0.0, "recovery": 0.5, "seed": 0}
+NEVER_ARRIVES = "with {0} = 1 no packet ever arrives and the agents cannot cooperate"
+LINK_OPTIONS = {
+    "loss": options.Number(
+        0.0,
+        "probability that a packet is lost",
+        low=0.0,
+        high=1.0,
+        high_open=True,
+        hint=NEVER_ARRIVES.format("loss"),
+    ),
+    "failure": options.Number(
+        0.0,
+        "probability per step that an up link goes down",
+        low=0.0,
+        high=1.0,
+        high_open=True,
+        hint=NEVER_ARRIVES.format("failure"),
+    ),
+    "recovery": options.Number(
+        0.5,
+        "probability per step that a down link comes back",
+        low=0.0,
+        high=1.0,
+        low_open=True,
+    ),
+    "seed": options.Count(0, "seed of the losses and failures"),
+}
 
 
 class _Lossy:
@@ -41,25 +66,6 @@ class _Lossy:
 
     gauge = "free"
     step_reveals_residual = False
-
-    def validate(self, problem: Problem, options: dict[str, Any]) -> dict[str, Any]:
-        options = super().validate(problem, options)  # type: ignore[misc]
-        for key in ("loss", "failure"):
-            value = options[key]
-            if isinstance(value, bool) or not isinstance(value, (int, float)):
-                raise InvalidOption(f"{self.name}: {key} must be a number in [0, 1)")
-            if not 0.0 <= value < 1.0:
-                raise InvalidOption(
-                    f"{self.name}: {key}={value} is outside [0, 1): with {key} = 1 no packet "
-                    "ever arrives and the agents cannot cooperate"
-                )
-        recovery = options["recovery"]
-        if isinstance(recovery, bool) or not isinstance(recovery, (int, float)):
-            raise InvalidOption(f"{self.name}: recovery must be a number in (0, 1]")
-        if not 0.0 < recovery <= 1.0:
-            raise InvalidOption(f"{self.name}: recovery={recovery} must be in (0, 1]")
-        options["seed"] = check.count(self.name, "seed", options["seed"])
-        return options
 
     def exchange(self, problem: Problem, model: Model, options: Mapping[str, Any]) -> Any:
         return LossyExchange(problem, model, options)
@@ -114,7 +120,7 @@ def _lossy(base: type[ConsensusScheme]) -> type[ConsensusScheme]:
     attributes: dict[str, Any] = {
         "name": name,
         "summary": f"{base.name} over links with packet loss and failures",
-        "defaults": {**base.defaults, **LINK_DEFAULTS},
+        "schema": {**base.schema, **LINK_OPTIONS},
         "__doc__": f"{base.name} with lossy links (module docstring).",
         "__module__": __name__,
     }

@@ -2,15 +2,15 @@
 estimates tend to the centralized minimum-norm ``x*`` itself.
 
 Sigma_eta keeps ``d^T x`` at its start, so from ``x0 = 0`` it reaches
-``x_inf = x* - (d^T x* / 1^T d) 1`` (DESIGN section 2). Since ``1^T x* = 0``, the missing
-constant is the plain average of ``x_inf``. Each agent therefore also runs dynamic average
-consensus on its own state, ``z(t+1) = W z(t) + x(t+1) - x(t)`` with ``z(0) = x(0)`` and
-Metropolis weights ``W_ij = 1 / (1 + max(d_i, d_j))`` (symmetric and doubly stochastic, so
-``1^T z(t) = 1^T x(t)`` at every step), and reports ``x_i - z_i``: when ``x`` settles, ``z``
-tends to ``mean(x_inf) 1`` and the reported vector to ``x*``. Per step each agent sends two
-values (``x_i``, ``z_i``) to its neighbours; global scalars: ``eta*`` (as Sigma_eta*). The
-predicted rate is the slower of Sigma_eta*'s and the consensus's (second largest
-``|eigenvalue|`` of W, :func:`consensus_rate`).
+``x_inf = x* - (d^T x* / 1^T d) 1`` (``docs/design.md``, "The gauge"). Since
+``1^T x* = 0``, the missing constant is the plain average of ``x_inf``. Each agent therefore
+also runs dynamic average consensus on its own state, ``z(t+1) = W z(t) + x(t+1) - x(t)``
+with ``z(0) = x(0)`` and Metropolis weights ``W_ij = 1 / (1 + max(d_i, d_j))`` (symmetric
+and doubly stochastic, so ``1^T z(t) = 1^T x(t)`` at every step), and reports
+``x_i - z_i``: when ``x`` settles, ``z`` tends to ``mean(x_inf) 1`` and the reported vector
+to ``x*``. Per step each agent sends two values (``x_i``, ``z_i``) to its neighbours; global
+scalars: ``eta*`` (as Sigma_eta*). The predicted rate is the slower of Sigma_eta*'s and the
+consensus's (second largest ``|eigenvalue|`` of W, :func:`consensus_rate`).
 """
 
 from __future__ import annotations
@@ -23,7 +23,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 from relest_opt import Problem, spectral_summary
-from relest_opt.consensus import ConsensusScheme, Plan
+from relest_opt.kit import ConsensusScheme, Plan
 
 
 def metropolis_weights(problem: Problem) -> sp.csr_array:

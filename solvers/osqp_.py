@@ -13,13 +13,12 @@ factorization), solve time ``solve()``.
 from __future__ import annotations
 
 from collections.abc import Mapping
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 import scipy.sparse as sp
 
-from relest_opt import DEFAULT_RESIDUAL_TOL, Outcome, Problem, Solver
-from relest_opt import options as check
+from relest_opt import DEFAULT_RESIDUAL_TOL, Outcome, Problem, Solver, options
 
 
 def _csc32(matrix: sp.sparray) -> sp.csc_matrix:
@@ -35,26 +34,21 @@ class OSQP(Solver):
     summary = "OSQP ADMM QP, native API"
     requires = ("osqp",)
     backend = "osqp"
-    defaults: Mapping[str, Any] = {
-        "eps_abs": None,
-        "eps_rel": None,
-        "max_iter": None,
-        "polishing": None,
-        "verbose": False,
-        "tol": DEFAULT_RESIDUAL_TOL,
+    schema: Mapping[str, Any] = {
+        "eps_abs": options.Positive(None, "OSQP's absolute tolerance", nullable=True),
+        "eps_rel": options.Positive(None, "OSQP's relative tolerance", nullable=True),
+        "max_iter": options.Count(None, "OSQP's iteration limit", low=1, nullable=True),
+        "polishing": options.Flag(None, "OSQP's solution polishing", nullable=True),
+        "verbose": options.Flag(False, "OSQP's log", nullable=True),
+        "tol": options.Positive(
+            DEFAULT_RESIDUAL_TOL, "residual the core requires to call the run converged"
+        ),
     }
-
-    def validate(self, problem: Problem, options: dict[str, Any]) -> dict[str, Any]:
-        for key in ("eps_abs", "eps_rel"):
-            if options[key] is not None:
-                options[key] = check.positive(self.name, key, options[key])
-        if options["max_iter"] is not None:
-            options["max_iter"] = check.count(self.name, "max_iter", options["max_iter"], 1)
-        for key in ("polishing", "verbose"):
-            if options[key] is not None:
-                options[key] = check.flag(self.name, key, options[key])
-        options["tol"] = check.positive(self.name, "tol", options["tol"])
-        return options
+    tight_options: ClassVar[Mapping[str, Any]] = {
+        "eps_abs": 1e-10,
+        "eps_rel": 1e-10,
+        "polishing": True,
+    }
 
     def build(self, problem: Problem, options: Mapping[str, Any]) -> Any:
         import osqp

@@ -12,7 +12,7 @@ from collections.abc import Mapping
 from typing import Any
 
 from relest_opt import Outcome, Problem, Solver
-from relest_opt.linalg import GroundedFactorization
+from relest_opt.core.linalg import GroundedFactorization
 
 
 class SparseDirect(Solver):

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 import relest_opt as ro
-from relest_opt.compare import compare
-from relest_opt.solver import refresh_registry
+from relest_opt.bench.compare import compare
+from relest_opt.core.registry import refresh_registry
 
 FRAMEWORKS = [
     "cvxpy-clarabel",

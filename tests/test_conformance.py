@@ -7,35 +7,28 @@ import pytest
 
 import relest_opt as ro
 from relest_opt import Outcome, Solver
-from relest_opt.testing import ConformanceError, check_solver
-
-# Backend tolerances tight enough for the core's residual check (1e-8); at their defaults
-# these backends stop earlier and are, correctly, reported "inaccurate".
-TIGHT = {
-    "osqp": {"eps_abs": 1e-10, "eps_rel": 1e-10, "polishing": True},
-    "cvxpy-scs": {"solver_options": {"eps_abs": 1e-10, "eps_rel": 1e-10}},
-    "casadi-osqp": {
-        "backend_options": {"osqp": {"eps_abs": 1e-10, "eps_rel": 1e-10, "polish": True}}
-    },
-    "casadi-proxqp": {"backend_options": {"proxqp": {"eps_abs": 1e-11}}},
-    "casadi-daqp": {"backend_options": {"daqp": {"eps_prox": 1e-12}}},
-    "casadi-highs": {"backend_options": {"highs": {"qp_regularization_value": 0.0}}},
-}
+from relest_opt.kit import ConformanceError, check_solver
 
 
-# gossip-edge's estimate is an ergodic time average: its error falls as O(1/sqrt(ticks)), so
-# no affordable run meets the kit's 1e-8; it is tested on its own terms in test_estimators.py.
-ERGODIC = {"gossip-edge"}
-
-
-@pytest.mark.parametrize("name", sorted(set(ro.available_solvers()) - ERGODIC))
+@pytest.mark.parametrize("name", ro.available_solvers())
 def test_every_registered_solver_conforms(name):
-    report = check_solver(name, TIGHT.get(name))
-    assert report.passed and len(report.results) == 11
+    # each solver's tight_options and expected_failures are declared on its class
+    report = check_solver(name)
+    assert report.passed and len(report.results) == 11, str(report)
+
+
+def test_an_expected_failure_that_passes_fails_the_battery():
+    class Overcautious(ro.get_solver("sparse-direct")):
+        name = "overcautious"
+        expected_failures: ClassVar[dict] = {"agrees-regular": "claimed without reason"}
+
+    stale = check_solver(Overcautious, raise_on_failure=False)
+    assert {r.name for r in stale.failures} == {"agrees-regular"}
+    assert "UNEXPECTED PASS" in str(stale)
 
 
 def test_osqp_at_its_default_tolerance_is_reported_inaccurate_not_converged():
-    report = check_solver("osqp", raise_on_failure=False)
+    report = check_solver("osqp", {}, raise_on_failure=False)
     failed = {r.name for r in report.failures}
     assert "agrees-regular" in failed
     assert "inaccurate" in next(r.detail for r in report.failures if r.name == "agrees-regular")

@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 
 import relest_opt as ro
-from relest_opt.acceleration import accelerated_parameters, heavy_ball_rate, relaxation_rate
-from relest_opt.estimators import measured_rate, relative_errors, run_synchronous
+from relest_opt.kit import accelerated_parameters, heavy_ball_rate, relaxation_rate
+from relest_opt.reports.estimators import measured_rate, relative_errors, run_synchronous
 
 
 @pytest.fixture(scope="module")

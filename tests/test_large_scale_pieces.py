@@ -6,8 +6,8 @@ import pytest
 from relest_opt.solvers.auto import candidates
 
 import relest_opt as ro
-from relest_opt import edges
-from relest_opt.graphs import GraphIndex
+from relest_opt import graphs as edges
+from relest_opt.core.graph import GraphIndex
 
 
 def _edge_set(index):

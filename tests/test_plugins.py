@@ -8,8 +8,8 @@ from pathlib import Path
 import pytest
 
 import relest_opt as ro
-from relest_opt.solver import refresh_registry
-from relest_opt.testing import check_solver
+from relest_opt.core.registry import refresh_registry
+from relest_opt.kit import check_solver
 
 README = Path(__file__).resolve().parents[1] / "README.md"
 

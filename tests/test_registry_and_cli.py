@@ -65,7 +65,10 @@ def test_cli_solve_and_compare(capsys):
         (["solve", "--graph", "ring:9", "--solver", "nope"], "unknown solver"),
         (["solve", "--graph", "ring:9", "--solver", "sigma-eta", "-o", "eta=2"], "eta=2"),
         (["spectral", "--graph", "er:36"], "does not fit"),
-        (["compare", "-o", "max_iter=3"], "SOLVER.KEY=VALUE"),
+        (["compare", "-o", "max_iter"], "[SOLVER.]KEY=VALUE"),
+        (["compare", "--solver", "pinv", "-o", "osqp.eps_abs=1e-9"], "does not run"),
+        (["compare", "--solver", "pinv", "--solver", "cg", "-o", "eta=0.5"], "accepts option"),
+        (["solve", "--graph", "ring:9", "--solver", "cg", "-o", "osqp.eps_abs=1"], "does not run"),
     ],
 )
 def test_cli_errors_are_one_line(argv, message, capsys):

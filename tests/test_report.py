@@ -2,11 +2,11 @@
 
 import pytest
 
-from relest_opt import executors
-from relest_opt.errors import RelestError
-from relest_opt.report import _sgm, write_performance_report
-from relest_opt.store import ResultStore
-from relest_opt.sweep import parse_definition, run_sweep
+from relest_opt.bench import executors
+from relest_opt.bench.store import ResultStore
+from relest_opt.bench.sweep import parse_definition, run_sweep
+from relest_opt.core.errors import RelestError
+from relest_opt.reports.performance import _sgm, write
 
 
 def test_report_states_success_accuracy_iterations_machine_and_speed(tmp_path):
@@ -35,7 +35,7 @@ def test_report_states_success_accuracy_iterations_machine_and_speed(tmp_path):
             "finished_at": "now",
         }
     )
-    paths = write_performance_report(store, tmp_path / "out")
+    paths = write(tmp_path / "out", store)
     text = paths[0].read_text()
     for section in (
         "## Machines and versions",
@@ -55,7 +55,7 @@ def test_report_states_success_accuracy_iterations_machine_and_speed(tmp_path):
 
 def test_an_empty_store_is_refused(tmp_path):
     with pytest.raises(RelestError, match="no runs"):
-        write_performance_report(ResultStore(tmp_path / "e.sqlite"), tmp_path / "out")
+        write(tmp_path / "out", ResultStore(tmp_path / "e.sqlite"))
 
 
 def test_shifted_geometric_mean():

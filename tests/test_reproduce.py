@@ -3,7 +3,7 @@
 import pytest
 
 import relest_opt as ro
-from relest_opt.reproduce import FIXED, RANDOM, SMALL, reproduce
+from relest_opt.reports.paper import FIXED, RANDOM, SMALL, write
 
 NETWORKS = {
     **{k: v(0) for k, v in FIXED.items()},
@@ -27,8 +27,9 @@ def test_distributed_schemes_reach_the_centralized_solution_where_theory_says(na
 
 
 def test_report_is_complete_and_deterministic(tmp_path):
-    first = reproduce(tmp_path / "a", draws=3, log=lambda _: None).read_text()
-    second = reproduce(tmp_path / "b", draws=3, log=lambda _: None).read_text()
+    first_paths = write(tmp_path / "a", draws=3)
+    assert all(path.is_file() for path in first_paths)
+    first, second = first_paths[0].read_text(), write(tmp_path / "b", draws=3)[0].read_text()
     assert first == second
     for heading in ("Table I", "Figure 2", "Table II", "Figures 3-4", "Findings"):
         assert f"## {heading}" in first

@@ -10,10 +10,11 @@ import time
 
 import pytest
 
-from relest_opt import executors
-from relest_opt.runner import Reference, Task, run_isolated
-from relest_opt.store import InvalidStore, ResultStore
-from relest_opt.sweep import InvalidDefinition, load_definition, parse_definition, run_sweep
+from relest_opt.bench import executors
+from relest_opt.bench.runner import Reference, Task, run_isolated
+from relest_opt.bench.store import InvalidStore, ResultStore
+from relest_opt.bench.sweep import InvalidDefinition, load_definition, parse_definition, run_sweep
+from relest_opt.core.record import Record
 
 BAD_SOLVERS = """
 import os, time
@@ -83,33 +84,33 @@ def test_every_run_is_checked_and_each_crash_is_recorded_with_its_reason(bad_sol
     definition = _definition(names, time_limit=8)
     store = ResultStore(tmp_path / "r.sqlite")
     run_sweep(definition, store, executors.local())
-    by = {r["label"].split(":")[-1]: r for r in store.records()}
-    assert by["sparse-direct"]["success"] and by["cg"]["success"]
-    assert by["cg"]["agree"] and by["cg"]["reference"] == "sparse-direct"
-    assert by["cg"]["residual"] <= 1e-8 and by["cg"]["peak_rss_mib"] > 0
-    assert len(by["cg"]["solve_times"]) == 1 and by["cg"]["machine"]["cpus"]
-    assert by["Raises"]["status"] == "failed" and "solver bug" in by["Raises"]["note"]
-    assert by["Segfaults"]["status"] == "crashed" and "SIGSEGV" in by["Segfaults"]["note"]
-    assert by["Hangs"]["status"] == "timeout"
-    assert by["Hogs"]["status"] == "out of memory"
-    assert not any(by[k]["success"] for k in ("Raises", "Segfaults", "Hangs", "Hogs"))
+    by = {r.label.split(":")[-1]: r for r in store.records()}
+    assert by["sparse-direct"].success and by["cg"].success
+    assert by["cg"].agree and by["cg"].reference == "sparse-direct"
+    assert by["cg"].residual <= 1e-8 and by["cg"].peak_rss_mib > 0
+    assert len(by["cg"].solve_times) == 1 and by["cg"].machine["cpus"]
+    assert by["Raises"].status == "failed" and "solver bug" in by["Raises"].note
+    assert by["Segfaults"].status == "crashed" and "SIGSEGV" in by["Segfaults"].note
+    assert by["Hangs"].status == "timeout"
+    assert by["Hogs"].status == "out of memory"
+    assert not any(by[k].success for k in ("Raises", "Segfaults", "Hangs", "Hogs"))
 
 
 def test_a_converged_claim_is_not_success_without_agreement(tmp_path):
     task = Task("t", "ring", 30, "ring:30", 0, "osqp", "osqp", {}, (Reference("sparse-direct"),))
     record = run_isolated(task)
-    assert record["status"] == "inaccurate" and not record["success"]
+    assert record.status == "inaccurate" and not record.success
     unchecked = run_isolated(Task("t", "ring", 30, "ring:30", 0, "cg", "cg", {}, ()))
-    assert unchecked["status"] == "converged" and unchecked["agree"] is None
-    assert not unchecked["success"] and "unchecked" in unchecked["note"]
+    assert unchecked.status == "converged" and unchecked.agree is None
+    assert not unchecked.success and "unchecked" in unchecked.note
 
 
 def test_a_timed_out_solver_is_skipped_at_larger_sizes(bad_solvers, tmp_path):
     definition = _definition([f"{bad_solvers}:Hangs"], sizes=(20, 30, 40), time_limit=3)
     store = ResultStore(tmp_path / "r.sqlite")
     records = run_sweep(definition, store, executors.local())
-    assert [r["status"] for r in records] == ["timeout", "skipped", "skipped"]
-    assert "size 20" in records[1]["note"]
+    assert [r.status for r in records] == ["timeout", "skipped", "skipped"]
+    assert "size 20" in records[1].note
 
 
 def test_sigkill_loses_no_finished_run_and_a_rerun_finishes_the_rest(bad_solvers, tmp_path):
@@ -137,14 +138,14 @@ def test_sigkill_loses_no_finished_run_and_a_rerun_finishes_the_rest(bad_solvers
         time.sleep(0.2)
     os.killpg(first.pid, signal.SIGKILL)
     first.wait()
-    before = {r["key"]: r["finished_at"] for r in ResultStore(store_path).records()}
+    before = {r.key: r.finished_at for r in ResultStore(store_path).records()}
     assert 2 <= len(before) < 4
     second = subprocess.run(command, cwd=tmp_path, capture_output=True, text=True, timeout=120)
     assert second.returncode == 0, second.stderr
     assert f"{len(before)} already in" in second.stderr
     after = ResultStore(store_path).records()
-    assert len(after) == 4 and all(r["success"] for r in after)
-    assert all(before[r["key"]] == r["finished_at"] for r in after if r["key"] in before)
+    assert len(after) == 4 and all(r.success for r in after)
+    assert all(before[r.key] == r.finished_at for r in after if r.key in before)
 
 
 def _count(path):
@@ -169,9 +170,9 @@ def test_the_same_sweep_runs_on_a_dask_cluster_of_worker_processes(tmp_path):
         execute = executors.dask(cluster.scheduler_address)
         records = run_sweep(definition, store, execute)
         execute.close()
-    assert len(records) == 4 and all(r["success"] for r in records)
-    assert {r["runner_pid"] for r in records} <= worker_pids
-    assert os.getpid() not in {r["runner_pid"] for r in records}
+    assert len(records) == 4 and all(r.success for r in records)
+    assert {r.runner_pid for r in records} <= worker_pids
+    assert os.getpid() not in {r.runner_pid for r in records}
 
 
 # ---------------------------------------------------------------------- bad input
@@ -216,10 +217,21 @@ def test_the_cli_refuses_a_bad_definition_before_creating_the_store(tmp_path):
     assert "Traceback" not in result.stderr and not (tmp_path / "r.sqlite").exists()
 
 
-def test_shipped_definitions_load():
-    for name in ("benchmarks/quick.toml", "benchmarks/full.toml"):
+def test_shipped_definitions_load_by_name_from_any_directory(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # outside the repository: the definitions ship with the package
+    for name in ("quick", "full", "backends"):
         definition = load_definition(name)
-        assert definition.tasks()
+        assert definition.name == name and definition.tasks()
+    result = subprocess.run(
+        [sys.executable, "-m", "relest_opt", "bench", "quick", "--dry-run", "--store", "r.sqlite"],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+    )
+    assert result.returncode == 0 and "sweep quick" in result.stdout, result.stderr
+    assert not (tmp_path / "r.sqlite").exists()  # a dry run writes nothing
+    with pytest.raises(InvalidDefinition, match=r"shipped names: .*quick"):
+        load_definition("no-such-sweep")
 
 
 def test_foreign_or_damaged_files_are_refused_and_left_untouched(tmp_path):
@@ -236,9 +248,9 @@ def test_foreign_or_damaged_files_are_refused_and_left_untouched(tmp_path):
         ResultStore(other)
     assert other.stat().st_size == size
     good = tmp_path / "good.sqlite"
-    ResultStore(good).add({"key": "k", "sweep": "s", "status": "converged", "success": True})
+    ResultStore(good).add(Record("s", key="k", sweep="s", status="converged", success=True))
     damaged = tmp_path / "damaged.sqlite"
     damaged.write_bytes(good.read_bytes()[:100] + b"\x00" * 50)
     with pytest.raises(InvalidStore):
         ResultStore(damaged)
-    assert ResultStore(good).records()[0]["success"] is True
+    assert ResultStore(good).records()[0].success is True

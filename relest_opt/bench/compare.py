@@ -1,0 +1,116 @@
+"""Run every available solver on one problem and check each against a reference.
+
+This is what ``relest-opt compare`` prints. A solver that is unavailable, refuses the
+problem (e.g. ``pinv`` on a graph too large for dense memory) or fails is listed with the
+reason instead of stopping the comparison. Each row is a :class:`~relest_opt.core.record.Record`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+from relest_opt.core.agreement import agreement
+from relest_opt.core.errors import InvalidProblem, RelestError
+from relest_opt.core.problem import Problem
+from relest_opt.core.record import Record
+from relest_opt.core.registry import registered_names, solver_info
+from relest_opt.core.solve import solve
+from relest_opt.core.solver import Solution
+
+REFERENCES = ("pinv", "sparse-direct")
+OFFSET_NOTE = "offset: degree-weighted gauge of the distributed scheme (docs/design.md)"
+
+
+@dataclass(frozen=True)
+class Comparison:
+    """All rows for one problem; ``reference`` names the solver the rows are checked against."""
+
+    reference: str
+    problem: Record
+    rows: list[Record] = field(default_factory=list)
+
+    def as_dict(self) -> dict[str, Any]:
+        problem = {k: getattr(self.problem, k) for k in PROBLEM_FIELDS}
+        return {
+            "reference": self.reference,
+            "problem": problem,
+            "rows": [row.as_dict() for row in self.rows],
+        }
+
+
+PROBLEM_FIELDS = ("graph", "n", "edges", "measurements", "seed", "noise")
+
+
+def compare(
+    problem: Problem,
+    solvers: Sequence[str] | None = None,
+    *,
+    reference: str | None = None,
+    options: Mapping[str, Mapping[str, Any]] | None = None,
+) -> Comparison:
+    """Solve ``problem`` with each solver and compare with the reference in a common gauge.
+
+    Parameters
+    ----------
+    solvers
+        Names to run (default: every registered solver; unavailable ones get a row saying
+        why).
+    reference
+        Name of the reference solver (default: ``pinv`` where it fits in memory, else
+        ``sparse-direct``). It must converge.
+    options
+        Per-solver options, ``{name: {option: value}}``.
+    """
+    known = registered_names()
+    names = known if solvers is None else list(solvers)
+    unknown = [name for name in names if name not in known]
+    if unknown:
+        raise InvalidProblem(
+            f"unknown solver(s) {', '.join(unknown)}; valid solvers: {', '.join(known)}"
+        )
+    options = options or {}
+    ref_name, ref = _reference(problem, reference, options)
+    result = Comparison(reference=ref_name, problem=Record(solver="").describe(problem))
+    for name in names:
+        info = solver_info(name)
+        if not info.available:
+            result.rows.append(Record(name, status="unavailable", note=info.reason or ""))
+            continue
+        try:
+            sol = ref if name == ref_name else solve(problem, name, **options.get(name, {}))
+        except InvalidProblem as exc:
+            result.rows.append(Record(name, status="refused", note=str(exc)))
+            continue
+        except RelestError as exc:
+            result.rows.append(Record(name, status="failed", note=str(exc)))
+            continue
+        result.rows.append(_row(problem, ref_name, ref, sol))
+    return result
+
+
+def _reference(
+    problem: Problem, reference: str | None, options: Mapping[str, Mapping[str, Any]]
+) -> tuple[str, Solution]:
+    candidates = [reference] if reference else [r for r in REFERENCES if r in registered_names()]
+    reasons = []
+    for name in candidates:
+        try:
+            sol = solve(problem, name, **options.get(name, {}))
+        except RelestError as exc:
+            reasons.append(f"{name}: {exc}")
+            continue
+        if sol.converged:
+            return name, sol
+        reasons.append(f"{name}: {sol.status} ({sol.message})")
+    raise InvalidProblem("no reference solution could be computed: " + "; ".join(reasons))
+
+
+def _row(problem: Problem, ref_name: str, ref: Solution, sol: Solution) -> Record:
+    check = agreement(problem, ref, sol)
+    record = Record.from_solution(sol).add_agreement(check, ref_name)
+    record.note = sol.message
+    if not record.note and check.predicted_offset is not None and check.offset_removed:
+        record.note = OFFSET_NOTE
+    return record

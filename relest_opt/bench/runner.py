@@ -1,0 +1,347 @@
+"""One benchmark run, executed in its own process with a time and a memory limit.
+
+A :class:`Task` names everything a run needs (graph spec, seed, solver and options, reference,
+repetitions, limits); :func:`run_isolated` starts ``python -m relest_opt.bench.runner`` for it and
+returns its :class:`~relest_opt.core.record.Record`. The child sets its own address-space limit,
+builds the problem, solves it ``repeats`` times and sends the solver's result at once, then
+solves the reference and sends the agreement check: a slow reference is never blamed on the
+solver. Whatever happens to the child (an exception, a segfault, a hang, running out of
+memory) comes back as a record with ``success = False`` and the reason in ``note``.
+
+A run is a success only when the core's status is ``converged`` (the solver claimed success
+and the core's own residual check agreed) and the estimate agrees with the reference in a
+common gauge (:func:`relest_opt.agreement`).
+
+Results travel on a dedicated pipe, so what solvers print on stdout cannot corrupt them;
+the child's stderr is kept (its tail goes into ``note`` when the child dies). Plain
+subprocesses, not ``multiprocessing``, so runs can start from daemonic Dask workers.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import resource
+import select
+import signal
+import socket
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Mapping, Sequence
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from relest_opt.core.environment import machine_info
+from relest_opt.core.record import Record, agreement_fields, solution_fields
+
+
+@dataclass(frozen=True)
+class Reference:
+    """The solver whose estimate a run is checked against, for problems up to ``max_n``."""
+
+    solver: str
+    options: Mapping[str, Any] = field(default_factory=dict)
+    max_n: int | None = None
+
+
+@dataclass(frozen=True)
+class Task:
+    """Everything one isolated run needs; :attr:`key` identifies it in a results store."""
+
+    sweep: str
+    family: str
+    size: int
+    graph: str
+    seed: int
+    label: str
+    solver: str
+    options: Mapping[str, Any]
+    references: Sequence[Reference]
+    repeats: int = 1
+    agreement_rtol: float = 1e-6
+    time_limit: float = 60.0
+    memory_limit_gib: float = 8.0
+    reference_cache: str | None = None
+
+    @property
+    def key(self) -> str:
+        """Hash of what determines the result (not the limits, cache or sweep name)."""
+        ident = {
+            "graph": self.graph,
+            "seed": self.seed,
+            "solver": self.solver,
+            "options": dict(self.options),
+            "repeats": self.repeats,
+            "agreement_rtol": self.agreement_rtol,
+            "references": [asdict(r) for r in self.references],
+        }
+        text = json.dumps(ident, sort_keys=True, default=str)
+        return hashlib.sha256(text.encode()).hexdigest()[:20]
+
+    def to_json(self) -> str:
+        data = asdict(self)
+        data["references"] = [asdict(r) for r in self.references]
+        return json.dumps(data, default=str)
+
+    @classmethod
+    def from_json(cls, text: str) -> Task:
+        data = json.loads(text)
+        data["references"] = tuple(Reference(**r) for r in data["references"])
+        return cls(**data)
+
+
+def base_record(task: Task) -> Record:
+    """The record of ``task`` before it runs: what it is, where it runs; results are added."""
+    return Record(
+        solver=task.solver,
+        label=task.label,
+        options=dict(task.options),
+        graph=task.graph,
+        family=task.family,
+        size=task.size,
+        seed=task.seed,
+        key=task.key,
+        sweep=task.sweep,
+        repeats=task.repeats,
+        time_limit=task.time_limit,
+        memory_limit_gib=task.memory_limit_gib,
+        host=socket.gethostname(),
+    )
+
+
+def run_isolated(task: Task) -> Record:
+    """Run ``task`` in a fresh process and return its record (never raises for the run)."""
+    record = base_record(task)
+    started = time.monotonic()
+    read_fd, write_fd = os.pipe()
+    with tempfile.TemporaryFile() as err:
+        process = subprocess.Popen(
+            [sys.executable, "-m", "relest_opt.bench.runner", str(write_fd)],
+            stdin=subprocess.PIPE,
+            stdout=subprocess.DEVNULL,
+            stderr=err,
+            pass_fds=(write_fd,),
+            start_new_session=True,
+        )
+        os.close(write_fd)
+        try:
+            assert process.stdin is not None
+            process.stdin.write(task.to_json().encode())
+            process.stdin.close()
+            messages = _read_messages(read_fd, process, started + task.time_limit)
+        finally:
+            os.close(read_fd)
+            if process.poll() is None:
+                os.killpg(process.pid, signal.SIGKILL)
+            process.wait()
+        checked = False
+        for message in messages:
+            note = message.pop("check_note", None)
+            checked = checked or "agree" in message
+            record.update(message)
+            if note:
+                record.note = "; ".join(part for part in (record.note, note) if part)
+        if record.status is None:
+            record.status, record.note = _failure(task, process, started, err)
+        elif record.residual is not None and not checked:
+            record.note = _no_check(task, process, started, err)
+    record.update(
+        wall_time=time.monotonic() - started,
+        success=record.status == "converged" and record.agree is True,
+        finished_at=time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+        runner_pid=os.getpid(),
+    )
+    return record
+
+
+def _read_messages(fd: int, process: subprocess.Popen, deadline: float) -> list[dict[str, Any]]:
+    """JSON lines from the child until it closes the pipe, dies, or the deadline passes."""
+    buffer = b""
+    messages: list[dict[str, Any]] = []
+    while True:
+        remaining = deadline - time.monotonic()
+        if remaining <= 0:
+            break
+        ready, _, _ = select.select([fd], [], [], min(remaining, 0.5))
+        if not ready:
+            if process.poll() is not None:
+                break
+            continue
+        chunk = os.read(fd, 65536)
+        if not chunk:
+            break
+        buffer += chunk
+        *lines, buffer = buffer.split(b"\n")
+        messages += [json.loads(line) for line in lines if line.strip()]
+    return messages
+
+
+def _failure(task: Task, process: subprocess.Popen, started: float, err: Any) -> tuple[str, str]:
+    code = process.returncode
+    if code == -signal.SIGKILL and time.monotonic() - started >= task.time_limit - 0.5:
+        return "timeout", f"exceeded the time limit of {task.time_limit:g} s"
+    return "crashed", f"{exit_reason(code)}{_stderr_tail(err)}"
+
+
+def _no_check(task: Task, process: subprocess.Popen, started: float, err: Any) -> str:
+    if time.monotonic() - started >= task.time_limit - 0.5:
+        return f"reference not done within the time limit of {task.time_limit:g} s: unchecked"
+    return f"reference run died ({exit_reason(process.returncode)}): unchecked"
+
+
+def _stderr_tail(err: Any) -> str:
+    err.seek(0)
+    lines = [line for line in err.read().decode(errors="replace").splitlines() if line.strip()]
+    return f"; stderr: {lines[-1][:200]}" if lines else ""
+
+
+def exit_reason(code: int | None) -> str:
+    """Why a child process ended, in words (signals by name)."""
+    if code is not None and code < 0:
+        name = signal.Signals(-code).name
+        hint = (
+            " (native abort: allocation failures under the memory limit end so)"
+            if name == "SIGABRT"
+            else ""
+        )
+        return f"killed by {name}{hint}"
+    return f"process exited with code {code}"
+
+
+# ---------------------------------------------------------------------- the child
+def _child(task: Task, send: Any) -> None:
+    limit = int(task.memory_limit_gib * 2**30)
+    resource.setrlimit(resource.RLIMIT_AS, (limit, limit))
+    import relest_opt as ro
+    from relest_opt.graphs import index_from_spec
+
+    try:
+        start = time.perf_counter()
+        problem = ro.Problem.simulate(index_from_spec(task.graph), seed=task.seed)
+        for view in ("normal", "quadratic", "distributed", "least_squares"):
+            getattr(problem, view)  # every view is built before a solver's clock starts
+        built = time.perf_counter() - start
+        send(
+            {
+                "n": problem.n,
+                "edges": problem.m,
+                "problem_build_time": built,
+                "problem_rss_mib": _rss_mib(),
+                "machine": machine_info(),
+            }
+        )
+        solver = resolve_solver(task.solver)
+        solutions = []
+        for _ in range(task.repeats):
+            problem.forget_derived()  # each repeat designs its parameters anew (no cached spectrum)
+            solutions.append(ro.solve(problem, solver, **task.options))
+    except MemoryError:
+        send({"status": "out of memory", "note": f"over {task.memory_limit_gib:g} GiB"})
+        return
+    except ro.SolverFailed as exc:
+        oom = isinstance(exc.__cause__, MemoryError)
+        status = "out of memory" if oom else "failed"
+        send({"status": status, "note": f"{exc} (limit {task.memory_limit_gib:g} GiB)"[:300]})
+        return
+    except (ro.InvalidProblem, ro.UnknownSolver, ro.SolverUnavailable) as exc:
+        send({"status": "refused", "note": str(exc)[:300]})
+        return
+    except Exception as exc:
+        send({"status": "failed", "note": f"{type(exc).__name__}: {exc}"[:300]})
+        return
+    last = solutions[-1]
+    send(
+        {
+            **solution_fields(last),
+            "build_times": [s.build_time for s in solutions],
+            "solve_times": [s.solve_time for s in solutions],
+            "build_time": statistics.median(s.build_time for s in solutions),
+            "solve_time": statistics.median(s.solve_time for s in solutions),
+            "peak_rss_mib": _rss_mib(),
+            "note": last.message[:300],
+        }
+    )
+    send(_check(task, problem, last))
+
+
+def _check(task: Task, problem: Any, solution: Any) -> dict[str, Any]:
+    import relest_opt as ro
+
+    reference = next((r for r in task.references if r.max_n is None or problem.n <= r.max_n), None)
+    if reference is None:
+        return {"agree": None, "check_note": "no reference configured for this size: unchecked"}
+    try:
+        x_ref = _reference_vector(task, problem, reference)
+    except Exception as exc:
+        return {"agree": None, "check_note": f"reference {reference.solver} failed: {exc}"[:300]}
+    check = ro.agreement(problem, x_ref, solution, rtol=task.agreement_rtol)
+    return agreement_fields(check, _describe(reference))
+
+
+def _reference_vector(task: Task, problem: Any, reference: Reference) -> np.ndarray:
+    """The reference estimate, from the cache directory when an earlier run left it there."""
+    import relest_opt as ro
+
+    path = None
+    if task.reference_cache:
+        ident = json.dumps([task.graph, task.seed, asdict(reference)], sort_keys=True)
+        name = hashlib.sha256(ident.encode()).hexdigest()[:20] + ".npy"
+        path = Path(task.reference_cache) / name
+        if path.exists():
+            return np.load(path)
+    solution = ro.solve(problem, resolve_solver(reference.solver), **reference.options)
+    if not solution.converged:
+        raise ro.SolverFailed(f"status {solution.status}, residual {solution.residual:.1e}")
+    if path is not None:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        partial = path.with_suffix(f".{os.getpid()}.tmp.npy")
+        np.save(partial, solution.x)
+        os.replace(partial, path)  # atomic: a concurrent run sees all of it or nothing
+    return solution.x
+
+
+def _describe(reference: Reference) -> str:
+    opts = ",".join(f"{k}={v}" for k, v in reference.options.items())
+    return reference.solver + (f":{opts}" if opts else "")
+
+
+def resolve_solver(name: str) -> Any:
+    """A registered name, or ``module:Class`` for a solver class not (yet) registered."""
+    if ":" not in name:
+        return name
+    import importlib
+
+    module, _, attr = name.partition(":")
+    return getattr(importlib.import_module(module), attr)
+
+
+def _rss_mib() -> float:
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0  # KiB on Linux
+
+
+def main(argv: Sequence[str]) -> None:
+    out = os.fdopen(int(argv[0]), "w")
+
+    def send(message: Mapping[str, Any]) -> None:
+        out.write(json.dumps(message, default=_jsonable) + "\n")
+        out.flush()
+
+    _child(Task.from_json(sys.stdin.read()), send)
+    out.close()
+
+
+def _jsonable(value: Any) -> Any:
+    if isinstance(value, np.generic):
+        return value.item()
+    return str(value)
+
+
+if __name__ == "__main__":
+    main(sys.argv[1:])

@@ -1,0 +1,278 @@
+"""``relest-opt speed``: the scale-and-speed measurements at 10^6 nodes, as ratios of one run.
+
+Machines are shared and noisy, so nothing here is a threshold on a clock: every quantity is
+measured next to its baseline, interleaved, in the same process, and reported as a ratio
+(median of ``repeats``). Four measurements, each stored in the results store and rendered by
+``relest-opt report``:
+
+1. the suite's exact Laplacian solvers against direct calls of the packages they wrap (pyamg,
+   approx-chol, apxchol), to relative residual 1e-8, on a 1000 x 1000 grid and a random
+   4-regular graph of 10^6 nodes;
+2. building the Problem and all its views against one solve by the fastest solver;
+3. one distributed step (Sigma_0, Sigma_eta) against one bare scipy CSR mat-vec ``F @ x`` of
+   the same matrix;
+4. peak memory of 10^4 Sigma_0 steps on the 10^6-node graph (an isolated run).
+"""
+
+from __future__ import annotations
+
+import statistics
+import time
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+
+from relest_opt.bench.runner import Task, run_isolated
+from relest_opt.bench.store import ResultStore
+from relest_opt.core.environment import describe_machine, machine_info
+from relest_opt.core.problem import Problem
+from relest_opt.core.solve import solve
+from relest_opt.graphs import index_from_spec
+
+SUITE = ("auto", "apxchol-pcg", "approx-chol-cg", "amg-cg", "cg")
+TOL = 1e-8
+STEPS = 100
+
+
+def measure_speed(
+    store: ResultStore,
+    *,
+    grid_side: int = 1000,
+    expander_n: int = 10**6,
+    steps: int = 10**4,
+    repeats: int = 3,
+    log: Callable[[str], None] = lambda _: None,
+) -> list[dict[str, Any]]:
+    """Run the four measurements and add each to ``store`` as it finishes."""
+    graphs = [f"grid:{grid_side}:{grid_side}", f"expander:{expander_n}:4:seed=0"]
+    machine = describe_machine(machine_info())
+    exact_rows, build_rows, step_rows = [], [], []
+    for spec in graphs:
+        log(f"{spec}: building the problem")
+        index = index_from_spec(spec)
+        build_times = [_timed(lambda i=index: _problem_with_views(i))[0] for _ in range(repeats)]
+        problem = _problem_with_views(index)
+        log(f"{spec}: exact solvers and direct package calls")
+        rows = _exact(problem, spec, repeats)
+        exact_rows += rows
+        fastest = min((r for r in rows if r[1].startswith("relest-opt")), key=lambda r: r[4])
+        build = statistics.median(build_times)
+        build_rows.append([spec, problem.n, build, fastest[1], fastest[4], build / fastest[4]])
+        log(f"{spec}: distributed steps")
+        step_rows += _steps(problem, spec, repeats)
+    results = [
+        _measurement(
+            "Exact solvers against direct package calls",
+            "Build + solve seconds to relative residual 1e-8 (median of "
+            f"{repeats}, interleaved); `ratio` = time / fastest direct package call on the "
+            "same graph. Suite runs get the Problem's views ready-made, as direct calls get L.",
+            ["graph", "method", "build (s)", "solve (s)", "total (s)", "residual", "ratio"],
+            exact_rows,
+            machine,
+            _exact_findings(exact_rows),
+        ),
+        _measurement(
+            "Problem build against one solve",
+            f"Problem.simulate plus all four views (median of {repeats}) against the fastest "
+            "suite solver's build + solve on the same graph.",
+            ["graph", "n", "problem + views (s)", "fastest solver", "its time (s)", "ratio"],
+            build_rows,
+            machine,
+        ),
+        _measurement(
+            "Distributed step against a bare mat-vec",
+            f"Seconds per step over {STEPS} steps (median of {repeats * 2}, interleaved); "
+            "`bare` = scipy `F @ x` of the same matrix F (F0 for Sigma_0, F_eta for "
+            "Sigma_eta, eta = 0.5: the cost of a step does not depend on eta). "
+            "`check_every=auto` (the default) tests the tolerance every 10th step "
+            "at this size; `check_every=1` every step.",
+            ["graph", "scheme", "check_every", "step (ms)", "bare F @ x (ms)", "ratio"],
+            step_rows,
+            machine,
+        ),
+    ]
+    for result in results:
+        store.add_measurement(result)
+    log(f"{graphs[1]}: {steps} Sigma_0 steps in an isolated process (memory)")
+    results.append(_memory(graphs[1], steps, machine))
+    store.add_measurement(results[-1])
+    return results
+
+
+def _problem_with_views(index: Any) -> Problem:
+    problem = Problem.simulate(index, seed=0)
+    for view in ("normal", "quadratic", "distributed", "least_squares"):
+        getattr(problem, view)
+    return problem
+
+
+def _timed(call: Callable[[], Any]) -> tuple[float, Any]:
+    start = time.perf_counter()
+    value = call()
+    return time.perf_counter() - start, value
+
+
+def _exact(problem: Problem, spec: str, repeats: int) -> list[list[Any]]:
+    L = problem.normal.L
+    b = 0.5 * problem.normal.xt
+    b = b - b.mean()
+    direct = {"pyamg (direct)": _pyamg, "approx-chol (direct)": _approx_chol}
+    direct["apxchol (direct)"] = _apxchol
+    timings: dict[str, list[tuple[float, float, float]]] = {}
+    for _ in range(repeats):
+        for name in SUITE:  # interleaved with the direct calls, so drift hits both
+            sol = solve(problem, name, tol=TOL)
+            label = f"relest-opt {name}" + (f" ({sol.info['chosen']})" if name == "auto" else "")
+            if sol.converged:
+                timings.setdefault(label, []).append((sol.build_time, sol.solve_time, sol.residual))
+        for label, call in direct.items():
+            built, solved, x = call(L, b)
+            residual = float(np.linalg.norm(L @ x - b) / np.linalg.norm(b))
+            timings.setdefault(label, []).append((built, solved, residual))
+    rows = []
+    for label, runs in timings.items():
+        build = statistics.median(r[0] for r in runs)
+        solve_time = statistics.median(r[1] for r in runs)
+        total = statistics.median(r[0] + r[1] for r in runs)
+        rows.append([spec, label, build, solve_time, total, max(r[2] for r in runs)])
+    best_direct = min(r[4] for r in rows if "(direct)" in r[1] and r[5] <= TOL)
+    return [[*row, row[4] / best_direct] for row in rows]
+
+
+def _pyamg(L: sp.csr_array, b: np.ndarray) -> tuple[float, float, np.ndarray]:
+    import pyamg
+
+    t0 = time.perf_counter()
+    ml = pyamg.smoothed_aggregation_solver(L, symmetry="symmetric")
+    t1 = time.perf_counter()
+    x = ml.solve(b, tol=TOL, accel="cg", maxiter=2000)
+    return t1 - t0, time.perf_counter() - t1, x
+
+
+def _approx_chol(L: sp.csr_array, b: np.ndarray) -> tuple[float, float, np.ndarray]:
+    import approx_chol
+
+    t0 = time.perf_counter()
+    factor = approx_chol.factorize(L)
+    t1 = time.perf_counter()
+    x, _ = spla.cg(L, b, rtol=TOL, M=factor, maxiter=2000)
+    return t1 - t0, time.perf_counter() - t1, x
+
+
+def _apxchol(L: sp.csr_array, b: np.ndarray) -> tuple[float, float, np.ndarray]:
+    import apxchol
+
+    t0 = time.perf_counter()
+    solver = apxchol.factorize(L, keep_factor=False)  # what apxchol.solve does, timed apart
+    t1 = time.perf_counter()
+    result = solver.solve(b, rtol=TOL, maxiter=2000)
+    return t1 - t0, time.perf_counter() - t1, result.x
+
+
+def _steps(problem: Problem, spec: str, repeats: int) -> list[list[Any]]:
+    # a step costs the same for every eta in (0, 1); a fixed one spares the spectrum of a
+    # 10^6-node graph (minutes of Lanczos), which eta* would need
+    eta = 0.5
+    rows = []
+    for scheme, options, F in (
+        ("sigma0", {}, problem.distributed.F0),
+        ("sigma-eta", {"eta": eta}, problem.distributed.system(eta)[0]),
+    ):
+        x = np.random.default_rng(0).normal(size=problem.n)
+        for every in ("auto", 1):
+            ours, bare = [], []
+            for _ in range(repeats * 2):
+                sol = solve(
+                    problem, scheme, max_iter=STEPS, tol=1e-300, check_every=every, **options
+                )
+                ours.append(sol.solve_time / STEPS)
+                bare.append(_timed(lambda F=F, x=x: _bare(F, x))[0] / STEPS)
+            step, base = statistics.median(ours), statistics.median(bare)
+            rows.append([spec, scheme, str(every), step * 1e3, base * 1e3, step / base])
+    return rows
+
+
+def _bare(F: sp.csr_array, x: np.ndarray) -> np.ndarray:
+    y = x
+    for _ in range(STEPS):
+        y = F @ y
+    return y
+
+
+def _memory(spec: str, steps: int, machine: str) -> dict[str, Any]:
+    task = Task(
+        sweep="speed",
+        family="expander",
+        size=0,
+        graph=spec,
+        seed=0,
+        label="sigma0",
+        solver="sigma0",
+        options={"max_iter": steps, "tol": 1e-300},
+        references=(),
+        time_limit=1200,
+        memory_limit_gib=16,
+    )
+    r = run_isolated(task)
+    state_mib = r["n"] * 8 / 2**20 if r["n"] else None
+    row = [
+        spec,
+        r["iterations"],
+        r["solve_time"],
+        r["problem_rss_mib"],
+        r["peak_rss_mib"],
+        state_mib,
+        (steps * state_mib) if state_mib else None,
+    ]
+    return _measurement(
+        f"{steps} distributed steps at 10^6 nodes: memory",
+        "Sigma_0 run in its own process (record_states off). Peak RSS of that process after "
+        "building the problem and after the run, against the memory that storing every state "
+        "would need.",
+        [
+            "graph",
+            "steps",
+            "solve (s)",
+            "RSS after problem (MiB)",
+            "peak RSS after run (MiB)",
+            "one state (MiB)",
+            "all states (MiB)",
+        ],
+        [row],
+        machine,
+    )
+
+
+def _exact_findings(rows: list[list[Any]]) -> list[str]:
+    lines = []
+    for spec in dict.fromkeys(r[0] for r in rows):
+        subset = [r for r in rows if r[0] == spec]
+        suite = min((r for r in subset if r[1].startswith("relest-opt")), key=lambda r: r[4])
+        direct = min((r for r in subset if "(direct)" in r[1]), key=lambda r: r[4])
+        lines.append(
+            f"- {spec}: fastest suite solver `{suite[1]}` {suite[4]:.3g} s against the fastest "
+            f"direct call `{direct[1]}` {direct[4]:.3g} s: ratio {suite[4] / direct[4]:.3f}."
+        )
+    return lines
+
+
+def _measurement(
+    title: str,
+    description: str,
+    columns: list[str],
+    rows: list[list[Any]],
+    machine: str,
+    findings: list[str] | None = None,
+) -> dict[str, Any]:
+    return {
+        "title": title,
+        "description": description,
+        "columns": columns,
+        "rows": rows,
+        "machine": machine,
+        "findings": findings or [],
+        "finished_at": time.strftime("%Y-%m-%d %H:%M"),
+    }

@@ -1,0 +1,383 @@
+"""Sweeps: solvers x graph families x sizes x seeds, read from a TOML definition and run.
+
+A definition (``benchmarks/sweeps/quick.toml`` is the default, ``full.toml`` the long one,
+``backends.toml`` the backends report's; they ship with the package, so ``relest-opt bench
+quick`` works from any directory)::
+
+    name = "quick"
+    seeds = [0]                 # problem seeds: graph draw ({seed} in a spec), states, noise
+    repeats = 3                 # solves per run; the record keeps all and their median
+    time_limit = 60             # seconds per run (its own process)
+    memory_limit_gib = 8        # address-space limit per run
+    agreement_rtol = 1e-6       # relative tolerance of the gauge-aware agreement check
+
+    [[graphs]]
+    family = "grid"             # the name reports use
+    spec = "grid:{side}:{side}" # a topologies spec; {n}, {side} = round(sqrt(n)), {seed}
+    sizes = [100, 1000, 10000]
+
+    [[references]]              # the first whose max_n covers the problem checks the run
+    solver = "sparse-direct"
+    max_n = 20000
+
+    [[solvers]]
+    name = "osqp"               # a registered name, or "package.module:Class"
+    label = "osqp-tight"        # optional; defaults to the name
+    options = { eps_abs = 1e-10, eps_rel = 1e-10, polishing = true }
+    max_n = 100000              # optional: not run on larger problems
+
+Everything is checked before the first run (:func:`load_definition`): unknown keys, solvers,
+graph families and options are refused naming the entry. Runs go smallest size first; a
+solver that times out on a family is not run at larger sizes of it (recorded ``skipped``).
+"""
+
+from __future__ import annotations
+
+import importlib.resources
+import math
+import sys
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from relest_opt.bench.runner import Reference, Task, base_record
+from relest_opt.bench.store import ResultStore
+from relest_opt.core.errors import InvalidProblem, RelestError
+from relest_opt.core.record import Record
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover
+    import tomli as tomllib
+
+TOP_KEYS = {
+    "name",
+    "description",
+    "seeds",
+    "repeats",
+    "time_limit",
+    "memory_limit_gib",
+    "agreement_rtol",
+    "graphs",
+    "references",
+    "solvers",
+}
+GRAPH_KEYS = {"family", "spec", "sizes"}
+SOLVER_KEYS = {"name", "label", "options", "max_n"}
+REFERENCE_KEYS = {"solver", "options", "max_n"}
+
+
+class InvalidDefinition(RelestError, ValueError):
+    """A sweep definition that cannot run; the message names the entry."""
+
+
+@dataclass(frozen=True)
+class GraphFamily:
+    family: str
+    spec: str
+    sizes: tuple[int, ...]
+
+    def render(self, size: int, seed: int) -> str:
+        side = round(math.sqrt(size))
+        return self.spec.format(n=size, side=side, seed=seed)
+
+
+@dataclass(frozen=True)
+class SolverEntry:
+    name: str
+    label: str
+    options: Mapping[str, Any] = field(default_factory=dict)
+    max_n: int | None = None
+
+
+@dataclass(frozen=True)
+class Definition:
+    name: str
+    description: str
+    seeds: tuple[int, ...]
+    repeats: int
+    time_limit: float
+    memory_limit_gib: float
+    agreement_rtol: float
+    graphs: tuple[GraphFamily, ...]
+    references: tuple[Reference, ...]
+    solvers: tuple[SolverEntry, ...]
+    source: str = ""
+
+    def tasks(self, reference_cache: str | None = None) -> list[Task]:
+        """Every run of the sweep, smallest size first."""
+        tasks = [
+            Task(
+                sweep=self.name,
+                family=graph.family,
+                size=size,
+                graph=graph.render(size, seed),
+                seed=seed,
+                label=entry.label,
+                solver=entry.name,
+                options=dict(entry.options),
+                references=self.references,
+                repeats=self.repeats,
+                agreement_rtol=self.agreement_rtol,
+                time_limit=self.time_limit,
+                memory_limit_gib=self.memory_limit_gib,
+                reference_cache=reference_cache,
+            )
+            for graph in self.graphs
+            for size in graph.sizes
+            for seed in self.seeds
+            for entry in self.solvers
+            if entry.max_n is None or size <= entry.max_n
+        ]
+        return sorted(tasks, key=lambda t: t.size)
+
+
+def shipped() -> dict[str, Path]:
+    """The definitions that ship with the package (``benchmarks/sweeps/*.toml``), by name."""
+    folder = importlib.resources.files("relest_opt.bench.sweeps")
+    return {
+        entry.name.removesuffix(".toml"): Path(str(entry))
+        for entry in sorted(folder.iterdir(), key=lambda e: e.name)
+        if entry.name.endswith(".toml")
+    }
+
+
+def resolve_path(name: str | Path) -> Path:
+    """A shipped definition's name (``quick``, ``full``, ``backends``) or a ``.toml`` path."""
+    path = Path(name)
+    if path.suffix != ".toml" and not path.exists():
+        known = shipped()
+        if str(name) not in known:
+            raise InvalidDefinition(
+                f"no sweep definition named {str(name)!r}; pass a .toml file or one of the "
+                f"shipped names: {', '.join(known)}"
+            )
+        path = known[str(name)]
+    if not path.is_file():
+        raise InvalidDefinition(f"no sweep definition at {path}; pass an existing .toml file")
+    return path
+
+
+def load_definition(path: str | Path) -> Definition:
+    """Read and check a definition; nothing runs until every entry is known to be valid."""
+    data, source = read_definition(path)
+    return parse_definition(data, source=source)
+
+
+def read_definition(path: str | Path) -> tuple[dict[str, Any], str]:
+    """A definition's TOML as data, unchecked, and where it came from (to adapt it, then
+    :func:`parse_definition` it)."""
+    path = resolve_path(path)
+    try:
+        return tomllib.loads(path.read_text()), str(path)
+    except tomllib.TOMLDecodeError as exc:
+        raise InvalidDefinition(f"{path} is not valid TOML: {exc}") from None
+
+
+def parse_definition(data: Mapping[str, Any], source: str = "<definition>") -> Definition:
+    where = source
+    _known_keys(data, TOP_KEYS, where)
+    for required in ("name", "graphs", "solvers"):
+        if required not in data:
+            raise InvalidDefinition(f"{where}: missing '{required}'")
+    graphs = tuple(
+        _graph(g, f"{where}: graphs[{i}]") for i, g in enumerate(_list(data, "graphs", where))
+    )
+    references = tuple(
+        _reference(r, f"{where}: references[{i}]")
+        for i, r in enumerate(data.get("references", [{"solver": "sparse-direct"}]))
+    )
+    solvers = tuple(
+        _solver(s, f"{where}: solvers[{i}]") for i, s in enumerate(_list(data, "solvers", where))
+    )
+    labels = [s.label for s in solvers]
+    duplicate = next((label for label in labels if labels.count(label) > 1), None)
+    if duplicate:
+        raise InvalidDefinition(f"{where}: two solvers share the label {duplicate!r}")
+    seeds = data.get("seeds", [0])
+    if not isinstance(seeds, list) or not seeds or not all(_is_int(s, 0) for s in seeds):
+        raise InvalidDefinition(f"{where}: seeds must be a list of integers >= 0, got {seeds!r}")
+    definition = Definition(
+        name=_text(data, "name", where),
+        description=str(data.get("description", "")),
+        seeds=tuple(seeds),
+        repeats=_int(data, "repeats", 1, 1, where),
+        time_limit=_number(data, "time_limit", 60.0, where),
+        memory_limit_gib=_number(data, "memory_limit_gib", 8.0, where),
+        agreement_rtol=_number(data, "agreement_rtol", 1e-6, where),
+        graphs=graphs,
+        references=references,
+        solvers=solvers,
+        source=source,
+    )
+    for graph in graphs:
+        for size in graph.sizes:
+            _check_spec(graph.render(size, definition.seeds[0]), f"{where}: graph {graph.family}")
+    return definition
+
+
+# ---------------------------------------------------------------------- running
+def pending(definition: Definition, store: ResultStore, cache: str | None = None) -> list[Task]:
+    """The sweep's runs not yet in ``store`` (what a resumed sweep still has to do)."""
+    done = store.keys()
+    return [task for task in definition.tasks(cache) if task.key not in done]
+
+
+def run_sweep(
+    definition: Definition,
+    store: ResultStore,
+    executor: Callable[[Sequence[Task]], Iterable[Record]],
+    *,
+    progress: Callable[[Record], None] | None = None,
+) -> list[Record]:
+    """Run the pending tasks size by size, storing each record as it arrives.
+
+    Within one size the executor may run tasks in parallel; a solver that timed out on a
+    family at one size is recorded ``skipped`` at its larger sizes.
+    """
+    cache = str(store.path.parent / f"{store.path.stem}-references")
+    todo = pending(definition, store, cache)
+    timed_out = {
+        (r.label, r.family, r.seed): r.size
+        for r in store.records(definition.name)
+        if r.status in ("timeout", "skipped")
+    }
+    finished: list[Record] = []
+    for size in sorted({t.size for t in todo}):
+        wave, skipped = [], []
+        for task in (t for t in todo if t.size == size):
+            slow = timed_out.get((task.label, task.family, task.seed))
+            (skipped if slow is not None and slow < size else wave).append((task, slow))
+        records = [_skipped(task, slow) for task, slow in skipped]
+        for record in records:
+            store.add(record)
+            _report(record, finished, progress)
+        for record in executor([task for task, _ in wave]):
+            store.add(record)
+            _report(record, finished, progress)
+            if record.status == "timeout":
+                timed_out[(record.label, record.family, record.seed)] = record.size
+    return finished
+
+
+def _report(record: Record, finished: list, progress: Callable | None) -> None:
+    finished.append(record)
+    if progress:
+        progress(record)
+
+
+def _skipped(task: Task, slow_at: int) -> Record:
+    record = base_record(task)
+    record.update(status="skipped", note=f"timed out at size {slow_at} of this family")
+    return record
+
+
+# ---------------------------------------------------------------------- validation helpers
+def _known_keys(data: Any, allowed: set[str], where: str) -> None:
+    if not isinstance(data, Mapping):
+        raise InvalidDefinition(f"{where}: expected a table, got {data!r}")
+    unknown = sorted(set(data) - allowed)
+    if unknown:
+        raise InvalidDefinition(
+            f"{where}: unknown key(s) {', '.join(unknown)}; allowed: {', '.join(sorted(allowed))}"
+        )
+
+
+def _list(data: Mapping[str, Any], key: str, where: str) -> list[Any]:
+    value = data[key]
+    if not isinstance(value, list) or not value:
+        raise InvalidDefinition(f"{where}: '{key}' must be a non-empty list of tables")
+    return value
+
+
+def _graph(data: Any, where: str) -> GraphFamily:
+    _known_keys(data, GRAPH_KEYS, where)
+    family, spec = _text(data, "family", where), _text(data, "spec", where)
+    sizes = data.get("sizes")
+    if not isinstance(sizes, list) or not sizes or not all(_is_int(s, 2) for s in sizes):
+        raise InvalidDefinition(f"{where}: sizes must be a list of integers >= 2, got {sizes!r}")
+    try:
+        spec.format(n=2, side=2, seed=0)
+    except (KeyError, IndexError, ValueError) as exc:
+        raise InvalidDefinition(
+            f"{where}: spec {spec!r} uses an unknown placeholder ({exc}); use {{n}}, {{side}}, "
+            "{seed}"
+        ) from None
+    return GraphFamily(family, spec, tuple(sizes))
+
+
+def _check_spec(spec: str, where: str) -> None:
+    from relest_opt.graphs import parse_spec
+
+    try:
+        parse_spec(spec)
+    except InvalidProblem as exc:
+        raise InvalidDefinition(f"{where}: {exc}") from None
+
+
+def _solver(data: Any, where: str) -> SolverEntry:
+    _known_keys(data, SOLVER_KEYS, where)
+    name = _text(data, "name", where)
+    options = data.get("options", {})
+    _check_solver(name, options, where)
+    return SolverEntry(name, str(data.get("label", name)), dict(options), _max_n(data, where))
+
+
+def _reference(data: Any, where: str) -> Reference:
+    _known_keys(data, REFERENCE_KEYS, where)
+    name = _text(data, "solver", where)
+    options = data.get("options", {})
+    _check_solver(name, options, where)
+    return Reference(name, dict(options), _max_n(data, where))
+
+
+def _max_n(data: Mapping[str, Any], where: str) -> int | None:
+    max_n = data.get("max_n")
+    if max_n is not None and not _is_int(max_n, 2):
+        raise InvalidDefinition(f"{where}: max_n must be an integer >= 2, got {max_n!r}")
+    return max_n
+
+
+def _check_solver(name: str, options: Any, where: str) -> None:
+    """The solver exists here and accepts the options (checked on a small problem)."""
+    from relest_opt.bench.runner import resolve_solver
+    from relest_opt.core.problem import Problem
+    from relest_opt.core.solve import checked_options
+    from relest_opt.graphs import ring
+
+    if not isinstance(options, Mapping):
+        raise InvalidDefinition(f"{where}: options of {name!r} must be a table")
+    try:
+        solver = resolve_solver(name)
+    except (ImportError, AttributeError) as exc:
+        raise InvalidDefinition(f"{where}: cannot import solver {name!r} ({exc})") from None
+    try:
+        checked_options(Problem.simulate(ring(6), seed=0), solver, options)
+    except RelestError as exc:
+        raise InvalidDefinition(f"{where}: {exc}") from None
+
+
+def _text(data: Mapping[str, Any], key: str, where: str) -> str:
+    value = data.get(key)
+    if not isinstance(value, str) or not value.strip():
+        raise InvalidDefinition(f"{where}: '{key}' must be a non-empty string, got {value!r}")
+    return value
+
+
+def _is_int(value: Any, low: int) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool) and value >= low
+
+
+def _int(data: Mapping[str, Any], key: str, default: int, low: int, where: str) -> int:
+    value = data.get(key, default)
+    if not _is_int(value, low):
+        raise InvalidDefinition(f"{where}: {key} must be an integer >= {low}, got {value!r}")
+    return value
+
+
+def _number(data: Mapping[str, Any], key: str, default: float, where: str) -> float:
+    value = data.get(key, default)
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not value > 0:
+        raise InvalidDefinition(f"{where}: {key} must be a number > 0, got {value!r}")
+    return float(value)

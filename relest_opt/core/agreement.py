@@ -1,0 +1,130 @@
+"""Gauge-aware comparison of two estimates (DESIGN section 2).
+
+The cost is unchanged by ``x -> x + c 1``, so two correct solvers may return estimates that
+differ by a constant. :func:`agreement` compares them after removing each one's mean (the
+least-squares best constant), reports that constant as ``gauge_offset``, and explains it: a
+distributed scheme keeps its degree-weighted mean ``d^T x / 1^T d`` at the start's, so from
+``x(0) = 0`` it differs from the minimum-norm solution by ``d^T x* / 1^T d`` on every
+non-regular graph. That offset is a property of the scheme, not a disagreement.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+from typing import Any
+
+import numpy as np
+
+from relest_opt.core.problem import Problem
+from relest_opt.core.solver import Solution
+
+DEFAULT_RTOL = 1e-6
+DEFAULT_ATOL = 1e-9
+
+
+@dataclass(frozen=True)
+class Agreement:
+    """How two estimates ``a`` (the reference) and ``b`` compare in a common gauge.
+
+    ``agree`` is ``max_abs_diff <= tolerance`` with ``tolerance = atol + rtol * scale`` and
+    ``scale = max_i |a_i - mean(a)|``, the spread of the reference.
+    """
+
+    max_abs_diff: float
+    gauge_offset: float
+    predicted_offset: float | None
+    tolerance: float
+    agree: bool
+    cost_gap: float
+    residual_a: float
+    residual_b: float
+    explanation: str
+
+    @property
+    def offset_removed(self) -> bool:
+        """Whether the estimates differed by more than the tolerance before gauge removal."""
+        return _offset_matters(self.gauge_offset, self.tolerance)
+
+    def as_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+def agreement(
+    problem: Problem,
+    a: Solution | np.ndarray,
+    b: Solution | np.ndarray,
+    *,
+    rtol: float = DEFAULT_RTOL,
+    atol: float = DEFAULT_ATOL,
+) -> Agreement:
+    """Compare ``b`` with the reference ``a`` in a common gauge.
+
+    Parameters
+    ----------
+    problem
+        The problem both estimates solve.
+    a, b
+        Solutions or state vectors in node order.
+    rtol, atol
+        Tolerance on the largest difference after mean removal (see :class:`Agreement`).
+
+    Returns
+    -------
+    Agreement
+        ``gauge_offset = mean(a) - mean(b)`` is the constant removed; ``cost_gap`` is
+        ``phi(b) - phi(a)`` (gauge invariant).
+    """
+    xa = problem.check_vector(_vector(a), "a")
+    xb = problem.check_vector(_vector(b), "b")
+    offset = float(xa.mean() - xb.mean())
+    centered_a = xa - xa.mean()
+    diff = float(np.max(np.abs(centered_a - (xb - xb.mean()))))
+    scale = float(np.max(np.abs(centered_a)))
+    tolerance = atol + rtol * scale
+    gauges = (_gauge(a), _gauge(b))
+    predicted = None
+    if "degree-weighted" in gauges and gauges[0] != gauges[1]:
+        d = problem.distributed.degrees
+        predicted = float(d @ xa - d @ xb) / float(d.sum())
+    return Agreement(
+        max_abs_diff=diff,
+        gauge_offset=offset,
+        predicted_offset=predicted,
+        tolerance=tolerance,
+        agree=diff <= tolerance,
+        cost_gap=problem.cost(xb) - problem.cost(xa),
+        residual_a=problem.relative_residual(xa),
+        residual_b=problem.relative_residual(xb),
+        explanation=_explain(offset, predicted, tolerance, gauges),
+    )
+
+
+def _vector(value: Solution | np.ndarray) -> Any:
+    return value.x if isinstance(value, Solution) else value
+
+
+def _gauge(value: Solution | np.ndarray) -> str:
+    return value.gauge if isinstance(value, Solution) else "unknown"
+
+
+def _offset_matters(offset: float, tolerance: float) -> bool:
+    return abs(offset) > tolerance
+
+
+def _explain(
+    offset: float, predicted: float | None, tolerance: float, gauges: tuple[str, str]
+) -> str:
+    if not _offset_matters(offset, tolerance):
+        return "same gauge: no constant offset"
+    if predicted is not None:
+        distributed = "b" if gauges[1] == "degree-weighted" else "a"
+        return (
+            f"offset {offset:.3g} removed: {distributed} comes from a distributed scheme, "
+            "which keeps the degree-weighted mean d^T x / 1^T d of its start, so its limit is "
+            f"the optimum shifted by a constant (predicted {predicted:.3g}; 0 on regular "
+            "graphs)"
+        )
+    return (
+        f"offset {offset:.3g} removed: least squares fixes x only up to a constant, and the "
+        f"two estimates use different gauges ({gauges[0]} vs {gauges[1]})"
+    )

@@ -1,0 +1,176 @@
+"""Graphs as index arrays: validation, label mapping, Laplacian assembly.
+
+A networkx graph is read once into a :class:`GraphIndex` (node labels in a fixed order, the
+undirected edges as two integer arrays). Everything numerical downstream (the Problem's views,
+the spectral analysis) starts from these arrays, so the graph checks and the Laplacian
+assembly exist in this one place.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Hashable, Sequence
+from dataclasses import dataclass
+from functools import cached_property
+
+import networkx as nx
+import numpy as np
+import scipy.sparse as sp
+from scipy.sparse.csgraph import connected_components
+
+from relest_opt.core.errors import InvalidProblem
+
+
+@dataclass(frozen=True, eq=False)
+class GraphIndex:
+    """The nodes of a graph in index order and its edges as ``(u, v)`` index arrays.
+
+    Build it with :meth:`from_networkx`, which refuses graphs the problem is not defined on.
+    """
+
+    nodes: tuple[Hashable, ...]
+    edge_u: np.ndarray
+    edge_v: np.ndarray
+
+    @property
+    def n(self) -> int:
+        return len(self.nodes)
+
+    @property
+    def m(self) -> int:
+        return int(self.edge_u.size)
+
+    @cached_property
+    def index(self) -> dict[Hashable, int]:
+        """Label -> index."""
+        return {label: i for i, label in enumerate(self.nodes)}
+
+    @cached_property
+    def adjacency(self) -> sp.csr_array:
+        """Unweighted symmetric adjacency matrix ``A``."""
+        return symmetric_adjacency(self.n, self.edge_u, self.edge_v, np.ones(self.m))
+
+    @classmethod
+    def from_networkx(cls, graph: nx.Graph) -> GraphIndex:
+        """Read ``graph`` and check it is a connected simple undirected graph with n >= 2.
+
+        Raises
+        ------
+        InvalidProblem
+            For a directed or multi-graph, an empty or single-node graph, a self-loop, or a
+            disconnected graph (the message gives the number of components).
+        """
+        if not isinstance(graph, nx.Graph):
+            raise InvalidProblem(
+                f"expected a networkx.Graph, got {type(graph).__name__}; build the network "
+                "with networkx or relest_opt.topologies"
+            )
+        if graph.is_directed():
+            raise InvalidProblem(
+                "the graph is directed, but relative measurements live on an undirected "
+                "graph; pass graph.to_undirected()"
+            )
+        if graph.is_multigraph():
+            raise InvalidProblem(
+                "the graph is a multigraph; parallel edges carry no extra meaning here, "
+                "pass networkx.Graph(graph)"
+            )
+        n = graph.number_of_nodes()
+        if n < 2:
+            what = "empty" if n == 0 else "a single node"
+            raise InvalidProblem(
+                f"the graph is {what}; relative estimation needs at least two connected nodes"
+            )
+        nodes = tuple(graph.nodes)
+        edges = list(graph.edges)
+        if _labels_are_range(nodes):
+            pairs = np.array(edges, dtype=np.int64).reshape(-1, 2)
+        else:
+            index = {label: i for i, label in enumerate(nodes)}
+            pairs = np.array([(index[a], index[b]) for a, b in edges], dtype=np.int64)
+            pairs = pairs.reshape(-1, 2)
+        result = cls(nodes=nodes, edge_u=pairs[:, 0].copy(), edge_v=pairs[:, 1].copy())
+        result._check_simple_connected()
+        return result
+
+    @classmethod
+    def from_edges(cls, n: int, u: np.ndarray, v: np.ndarray) -> GraphIndex:
+        """Nodes ``0..n-1`` and undirected edges ``(u[k], v[k])``, with the checks of
+        :meth:`from_networkx` plus no repeated edge; no networkx object is built."""
+        u = np.asarray(u, dtype=np.int64).ravel()
+        v = np.asarray(v, dtype=np.int64).ravel()
+        if u.shape != v.shape:
+            raise InvalidProblem(f"edge arrays differ in length ({u.size} vs {v.size})")
+        if n < 2 or (u.size and (min(u.min(), v.min()) < 0 or max(u.max(), v.max()) >= n)):
+            raise InvalidProblem(f"edges must join nodes 0..{n - 1} of a graph with n >= 2")
+        key = np.sort(np.minimum(u, v) * n + np.maximum(u, v))
+        if np.any(key[1:] == key[:-1]):
+            raise InvalidProblem("an edge is listed twice; pass each undirected edge once")
+        result = cls(nodes=tuple(range(n)), edge_u=u, edge_v=v)
+        result._check_simple_connected()
+        return result
+
+    def _check_simple_connected(self) -> None:
+        loops = np.flatnonzero(self.edge_u == self.edge_v)
+        if loops.size:
+            label = self.nodes[self.edge_u[loops[0]]]
+            raise InvalidProblem(
+                f"the graph has {loops.size} self-loop(s), e.g. at node {label!r}; a node "
+                "cannot measure itself, remove them with "
+                "graph.remove_edges_from(networkx.selfloop_edges(graph))"
+            )
+        count, labels = connected_components(self.adjacency, directed=False)
+        if count > 1:
+            sizes = np.bincount(labels)
+            raise InvalidProblem(
+                f"the graph is disconnected ({count} components, sizes "
+                f"{sorted(sizes.tolist(), reverse=True)[:5]}); states are only defined up to "
+                "one constant per component, so estimate each connected component separately"
+            )
+
+
+def _labels_are_range(nodes: Sequence[Hashable]) -> bool:
+    """True when the labels are exactly the integers 0..n-1 in order (the fast path)."""
+    if not all(type(label) is int for label in nodes[:1]):
+        return False
+    try:
+        labels = np.fromiter(nodes, dtype=np.int64, count=len(nodes))
+    except (TypeError, ValueError, OverflowError):
+        return False
+    return bool(np.array_equal(labels, np.arange(len(nodes))))
+
+
+def symmetric_adjacency(n: int, u: np.ndarray, v: np.ndarray, weight: np.ndarray) -> sp.csr_array:
+    """Symmetric sparse matrix with ``weight[k]`` added at ``(u[k], v[k])`` and ``(v[k], u[k])``.
+
+    Repeated pairs are summed, which is how two directed measurements of one edge combine.
+    """
+    index = np.int32 if n < 2**31 - 1 else np.int64  # 32-bit indices: less memory traffic
+    rows = np.concatenate([u, v]).astype(index)
+    cols = np.concatenate([v, u]).astype(index)
+    vals = np.concatenate([weight, weight])
+    return sp.csr_array(sp.coo_array((vals, (rows, cols)), shape=(n, n)))
+
+
+def laplacian(adjacency: sp.csr_array) -> sp.csr_array:
+    """``L = D - A`` with ``D = diag(A 1)``."""
+    degrees = np.asarray(adjacency.sum(axis=1)).ravel()
+    return sp.csr_array(sp.diags_array(degrees) - adjacency)
+
+
+def normalized_laplacian(adjacency: sp.csr_array) -> sp.csr_array:
+    """``Lsym = I - D^-1/2 A D^-1/2`` (the paper's normalized Laplacian, Fact 1)."""
+    degrees = np.asarray(adjacency.sum(axis=1)).ravel()
+    scale = sp.diags_array(1.0 / np.sqrt(degrees))
+    n = adjacency.shape[0]
+    return sp.csr_array(sp.eye_array(n) - scale @ adjacency @ scale)
+
+
+def is_bipartite(adjacency: sp.csr_array) -> bool:
+    """Bipartiteness of a connected graph from its bipartite double cover.
+
+    The double cover ``[[0, A], [A, 0]]`` of a connected graph has two components exactly when
+    the graph is bipartite, and one otherwise; scipy counts them without a Python loop.
+    """
+    cover = sp.block_array([[None, adjacency], [adjacency, None]], format="csr")
+    count, _ = connected_components(cover, directed=False)
+    return bool(count == 2)

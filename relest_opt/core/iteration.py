@@ -1,0 +1,111 @@
+"""The one iteration loop: every iterative scheme gives its steps, the core runs them.
+
+A scheme implements :class:`Steps` (``advance`` by some steps, report its ``estimate``,
+optionally ``measure`` its residual more cheaply than from scratch); :func:`iterate` owns
+what is common: the budget ``max_iter``, checking every ``check_every`` steps (and at the
+last one), the trace of residuals, costs and, on request, estimates, the stopping test
+``||2 L x - x~|| / ||x~|| <= tol``, and declaring divergence when the residual overflows.
+
+The loop checks at ``t = 0, every, 2 every, ...`` and at ``max_iter``; the reported iteration
+count is the first checked ``t`` that meets the tolerance, or where the budget ended.
+"""
+
+from __future__ import annotations
+
+import abc
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from relest_opt.core.problem import Problem
+from relest_opt.core.solver import Trace
+
+
+class Steps(abc.ABC):
+    """What an iterative scheme gives :func:`iterate`."""
+
+    @abc.abstractmethod
+    def advance(self, count: int) -> None:
+        """Take ``count >= 1`` steps (or ticks) from the current iterate."""
+
+    @abc.abstractmethod
+    def estimate(self) -> np.ndarray:
+        """What the scheme reports now (its state, or an average or correction of it)."""
+
+    def measure(self, problem: Problem) -> tuple[float, float]:
+        """Relative residual and cost ``phi`` of :meth:`estimate`; override when the scheme
+        gets them more cheaply (Sigma_eta: from its next step). Called at every check."""
+        x = self.estimate()
+        gradient = problem.gradient(x)
+        residual = float(np.linalg.norm(gradient)) / problem.residual_scale
+        return residual, problem.cost(x, gradient)
+
+
+@dataclass(frozen=True)
+class Run:
+    """Where :func:`iterate` stopped and what it saw on the way."""
+
+    x: np.ndarray
+    iterations: int
+    converged: bool
+    diverged: bool
+    trace: Trace
+
+    @property
+    def backend_status(self) -> str:
+        if self.converged:
+            return "tolerance reached"
+        return "diverged" if self.diverged else "iteration limit"
+
+    def message(self, unit: str = "iterations") -> str:
+        """Why the run stopped short ("" when it converged)."""
+        if self.converged:
+            return ""
+        if self.diverged:
+            return "the iteration diverged"
+        return f"tolerance not reached in {self.iterations} {unit}"
+
+
+def iterate(
+    problem: Problem,
+    steps: Steps,
+    *,
+    max_iter: int,
+    tol: float,
+    check_every: int,
+    record_states: bool = False,
+) -> Run:
+    """Run ``steps`` until the residual meets ``tol``, overflows, or ``max_iter`` is spent."""
+    costs: list[float] = []
+    residuals: list[float] = []
+    states: list[np.ndarray] | None = [] if record_states else None
+    converged = diverged = False
+    t = 0
+    with np.errstate(over="ignore", invalid="ignore"):  # divergence is reported, not raised
+        while True:
+            residual, cost = steps.measure(problem)
+            residuals.append(residual)
+            costs.append(cost)
+            if states is not None:
+                states.append(steps.estimate().copy())
+            if residual <= tol:
+                converged = True
+                break
+            if not math.isfinite(residual):
+                diverged = True
+                break
+            if t >= max_iter:
+                break
+            count = min(check_every, max_iter - t)
+            steps.advance(count)
+            t += count
+    trace = Trace(
+        cost=np.array(costs),
+        residual=np.array(residuals),
+        states=None if states is None else np.array(states),
+        every=check_every,
+    )
+    return Run(
+        x=steps.estimate(), iterations=t, converged=converged, diverged=diverged, trace=trace
+    )

@@ -1,0 +1,538 @@
+"""The relative-measurement problem, expressed once.
+
+Agent ``i`` holds, for a neighbour ``j``, a measurement ``x~_ij`` of ``x_j - x_i``. Stacking the
+measured ordered pairs ``k = (i, j)`` (an edge may be measured in one direction or both), with
+optional weights ``w_k`` (inverse variances), the weighted least-squares cost is
+
+    phi(x) = 1/2 sum_k w_k (x_i - x_j + x~_ij)^2 = 1/2 || W^1/2 (C x + y) ||^2,
+
+where row ``k`` of ``C`` is ``e_i - e_j`` and ``y_k = x~_ij``. With unit weights and both
+directions measured this is the paper's eq. (1). Every other view is derived from the same
+stacked pairs, lazily and once:
+
+- least squares ``(C, y)`` with the weights folded in (rows scaled by ``sqrt(w)``);
+- quadratic program ``P = C^T W C``, ``q = C^T W y``, ``const = 1/2 y^T W y``;
+- normal equations ``2 L x = x~`` (eq. 4) with ``L = P / 2`` and ``x~ = -q``;
+- distributed ``F0 = D^-1 A``, ``u0 = 1/2 D^-1 x~`` (eqs. 7-9), ``D = diag(L)``, ``A = D - L``.
+
+``L`` is the Laplacian of the graph whose edge ``{i, j}`` weighs ``(w_ij + w_ji) / 2`` (a
+direction that is not measured contributes 0), so the paper's formulas are the special case
+of unit weights with both directions measured: ``L`` is then the plain graph Laplacian and
+``x~_i = sum_j (x~_ji - x~_ij)`` as printed below eq. (4).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Hashable, Mapping
+from dataclasses import dataclass
+from functools import cached_property
+from typing import Any
+
+import networkx as nx
+import numpy as np
+import scipy.sparse as sp
+
+from relest_opt.core.errors import InvalidProblem
+from relest_opt.core.graph import GraphIndex, is_bipartite, laplacian, symmetric_adjacency
+from relest_opt.core.noise import NoiseModel, parse_noise
+
+
+@dataclass(frozen=True)
+class LeastSquares:
+    """``min 1/2 ||C x + y||^2`` with the weights folded into ``C`` and ``y``."""
+
+    C: sp.csr_array
+    y: np.ndarray
+
+
+@dataclass(frozen=True)
+class Quadratic:
+    """``min 1/2 x^T P x + q^T x + const``; ``P`` is symmetric (both triangles stored)."""
+
+    P: sp.csc_array
+    q: np.ndarray
+    const: float
+
+    @cached_property
+    def P_upper(self) -> sp.csc_array:
+        """Upper triangle of ``P`` in CSC form, as OSQP and Clarabel expect."""
+        return sp.csc_array(sp.triu(self.P, format="csc"))
+
+    @cached_property
+    def gauge_row(self) -> sp.csc_array:
+        """``1^T`` as a 1 x n CSC matrix: ``1^T x = 0`` picks the minimum-norm optimum."""
+        n = self.q.size
+        return sp.csc_array((np.ones(n), np.arange(n), np.array([0, n])), shape=(n, 1)).T.tocsc()
+
+
+@dataclass(frozen=True)
+class NormalEquations:
+    """``2 L x = x~`` (eq. 4)."""
+
+    L: sp.csr_array
+    xt: np.ndarray
+
+
+@dataclass(frozen=True)
+class Distributed:
+    """Sigma_0's ``x(t+1) = F0 x(t) + u0`` (eqs. 7-9) and its memory variant (eq. 10)."""
+
+    F0: sp.csr_array
+    u0: np.ndarray
+    degrees: np.ndarray
+    xt: np.ndarray
+    const: float
+    residual_scale: float
+
+    def system(self, eta: float) -> tuple[sp.csr_array, np.ndarray]:
+        """``(F_eta, u_eta) = (eta I + (1 - eta) F0, (1 - eta) u0)``, eq. (10)."""
+        if eta == 0.0:  # Sigma_0 itself: no diagonal to store (it would be explicit zeros)
+            return self.F0, self.u0
+        n = self.degrees.size
+        F = sp.csr_array(eta * sp.eye_array(n, format="csr") + (1.0 - eta) * self.F0)
+        F.sort_indices()
+        return F, (1.0 - eta) * self.u0
+
+    def gradient_from_step(self, step: np.ndarray, eta: float) -> np.ndarray:
+        """The gradient ``2 L x - x~`` at ``x`` from one step ``x(t+1) - x(t)`` of eq. (10).
+
+        Since ``F0 x + u0 - x = -1/2 D^-1 (2 L x - x~)``, the step of Sigma_eta is
+        ``-(1 - eta)/2 D^-1 grad``: the residual of every iterate comes free with the step.
+        """
+        return step * (-2.0 / (1.0 - eta)) * self.degrees
+
+    def check_from_step(
+        self, x: np.ndarray, x_next: np.ndarray, eta: float, work: np.ndarray
+    ) -> tuple[float, float]:
+        """Relative residual and cost ``phi`` of ``x`` from one step ``x_next`` of eq. (10),
+        in place in ``work`` (no allocation: at 10^6 nodes fresh arrays cost page faults).
+
+        Same formulas as :meth:`gradient_from_step` and ``Problem.cost``:
+        ``grad = -s D (x_next - x)`` with ``s = 2 / (1 - eta)``, and
+        ``phi = 1/2 x^T grad - 1/2 x^T x~ + const``.
+        """
+        np.subtract(x_next, x, out=work)
+        work *= self.degrees
+        scale = 2.0 / (1.0 - eta)
+        residual = scale * float(np.linalg.norm(work)) / self.residual_scale
+        cost = 0.5 * (-scale * float(x @ work) - float(x @ self.xt)) + self.const
+        return residual, cost
+
+    def limit(self, x_star: np.ndarray, x0: np.ndarray | None = None) -> np.ndarray:
+        """Where Sigma_0 and Sigma_eta go from ``x0`` (zeros by default; ``docs/design.md``,
+        "The gauge").
+
+        ``pi = D 1`` is a left eigenvector of ``F0`` with ``pi^T u0 = 0``, so the
+        degree-weighted sum ``d^T x(t)`` never changes and the limit is the optimum with that
+        sum: ``x* + (d^T x0 - d^T x*) / (1^T d) 1``.
+        """
+        start = 0.0 if x0 is None else float(self.degrees @ x0)
+        return x_star + (start - float(self.degrees @ x_star)) / float(self.degrees.sum())
+
+
+class Problem:
+    """Noisy relative measurements on a connected undirected graph.
+
+    Build one with :meth:`simulate` or :meth:`from_measurements`. Node labels may be any
+    hashable; ``nodes`` gives them in index order, and every vector (``x``, ``true_states``)
+    follows that order.
+
+    Examples
+    --------
+    >>> import relest_opt as ro
+    >>> prob = ro.Problem.simulate(ro.topologies.ring(6), seed=0)
+    >>> prob.n, prob.n_measurements
+    (6, 12)
+    """
+
+    def __init__(
+        self,
+        index: GraphIndex,
+        src: np.ndarray,
+        dst: np.ndarray,
+        values: np.ndarray,
+        weights: np.ndarray,
+        *,
+        graph: nx.Graph | None = None,
+        true_states: np.ndarray | None = None,
+        origin: Mapping[str, Any] | None = None,
+    ) -> None:
+        self._index = index
+        self.graph = graph
+        self.src = _frozen(src.astype(np.int64))
+        self.dst = _frozen(dst.astype(np.int64))
+        self.values = _frozen(values.astype(float))
+        self.weights = _frozen(weights.astype(float))
+        self.true_states = None if true_states is None else _frozen(true_states)
+        self.origin: dict[str, Any] = dict(origin or {})
+        self._derived: dict[Hashable, Any] = {}
+
+    # ------------------------------------------------------------------ construction
+    @classmethod
+    def simulate(
+        cls,
+        graph: nx.Graph | GraphIndex,
+        seed: int | None = 0,
+        noise: str | NoiseModel = "uniform",
+        states: np.ndarray | Mapping[Hashable, float] | None = None,
+    ) -> Problem:
+        """Draw true states and two independent noisy measurements per edge.
+
+        Parameters
+        ----------
+        graph
+            A connected undirected networkx graph, or a :class:`GraphIndex` (e.g. from
+            :func:`relest_opt.edges.index_from_spec`, which skips networkx for large graphs).
+        seed
+            Seed of the ``numpy.random.default_rng`` used for the states and the noise.
+        noise
+            A noise model or spec (see :func:`relest_opt.noise.parse_noise`); default
+            ``"uniform"``: U(-0.1, 0.1), the paper's additive uniform noise.
+        states
+            True states (an array in node order or a mapping label -> value); default: drawn
+            from U(-1, 1).
+
+        Each edge ``{i, j}`` gets ``x~_ij = x_j - x_i + e_ij`` and ``x~_ji = x_i - x_j + e_ji``
+        with independent noise draws, and unit weights.
+        """
+        index = graph if isinstance(graph, GraphIndex) else GraphIndex.from_networkx(graph)
+        model = parse_noise(noise)
+        rng = np.random.default_rng(seed)
+        truth = rng.uniform(-1.0, 1.0, index.n) if states is None else _states_vector(index, states)
+        src = np.concatenate([index.edge_u, index.edge_v])
+        dst = np.concatenate([index.edge_v, index.edge_u])
+        values = truth[dst] - truth[src] + model.sample(rng, src.size)
+        origin = {"source": "simulate", "seed": seed, "noise": repr(model)}
+        return cls(
+            index,
+            src,
+            dst,
+            values,
+            np.ones(src.size),
+            graph=None if isinstance(graph, GraphIndex) else graph,
+            true_states=truth,
+            origin=origin,
+        )
+
+    @classmethod
+    def from_measurements(
+        cls,
+        graph: nx.Graph,
+        measurements: Mapping[tuple[Hashable, Hashable], float],
+        weights: Mapping[tuple[Hashable, Hashable], float] | None = None,
+    ) -> Problem:
+        """A problem from a user's data: ``{(i, j): measured x_j - x_i}``.
+
+        Every edge must be measured in at least one direction; both directions may be given.
+        ``weights`` (optional, same keys) are positive inverse variances; default 1.
+        """
+        index = GraphIndex.from_networkx(graph)
+        if not isinstance(measurements, Mapping):
+            raise InvalidProblem(
+                "measurements must be a mapping {(i, j): value} of measured x_j - x_i, got "
+                f"{type(measurements).__name__}"
+            )
+        if not measurements:
+            raise InvalidProblem("no measurements given; pass {(i, j): value} for each edge")
+        keys = list(measurements)
+        src, dst = _pair_indices(index, keys)
+        values = _finite_values("measurement", keys, [measurements[k] for k in keys])
+        w = np.ones(len(keys)) if weights is None else _weights_for(keys, weights)
+        _check_pairs_cover_edges(index, src, dst)
+        origin = {"source": "measurements", "weighted": weights is not None}
+        return cls(index, src, dst, values, w, graph=graph, origin=origin)
+
+    # ------------------------------------------------------------------ basic facts
+    @property
+    def nodes(self) -> tuple[Hashable, ...]:
+        return self._index.nodes
+
+    @property
+    def n(self) -> int:
+        """Number of agents."""
+        return self._index.n
+
+    @property
+    def m(self) -> int:
+        """Number of undirected edges."""
+        return self._index.m
+
+    @property
+    def n_measurements(self) -> int:
+        """Number of measured ordered pairs (``2 m`` when both directions are measured)."""
+        return int(self.src.size)
+
+    @property
+    def structure(self) -> GraphIndex:
+        """The unweighted graph as index arrays (labels, edges, adjacency)."""
+        return self._index
+
+    @cached_property
+    def is_bipartite(self) -> bool:
+        return is_bipartite(self._index.adjacency)
+
+    @cached_property
+    def edge_of_measurement(self) -> np.ndarray:
+        """For each measured pair ``k``, the index of its undirected edge in ``structure``."""
+        codes = _edge_codes(self.n, self.src, self.dst)
+        edges = _edge_codes(self.n, self._index.edge_u, self._index.edge_v)
+        order = np.argsort(edges)
+        return _frozen(order[np.searchsorted(edges[order], codes)])
+
+    def derived(self, key: Hashable, compute: Callable[[], Any]) -> Any:
+        """A quantity derived from the problem (e.g. a spectral summary), computed by
+        ``compute`` on first use and kept: a Problem never changes."""
+        if key not in self._derived:
+            self._derived[key] = compute()
+        return self._derived[key]
+
+    def forget_derived(self) -> None:
+        """Drop what :meth:`derived` kept (benchmarks time each design of parameters anew)."""
+        self._derived.clear()
+
+    def index_of(self, label: Hashable) -> int:
+        try:
+            return self._index.index[label]
+        except KeyError:
+            raise InvalidProblem(f"node {label!r} is not in the graph") from None
+
+    def states_by_label(self, x: np.ndarray) -> dict[Hashable, float]:
+        """``{label: x_i}`` for a vector in node order."""
+        vector = self.check_vector(x)
+        return dict(zip(self.nodes, vector.tolist(), strict=True))
+
+    def check_vector(self, x: Any, name: str = "x") -> np.ndarray:
+        """``x`` as a finite float vector of length n, or :class:`InvalidProblem`."""
+        try:
+            vector = np.asarray(x, dtype=float)
+        except (TypeError, ValueError):
+            raise InvalidProblem(f"{name} must be a vector of {self.n} numbers") from None
+        if vector.shape != (self.n,):
+            raise InvalidProblem(
+                f"{name} has shape {vector.shape}, but the problem has {self.n} nodes; pass "
+                f"one value per node, in the order of problem.nodes"
+            )
+        if not np.all(np.isfinite(vector)):
+            raise InvalidProblem(f"{name} contains NaN or infinite entries")
+        return vector
+
+    # ------------------------------------------------------------------ views
+    @cached_property
+    def least_squares(self) -> LeastSquares:
+        # row k of C is sqrt(w_k) (e_src - e_dst): two entries per row, written straight in CSR
+        root_w = np.sqrt(self.weights)
+        rows = self.n_measurements
+        index = np.int32 if self.n < 2**31 - 1 else np.int64
+        indices = np.empty(2 * rows, dtype=index)
+        indices[0::2], indices[1::2] = self.src, self.dst
+        data = np.empty(2 * rows)
+        data[0::2], data[1::2] = root_w, -root_w
+        indptr = np.arange(0, 2 * rows + 1, 2, dtype=index)
+        C = sp.csr_array((data, indices, indptr), shape=(rows, self.n))
+        C.sort_indices()
+        return LeastSquares(C=C, y=_frozen(root_w * self.values))
+
+    @cached_property
+    def adjacency(self) -> sp.csr_array:
+        """Weighted adjacency ``A``: edge ``{i, j}`` weighs ``(w_ij + w_ji) / 2``, so that
+        ``L = D - A`` is ``1/2 C^T W C``."""
+        return symmetric_adjacency(self.n, self.src, self.dst, 0.5 * self.weights)
+
+    @cached_property
+    def const(self) -> float:
+        """The cost's constant term ``1/2 y^T W y``."""
+        return 0.5 * float(self.weights @ self.values**2)
+
+    @cached_property
+    def normal(self) -> NormalEquations:
+        # 1/2 C^T W C assembled straight from the pairs: the Laplacian of weights w_k / 2 per
+        # ordered pair, summed over the two directions of an edge.
+        wy = self.weights * self.values
+        xt = np.bincount(self.dst, wy, self.n) - np.bincount(self.src, wy, self.n)
+        return NormalEquations(L=laplacian(self.adjacency), xt=_frozen(xt))
+
+    @cached_property
+    def quadratic(self) -> Quadratic:
+        normal = self.normal
+        return Quadratic(P=sp.csc_array(2.0 * normal.L), q=_frozen(-normal.xt), const=self.const)
+
+    @cached_property
+    def distributed(self) -> Distributed:
+        degrees = self.normal.L.diagonal()
+        F0 = sp.csr_array(sp.diags_array(1.0 / degrees) @ self.adjacency)
+        u0 = 0.5 * self.normal.xt / degrees
+        return Distributed(
+            F0=F0,
+            u0=_frozen(u0),
+            degrees=_frozen(degrees),
+            xt=self.normal.xt,
+            const=self.const,
+            residual_scale=self.residual_scale,
+        )
+
+    # ------------------------------------------------------------------ objective
+    def gradient(self, x: np.ndarray) -> np.ndarray:
+        """``grad phi(x) = 2 L x - x~`` (eq. 2)."""
+        return 2.0 * (self.normal.L @ x) - self.normal.xt
+
+    def cost(self, x: np.ndarray, gradient: np.ndarray | None = None) -> float:
+        """``phi(x)`` of eq. (1); pass ``gradient`` (at ``x``) to skip the mat-vec.
+
+        Uses ``phi = x^T L x - x~^T x + const = 1/2 x^T (grad - x~) + const``.
+        """
+        g = self.gradient(x) if gradient is None else gradient
+        return 0.5 * float(x @ (g - self.normal.xt)) + self.const
+
+    def cost_gap(self, x: np.ndarray, optimum: np.ndarray) -> np.ndarray | float:
+        """``phi(x) - phi(x*)`` computed as ``(x - x*)^T L (x - x*)``, free of cancellation.
+
+        Exact for any optimum ``x*`` (the gradient vanishes there, and ``L 1 = 0`` makes it
+        gauge free). ``x`` may be one state or a ``(T, n)`` array of states (one gap each).
+        """
+        error = np.asarray(x, dtype=float) - optimum
+        if error.ndim == 1:
+            return float(error @ (self.normal.L @ error))
+        return np.einsum("ti,ti->t", error, (self.normal.L @ error.T).T)
+
+    def relative_residual(self, x: np.ndarray, gradient: np.ndarray | None = None) -> float:
+        """``||2 L x - x~|| / ||x~||`` (absolute ``||2 L x||`` when ``x~ = 0``)."""
+        g = self.gradient(x) if gradient is None else gradient
+        return float(np.linalg.norm(g)) / self.residual_scale
+
+    @cached_property
+    def residual_scale(self) -> float:
+        norm = float(np.linalg.norm(self.normal.xt))
+        return norm if norm > 0 else 1.0
+
+    def __repr__(self) -> str:
+        return (
+            f"Problem(n={self.n}, edges={self.m}, measurements={self.n_measurements}, "
+            f"origin={self.origin})"
+        )
+
+
+# ---------------------------------------------------------------------- input checks
+def _frozen(array: np.ndarray) -> np.ndarray:
+    array = np.ascontiguousarray(array)
+    array.setflags(write=False)
+    return array
+
+
+def _states_vector(index: GraphIndex, states: Any) -> np.ndarray:
+    if isinstance(states, Mapping):
+        missing = [label for label in index.nodes if label not in states]
+        if missing:
+            raise InvalidProblem(
+                f"states has no value for {len(missing)} node(s), e.g. {missing[0]!r}"
+            )
+        extra = [label for label in states if label not in index.index]
+        if extra:
+            raise InvalidProblem(f"states names node {extra[0]!r}, which is not in the graph")
+        states = [states[label] for label in index.nodes]
+    try:
+        truth = np.asarray(states, dtype=float)
+    except (TypeError, ValueError):
+        raise InvalidProblem("states must be numbers, one per node") from None
+    if truth.shape != (index.n,):
+        raise InvalidProblem(
+            f"states has shape {truth.shape}, but the graph has {index.n} nodes; pass one "
+            "value per node"
+        )
+    if not np.all(np.isfinite(truth)):
+        raise InvalidProblem("states contains NaN or infinite entries")
+    return truth
+
+
+def _pair_indices(index: GraphIndex, keys: list[Any]) -> tuple[np.ndarray, np.ndarray]:
+    lookup = index.index
+    src = np.empty(len(keys), dtype=np.int64)
+    dst = np.empty(len(keys), dtype=np.int64)
+    for k, key in enumerate(keys):
+        if not (isinstance(key, tuple) and len(key) == 2):
+            raise InvalidProblem(
+                f"measurement key {key!r} is not a pair; keys are (i, j) tuples meaning "
+                "'i measured x_j - x_i'"
+            )
+        for end, target in zip(key, (src, dst), strict=True):
+            if end not in lookup:
+                raise InvalidProblem(
+                    f"measurement {key!r} names node {end!r}, which is not in the graph"
+                )
+            target[k] = lookup[end]
+    loops = np.flatnonzero(src == dst)
+    if loops.size:
+        raise InvalidProblem(
+            f"measurement {keys[loops[0]]!r} pairs a node with itself; measure neighbours only"
+        )
+    codes = _edge_codes(index.n, src, dst)
+    edges = _edge_codes(index.n, index.edge_u, index.edge_v)
+    not_edges = np.flatnonzero(~np.isin(codes, edges))
+    if not_edges.size:
+        raise InvalidProblem(
+            f"measurement {keys[not_edges[0]]!r} is on a pair that is not an edge of the "
+            f"graph ({not_edges.size} such); add the edge to the graph or drop the measurement"
+        )
+    return src, dst
+
+
+def _check_pairs_cover_edges(index: GraphIndex, src: np.ndarray, dst: np.ndarray) -> None:
+    measured = _edge_codes(index.n, src, dst)
+    edges = _edge_codes(index.n, index.edge_u, index.edge_v)
+    bare = np.flatnonzero(~np.isin(edges, measured))
+    if bare.size:
+        u, v = index.nodes[index.edge_u[bare[0]]], index.nodes[index.edge_v[bare[0]]]
+        raise InvalidProblem(
+            f"edge ({u!r}, {v!r}) has no measurement ({bare.size} edge(s) unmeasured); "
+            "measure it in at least one direction or remove the edge from the graph"
+        )
+
+
+def _edge_codes(n: int, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    return np.minimum(a, b) * n + np.maximum(a, b)
+
+
+def _finite_values(what: str, keys: list[Any], raw: list[Any]) -> np.ndarray:
+    try:
+        values = np.asarray(raw, dtype=float)
+    except (TypeError, ValueError):
+        bad = next(k for k, v in zip(keys, raw, strict=True) if not _is_number(v))
+        raise InvalidProblem(f"{what} of {bad!r} is not a number") from None
+    if values.shape != (len(keys),):
+        raise InvalidProblem(f"each {what} must be a single number")
+    bad = np.flatnonzero(~np.isfinite(values))
+    if bad.size:
+        raise InvalidProblem(
+            f"{what} of {keys[bad[0]]!r} is {values[bad[0]]}; {what}s must be finite "
+            f"({bad.size} are not)"
+        )
+    return values
+
+
+def _weights_for(keys: list[Any], weights: Any) -> np.ndarray:
+    if not isinstance(weights, Mapping):
+        raise InvalidProblem(
+            "weights must be a mapping {(i, j): inverse variance} with the measurements' keys"
+        )
+    missing = [k for k in keys if k not in weights]
+    if missing:
+        raise InvalidProblem(f"no weight for measurement {missing[0]!r}; give every one a weight")
+    measured = set(keys)
+    extra = [k for k in weights if k not in measured]
+    if extra:
+        raise InvalidProblem(f"weight given for {extra[0]!r}, which has no measurement")
+    w = _finite_values("weight", keys, [weights[k] for k in keys])
+    bad = np.flatnonzero(w <= 0)
+    if bad.size:
+        raise InvalidProblem(
+            f"weight of {keys[bad[0]]!r} is {w[bad[0]]}; weights are inverse variances and "
+            "must be > 0"
+        )
+    return w
+
+
+def _is_number(value: Any) -> bool:
+    try:
+        float(value)
+    except (TypeError, ValueError):
+        return False
+    return True

@@ -1,0 +1,138 @@
+"""The registry of solvers: entry points of the group ``relest_opt.solvers``, loaded lazily.
+
+The built-in solvers register exactly as a third-party plug-in does::
+
+    [project.entry-points."relest_opt.solvers"]
+    my-solver = "my_package.module:MySolver"
+
+Asking for one solver (:func:`get_solver`, :func:`solver_info`) loads that entry point and
+checks that its backend imports, nothing else: solving with ``pinv`` never imports cvxpy.
+Only listing every solver (:func:`registry`, :func:`available_solvers`, ``relest-opt
+solvers``) loads them all.
+"""
+
+from __future__ import annotations
+
+import functools
+import importlib.metadata as metadata
+from dataclasses import dataclass
+
+from relest_opt.core.errors import InvalidProblem, SolverUnavailable, UnknownSolver
+from relest_opt.core.solver import Solver
+
+ENTRY_POINT_GROUP = "relest_opt.solvers"
+
+
+@dataclass(frozen=True)
+class SolverInfo:
+    """One registered name: its class if it loads and can run here, otherwise why not."""
+
+    name: str
+    solver: type[Solver] | None
+    reason: str | None
+    source: str
+
+    @property
+    def available(self) -> bool:
+        return self.reason is None
+
+
+@functools.cache
+def _entry_points() -> dict[str, metadata.EntryPoint]:
+    """Every registered name and its entry point, none loaded (the first claim of a name
+    keeps it)."""
+    found: dict[str, metadata.EntryPoint] = {}
+    for point in sorted(metadata.entry_points(group=ENTRY_POINT_GROUP), key=lambda e: e.name):
+        found.setdefault(point.name, point)
+    return found
+
+
+def registered_names() -> list[str]:
+    """Every registered solver name, sorted, without loading any solver."""
+    return list(_entry_points())
+
+
+@functools.cache
+def solver_info(name: str) -> SolverInfo:
+    """Load one entry point and say whether its solver can run here.
+
+    Raises
+    ------
+    UnknownSolver
+        When no solver has that name (the message lists the valid names).
+    """
+    points = _entry_points()
+    if name not in points:
+        if not points:
+            raise UnknownSolver(
+                f"unknown solver {name!r}: no solvers are registered at all; install the "
+                "package (pip install -e .) so its entry points exist"
+            )
+        raise UnknownSolver(f"unknown solver {name!r}; valid solvers: {', '.join(points)}")
+    point = points[name]
+    try:
+        cls = point.load()
+    except Exception as exc:
+        reason = f"entry point failed to load ({type(exc).__name__}: {exc})"
+        return SolverInfo(name, None, reason, point.value)
+    if not (isinstance(cls, type) and issubclass(cls, Solver)):
+        return SolverInfo(
+            name, cls, f"{point.value} is not a relest_opt.Solver subclass", point.value
+        )
+    if getattr(cls, "name", None) != name:
+        reason = f"entry point {name!r} loads a solver named {cls.name!r}"
+        return SolverInfo(name, cls, reason, point.value)
+    return SolverInfo(name, cls, cls.unavailable_reason(), point.value)
+
+
+def registry() -> dict[str, SolverInfo]:
+    """Every registered solver, each loaded and checked (slow: imports every backend)."""
+    return {name: solver_info(name) for name in _entry_points()}
+
+
+def refresh_registry() -> None:
+    """Forget what was found (after installing a plug-in in a running process)."""
+    _entry_points.cache_clear()
+    solver_info.cache_clear()
+
+
+def available_solvers() -> list[str]:
+    """Names of the registered solvers that can run on this machine (loads them all)."""
+    return [name for name, info in registry().items() if info.available]
+
+
+def is_available(name: str) -> bool:
+    """Whether ``name`` is registered and can run here (loads that solver only)."""
+    return name in _entry_points() and solver_info(name).available
+
+
+def get_solver(name: str) -> type[Solver]:
+    """The solver class registered as ``name`` (loads that entry point only).
+
+    Raises
+    ------
+    UnknownSolver
+        When no solver has that name (the message lists the valid names).
+    SolverUnavailable
+        When it is registered but cannot run here (the message says why).
+    """
+    info = solver_info(name)
+    if not info.available or info.solver is None:
+        raise SolverUnavailable(f"solver {name!r} cannot run here: {info.reason}")
+    return info.solver
+
+
+def instantiate(solver: str | type[Solver] | Solver) -> Solver:
+    """A Solver instance from a registered name, a Solver class or an instance."""
+    if isinstance(solver, Solver):
+        return solver
+    if isinstance(solver, type) and issubclass(solver, Solver):
+        reason = solver.unavailable_reason()
+        if reason:
+            raise SolverUnavailable(f"solver {solver.name!r} cannot run here: {reason}")
+        return solver()
+    if isinstance(solver, str):
+        return get_solver(solver)()
+    raise InvalidProblem(
+        f"solver must be a name or a relest_opt.Solver, got {type(solver).__name__}"
+    )

@@ -1,0 +1,127 @@
+"""``solve``: one problem, one solver, and the core's verdict on the result.
+
+The core, not the solver, sets the status (``docs/design.md``, "Status"): ``converged`` only
+when the solver claims it *and* the relative residual ``||2 L x - x~|| / ||x~||`` it measures
+itself is within the solver's tolerance.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+
+from relest_opt.core.errors import InvalidProblem, RelestError, SolverFailed
+from relest_opt.core.problem import Problem
+from relest_opt.core.registry import instantiate
+from relest_opt.core.solver import Outcome, Solution, Solver, Status
+
+
+def solve(problem: Problem, solver: str | type[Solver] | Solver, **options: Any) -> Solution:
+    """Solve ``problem`` with a registered solver (by name) or a Solver class or instance.
+
+    Options are checked against the solver's ``schema`` before any work starts. The
+    returned Solution's status comes from the core's own residual check.
+
+    Examples
+    --------
+    >>> import relest_opt as ro
+    >>> prob = ro.Problem.simulate(ro.topologies.ring(8), seed=1)
+    >>> ro.solve(prob, "sparse-direct").converged
+    True
+    """
+    if not isinstance(problem, Problem):
+        raise InvalidProblem(
+            f"expected a relest_opt.Problem, got {type(problem).__name__}; build one with "
+            "Problem.simulate or Problem.from_measurements"
+        )
+    impl, merged = checked_options(problem, solver, options)
+    start = time.perf_counter()
+    model = _guarded(impl, "build", impl.build, problem, merged)
+    built = time.perf_counter()
+    outcome = _guarded(impl, "run", impl.run, problem, model, merged)
+    done = time.perf_counter()
+    return judge(problem, impl, merged, outcome, built - start, done - built)
+
+
+def judge(
+    problem: Problem,
+    impl: Solver,
+    options: Mapping[str, Any],
+    outcome: Outcome,
+    build_time: float,
+    solve_time: float,
+) -> Solution:
+    """Turn a solver's Outcome into a Solution whose status the core has checked."""
+    try:
+        x = np.asarray(outcome.x, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise SolverFailed(f"solver {impl.name!r} returned a non-numeric x ({exc})") from exc
+    if x.shape != (problem.n,):
+        raise SolverFailed(
+            f"solver {impl.name!r} returned x of shape {x.shape}, expected ({problem.n},)"
+        )
+    tol = impl.residual_tol(options)
+    message = outcome.message
+    with np.errstate(over="ignore", invalid="ignore"):
+        residual = problem.relative_residual(x) if np.all(np.isfinite(x)) else float("inf")
+    if not np.all(np.isfinite(x)):
+        status = Status.DIVERGED
+        message = message or "the returned x has NaN or infinite entries"
+    elif not np.isfinite(residual):
+        status = Status.DIVERGED
+        message = message or "the returned x is so large that its residual overflows"
+    else:
+        if not outcome.claimed_converged:
+            status = Status.NOT_CONVERGED
+        elif residual <= tol:
+            status = Status.CONVERGED
+        else:
+            status = Status.INACCURATE
+            message = (
+                f"{message + '; ' if message else ''}the solver reported success but the "
+                f"residual {residual:.2e} exceeds {tol:.1e}"
+            )
+    return Solution(
+        solver=impl.name,
+        x=x,
+        status=status,
+        residual=residual,
+        residual_tol=tol,
+        iterations=outcome.iterations,
+        build_time=build_time,
+        solve_time=solve_time,
+        backend=impl.backend,
+        backend_version=impl.backend_version(),
+        backend_status=outcome.backend_status,
+        gauge=impl.gauge,
+        options=dict(options),
+        trace=outcome.trace,
+        message=message,
+        info=dict(outcome.info),
+    )
+
+
+def checked_options(
+    problem: Problem, solver: str | type[Solver] | Solver, options: Mapping[str, Any]
+) -> tuple[Solver, dict[str, Any]]:
+    """The solver instance and its options merged with the defaults and validated for
+    ``problem``: what :func:`solve` does before any work (raises InvalidOption)."""
+    impl = instantiate(solver)
+    merged = impl.option_schema().merge(options, problem)
+    return impl, impl.validate(problem, merged)
+
+
+def _guarded(impl: Solver, phase: str, call: Any, *args: Any) -> Any:
+    try:
+        return call(*args)
+    except RelestError:
+        raise
+    except MemoryError as exc:
+        raise SolverFailed(f"solver {impl.name!r} ran out of memory in {phase}") from exc
+    except Exception as exc:
+        raise SolverFailed(
+            f"solver {impl.name!r} failed in {phase}: {type(exc).__name__}: {exc}"
+        ) from exc

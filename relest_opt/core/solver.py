@@ -1,0 +1,200 @@
+"""The Solver interface: what every solver, built-in or plug-in, is and returns.
+
+A solver is a small class: it declares its options (``schema``), ``build``\\s a model from a
+:class:`~relest_opt.core.problem.Problem` (timed as build time: set-up, factorization,
+canonicalization) and ``run``\\s it (timed as solve time), returning an :class:`Outcome` with
+what it computed and whether *it* thinks it converged. The core
+(:func:`relest_opt.core.solve.solve`) then measures the residual ``||2 L x - x~|| / ||x~||``
+itself and sets the :class:`Status`: a solver's word alone never makes a result "converged"
+(``docs/design.md``, "Status").
+"""
+
+from __future__ import annotations
+
+import abc
+import enum
+import importlib
+import importlib.metadata as metadata
+from collections.abc import Mapping
+from dataclasses import dataclass, field, replace
+from typing import Any, ClassVar
+
+import numpy as np
+
+from relest_opt.core.options import Option, Schema
+from relest_opt.core.problem import Problem
+
+DEFAULT_RESIDUAL_TOL = 1e-8
+
+
+class Status(str, enum.Enum):
+    """What the core concludes about a run."""
+
+    CONVERGED = "converged"  # the solver claims success and the residual check agrees
+    NOT_CONVERGED = "not_converged"  # the solver stopped without claiming success
+    INACCURATE = "inaccurate"  # the solver claims success, the residual check refutes it
+    DIVERGED = "diverged"  # the returned x is not finite
+
+    def __str__(self) -> str:
+        return self.value
+
+
+@dataclass(frozen=True)
+class Trace:
+    """History of an iterative solver: entry ``k`` describes ``x(k * every)``.
+
+    ``every`` is 1 unless the solver checks its iterate only every few steps (the distributed
+    schemes' ``check_every``); the last entry may then describe the final iterate.
+    """
+
+    cost: np.ndarray
+    residual: np.ndarray
+    states: np.ndarray | None = None
+    every: int = 1
+
+
+@dataclass(frozen=True)
+class Outcome:
+    """What a solver's ``run`` returns: its result and its own view of it."""
+
+    x: np.ndarray
+    claimed_converged: bool
+    backend_status: str
+    iterations: int | None = None
+    trace: Trace | None = None
+    message: str = ""
+    info: Mapping[str, Any] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class Solution:
+    """A solver's result as judged by the core.
+
+    ``x`` is exactly what the solver computed (a distributed scheme: its last iterate), in
+    the solver's own ``gauge`` (``"min-norm"``: mean zero; ``"free"``: a constant the scheme
+    does not pin, e.g. over lossy links; ``"degree-weighted"``: ``d^T x``
+    kept at its initial value). Compare solutions with :func:`relest_opt.agreement`.
+    """
+
+    solver: str
+    x: np.ndarray
+    status: Status
+    residual: float
+    residual_tol: float
+    iterations: int | None
+    build_time: float
+    solve_time: float
+    backend: str
+    backend_version: str
+    backend_status: str
+    gauge: str
+    options: Mapping[str, Any]
+    trace: Trace | None = None
+    message: str = ""
+    info: Mapping[str, Any] = field(default_factory=dict)
+
+    @property
+    def converged(self) -> bool:
+        return self.status is Status.CONVERGED
+
+    @property
+    def total_time(self) -> float:
+        return self.build_time + self.solve_time
+
+
+class Solver(abc.ABC):
+    """Base class of every solver, built-in or plug-in.
+
+    Class attributes
+    ----------------
+    name
+        The registry key (``relest-opt solve --solver NAME``).
+    summary
+        One line for ``relest-opt solvers``.
+    requires
+        Modules that must import for the solver to be available.
+    backend
+        Distribution whose version is reported in each Solution.
+    gauge
+        ``"min-norm"`` or ``"degree-weighted"`` (see :class:`Solution`).
+    converges_on_bipartite
+        False for schemes that provably cannot (Sigma_0); the conformance kit then expects an
+        honest "not converged" on bipartite graphs instead of agreement.
+    schema
+        Every option the solver accepts, as :class:`~relest_opt.core.options.Option`\\s
+        (default, accepted values, help); the core refuses anything else before any work.
+    defaults
+        ``{name: default}``, derived from ``schema``. A solver written before the schema may
+        give ``defaults`` alone: its options are then accepted with any value, and its
+        ``validate`` checks them.
+    tight_options
+        Settings at which the solver meets the core's residual tolerance (1e-8) where its
+        backend's defaults stop short (OSQP's ``eps_abs = 1e-3``, for one): what the
+        conformance kit and the benchmarks' high-accuracy runs use.
+    expected_failures
+        ``{conformance check: why}`` for checks the solver is known to fail by design (an
+        ergodic average that cannot reach 1e-8); the kit reports them as expected.
+    """
+
+    name: ClassVar[str]
+    summary: ClassVar[str] = ""
+    requires: ClassVar[tuple[str, ...]] = ()
+    backend: ClassVar[str] = "numpy"
+    gauge: ClassVar[str] = "min-norm"
+    converges_on_bipartite: ClassVar[bool] = True
+    schema: ClassVar[Mapping[str, Option]] = {}
+    defaults: ClassVar[Mapping[str, Any]] = {}
+    tight_options: ClassVar[Mapping[str, Any]] = {}
+    expected_failures: ClassVar[Mapping[str, str]] = {}
+
+    def __init_subclass__(cls, **kwargs: Any) -> None:
+        super().__init_subclass__(**kwargs)
+        if "schema" in cls.__dict__:
+            cls.defaults = {name: option.default for name, option in cls.schema.items()}
+        elif "defaults" in cls.__dict__:  # defaults alone: keep the inherited checks
+            inherited = cls.schema
+            cls.schema = {
+                name: replace(inherited[name], default=value)
+                if name in inherited
+                else Option(value)
+                for name, value in cls.defaults.items()
+            }
+
+    @classmethod
+    def option_schema(cls) -> Schema:
+        """The declared options, as merged and checked by the core."""
+        return Schema(getattr(cls, "name", cls.__name__), cls.schema)
+
+    @classmethod
+    def unavailable_reason(cls) -> str | None:
+        """Why the solver cannot run here, or None when it can."""
+        for module in cls.requires:
+            try:
+                importlib.import_module(module)
+            except Exception as exc:  # any import failure makes the solver unavailable
+                return f"cannot import {module} ({type(exc).__name__}: {exc})"
+        return None
+
+    @classmethod
+    def backend_version(cls) -> str:
+        try:
+            return metadata.version(cls.backend)
+        except metadata.PackageNotFoundError:
+            return "unknown"
+
+    def validate(self, problem: Problem, options: dict[str, Any]) -> dict[str, Any]:
+        """Checks that need the problem (a parameter against the spectrum), after the core
+        has checked every option against the schema; raise InvalidOption. Default: as is."""
+        return options
+
+    def residual_tol(self, options: Mapping[str, Any]) -> float:
+        """The residual the core requires before it calls a run converged."""
+        return float(options.get("tol", DEFAULT_RESIDUAL_TOL))
+
+    @abc.abstractmethod
+    def build(self, problem: Problem, options: Mapping[str, Any]) -> Any:
+        """Set up (timed as build time) and return whatever ``run`` needs."""
+
+    @abc.abstractmethod
+    def run(self, problem: Problem, model: Any, options: Mapping[str, Any]) -> Outcome:
+        """Solve (timed as solve time)."""

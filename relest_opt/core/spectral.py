@@ -1,0 +1,330 @@
+"""Spectral analysis of Sigma_0 and Sigma_eta (paper Sec. IV).
+
+The normalized Laplacian ``Lsym = I - D^-1/2 A D^-1/2`` has eigenvalues
+``0 = l_0 < l_1 <= ... <= l_{n-1} <= 2`` and ``F0 = D^-1 A`` has eigenvalues ``1 - l_i``
+(eq. 12). Everything the paper derives from the spectrum needs only ``l_1`` and ``l_{n-1}``:
+
+- ``sigma = (l_1 + l_{n-1}) / 2`` and ``eta* = 1 - 1/sigma`` if ``sigma > 1``, else 0 (eq. 22);
+- the rate of Sigma_eta, ``r_eta = max_{i>=1} |eta + (1 - eta)(1 - l_i)|``, attained at
+  ``l_1`` or ``l_{n-1}`` since it is the modulus of an affine function of ``l``;
+- ``r_eta* = (l_{n-1} - l_1) / (l_{n-1} + l_1)`` for ``sigma > 1`` (eq. 23);
+- the diameter bound ``r_eta* >= sech(arcosh(n - 1) / (phi - 1))`` (eq. 25).
+
+Eq. (25) rests on the diameter inequality (24), which the paper states for "any non-complete
+graph". That inequality (Chung, Faber and Manteuffel) is proven for the combinatorial
+Laplacian, whose spectrum is the normalized one scaled by ``d`` only on ``d``-regular graphs;
+on non-regular graphs it can fail. The path on 3 nodes has diameter 2, so eq. (25) would give
+``r_eta* >= sech(arcosh 2) = 0.5``, yet ``r_eta* = 1/3``. ``rate_lower_bound`` is therefore
+given for regular non-complete graphs only.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import asdict, dataclass
+from typing import Any
+
+import networkx as nx
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+from scipy.sparse.csgraph import shortest_path
+
+from relest_opt.core.errors import InvalidProblem
+from relest_opt.core.graph import GraphIndex, is_bipartite, normalized_laplacian
+from relest_opt.core.linalg import GroundedFactorization, spd_lu
+from relest_opt.core.problem import Problem
+
+DENSE_MAX_NODES = 1000
+EXACT_DIAMETER_MAX_NODES = 5000
+# Diameter above this multiple of log2(n): a "geometric" graph (clustered spectrum, cheap
+# factorization); expanders have diameter of order log(n).
+GEOMETRIC_DIAMETER = 4.0
+
+
+@dataclass(frozen=True)
+class SpectralSummary:
+    """The spectral facts of Sec. IV for one graph (or one weighted Problem).
+
+    ``diameter`` is exact when ``diameter_exact``; on large graphs it is a lower bound from
+    a double BFS sweep, and ``rate_lower_bound`` (eq. 25, increasing in the diameter) is then
+    still a valid, weaker bound. ``rate_lower_bound`` is None for the complete graph and for
+    non-regular graphs, where eq. (25) does not hold in general (see the module docstring).
+    """
+
+    n: int
+    lambda_1: float
+    lambda_max: float
+    sigma: float
+    eta_star: float
+    rate_sigma0: float
+    rate_eta_star: float
+    is_bipartite: bool
+    diameter: int
+    diameter_exact: bool
+    rate_lower_bound: float | None
+    method: str
+
+    def rate(self, eta: float) -> float:
+        """Convergence rate ``r_eta`` of Sigma_eta for this graph (see :func:`rate`)."""
+        return rate(self.lambda_1, self.lambda_max, eta)
+
+    def as_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+def spectral_summary(
+    graph: nx.Graph | Problem, *, method: str = "auto", diameter: str = "auto"
+) -> SpectralSummary:
+    """Spectral summary of a graph, or of a Problem's (weighted) Laplacian.
+
+    Parameters
+    ----------
+    graph
+        A connected networkx graph, or a Problem (its weighted ``L`` is used, so weighted and
+        one-way measurements are accounted for).
+    method
+        ``"dense"`` (``eigvalsh``), ``"sparse"`` (Lanczos for ``l_{n-1}``; Lanczos on the
+        deflated operator for ``l_1``, with shift-invert by a grounded factorization when
+        that does not converge) or ``"auto"`` (dense up to 1000 nodes).
+    diameter
+        ``"exact"`` (all BFS), ``"bound"`` (double-sweep lower bound) or ``"auto"`` (exact up
+        to 5000 nodes).
+
+    Examples
+    --------
+    >>> import relest_opt as ro
+    >>> s = ro.spectral_summary(ro.topologies.complete(36))
+    >>> round(s.eta_star, 4), round(s.rate_eta_star, 12)
+    (0.0278, 0.0)
+    """
+    if method not in ("auto", "dense", "sparse"):
+        raise InvalidProblem(f"method must be 'auto', 'dense' or 'sparse', got {method!r}")
+    if diameter not in ("auto", "exact", "bound"):
+        raise InvalidProblem(f"diameter must be 'auto', 'exact' or 'bound', got {diameter!r}")
+    if isinstance(graph, Problem):  # computed once per (method, diameter): kept by the Problem
+        problem = graph
+        return problem.derived(
+            ("spectral_summary", method, diameter),
+            lambda: _summary(
+                problem.adjacency,
+                problem.structure.adjacency,
+                problem.is_bipartite,
+                method,
+                diameter,
+            ),
+        )
+    hops = GraphIndex.from_networkx(graph).adjacency
+    return _summary(hops, hops, is_bipartite(hops), method, diameter)
+
+
+def _summary(
+    adjacency: sp.csr_array, hops: sp.csr_array, bipartite: bool, method: str, diameter: str
+) -> SpectralSummary:
+    """The summary of the weighted ``adjacency``; ``hops`` (unweighted) gives distances."""
+    n = adjacency.shape[0]
+    exact = diameter == "exact" or (diameter == "auto" and n <= EXACT_DIAMETER_MAX_NODES)
+    phi = _diameter_exact(hops) if exact else _diameter_lower_bound(hops)
+    use_dense = method == "dense" or (method == "auto" and n <= DENSE_MAX_NODES)
+    if use_dense:
+        lam1, lam_max, how = *_dense_extremes(adjacency), "dense"
+    else:
+        geometric = phi > GEOMETRIC_DIAMETER * math.log2(n)  # see is_expander_like
+        lam1, lam_max, how = _sparse_extremes(adjacency, bipartite, geometric)
+    sigma = 0.5 * (lam1 + lam_max)
+    eta_star = 1.0 - 1.0 / sigma if sigma > 1.0 else 0.0
+    return SpectralSummary(
+        n=n,
+        lambda_1=lam1,
+        lambda_max=lam_max,
+        sigma=sigma,
+        eta_star=eta_star,
+        rate_sigma0=rate(lam1, lam_max, 0.0),
+        rate_eta_star=rate(lam1, lam_max, eta_star),
+        is_bipartite=bipartite,
+        diameter=phi,
+        diameter_exact=exact,
+        rate_lower_bound=diameter_rate_bound(n, phi) if _is_regular(adjacency) else None,
+        method=how,
+    )
+
+
+def _is_regular(adjacency: sp.csr_array) -> bool:
+    """Every node has the same degree and every edge the same weight."""
+    degrees = np.asarray(adjacency.sum(axis=1)).ravel()
+    return bool(np.ptp(degrees) <= 1e-12 * degrees.max() and np.ptp(adjacency.data) <= 1e-12)
+
+
+def rate(lambda_1: float, lambda_max: float, eta: float) -> float:
+    """``r_eta``: the largest ``|eigenvalue|`` of ``F_eta`` other than 1 (Sec. IV-B).
+
+    The eigenvalues are ``eta + (1 - eta)(1 - l_i)``, affine in ``l_i``, so the largest modulus
+    over ``i >= 1`` sits at ``l_1`` or ``l_{n-1}``.
+    """
+    return max(
+        abs(eta + (1.0 - eta) * (1.0 - lambda_1)),
+        abs(eta + (1.0 - eta) * (1.0 - lambda_max)),
+    )
+
+
+def diameter_rate_bound(n: int, diameter: int) -> float | None:
+    """``sech(arcosh(n - 1) / (phi - 1))``, eq. (25); None where undefined (``phi <= 1``).
+
+    A lower bound on ``r_eta*`` for regular graphs only (see the module docstring).
+    """
+    if diameter <= 1 or n <= 2:
+        return None
+    return 1.0 / math.cosh(math.acosh(n - 1) / (diameter - 1))
+
+
+def ring_closed_form(n: int, asymptotic: bool = False) -> dict[str, float]:
+    """Table I: ``lambda_1, lambda_max, sigma, eta_star, rate_eta_star`` of the ring ``C_n``.
+
+    With ``theta = pi / (2n)``, ``s = sin(theta)``, ``c = cos(theta)``; ``asymptotic=True``
+    gives the table's ``n -> infinity`` columns instead of the exact values.
+    """
+    if not isinstance(n, int) or n < 3:
+        raise InvalidProblem(f"ring needs an integer n >= 3, got {n!r}")
+    odd = n % 2 == 1
+    if asymptotic:
+        p2, n2 = math.pi**2, float(n) ** 2
+        return {
+            "lambda_1": 2 * p2 / n2,
+            "lambda_max": 2 - p2 / (2 * n2) if odd else 2.0,
+            "sigma": 1 + 3 * p2 / (4 * n2) if odd else 1 + p2 / n2,
+            "eta_star": 0.75 * p2 / (p2 + n2) if odd else p2 / (p2 + n2),
+            "rate_eta_star": (n2 - p2) / (n2 + p2),
+        }
+    theta = math.pi / (2 * n)
+    s2, c2 = math.sin(theta) ** 2, math.cos(theta) ** 2
+    if odd:
+        return {
+            "lambda_1": 8 * s2 * c2,
+            "lambda_max": 2 * c2,
+            "sigma": c2 + 4 * s2 * c2,
+            "eta_star": (4 * s2 * c2 - s2) / (4 * s2 * c2 + c2),
+            "rate_eta_star": (1 - 4 * s2) / (1 + 4 * s2),
+        }
+    return {
+        "lambda_1": 8 * s2 * c2,
+        "lambda_max": 2.0,
+        "sigma": 1 + 4 * s2 * c2,
+        "eta_star": 4 * s2 * c2 / (1 + 4 * s2 * c2),
+        "rate_eta_star": (1 - 4 * s2 * c2) / (1 + 4 * s2 * c2),
+    }
+
+
+# ---------------------------------------------------------------------- eigenvalues
+def _dense_extremes(adjacency: sp.csr_array) -> tuple[float, float]:
+    values = np.linalg.eigvalsh(normalized_laplacian(adjacency).toarray())
+    return float(values[1]), float(values[-1])
+
+
+def _sparse_extremes(
+    adjacency: sp.csr_array, bipartite: bool, geometric: bool
+) -> tuple[float, float, str]:
+    """``l_1`` and ``l_{n-1}`` by Lanczos or by shift-invert.
+
+    Small-diameter graphs (expanders) have well-separated extreme eigenvalues, which Lanczos
+    finds in a few restarts, and expensive sparse factorizations. Large-diameter
+    (``geometric``) graphs such as rings, grids and paths have clustered spectra, on which
+    Lanczos stalls, and cheap factorizations. So geometric graphs go straight to shift-invert,
+    the others try Lanczos first with a bounded budget and fall back to shift-invert.
+    Shift-invert takes the largest eigenvalue of an inverse: ``Lsym^+`` gives ``1 / l_1``, and
+    ``(2 I - Lsym)^-1 = (D^-1/2 (D + A) D^-1/2)^-1`` gives ``1 / (2 - l_{n-1})``; ``D + A`` is
+    definite unless the graph is bipartite, and then ``l_{n-1} = 2`` exactly (Fact 1).
+    """
+    lsym = normalized_laplacian(adjacency)
+    n = lsym.shape[0]
+    degrees = np.asarray(adjacency.sum(axis=1)).ravel()
+    root = np.sqrt(degrees)
+    v0 = root / np.linalg.norm(root)  # spans the kernel of Lsym
+
+    def inverse_max() -> float:
+        signless = spd_lu(sp.diags_array(degrees) + adjacency)
+        return 2.0 - 1.0 / _top(_operator(n, lambda v: root * signless.solve(root * v)))
+
+    def inverse_min() -> float:
+        grounded = GroundedFactorization(sp.diags_array(degrees) - adjacency)
+
+        def pseudo_inverse(v: np.ndarray) -> np.ndarray:
+            y = root * grounded.solve(root * (v - v0 * (v0 @ v)))
+            return y - v0 * (v0 @ y)
+
+        return 1.0 / _top(_operator(n, pseudo_inverse))
+
+    # Moving the kernel to eigenvalue 2 makes l_1 the smallest eigenvalue of the deflated map.
+    deflated = _operator(n, lambda v: lsym @ v + 2.0 * v0 * (v0 @ v))
+    lam1, how1 = _first_of(geometric, lambda: _lanczos(deflated, "SA"), inverse_min)
+    if bipartite:
+        lam_max, how_max = 2.0, "exact"
+    else:
+        lam_max, how_max = _first_of(geometric, lambda: _lanczos(lsym, "LA"), inverse_max)
+    return lam1, lam_max, f"sparse (l_1: {how1}, l_max: {how_max})"
+
+
+def _first_of(
+    geometric: bool, lanczos: Callable[[], float | None], inverse: Callable[[], float]
+) -> tuple[float, str]:
+    if not geometric:
+        value = lanczos()
+        if value is not None:
+            return value, "lanczos"
+    return inverse(), "shift-invert"
+
+
+LANCZOS_VECTORS = 64
+LANCZOS_RESTARTS = 100
+LANCZOS_TOL = 1e-12
+
+
+def _lanczos(operator: Any, which: str) -> float | None:
+    n = operator.shape[0]
+    try:
+        value = spla.eigsh(
+            operator,
+            k=1,
+            which=which,
+            ncv=min(n - 1, LANCZOS_VECTORS),
+            maxiter=LANCZOS_RESTARTS,
+            tol=LANCZOS_TOL,
+            return_eigenvectors=False,
+        )
+    except spla.ArpackNoConvergence:
+        return None
+    return float(value[0])
+
+
+def _top(operator: spla.LinearOperator) -> float:
+    return float(spla.eigsh(operator, k=1, which="LA", return_eigenvectors=False)[0])
+
+
+def _operator(n: int, matvec: Any) -> spla.LinearOperator:
+    return spla.LinearOperator((n, n), matvec=matvec, dtype=float)
+
+
+# ---------------------------------------------------------------------- diameter
+def _diameter_exact(adjacency: sp.csr_array, chunk: int = 256) -> int:
+    n = adjacency.shape[0]
+    longest = 0
+    for start in range(0, n, chunk):
+        sources = np.arange(start, min(n, start + chunk))
+        dist = shortest_path(adjacency, unweighted=True, directed=False, indices=sources)
+        longest = max(longest, int(dist.max()))
+    return longest
+
+
+def is_expander_like(adjacency: sp.csr_array) -> bool:
+    """Diameter (double-sweep bound) at most ``GEOMETRIC_DIAMETER log2 n``: an expander-like
+    graph, well conditioned, as opposed to a geometric one (grids, rings, meshes)."""
+    n = adjacency.shape[0]
+    return _diameter_lower_bound(adjacency) <= GEOMETRIC_DIAMETER * math.log2(n)
+
+
+def _diameter_lower_bound(adjacency: sp.csr_array) -> int:
+    """Double sweep: the eccentricity of the node farthest from node 0 bounds the diameter."""
+    first = shortest_path(adjacency, unweighted=True, directed=False, indices=0)
+    far = int(np.argmax(first))
+    second = shortest_path(adjacency, unweighted=True, directed=False, indices=far)
+    return int(second.max())

@@ -1,0 +1,41 @@
+"""The kit for solver authors: bases that leave only the method to write, and the checks.
+
+- :class:`ConsensusScheme` (a synchronous distributed scheme: write ``plan``) and
+  :class:`Plan`, with the step kernel :func:`fused_step`;
+- :class:`LaplacianIteration` (an iterative method on ``L x = x~ / 2``: write ``prepare`` and
+  ``iterate``);
+- :mod:`~relest_opt.kit.acceleration`: optimal parameters and rates from the spectrum;
+- :func:`check_solver`, the conformance kit every solver passes.
+
+Options are declared with :mod:`relest_opt.options` (``Positive``, ``Count``, ...). The
+built-in solvers in ``relest_opt.solvers`` use only these public names.
+"""
+
+from relest_opt.kit.acceleration import (
+    AcceleratedParameters,
+    accelerated_parameters,
+    chebyshev_rate,
+    heavy_ball_rate,
+    relaxation_rate,
+)
+from relest_opt.kit.conformance import ConformanceError, ConformanceReport, check_solver
+from relest_opt.kit.consensus import CONSENSUS_OPTIONS, ConsensusScheme, Model, Plan, fused_step
+from relest_opt.kit.laplacian import LAPLACIAN_OPTIONS, LaplacianIteration
+
+__all__ = [
+    "CONSENSUS_OPTIONS",
+    "LAPLACIAN_OPTIONS",
+    "AcceleratedParameters",
+    "ConformanceError",
+    "ConformanceReport",
+    "ConsensusScheme",
+    "LaplacianIteration",
+    "Model",
+    "Plan",
+    "accelerated_parameters",
+    "chebyshev_rate",
+    "check_solver",
+    "fused_step",
+    "heavy_ball_rate",
+    "relaxation_rate",
+]

@@ -1,0 +1,223 @@
+"""The loop every synchronous distributed scheme shares, and what each scheme plugs into it.
+
+A synchronous scheme is, per step, one exchange of values between neighbours followed by a
+local update. Written with the matrices of the distributed view (eqs. 7-10)::
+
+    y(t)   = F_eta x(t) + u_eta                      (one sparse mat-vec: the exchange)
+    x(t+1) = y(t)                                    (Sigma_0, Sigma_eta, over-relaxation)
+    x(t+1) = update(t, x(t), y(t), x(t-1))           (two-register schemes: heavy ball, ...)
+
+Row ``i`` of ``F_eta`` holds agent ``i``'s own weight and its neighbours' ``(1 - eta) / d_i``,
+so the mat-vec is local. The residual of ``x(t)`` comes free with the exchange:
+``y(t) - x(t) = -(1 - eta)/2 D^-1 (2 L x(t) - x~)``
+(:meth:`relest_opt.problem.Distributed.gradient_from_step`), tested every ``check_every``
+steps; the cost ``phi(x(t))`` is recorded at the same steps. Every update here is a linear
+combination of ``x(t)``, ``y(t)`` and ``x(t-1)`` with weights summing to 1, so the
+degree-weighted sum ``d^T x`` stays at its start (DESIGN section 2): the gauge is
+``"degree-weighted"``, unless a scheme reports another ``output`` (``Plan.output``).
+"""
+
+from __future__ import annotations
+
+import abc
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from typing import Any, ClassVar
+
+import numpy as np
+import scipy.sparse as sp
+
+from relest_opt.core import options
+from relest_opt.core.iteration import Run, Steps, iterate
+from relest_opt.core.options import Option
+from relest_opt.core.problem import Problem
+from relest_opt.core.solver import Outcome, Solver
+
+CONSENSUS_OPTIONS: Mapping[str, Option] = {
+    "x0": options.Vector(None, "start x(0), one value per node (default zeros)"),
+    "max_iter": options.Count(10_000, "steps at most"),
+    "tol": options.Positive(1e-10, "relative residual ||2 L x - x~|| / ||x~|| to reach"),
+    "record_states": options.Flag(False, "keep every checked iterate in the trace"),
+    "check_every": options.Count(
+        "auto",
+        "steps between residual checks ('auto': 1, or 25 from 50 000 nodes)",
+        low=1,
+        words=("auto",),
+    ),
+}
+AUTO_CHECK_EVERY_FROM = 50_000
+AUTO_CHECK_EVERY = 25  # at and above that size: a check costs ~11 vector passes
+
+Update = Callable[[int, np.ndarray, np.ndarray, np.ndarray, np.ndarray], None]
+
+
+@dataclass(frozen=True)
+class Plan:
+    """A scheme's parameters: the exchange ``F_eta``, the update, and what it predicts.
+
+    ``update(t, x, y, x_prev, out)`` writes ``x(t+1)`` into ``out``; None means
+    ``x(t+1) = y(t)``. ``output(x)``, when given, is what the agents report instead of their
+    state (the minimum-norm variant); the tolerance is then tested on it, at the cost of one
+    more mat-vec per check.
+    """
+
+    eta: float
+    update: Update | None = None
+    output: Callable[[np.ndarray], np.ndarray] | None = None
+    predicted_rate: float | None = None
+    info: Mapping[str, Any] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class Model:
+    F: sp.csr_array
+    u: np.ndarray
+    x0: np.ndarray
+    plan: Plan
+
+
+class ConsensusScheme(Solver):
+    """Base of the synchronous distributed schemes (see the module docstring).
+
+    Options: ``x0`` (zeros), ``max_iter``, ``tol`` (on ``||2 L x - x~|| / ||x~||``),
+    ``record_states`` (keep every checked iterate), ``check_every`` (``"auto"``: every step
+    below 50 000 nodes, every 25th above; the reported iteration count is the first checked
+    one that meets the tolerance). Subclasses write :meth:`plan` and may add options to
+    ``schema``; the loop is the core's (:func:`relest_opt.core.iteration.iterate`).
+    """
+
+    gauge = "degree-weighted"
+    backend = "scipy"
+    schema: ClassVar[Mapping[str, Option]] = CONSENSUS_OPTIONS
+    step_reveals_residual: ClassVar[bool] = True  # y - x is the residual (module docstring)
+
+    def exchange(
+        self, problem: Problem, model: Model, options: Mapping[str, Any]
+    ) -> Callable[[np.ndarray, np.ndarray], None]:
+        """``step(x, out)``: writes ``F x + u`` (what each agent computes from its
+        neighbours' values) into ``out``; a lossy network replaces it."""
+        return fused_step(model.F, model.u)
+
+    @abc.abstractmethod
+    def plan(self, problem: Problem, options: Mapping[str, Any], x0: np.ndarray) -> Plan:
+        """The scheme's parameters for this problem and start (build time: may use the
+        spectrum)."""
+
+    def build(self, problem: Problem, options: Mapping[str, Any]) -> Model:
+        x0 = np.zeros(problem.n) if options["x0"] is None else np.array(options["x0"])
+        plan = self.plan(problem, options, x0)
+        F, u = problem.distributed.system(plan.eta)
+        return Model(F=F, u=u, x0=x0, plan=plan)
+
+    def run(self, problem: Problem, model: Model, options: Mapping[str, Any]) -> Outcome:
+        every = check_interval(options["check_every"], problem.n)
+        exchange = self.exchange(problem, model, options)
+        steps = _SchemeSteps(problem, model, exchange, self.step_reveals_residual)
+        run = iterate(
+            problem,
+            steps,
+            max_iter=options["max_iter"],
+            tol=options["tol"],
+            check_every=every,
+            record_states=options["record_states"],
+        )
+        return Outcome(
+            x=run.x,
+            claimed_converged=run.converged,
+            iterations=run.iterations,
+            trace=run.trace,
+            backend_status=run.backend_status,
+            message=self.message(problem, model.plan, run),
+            info={
+                **model.plan.info,
+                **(exchange.info() if hasattr(exchange, "info") else {}),
+                "eta": model.plan.eta,
+                "predicted_rate": model.plan.predicted_rate,
+                "check_every": every,
+            },
+        )
+
+    def message(self, problem: Problem, plan: Plan, run: Run) -> str:
+        """Why the run did not converge ("" when it did)."""
+        return run.message()
+
+
+class _SchemeSteps(Steps):
+    """Steps of ``x(t+1) = update(t, x(t), F x(t) + u, x(t-1))``, one exchange per step.
+
+    :meth:`measure` makes the exchange of the current step and keeps it, so a check costs no
+    extra mat-vec when the step reveals the residual.
+    """
+
+    def __init__(
+        self,
+        problem: Problem,
+        model: Model,
+        exchange: Callable[[np.ndarray, np.ndarray], None],
+        step_reveals_residual: bool,
+    ) -> None:
+        n = problem.n
+        self.view = problem.distributed
+        self.plan = model.plan
+        self.exchange = exchange
+        self.reveals = step_reveals_residual and model.plan.output is None
+        self.x, self.y, self.work = model.x0.copy(), np.empty(n), np.empty(n)
+        two_registers = model.plan.update is not None
+        self.prev = model.x0.copy() if two_registers else None
+        self.out = np.empty(n) if two_registers else None
+        self.t = 0
+        self.exchanged = False  # y holds F x(t) + u
+
+    def measure(self, problem: Problem) -> tuple[float, float]:
+        self.exchange(self.x, self.y)
+        self.exchanged = True
+        if self.reveals:
+            return self.view.check_from_step(self.x, self.y, self.plan.eta, self.work)
+        return super().measure(problem)
+
+    def estimate(self) -> np.ndarray:
+        output = self.plan.output
+        return self.x if output is None else output(self.x)
+
+    def advance(self, count: int) -> None:
+        update = self.plan.update
+        for _ in range(count):
+            if not self.exchanged:
+                self.exchange(self.x, self.y)
+            self.exchanged = False
+            if update is None:
+                self.x, self.y = self.y, self.x
+            else:
+                update(self.t, self.x, self.y, self.prev, self.out)
+                self.prev, self.x, self.out = self.x, self.out, self.prev
+            self.t += 1
+
+
+def check_interval(check_every: int | str, n: int) -> int:
+    if check_every == "auto":
+        return 1 if n < AUTO_CHECK_EVERY_FROM else AUTO_CHECK_EVERY
+    return int(check_every)
+
+
+def fused_step(F: sp.csr_array, u: np.ndarray) -> Callable[[np.ndarray, np.ndarray], None]:
+    """``step(x, out)`` writes ``F x + u`` into ``out``: one pass over ``F``, no allocation.
+
+    scipy's compiled CSR kernel accumulates ``out += F x``, so ``out`` starts as a copy of
+    ``u``; where that private kernel is missing, the public ``F @ x + u`` is used.
+    """
+    n = u.size
+    indptr, indices, data = F.indptr, F.indices, F.data
+    try:
+        from scipy.sparse._sparsetools import csr_matvec
+    except ImportError:  # pragma: no cover - scipy without the private kernel
+
+        def public(x: np.ndarray, out: np.ndarray) -> None:
+            np.add(F @ x, u, out=out)
+
+        return public
+
+    def fused(x: np.ndarray, out: np.ndarray) -> None:
+        np.copyto(out, u)
+        csr_matvec(n, n, indptr, indices, data, x, out)
+
+    return fused

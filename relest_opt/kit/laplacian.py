@@ -1,0 +1,86 @@
+"""A base class for solvers that iterate on the normal equations ``L x = x~ / 2`` (eq. 4).
+
+Preconditioned conjugate gradients and its relatives (multigrid, approximate Cholesky) share
+everything but the method: the right-hand side, the stopping rule, the gauge and the report.
+A subclass writes :meth:`LaplacianIteration.prepare` (build time: a preconditioner, a
+hierarchy, a factor) and :meth:`LaplacianIteration.iterate` (one call of the backend).
+
+Stopping rule: the backend is asked for the relative residual ``tol`` of ``L x = b``, which is
+the core's ``||2 L x - x~|| / ||x~||``. Backends measure their residual by recurrence, which
+can drift from the true one; so the true residual is computed after the call (one mat-vec)
+and, if it misses ``tol``, the backend is called again from the current ``x`` with the target
+scaled by the miss (at most ``refinements`` times). The core then checks the residual itself.
+
+Gauge: ``L`` is singular and every solution is ``x + c 1``; the result is shifted to mean 0,
+the minimum-norm solution of Lemma 1.
+"""
+
+from __future__ import annotations
+
+import abc
+from collections.abc import Mapping
+from typing import Any, ClassVar
+
+import numpy as np
+
+from relest_opt.core import options
+from relest_opt.core.options import Option
+from relest_opt.core.problem import Problem
+from relest_opt.core.solver import DEFAULT_RESIDUAL_TOL, Outcome, Solver
+
+LAPLACIAN_OPTIONS: Mapping[str, Option] = {
+    "tol": options.Positive(DEFAULT_RESIDUAL_TOL, "relative residual to reach"),
+    "max_iter": options.Count(2000, "iterations per backend call", low=1),
+    "refinements": options.Count(3, "extra backend calls when the true residual misses tol"),
+}
+
+
+class LaplacianIteration(Solver):
+    """Solve ``L x = x~ / 2`` iteratively to the core's residual tolerance.
+
+    Options: ``tol`` (relative residual, default 1e-8), ``max_iter`` (per backend call),
+    ``refinements`` (extra calls allowed when the true residual misses ``tol``), and those a
+    subclass adds to ``schema``.
+    """
+
+    schema: ClassVar[Mapping[str, Option]] = LAPLACIAN_OPTIONS
+
+    @abc.abstractmethod
+    def prepare(self, problem: Problem, options: Mapping[str, Any]) -> Any:
+        """Build time: whatever :meth:`iterate` needs (preconditioner, hierarchy, factor)."""
+
+    @abc.abstractmethod
+    def iterate(
+        self, model: Any, b: np.ndarray, x0: np.ndarray | None, rtol: float, max_iter: int
+    ) -> tuple[np.ndarray, int, bool]:
+        """One backend call on ``L x = b`` from ``x0`` (None: zeros) to relative residual
+        ``rtol``: ``(x, iterations, the backend says it converged)``."""
+
+    def build(self, problem: Problem, options: Mapping[str, Any]) -> Any:
+        return self.prepare(problem, options)
+
+    def run(self, problem: Problem, model: Any, options: Mapping[str, Any]) -> Outcome:
+        L = problem.normal.L
+        b = 0.5 * problem.normal.xt
+        b = b - b.mean()  # x~ sums to 0 up to rounding; L x = b needs it exactly
+        scale = float(np.linalg.norm(b)) or 1.0
+        tol, max_iter = options["tol"], options["max_iter"]
+        x, total, claimed = None, 0, False
+        target, residual = tol, float("inf")
+        for _ in range(options["refinements"] + 1):
+            x, used, claimed = self.iterate(model, b, x, target, max_iter)
+            total += used
+            residual = float(np.linalg.norm(L @ x - b)) / scale
+            if not claimed or residual <= tol or not np.isfinite(residual):
+                break
+            target = target * 0.5 * tol / residual  # the backend's estimate drifted: aim lower
+        x = x - x.mean()
+        met = claimed and residual <= tol
+        return Outcome(
+            x=x,
+            claimed_converged=claimed,
+            iterations=total,
+            backend_status="converged" if met else ("stopped" if claimed else "iteration limit"),
+            message="" if met else f"residual {residual:.2e} after {total} iterations",
+            info={"true_residual": residual},
+        )

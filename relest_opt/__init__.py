@@ -46,6 +46,7 @@ def __getattr__(name: str) -> object:
         return importlib.import_module(f"relest_opt.{name}")
     raise AttributeError(f"module 'relest_opt' has no attribute {name!r}")
 
+
 __version__ = "0.1.0"
 
 __all__ = [

@@ -4,4 +4,5 @@ import sys
 
 from relest_opt.cli import main
 
-sys.exit(main())
+if __name__ == "__main__":
+    sys.exit(main())

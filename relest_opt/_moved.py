@@ -1,8 +1,9 @@
 """Module paths from before the package was split into wings, kept importing.
 
 ``import relest_opt.topologies`` or ``from relest_opt.edges import index_from_spec`` still
-work: each old path is an alias module that forwards every attribute to the module that now
-holds the code (loaded on first use, so old paths cost nothing until they are used).
+work: an old path whose new module is loaded with the package is that module itself; any other
+is an alias module that forwards every attribute to the module that now holds the code, loaded
+on first use (so old paths cost nothing until they are used).
 """
 
 from __future__ import annotations
@@ -62,6 +63,10 @@ class _AliasFinder(importlib.abc.MetaPathFinder, importlib.abc.Loader):
 
 
 def install() -> None:
-    """Put the alias finder on ``sys.meta_path`` (once)."""
+    """Old paths whose module is loaded already become that very module; the others get the
+    forwarding finder on ``sys.meta_path`` (once)."""
+    for old, new in MOVED.items():
+        if new in sys.modules:
+            sys.modules.setdefault(old, sys.modules[new])
     if not any(isinstance(finder, _AliasFinder) for finder in sys.meta_path):
         sys.meta_path.append(_AliasFinder())

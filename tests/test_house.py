@@ -1,0 +1,137 @@
+"""The house: wings that import only downwards, a lazy registry, and the old import paths."""
+
+import ast
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+import relest_opt as ro
+
+ROOT = Path(__file__).resolve().parents[1]
+PACKAGE = ROOT / "relest_opt"
+SOLVERS = ROOT / "solvers"
+# what each wing may import from the package (besides itself and the top-level names)
+ALLOWED = {
+    "core": {"core"},
+    "graphs": {"core", "graphs"},
+    "kit": {"core", "graphs", "kit"},
+    "bench": {"core", "graphs", "bench"},
+    "reports": {"core", "graphs", "bench", "reports"},
+}
+BACKENDS = ("cvxpy", "casadi", "pyamg", "clarabel", "osqp", "scs", "matplotlib")
+
+
+def _module_name(path: Path) -> str:
+    if path.is_relative_to(SOLVERS):
+        parts = ["relest_opt", "solvers", *path.relative_to(SOLVERS).with_suffix("").parts]
+    else:
+        parts = ["relest_opt", *path.relative_to(PACKAGE).with_suffix("").parts]
+    if parts[-1] == "__init__":
+        parts = parts[:-1]
+    return ".".join(parts)
+
+
+def _imports(path: Path, top_level_only: bool) -> list[tuple[str, list[str]]]:
+    """``(module, names)`` for every ``import``/``from ... import`` of ``path``."""
+    tree = ast.parse(path.read_text())
+    nodes = tree.body if top_level_only else list(ast.walk(tree))
+    found = []
+    for node in nodes:
+        if isinstance(node, ast.ImportFrom) and node.module:
+            found.append((node.module, [alias.name for alias in node.names]))
+        elif isinstance(node, ast.Import):
+            found += [(alias.name, []) for alias in node.names]
+    return found
+
+
+def _sources() -> list[Path]:
+    return sorted(PACKAGE.rglob("*.py")) + sorted(SOLVERS.glob("*.py"))
+
+
+def test_no_import_cycle_inside_the_package():
+    modules = {_module_name(path): path for path in _sources()}
+    graph: dict[str, set[str]] = {}
+    for name, path in modules.items():
+        edges = set()
+        for module, names in _imports(path, top_level_only=True):
+            submodules = {f"{module}.{n}" for n in names} & set(modules)
+            edges |= submodules
+            if module in modules and (len(submodules) < len(names) or not names):
+                edges.add(module)  # ``from package import submodule`` runs only the submodule
+        graph[name] = edges - {name}
+    state: dict[str, str] = {}  # "open" while on the current path, "done" after
+
+    def visit(node: str, path: list[str]) -> None:
+        state[node] = "open"
+        for target in sorted(graph[node]):
+            if state.get(target) == "open":
+                cycle = [*path[path.index(target) :], target]
+                pytest.fail("import cycle: " + " -> ".join(cycle))
+            if target not in state:
+                visit(target, [*path, target])
+        state[node] = "done"
+
+    for name in sorted(graph):
+        if name not in state:
+            visit(name, [name])
+
+
+@pytest.mark.parametrize("wing", sorted(ALLOWED))
+def test_each_wing_imports_only_the_wings_below_it(wing):
+    for path in sorted((PACKAGE / wing).rglob("*.py")):
+        for module, _ in _imports(path, top_level_only=False):
+            parts = module.split(".")
+            if parts[0] == "relest_opt" and len(parts) > 1:
+                assert parts[1] in ALLOWED[wing], f"{path.name} imports {module}"
+
+
+def test_solvers_use_only_public_names():
+    for path in sorted(SOLVERS.glob("*.py")):
+        for module, names in _imports(path, top_level_only=False):
+            if module.split(".")[0] != "relest_opt":
+                continue
+            private = [n for n in [*module.split("."), *names] if n.startswith("_")]
+            assert not private, f"{path.name} imports private {private} from {module}"
+
+
+def test_one_solve_in_a_fresh_process_imports_no_other_backend():
+    code = (
+        "import sys, relest_opt as ro\n"
+        "prob = ro.Problem.simulate(ro.topologies.ring(8), seed=0)\n"
+        "assert ro.solve(prob, 'pinv').converged\n"
+        f"print(','.join(m for m in {BACKENDS!r} if m in sys.modules))\n"
+    )
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert result.returncode == 0, result.stderr
+    assert result.stdout.strip() == ""
+
+
+def test_getting_one_solver_loads_one_entry_point():
+    ro.refresh_registry()
+    ro.get_solver("sparse-direct")
+    from relest_opt.core import registry
+
+    assert registry.solver_info.cache_info().currsize == 1
+    assert len(ro.available_solvers()) > 20  # listing loads them all
+    ro.refresh_registry()
+
+
+def test_old_import_paths_keep_working():
+    from relest_opt.edges import index_from_spec
+    from relest_opt.solver import solve
+    from relest_opt.testing import check_solver
+    from relest_opt.topologies import paper_cayley36
+
+    assert index_from_spec("ring:5").n == 5 and solve is ro.solve
+    assert check_solver is ro.kit.check_solver and paper_cayley36().number_of_nodes() == 36
+    assert ro.spectral.diameter_rate_bound(3, 2) == pytest.approx(0.5)
+    assert ro.topologies is ro.graphs
+
+
+def test_python_dash_m_runs_the_command_line():
+    result = subprocess.run(
+        [sys.executable, "-m", "relest_opt", "--version"], capture_output=True, text=True
+    )
+    assert result.returncode == 0 and result.stdout.startswith("relest-opt ")

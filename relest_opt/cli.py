@@ -455,7 +455,7 @@ def _parser() -> argparse.ArgumentParser:
         "scaling",
         help="build/solve time against size: the backends sweep, then reports/backends",
     )
-    p.add_argument("--family", help="comma-separated subset of grid, regular, ring (default all)")
+    p.add_argument("--family", help="comma-separated subset of grid, regular (default both)")
     p.add_argument("--sizes", help="comma-separated sizes (default: backends.toml's)")
     p.add_argument("--solver", action="append", help="restrict to these solvers (repeatable)")
     p.add_argument(

@@ -22,8 +22,7 @@ from typing import Any
 import numpy as np
 
 from relest_opt import InvalidOption, Problem, options, spectral_summary
-from relest_opt.core.iteration import Run
-from relest_opt.kit import CONSENSUS_OPTIONS, ConsensusScheme, Plan
+from relest_opt.kit import CONSENSUS_OPTIONS, ConsensusScheme, Plan, Run
 
 
 class Sigma0(ConsensusScheme):

@@ -48,7 +48,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from relest_opt import Outcome, Problem, Solver, options
-from relest_opt.core.iteration import Steps, iterate
+from relest_opt.kit import Steps, iterate
 
 GOSSIP_OPTIONS: Mapping[str, Any] = {
     "x0": options.Vector(None, "start, one value per node (default zeros)"),

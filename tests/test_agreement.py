@@ -1,4 +1,4 @@
-"""Gauge-aware agreement (DESIGN section 2)."""
+"""Gauge-aware agreement (docs/design.md, "The gauge")."""
 
 import numpy as np
 import pytest

@@ -77,7 +77,7 @@ def test_limits_are_the_optimum_in_the_degree_weighted_or_free_gauge(nonregular,
     assert sol.converged
     check = ro.agreement(prob, x_star, sol)
     assert check.agree
-    if sol.gauge == "degree-weighted":  # the offset DESIGN section 2 predicts, exactly
+    if sol.gauge == "degree-weighted":  # the offset docs/design.md predicts, exactly
         assert np.allclose(sol.x, prob.distributed.limit(x_star), atol=1e-8)
 
 

@@ -1,8 +1,8 @@
 """Where a sweep's runs execute: local processes (the default) or a Dask cluster.
 
-An executor is a callable taking a list of :class:`~relest_opt.runner.Task` and yielding
+An executor is a callable taking a list of :class:`~relest_opt.bench.runner.Task` and yielding
 their records as they finish. Either way each run is its own process
-(:func:`relest_opt.runner.run_isolated`): on a Dask worker the task starts that process, so a
+(:func:`relest_opt.bench.runner.run_isolated`): on a Dask worker the task starts that process, so a
 crashing solver takes down its run, never the worker.
 """
 

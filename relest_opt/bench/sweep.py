@@ -23,7 +23,8 @@ quick`` works from any directory)::
     [[solvers]]
     name = "osqp"               # a registered name, or "package.module:Class"
     label = "osqp-tight"        # optional; defaults to the name
-    options = { eps_abs = 1e-10, eps_rel = 1e-10, polishing = true }
+    options = { max_iter = 100000 }  # optional; validated against the solver's schema
+    tight = true                # optional: start from the solver's tight_options (1e-8)
     max_n = 100000              # optional: not run on larger problems
 
 Everything is checked before the first run (:func:`load_definition`): unknown keys, solvers,
@@ -45,6 +46,7 @@ from relest_opt.bench.runner import Reference, Task, base_record
 from relest_opt.bench.store import ResultStore
 from relest_opt.core.errors import InvalidProblem, RelestError
 from relest_opt.core.record import Record
+from relest_opt.core.solver import Solver
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -64,7 +66,7 @@ TOP_KEYS = {
     "solvers",
 }
 GRAPH_KEYS = {"family", "spec", "sizes"}
-SOLVER_KEYS = {"name", "label", "options", "max_n"}
+SOLVER_KEYS = {"name", "label", "options", "tight", "max_n"}
 REFERENCE_KEYS = {"solver", "options", "max_n"}
 
 
@@ -320,6 +322,11 @@ def _solver(data: Any, where: str) -> SolverEntry:
     _known_keys(data, SOLVER_KEYS, where)
     name = _text(data, "name", where)
     options = data.get("options", {})
+    tight = data.get("tight", False)
+    if not isinstance(tight, bool):
+        raise InvalidDefinition(f"{where}: tight must be true or false, got {tight!r}")
+    if tight:  # the solver's own settings for the core's tolerance, under the entry's options
+        options = {**_check_solver(name, {}, where).tight_options, **options}
     _check_solver(name, options, where)
     return SolverEntry(name, str(data.get("label", name)), dict(options), _max_n(data, where))
 
@@ -339,7 +346,7 @@ def _max_n(data: Mapping[str, Any], where: str) -> int | None:
     return max_n
 
 
-def _check_solver(name: str, options: Any, where: str) -> None:
+def _check_solver(name: str, options: Any, where: str) -> Solver:
     """The solver exists here and accepts the options (checked on a small problem)."""
     from relest_opt.bench.runner import resolve_solver
     from relest_opt.core.problem import Problem
@@ -353,9 +360,10 @@ def _check_solver(name: str, options: Any, where: str) -> None:
     except (ImportError, AttributeError) as exc:
         raise InvalidDefinition(f"{where}: cannot import solver {name!r} ({exc})") from None
     try:
-        checked_options(Problem.simulate(ring(6), seed=0), solver, options)
+        impl, _ = checked_options(Problem.simulate(ring(6), seed=0), solver, options)
     except RelestError as exc:
         raise InvalidDefinition(f"{where}: {exc}") from None
+    return impl
 
 
 def _text(data: Mapping[str, Any], key: str, where: str) -> str:

@@ -1,4 +1,4 @@
-"""Gauge-aware comparison of two estimates (DESIGN section 2).
+"""Gauge-aware comparison of two estimates (``docs/design.md``, "The gauge").
 
 The cost is unchanged by ``x -> x + c 1``, so two correct solvers may return estimates that
 differ by a constant. :func:`agreement` compares them after removing each one's mean (the

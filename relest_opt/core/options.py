@@ -13,7 +13,7 @@ values it must refuse::
         }
 
 The core merges the caller's options with the defaults, refuses unknown names and
-out-of-range values (:class:`~relest_opt.errors.InvalidOption`, naming what is accepted)
+out-of-range values (:class:`~relest_opt.core.errors.InvalidOption`, naming what is accepted)
 before any work starts, and only then calls the solver's ``validate`` for checks that need
 the problem (a parameter against the graph's spectrum). ``relest-opt solvers --options NAME``
 prints the schema; the conformance kit feeds every option the values its schema must refuse.

@@ -182,11 +182,11 @@ class Problem:
         ----------
         graph
             A connected undirected networkx graph, or a :class:`GraphIndex` (e.g. from
-            :func:`relest_opt.edges.index_from_spec`, which skips networkx for large graphs).
+            :func:`relest_opt.graphs.index_from_spec`, which skips networkx for large graphs).
         seed
             Seed of the ``numpy.random.default_rng`` used for the states and the noise.
         noise
-            A noise model or spec (see :func:`relest_opt.noise.parse_noise`); default
+            A noise model or spec (see :func:`relest_opt.core.noise.parse_noise`); default
             ``"uniform"``: U(-0.1, 0.1), the paper's additive uniform noise.
         states
             True states (an array in node order or a mapping label -> value); default: drawn

@@ -5,12 +5,16 @@
 - :class:`LaplacianIteration` (an iterative method on ``L x = x~ / 2``: write ``prepare`` and
   ``iterate``);
 - :mod:`~relest_opt.kit.acceleration`: optimal parameters and rates from the spectrum;
+- :class:`Steps` and :func:`iterate`: the core's one iteration loop, for any other iterative
+  scheme (write ``advance`` and ``estimate``; the loop owns ``max_iter``, ``check_every``, the
+  trace and the stopping test);
 - :func:`check_solver`, the conformance kit every solver passes.
 
 Options are declared with :mod:`relest_opt.options` (``Positive``, ``Count``, ...). The
 built-in solvers in ``relest_opt.solvers`` use only these public names.
 """
 
+from relest_opt.core.iteration import Run, Steps, iterate
 from relest_opt.kit.acceleration import (
     AcceleratedParameters,
     accelerated_parameters,
@@ -32,10 +36,13 @@ __all__ = [
     "LaplacianIteration",
     "Model",
     "Plan",
+    "Run",
+    "Steps",
     "accelerated_parameters",
     "chebyshev_rate",
     "check_solver",
     "fused_step",
     "heavy_ball_rate",
+    "iterate",
     "relaxation_rate",
 ]

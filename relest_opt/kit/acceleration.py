@@ -3,7 +3,7 @@
 All schemes iterate on the same local exchange as Sigma_eta, whose error operator is
 ``I - alpha D^-1 L`` up to the scheme's memory. ``D^-1 L`` is similar to the normalized
 Laplacian, so its nonzero eigenvalues lie in ``[l_1, l_{n-1}]`` and everything below follows
-from those two numbers (a :class:`~relest_opt.spectral.SpectralSummary`) with
+from those two numbers (a :class:`~relest_opt.core.spectral.SpectralSummary`) with
 ``kappa = l_{n-1} / l_1``:
 
 - over-relaxation (Sigma_eta with eta allowed below 0): ``eta = 1 - 2 / (l_1 + l_{n-1})``,

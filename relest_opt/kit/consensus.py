@@ -10,10 +10,10 @@ local update. Written with the matrices of the distributed view (eqs. 7-10)::
 Row ``i`` of ``F_eta`` holds agent ``i``'s own weight and its neighbours' ``(1 - eta) / d_i``,
 so the mat-vec is local. The residual of ``x(t)`` comes free with the exchange:
 ``y(t) - x(t) = -(1 - eta)/2 D^-1 (2 L x(t) - x~)``
-(:meth:`relest_opt.problem.Distributed.gradient_from_step`), tested every ``check_every``
+(:meth:`relest_opt.core.problem.Distributed.gradient_from_step`), tested every ``check_every``
 steps; the cost ``phi(x(t))`` is recorded at the same steps. Every update here is a linear
 combination of ``x(t)``, ``y(t)`` and ``x(t-1)`` with weights summing to 1, so the
-degree-weighted sum ``d^T x`` stays at its start (DESIGN section 2): the gauge is
+degree-weighted sum ``d^T x`` stays at its start (``docs/design.md``, "The gauge"): the gauge is
 ``"degree-weighted"``, unless a scheme reports another ``output`` (``Plan.output``).
 """
 

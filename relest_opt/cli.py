@@ -14,15 +14,13 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from relest_opt import __version__
 from relest_opt.bench.compare import compare
 from relest_opt.core.environment import describe_machine, machine_info
 from relest_opt.core.errors import InvalidProblem, RelestError
 from relest_opt.core.options import options_for, parse_assignments
 from relest_opt.core.problem import Problem
-from relest_opt.core.record import Record
+from relest_opt.core.record import Record, json_default
 from relest_opt.core.registry import get_solver, is_available, registered_names, registry
 from relest_opt.core.solve import solve
 from relest_opt.core.spectral import spectral_summary
@@ -369,15 +367,7 @@ def _options_by_solver(entries: Sequence[str], solvers: Sequence[str]) -> dict[s
 
 
 def _print_json(payload: dict[str, Any]) -> None:
-    print(json.dumps(payload, indent=2, default=_json_default))
-
-
-def _json_default(value: Any) -> Any:
-    if isinstance(value, np.generic):
-        return value.item()
-    if isinstance(value, np.ndarray):
-        return value.tolist()
-    return str(value)
+    print(json.dumps(payload, indent=2, default=json_default))
 
 
 OPTION_HELP = (
@@ -385,6 +375,17 @@ OPTION_HELP = (
     "of the command that accepts it (e.g. -o max_iter=500 -o osqp.eps_abs=1e-9); "
     "'relest-opt solvers --options NAME' lists a solver's options"
 )
+
+
+def _option_argument(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "-o",
+        "--option",
+        action="append",
+        default=[],
+        metavar="[SOLVER.]KEY=VALUE",
+        help=OPTION_HELP,
+    )
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -434,14 +435,7 @@ def _parser() -> argparse.ArgumentParser:
                 default=None,
                 help="reference solver (default: pinv, or sparse-direct if too big)",
             )
-        p.add_argument(
-            "-o",
-            "--option",
-            action="append",
-            default=[],
-            metavar="[SOLVER.]KEY=VALUE",
-            help=OPTION_HELP,
-        )
+        _option_argument(p)
         p.add_argument("--seed", type=int, default=0, help="simulation seed (default 0)")
         p.add_argument(
             "--noise",
@@ -458,14 +452,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--family", help="comma-separated subset of grid, regular (default both)")
     p.add_argument("--sizes", help="comma-separated sizes (default: backends.toml's)")
     p.add_argument("--solver", action="append", help="restrict to these solvers (repeatable)")
-    p.add_argument(
-        "-o",
-        "--option",
-        action="append",
-        default=[],
-        metavar="[SOLVER.]KEY=VALUE",
-        help=OPTION_HELP,
-    )
+    _option_argument(p)
     p.add_argument("--time-limit", type=float, default=60.0, help="seconds per run (default 60)")
     p.add_argument(
         "--memory-gib", type=float, default=8.0, help="address-space limit per run (default 8)"

@@ -48,7 +48,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from relest_opt import Outcome, Problem, Solver, options
-from relest_opt.kit import Steps, iterate
+from relest_opt.kit import Steps, iterate, loop_options
 
 GOSSIP_OPTIONS: Mapping[str, Any] = {
     "x0": options.Vector(None, "start, one value per node (default zeros)"),
@@ -71,19 +71,8 @@ class _Gossip(Solver):
     def _run(
         self, problem: Problem, steps: Steps, every: int, options: Mapping[str, Any]
     ) -> Outcome:
-        run = iterate(
-            problem,
-            steps,
-            max_iter=options["max_iter"],
-            tol=options["tol"],
-            check_every=every,
-            record_states=options["record_states"],
-        )
-        return Outcome(
-            x=run.x.copy(),
-            claimed_converged=run.converged,
-            iterations=run.iterations,
-            trace=run.trace,
+        run = iterate(problem, steps, check_every=every, **loop_options(options))
+        return run.outcome(
             backend_status="tolerance reached" if run.converged else "tick limit",
             message=run.message("ticks"),
             info={**steps.info(), "ticks": run.iterations},  # type: ignore[attr-defined]

@@ -32,24 +32,16 @@ from relest_opt.solvers.distributed import Sigma0, SigmaEta
 from relest_opt import Problem, options
 from relest_opt.kit import ConsensusScheme, Model
 
-NEVER_ARRIVES = "with {0} = 1 no packet ever arrives and the agents cannot cooperate"
+
+def _below_one(name: str, help: str) -> options.Number:
+    """A probability in [0, 1): at 1 no packet would ever arrive."""
+    hint = f"with {name} = 1 no packet ever arrives and the agents cannot cooperate"
+    return options.Number(0.0, help, low=0.0, high=1.0, high_open=True, hint=hint)
+
+
 LINK_OPTIONS = {
-    "loss": options.Number(
-        0.0,
-        "probability that a packet is lost",
-        low=0.0,
-        high=1.0,
-        high_open=True,
-        hint=NEVER_ARRIVES.format("loss"),
-    ),
-    "failure": options.Number(
-        0.0,
-        "probability per step that an up link goes down",
-        low=0.0,
-        high=1.0,
-        high_open=True,
-        hint=NEVER_ARRIVES.format("failure"),
-    ),
+    "loss": _below_one("loss", "probability that a packet is lost"),
+    "failure": _below_one("failure", "probability per step that an up link goes down"),
     "recovery": options.Number(
         0.5,
         "probability per step that a down link comes back",

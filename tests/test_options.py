@@ -86,3 +86,16 @@ def test_one_option_syntax_on_every_command(capsys):
     assert rows["sigma-eta"]["status"] == "not_converged" and rows["sigma-eta"]["iterations"] == 3
     assert rows["pinv"]["status"] == "converged"
     assert options.parse_assignments(["a=1", "x.y.b=none"]) == {None: {"a": 1}, "x.y": {"b": None}}
+
+
+def test_the_one_call_checks_of_the_first_version_still_work():
+    assert options.positive("s", "tol", 2) == 2.0 and options.count("s", "n", 3, low=1) == 3
+    assert options.flag("s", "f", True) is True and options.mapping("s", "m", None) == {}
+    for call in (
+        lambda: options.positive("s", "tol", -1.0),
+        lambda: options.count("s", "n", 0, low=1),
+        lambda: options.flag("s", "f", "yes"),
+        lambda: options.mapping("s", "m", 3),
+    ):
+        with pytest.raises(ro.InvalidOption, match=r"^s: "):
+            call()

@@ -39,7 +39,7 @@ from typing import Any
 import numpy as np
 
 from relest_opt.core.environment import machine_info
-from relest_opt.core.record import Record, agreement_fields, solution_fields
+from relest_opt.core.record import Record, agreement_fields, json_default, solution_fields
 
 
 @dataclass(frozen=True)
@@ -330,17 +330,11 @@ def main(argv: Sequence[str]) -> None:
     out = os.fdopen(int(argv[0]), "w")
 
     def send(message: Mapping[str, Any]) -> None:
-        out.write(json.dumps(message, default=_jsonable) + "\n")
+        out.write(json.dumps(message, default=json_default) + "\n")
         out.flush()
 
     _child(Task.from_json(sys.stdin.read()), send)
     out.close()
-
-
-def _jsonable(value: Any) -> Any:
-    if isinstance(value, np.generic):
-        return value.item()
-    return str(value)
 
 
 if __name__ == "__main__":

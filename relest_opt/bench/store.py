@@ -15,10 +15,8 @@ from collections.abc import Iterator, Mapping
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from relest_opt.core.errors import RelestError
-from relest_opt.core.record import Record
+from relest_opt.core.record import Record, json_default
 
 FORMAT = "relest-opt results"
 VERSION = "1"
@@ -107,7 +105,7 @@ class ResultStore:
     def add(self, record: Record) -> None:
         """Write one finished run and commit at once (replacing an earlier run of its key)."""
         row = [_column(getattr(record, c)) for c in COLUMNS]
-        text = json.dumps(record.as_dict(), sort_keys=True, default=_jsonable)
+        text = json.dumps(record.as_dict(), sort_keys=True, default=json_default)
         with self._db:
             self._db.execute(
                 f"INSERT OR REPLACE INTO runs VALUES ({', '.join('?' * (len(COLUMNS) + 1))})",
@@ -145,14 +143,6 @@ class ResultStore:
 
     def close(self) -> None:
         self._db.close()
-
-
-def _jsonable(value: Any) -> Any:
-    if isinstance(value, np.generic):
-        return value.item()
-    if isinstance(value, np.ndarray):
-        return value.tolist()
-    return str(value)
 
 
 def _column(value: Any) -> Any:

@@ -14,12 +14,14 @@ from __future__ import annotations
 
 import abc
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
 from relest_opt.core.problem import Problem
-from relest_opt.core.solver import Trace
+from relest_opt.core.solver import Outcome, Trace
 
 
 class Steps(abc.ABC):
@@ -58,6 +60,19 @@ class Run:
             return "tolerance reached"
         return "diverged" if self.diverged else "iteration limit"
 
+    def outcome(self, **fields: Any) -> Outcome:
+        """The Outcome of this run: its estimate, claim, iterations and trace, plus ``fields``
+        (``backend_status``, ``message``, ``info``)."""
+        fields.setdefault("backend_status", self.backend_status)
+        fields.setdefault("message", self.message())
+        return Outcome(
+            x=self.x,
+            claimed_converged=self.converged,
+            iterations=self.iterations,
+            trace=self.trace,
+            **fields,
+        )
+
     def message(self, unit: str = "iterations") -> str:
         """Why the run stopped short ("" when it converged)."""
         if self.converged:
@@ -65,6 +80,9 @@ class Run:
         if self.diverged:
             return "the iteration diverged"
         return f"tolerance not reached in {self.iterations} {unit}"
+
+
+LOOP_OPTIONS = ("max_iter", "tol", "record_states")
 
 
 def iterate(
@@ -76,7 +94,11 @@ def iterate(
     check_every: int,
     record_states: bool = False,
 ) -> Run:
-    """Run ``steps`` until the residual meets ``tol``, overflows, or ``max_iter`` is spent."""
+    """Run ``steps`` until the residual meets ``tol``, overflows, or ``max_iter`` is spent.
+
+    A solver whose schema has the usual options passes them on with
+    ``iterate(problem, steps, check_every=k, **loop_options(options))``.
+    """
     costs: list[float] = []
     residuals: list[float] = []
     states: list[np.ndarray] | None = [] if record_states else None
@@ -109,3 +131,8 @@ def iterate(
     return Run(
         x=steps.estimate(), iterations=t, converged=converged, diverged=diverged, trace=trace
     )
+
+
+def loop_options(options: Mapping[str, Any]) -> dict[str, Any]:
+    """The loop's own options (``max_iter``, ``tol``, ``record_states``) from a solver's."""
+    return {name: options[name] for name in LOOP_OPTIONS}

@@ -69,7 +69,7 @@ class Option:
         """What is accepted, in words: ``"'optimal' or a number in [0, 1)"``."""
         parts = [repr(word) for word in self.words] + [self._describe()]
         if self.nullable:
-            parts.append("None (the backend's default)")
+            parts.append("None")
         return " or ".join(part for part in parts if part)
 
     def refused(self) -> list[Any]:

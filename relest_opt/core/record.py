@@ -18,6 +18,8 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
+import numpy as np
+
 from relest_opt.core.agreement import Agreement
 from relest_opt.core.problem import Problem
 from relest_opt.core.solver import Solution
@@ -160,6 +162,16 @@ def agreement_fields(check: Agreement, reference: str) -> dict[str, Any]:
         "gauge_offset": check.gauge_offset,
         "reference_residual": check.residual_a,
     }
+
+
+def json_default(value: Any) -> Any:
+    """``json.dumps(..., default=json_default)``: numpy scalars and arrays as plain values,
+    anything else as its text."""
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    return str(value)
 
 
 _FIELDS = frozenset(f.name for f in dataclasses.fields(Record))

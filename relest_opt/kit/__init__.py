@@ -14,7 +14,7 @@ Options are declared with :mod:`relest_opt.options` (``Positive``, ``Count``, ..
 built-in solvers in ``relest_opt.solvers`` use only these public names.
 """
 
-from relest_opt.core.iteration import Run, Steps, iterate
+from relest_opt.core.iteration import Run, Steps, iterate, loop_options
 from relest_opt.kit.acceleration import (
     AcceleratedParameters,
     accelerated_parameters,
@@ -44,5 +44,6 @@ __all__ = [
     "fused_step",
     "heavy_ball_rate",
     "iterate",
+    "loop_options",
     "relaxation_rate",
 ]

@@ -28,7 +28,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from relest_opt.core import options
-from relest_opt.core.iteration import Run, Steps, iterate
+from relest_opt.core.iteration import Run, Steps, iterate, loop_options
 from relest_opt.core.options import Option
 from relest_opt.core.problem import Problem
 from relest_opt.core.solver import Outcome, Solver
@@ -113,20 +113,8 @@ class ConsensusScheme(Solver):
         every = check_interval(options["check_every"], problem.n)
         exchange = self.exchange(problem, model, options)
         steps = _SchemeSteps(problem, model, exchange, self.step_reveals_residual)
-        run = iterate(
-            problem,
-            steps,
-            max_iter=options["max_iter"],
-            tol=options["tol"],
-            check_every=every,
-            record_states=options["record_states"],
-        )
-        return Outcome(
-            x=run.x,
-            claimed_converged=run.converged,
-            iterations=run.iterations,
-            trace=run.trace,
-            backend_status=run.backend_status,
+        run = iterate(problem, steps, check_every=every, **loop_options(options))
+        return run.outcome(
             message=self.message(problem, model.plan, run),
             info={
                 **model.plan.info,

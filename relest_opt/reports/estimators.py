@@ -249,7 +249,7 @@ def write(out: Path, log: Callable[[str], None] = lambda _: None) -> list[Path]:
         "(`sparse-direct`). Iterations: first checked step with error <= 1e-8 (runs keep at "
         "most 2000 states, so long runs are checked every k-th step, k = budget / 2000). "
         "Measured rate: slope of log error while it falls from 1e-4 to 1e-12; predicted: "
-        "from l_1 and l_max (relest_opt.kit.acceleration). Raw offset: |mean(x) - mean(x*)| "
+        "from l_1 and l_max (relest_opt.acceleration). Raw offset: |mean(x) - mean(x*)| "
         "of the estimate as returned (0 for the minimum-norm variant; d^T x* / 1^T d for "
         "the others). Status: the run's own, which asks for residual 1e-14 so that the rate "
         "can be measured below 1e-8; `not_converged` means its budget (1.5 x the predicted "

@@ -168,17 +168,21 @@ class _SchemeSteps(Steps):
         return self.x if output is None else output(self.x)
 
     def advance(self, count: int) -> None:
-        update = self.plan.update
+        exchange, update = self.exchange, self.plan.update
+        x, y, prev, out, t = self.x, self.y, self.prev, self.out, self.t
+        fresh = self.exchanged  # measure() made this step's exchange already
         for _ in range(count):
-            if not self.exchanged:
-                self.exchange(self.x, self.y)
-            self.exchanged = False
+            if not fresh:
+                exchange(x, y)
+            fresh = False
             if update is None:
-                self.x, self.y = self.y, self.x
+                x, y = y, x
             else:
-                update(self.t, self.x, self.y, self.prev, self.out)
-                self.prev, self.x, self.out = self.x, self.out, self.prev
-            self.t += 1
+                update(t, x, y, prev, out)
+                prev, x, out = x, out, prev
+            t += 1
+        self.x, self.y, self.prev, self.out, self.t = x, y, prev, out, t
+        self.exchanged = False
 
 
 def check_interval(check_every: int | str, n: int) -> int:

@@ -65,6 +65,8 @@ def test_cli_solve_and_compare(capsys):
         (["solve", "--graph", "ring:9", "--solver", "nope"], "unknown solver"),
         (["solve", "--graph", "ring:9", "--solver", "sigma-eta", "-o", "eta=2"], "eta=2"),
         (["spectral", "--graph", "er:36"], "does not fit"),
+        (["spectral", "--graph", "circulant:10:abc"], "wrong type"),
+        (["spectral", "--graph", "er:36:0.2:seed=x"], "er:N:P:[seed=...]"),
         (["compare", "-o", "max_iter"], "[SOLVER.]KEY=VALUE"),
         (["compare", "--solver", "pinv", "-o", "osqp.eps_abs=1e-9"], "does not run"),
         (["compare", "--solver", "pinv", "--solver", "cg", "-o", "eta=0.5"], "accepts option"),

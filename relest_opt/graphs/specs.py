@@ -77,7 +77,7 @@ def from_spec(spec: str) -> nx.Graph:
     """The networkx graph of a spec string (module docstring); ``graph.graph["spec"]`` keeps
     the spec."""
     family, args, kwargs = parse_spec(spec)
-    graph = FAMILIES[family].build(*args, **kwargs)
+    graph = _built(spec, family, FAMILIES[family].build, args, kwargs)
     graph.graph["spec"] = spec.strip()
     return graph
 
@@ -88,8 +88,23 @@ def index_from_spec(spec: str) -> GraphIndex:
     family, args, kwargs = parse_spec(spec)
     builder = FAMILIES[family].build_index
     if builder is not None:
+        return _built(spec, family, builder, args, kwargs)
+    return GraphIndex.from_networkx(_built(spec, family, FAMILIES[family].build, args, kwargs))
+
+
+def _built(spec: str, family: str, builder: Callable[..., Any], args: list, kwargs: dict) -> Any:
+    """``builder(*args, **kwargs)``, an argument of the wrong kind refused in the spec's terms
+    (a builder checks ranges itself; a string where a number belongs fails inside networkx or
+    numpy)."""
+    try:
         return builder(*args, **kwargs)
-    return GraphIndex.from_networkx(FAMILIES[family].build(*args, **kwargs))
+    except InvalidProblem:
+        raise
+    except (TypeError, ValueError) as exc:
+        raise InvalidProblem(
+            f"graph spec {spec!r}: an argument has the wrong type ({exc}); write it as "
+            f"{spec_usage(family)}"
+        ) from None
 
 
 def parse_spec(spec: str) -> tuple[str, list[Any], dict[str, Any]]:

@@ -18,9 +18,10 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import Any
 
-from relest_opt import DEFAULT_RESIDUAL_TOL, Outcome, Problem, Solver, get_solver, options
+from relest_opt import Outcome, Problem, Solver, get_solver
 from relest_opt.core.registry import is_available
 from relest_opt.core.spectral import is_expander_like
+from relest_opt.kit import TOL_OPTION
 
 DIRECT_MAX_NODES = 2000
 COMPILED_MIN_NODES = 200_000
@@ -42,7 +43,7 @@ class Auto(Solver):
     summary = "picks the fastest exact method for the problem's size (see its docstring)"
     backend = "relest-opt"
     schema: Mapping[str, Any] = {
-        "tol": options.Positive(DEFAULT_RESIDUAL_TOL, "relative residual to reach"),
+        "tol": TOL_OPTION,
     }
 
     def build(self, problem: Problem, options: Mapping[str, Any]) -> Any:

@@ -35,7 +35,8 @@ from typing import Any, ClassVar
 import numpy as np
 import scipy.sparse as sp
 
-from relest_opt import DEFAULT_RESIDUAL_TOL, Outcome, Problem, Solver, options
+from relest_opt import Outcome, Problem, Solver, options
+from relest_opt.kit import TOL_OPTION
 
 
 @dataclass
@@ -86,9 +87,7 @@ class _Casadi(Solver):
     quiet: ClassVar[Mapping[str, Any]] = {}
     schema: Mapping[str, Any] = {
         "backend_options": options.Backend(None, "merged into the CasADi options dict"),
-        "tol": options.Positive(
-            DEFAULT_RESIDUAL_TOL, "residual the core requires to call the run converged"
-        ),
+        "tol": TOL_OPTION,
     }
 
     @classmethod

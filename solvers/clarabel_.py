@@ -15,7 +15,8 @@ from typing import Any
 
 import numpy as np
 
-from relest_opt import DEFAULT_RESIDUAL_TOL, InvalidOption, Outcome, Problem, Solver, options
+from relest_opt import InvalidOption, Outcome, Problem, Solver, options
+from relest_opt.kit import TOL_OPTION
 
 TOLERANCES = ("tol_gap_abs", "tol_gap_rel", "tol_feas")
 
@@ -29,9 +30,7 @@ class Clarabel(Solver):
         **{key: options.Positive(None, f"Clarabel's {key}", nullable=True) for key in TOLERANCES},
         "max_iter": options.Count(None, "Clarabel's iteration limit", nullable=True),
         "verbose": options.Flag(False, "Clarabel's log"),
-        "tol": options.Positive(
-            DEFAULT_RESIDUAL_TOL, "residual the core requires to call the run converged"
-        ),
+        "tol": TOL_OPTION,
     }
 
     def build(self, problem: Problem, options: Mapping[str, Any]) -> Any:

@@ -23,7 +23,8 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
-from relest_opt import DEFAULT_RESIDUAL_TOL, Outcome, Problem, Solver, options
+from relest_opt import Outcome, Problem, Solver, options
+from relest_opt.kit import TOL_OPTION
 
 FORMULATIONS = ("quad_form", "sum_squares")
 
@@ -44,9 +45,7 @@ class _Cvxpy(Solver):
     schema: Mapping[str, Any] = {
         "formulation": options.Choice("quad_form", "the cvxpy model", choices=FORMULATIONS),
         "solver_options": options.Backend(None, "passed to the backend unchanged"),
-        "tol": options.Positive(
-            DEFAULT_RESIDUAL_TOL, "residual the core requires to call the run converged"
-        ),
+        "tol": TOL_OPTION,
     }
 
     @classmethod

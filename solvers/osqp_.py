@@ -18,7 +18,8 @@ from typing import Any, ClassVar
 import numpy as np
 import scipy.sparse as sp
 
-from relest_opt import DEFAULT_RESIDUAL_TOL, Outcome, Problem, Solver, options
+from relest_opt import Outcome, Problem, Solver, options
+from relest_opt.kit import TOL_OPTION
 
 
 def _csc32(matrix: sp.sparray) -> sp.csc_matrix:
@@ -40,9 +41,7 @@ class OSQP(Solver):
         "max_iter": options.Count(None, "OSQP's iteration limit", low=1, nullable=True),
         "polishing": options.Flag(None, "OSQP's solution polishing", nullable=True),
         "verbose": options.Flag(False, "OSQP's log", nullable=True),
-        "tol": options.Positive(
-            DEFAULT_RESIDUAL_TOL, "residual the core requires to call the run converged"
-        ),
+        "tol": TOL_OPTION,
     }
     tight_options: ClassVar[Mapping[str, Any]] = {
         "eps_abs": 1e-10,

@@ -21,10 +21,13 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from relest_opt.core.options import Option, Schema
+from relest_opt.core.options import Option, Positive, Schema
 from relest_opt.core.problem import Problem
 
 DEFAULT_RESIDUAL_TOL = 1e-8
+TOL_OPTION = Positive(
+    DEFAULT_RESIDUAL_TOL, "relative residual ||2 L x - x~|| / ||x~|| the run must reach"
+)
 
 
 class Status(str, enum.Enum):

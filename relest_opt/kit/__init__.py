@@ -15,6 +15,7 @@ built-in solvers in ``relest_opt.solvers`` use only these public names.
 """
 
 from relest_opt.core.iteration import Run, Steps, iterate, loop_options
+from relest_opt.core.solver import TOL_OPTION
 from relest_opt.kit.acceleration import (
     AcceleratedParameters,
     accelerated_parameters,
@@ -29,6 +30,7 @@ from relest_opt.kit.laplacian import LAPLACIAN_OPTIONS, LaplacianIteration
 __all__ = [
     "CONSENSUS_OPTIONS",
     "LAPLACIAN_OPTIONS",
+    "TOL_OPTION",
     "AcceleratedParameters",
     "ConformanceError",
     "ConformanceReport",

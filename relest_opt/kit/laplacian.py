@@ -26,10 +26,10 @@ import numpy as np
 from relest_opt.core import options
 from relest_opt.core.options import Option
 from relest_opt.core.problem import Problem
-from relest_opt.core.solver import DEFAULT_RESIDUAL_TOL, Outcome, Solver
+from relest_opt.core.solver import TOL_OPTION, Outcome, Solver
 
 LAPLACIAN_OPTIONS: Mapping[str, Option] = {
-    "tol": options.Positive(DEFAULT_RESIDUAL_TOL, "relative residual to reach"),
+    "tol": TOL_OPTION,
     "max_iter": options.Count(2000, "iterations per backend call", low=1),
     "refinements": options.Count(3, "extra backend calls when the true residual misses tol"),
 }

@@ -37,6 +37,28 @@ def test_problem_and_views_1e6(benchmark, spec):
     benchmark.pedantic(build, rounds=3)
 
 
+@pytest.fixture(scope="module")
+def arrays_1e6_edges():
+    """Index arrays of 10^6 edges (an expander on 5 x 10^5 nodes), both directions measured."""
+    index = index_from_spec("expander:500000:4:seed=0")
+    prob = ro.Problem.simulate(index, seed=0)
+    return np.asarray(prob.src), np.asarray(prob.dst), np.asarray(prob.values)
+
+
+@pytest.mark.benchmark(group="from-arrays-vs-solve")
+def test_from_arrays_1e6_edges(benchmark, arrays_1e6_edges):
+    prob = benchmark.pedantic(ro.Problem.from_arrays, args=arrays_1e6_edges, rounds=3)
+    assert prob.m == 10**6
+
+
+@pytest.mark.benchmark(group="from-arrays-vs-solve")
+def test_fastest_solve_on_the_same_1e6_edges(benchmark, arrays_1e6_edges):
+    prob = ro.Problem.from_arrays(*arrays_1e6_edges)
+    prob.normal  # the view is built once, outside the timing, as a solver finds it
+    sol = benchmark.pedantic(ro.solve, args=(prob, "cg"), rounds=3)  # fastest on expanders
+    assert sol.converged
+
+
 @pytest.mark.benchmark(group="spectral")
 def test_spectral_summary(benchmark):
     graph = ro.topologies.ring(10**5)

@@ -8,6 +8,7 @@ one-line ``error: ...`` and exit status 2, never a traceback.
 from __future__ import annotations
 
 import argparse
+import csv
 import json
 import sys
 from collections.abc import Sequence
@@ -105,10 +106,14 @@ def cmd_spectral(args: argparse.Namespace) -> int:
 
 
 def cmd_solve(args: argparse.Namespace) -> int:
-    problem = _problem(args.graph, args)
+    if args.output and Path(args.output).is_dir():
+        raise InvalidProblem(f"--output {args.output} is a directory; give a file path")
+    problem = _read_or_simulate(args)
     options = _options_by_solver(args.option, [args.solver])[args.solver]
     sol = solve(problem, args.solver, **options)
     record = Record.from_solution(sol).describe(problem)
+    if args.output:
+        _write_estimate(Path(args.output), problem, sol.x)
     if args.json:
         _print_json(
             {**record.as_dict(), "x": problem.states_by_label(sol.x) if args.states else None}
@@ -139,12 +144,15 @@ SOLVE_FIELDS = (
 
 
 def cmd_compare(args: argparse.Namespace) -> int:
-    specs = args.graph or list(DEFAULT_GRAPHS)
     solvers = args.solver or registered_names()
     options = _options_by_solver(args.option, solvers)
+    if args.measurements:
+        problems = [_read(args.measurements, args)]
+    else:
+        problems = [_problem(spec, args) for spec in args.graph or DEFAULT_GRAPHS]
     results = [
-        compare(_problem(spec, args), args.solver, reference=args.reference, options=options)
-        for spec in specs
+        compare(problem, args.solver, reference=args.reference, options=options)
+        for problem in problems
     ]
     machine = machine_info()
     if args.json:
@@ -334,6 +342,26 @@ def _problem(spec: str, args: argparse.Namespace) -> Problem:
     return Problem.simulate(from_spec(spec), seed=args.seed, noise=args.noise)
 
 
+def _read(path: str, args: argparse.Namespace) -> Problem:
+    return Problem.read(path, format=args.format, coordinate=args.coordinate)
+
+
+def _read_or_simulate(args: argparse.Namespace) -> Problem:
+    if args.measurements:
+        return _read(args.measurements, args)
+    return _problem(args.graph, args)
+
+
+def _write_estimate(path: Path, problem: Problem, x: Any) -> None:
+    """``node,estimate`` rows, in the problem's node order; written whole or not at all."""
+    partial = path.with_name(f".{path.name}.partial")
+    with partial.open("w", newline="") as handle:
+        writer = csv.writer(handle)
+        writer.writerow(["node", "estimate"])
+        writer.writerows(zip(problem.nodes, (repr(float(v)) for v in x), strict=True))
+    partial.replace(path)
+
+
 def _problem_line(p: Record) -> str:
     return f"graph {p.graph}: n={p.n}, edges={p.edges}, seed={p.seed}, noise={p.noise}"
 
@@ -419,12 +447,14 @@ def _parser() -> argparse.ArgumentParser:
         ("compare", cmd_compare, "every available solver on the same problem(s)"),
     ):
         p = sub.add_parser(name, help=helptext)
+        source = p.add_mutually_exclusive_group(required=name == "solve")
         if name == "solve":
-            p.add_argument("--graph", required=True, help=graph_help)
+            source.add_argument("--graph", help=f"{graph_help}; simulated measurements")
             p.add_argument("--solver", required=True, help="solver name (relest-opt solvers)")
             p.add_argument("--states", action="store_true", help="print the estimate")
+            p.add_argument("--output", metavar="FILE", help="write node,estimate rows (CSV)")
         else:
-            p.add_argument(
+            source.add_argument(
                 "--graph",
                 action="append",
                 help=f"{graph_help}; repeatable (default: {', '.join(DEFAULT_GRAPHS)})",
@@ -435,6 +465,21 @@ def _parser() -> argparse.ArgumentParser:
                 default=None,
                 help="reference solver (default: pinv, or sparse-direct if too big)",
             )
+        source.add_argument(
+            "--measurements",
+            metavar="FILE",
+            help="your measurements: CSV with header i,j,value[,weight], or a 2-D pose graph "
+            "(.g2o: VERTEX_SE2/EDGE_SE2, .graph: TORO VERTEX2/EDGE2)",
+        )
+        p.add_argument(
+            "--format", choices=("csv", "g2o", "toro"), help="file format (default: guessed)"
+        )
+        p.add_argument(
+            "--coordinate",
+            choices=("x", "y"),
+            default="x",
+            help="pose graphs: the translation coordinate to estimate (default x)",
+        )
         _option_argument(p)
         p.add_argument("--seed", type=int, default=0, help="simulation seed (default 0)")
         p.add_argument(

@@ -93,9 +93,12 @@ class GraphIndex:
         return result
 
     @classmethod
-    def from_edges(cls, n: int, u: np.ndarray, v: np.ndarray) -> GraphIndex:
-        """Nodes ``0..n-1`` and undirected edges ``(u[k], v[k])``, with the checks of
-        :meth:`from_networkx` plus no repeated edge; no networkx object is built."""
+    def from_edges(
+        cls, n: int, u: np.ndarray, v: np.ndarray, nodes: Sequence[Hashable] | None = None
+    ) -> GraphIndex:
+        """Nodes ``0..n-1`` (labelled ``nodes`` when given) and undirected edges
+        ``(u[k], v[k])``, with the checks of :meth:`from_networkx` plus no repeated edge; no
+        networkx object is built."""
         u = np.asarray(u, dtype=np.int64).ravel()
         v = np.asarray(v, dtype=np.int64).ravel()
         if u.shape != v.shape:
@@ -105,9 +108,42 @@ class GraphIndex:
         key = np.sort(np.minimum(u, v) * n + np.maximum(u, v))
         if np.any(key[1:] == key[:-1]):
             raise InvalidProblem("an edge is listed twice; pass each undirected edge once")
-        result = cls(nodes=tuple(range(n)), edge_u=u, edge_v=v)
+        labels = tuple(range(n)) if nodes is None else tuple(nodes)
+        if len(labels) != n:
+            raise InvalidProblem(f"{len(labels)} node labels given for {n} nodes")
+        result = cls(nodes=labels, edge_u=u, edge_v=v)
         result._check_simple_connected()
         return result
+
+    @classmethod
+    def from_pairs(
+        cls,
+        n: int,
+        src: np.ndarray,
+        dst: np.ndarray,
+        weight: np.ndarray,
+        nodes: Sequence[Hashable] | None = None,
+    ) -> tuple[GraphIndex, sp.csr_array]:
+        """The graph of measured pairs ``(src[k], dst[k])`` (each undirected edge once) and its
+        weighted adjacency (``weight[k]`` added at both ``(src, dst)`` and ``(dst, src)``).
+
+        One sparse assembly gives both: the edges are the adjacency's upper triangle, and its
+        pattern is the unweighted adjacency the connectivity check uses.
+        """
+        weighted = symmetric_adjacency(n, src, dst, weight)
+        upper = sp.triu(weighted, k=1, format="coo")
+        labels = tuple(range(n)) if nodes is None else tuple(nodes)
+        if len(labels) != n:
+            raise InvalidProblem(f"{len(labels)} node labels given for {n} nodes")
+        result = cls(
+            nodes=labels, edge_u=upper.row.astype(np.int64), edge_v=upper.col.astype(np.int64)
+        )
+        pattern = sp.csr_array(
+            (np.ones(weighted.nnz), weighted.indices, weighted.indptr), shape=weighted.shape
+        )
+        result.__dict__["adjacency"] = pattern  # the cached property, from the same assembly
+        result._check_simple_connected()
+        return result, weighted
 
     def _check_simple_connected(self) -> None:
         loops = np.flatnonzero(self.edge_u == self.edge_v)

@@ -23,9 +23,10 @@ of unit weights with both directions measured: ``L`` is then the plain graph Lap
 
 from __future__ import annotations
 
-from collections.abc import Callable, Hashable, Mapping
+from collections.abc import Callable, Hashable, Mapping, Sequence
 from dataclasses import dataclass
 from functools import cached_property
+from pathlib import Path
 from typing import Any
 
 import networkx as nx
@@ -156,6 +157,7 @@ class Problem:
         graph: nx.Graph | None = None,
         true_states: np.ndarray | None = None,
         origin: Mapping[str, Any] | None = None,
+        adjacency: sp.csr_array | None = None,
     ) -> None:
         self._index = index
         self.graph = graph
@@ -166,6 +168,8 @@ class Problem:
         self.true_states = None if true_states is None else _frozen(true_states)
         self.origin: dict[str, Any] = dict(origin or {})
         self._derived: dict[Hashable, Any] = {}
+        if adjacency is not None:  # assembled already by the caller, from these pairs
+            self.__dict__["adjacency"] = adjacency
 
     # ------------------------------------------------------------------ construction
     @classmethod
@@ -241,6 +245,70 @@ class Problem:
         _check_pairs_cover_edges(index, src, dst)
         origin = {"source": "measurements", "weighted": weights is not None}
         return cls(index, src, dst, values, w, graph=graph, origin=origin)
+
+    @classmethod
+    def from_arrays(
+        cls,
+        src: Any,
+        dst: Any,
+        values: Any,
+        weights: Any = None,
+        *,
+        n: int | None = None,
+        nodes: Sequence[Hashable] | None = None,
+        origin: Mapping[str, Any] | None = None,
+    ) -> Problem:
+        """A problem from index arrays: node ``src[k]`` measured ``x_dst[k] - x_src[k]`` as
+        ``values[k]``, with weight ``weights[k]`` (inverse variance; default 1).
+
+        The graph is the set of measured pairs (each undirected edge once), so every edge is
+        measured by construction; a pair may be measured in one direction, both, or several
+        times. Nodes are ``0..n-1`` (``n`` defaults to the largest index + 1), labelled
+        ``nodes`` when given. Everything is numpy: 10^6 measurements build in a fraction of
+        a second.
+
+        >>> import relest_opt as ro
+        >>> ro.Problem.from_arrays([0, 1, 2], [1, 2, 0], [1.0, 1.0, -2.0]).m
+        3
+        """
+        src = _index_array("src", src)
+        dst = _index_array("dst", dst)
+        if src.shape != dst.shape:
+            raise InvalidProblem(f"src and dst differ in length ({src.size} vs {dst.size})")
+        if not src.size:
+            raise InvalidProblem("no measurements given; src, dst and values are empty")
+        values = _finite_array("values", values, src.size)
+        w = np.ones(src.size) if weights is None else _finite_array("weights", weights, src.size)
+        bad = np.flatnonzero(w <= 0)
+        if bad.size:
+            raise InvalidProblem(
+                f"weights[{bad[0]}] is {w[bad[0]]}; weights are inverse variances and must be > 0"
+            )
+        n = (
+            (int(max(src.max(), dst.max())) + 1 if nodes is None else len(nodes))
+            if n is None
+            else n
+        )
+        if min(src.min(), dst.min()) < 0 or max(src.max(), dst.max()) >= n:
+            raise InvalidProblem(f"src and dst must be node indices in 0..{n - 1}")
+        loops = np.flatnonzero(src == dst)
+        if loops.size:
+            raise InvalidProblem(
+                f"measurement {loops[0]} pairs node {src[loops[0]]} with itself "
+                f"({loops.size} such); measure neighbours only"
+            )
+        index, adjacency = GraphIndex.from_pairs(n, src, dst, 0.5 * w, nodes)
+        origin = {"source": "arrays", **(origin or {})}
+        return cls(index, src, dst, values, w, origin=origin, adjacency=adjacency)
+
+    @classmethod
+    def read(cls, path: str | Path, **options: Any) -> Problem:
+        """A problem from a measurement file: CSV (``i,j,value[,weight]``) or a 2-D pose
+        graph in g2o or TORO format; see :func:`relest_opt.core.files.read` for ``format``,
+        ``coordinate`` and ``frame``."""
+        from relest_opt.core.files import read
+
+        return read(path, **options)
 
     # ------------------------------------------------------------------ basic facts
     @property
@@ -441,6 +509,26 @@ def _states_vector(index: GraphIndex, states: Any) -> np.ndarray:
     if not np.all(np.isfinite(truth)):
         raise InvalidProblem("states contains NaN or infinite entries")
     return truth
+
+
+def _index_array(name: str, raw: Any) -> np.ndarray:
+    array = np.asarray(raw)
+    if array.ndim != 1 or not (array.size == 0 or np.issubdtype(array.dtype, np.integer)):
+        raise InvalidProblem(f"{name} must be a 1-D array of integer node indices")
+    return array.astype(np.int64, copy=False)
+
+
+def _finite_array(name: str, raw: Any, size: int) -> np.ndarray:
+    try:
+        array = np.asarray(raw, dtype=float)
+    except (TypeError, ValueError):
+        raise InvalidProblem(f"{name} must be numbers") from None
+    if array.shape != (size,):
+        raise InvalidProblem(f"{name} has shape {array.shape}, expected ({size},): one per pair")
+    bad = np.flatnonzero(~np.isfinite(array))
+    if bad.size:
+        raise InvalidProblem(f"{name}[{bad[0]}] is {array[bad[0]]}; {name} must be finite")
+    return array
 
 
 def _pair_indices(index: GraphIndex, keys: list[Any]) -> tuple[np.ndarray, np.ndarray]:

@@ -1,0 +1,232 @@
+"""``gtsam-*``: the problem as a GTSAM factor graph (``pip install 'relest-opt[factor-graphs]'``).
+
+Each measurement ``x~_ij`` of ``x_j - x_i`` with weight ``w`` becomes one factor with the
+noise model ``Isotropic.Precision(1, w)`` (a weight is an inverse variance), and one prior
+pins node 0 at 0: the cost is unchanged by a constant shift, so the pinned optimum is a
+least-squares optimum, which is then shifted to mean zero (the minimum-norm gauge of the
+centralized solvers; ``info["pinned"]`` names the pinned node).
+
+- ``gtsam-gn``, ``gtsam-lm``: ``BetweenFactorDouble`` factors in a ``NonlinearFactorGraph``,
+  solved from zeros by ``GaussNewtonOptimizer`` or ``LevenbergMarquardtOptimizer`` (options:
+  ``max_iter``, ``relative_error_tol``, ``ordering``, and ``linear_solver``, GTSAM's
+  elimination variant). The problem is linear, so one iteration reaches the optimum and the
+  second sees no change; the run claims convergence when the optimizer stopped by its own
+  test, before ``max_iter``.
+- ``gtsam-elimination``: the linear path: one ``JacobianFactor`` per measurement in a
+  ``GaussianFactorGraph``, solved by ``optimize(ordering)`` (multifrontal) or by
+  ``eliminateSequential(ordering)``; ``ordering`` is ``colamd`` (GTSAM's default),
+  ``metis`` or ``natural``.
+- ``gtsam-pcg``: GTSAM's iterative path: Gauss-Newton whose linear steps are solved by
+  GTSAM's preconditioned conjugate gradients (``ITERATIVE`` linear solver with
+  ``PCGSolverParameters``; ``preconditioner`` ``block-jacobi`` or ``none``, ``pcg_max_iter``,
+  ``epsilon_rel``, ``epsilon_abs``). GTSAM's ``SubgraphSolver`` is not offered: in the
+  4.3.0 wheel it stopped at residuals near 1e-3 whatever its tolerances, and its spanning
+  tree is drawn with unseeded random weights (two runs differ), a setting the Python wrapper
+  does not expose.
+
+Build time is the construction of the graph: GTSAM's Python API takes factors one at a time,
+so it is a Python loop over the measurements, the framework's own cost. Solve time is the
+optimizer. GTSAM's default settings are kept except where an option says otherwise.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any, ClassVar
+
+import numpy as np
+
+from relest_opt import Outcome, Problem, Solver, options
+from relest_opt.kit import TOL_OPTION
+
+ORDERINGS = ("colamd", "metis", "natural")
+LINEAR_SOLVERS = (
+    "MULTIFRONTAL_CHOLESKY",
+    "MULTIFRONTAL_QR",
+    "SEQUENTIAL_CHOLESKY",
+    "SEQUENTIAL_QR",
+)
+PINNED = 0  # the node the prior holds at 0
+
+
+class _Noise:
+    """One noise model per distinct weight (unit weights: one model for the whole graph)."""
+
+    def __init__(self, gtsam: Any) -> None:
+        self._precision = gtsam.noiseModel.Isotropic.Precision
+        self._models: dict[float, Any] = {}
+
+    def __call__(self, weight: float) -> Any:
+        model = self._models.get(weight)
+        if model is None:
+            model = self._models[weight] = self._precision(1, weight)
+        return model
+
+
+def _ordering(gtsam: Any, graph: Any, name: str) -> Any:
+    make = {
+        "colamd": gtsam.Ordering.ColamdGaussianFactorGraph,
+        "metis": gtsam.Ordering.MetisGaussianFactorGraph,
+        "natural": gtsam.Ordering.NaturalGaussianFactorGraph,
+    }[name]
+    return make(graph)
+
+
+def _measurements(problem: Problem) -> zip:
+    return zip(
+        problem.src.tolist(),
+        problem.dst.tolist(),
+        problem.values.tolist(),
+        problem.weights.tolist(),
+        strict=True,
+    )
+
+
+class _Gtsam(Solver):
+    requires = ("gtsam",)
+    backend = "gtsam"
+
+    def _estimate(self, problem: Problem, value: Any) -> np.ndarray:
+        x = np.fromiter((value(k) for k in range(problem.n)), dtype=float, count=problem.n)
+        return x - x.mean()
+
+
+class _Nonlinear(_Gtsam):
+    optimizer: ClassVar[str]
+    parameters: ClassVar[str]
+    schema: ClassVar[Mapping[str, Any]] = {
+        "max_iter": options.Count(100, "optimizer iterations at most", low=1),
+        "relative_error_tol": options.Positive(1e-12, "stop when the error changes less"),
+        "ordering": options.Choice("colamd", "elimination ordering", choices=ORDERINGS),
+        "linear_solver": options.Choice(
+            "MULTIFRONTAL_CHOLESKY", "GTSAM's linear solver", choices=LINEAR_SOLVERS
+        ),
+        "tol": TOL_OPTION,
+    }
+
+    def build(self, problem: Problem, options: Mapping[str, Any]) -> Any:
+        import gtsam
+
+        noise = _Noise(gtsam)
+        graph = gtsam.NonlinearFactorGraph()
+        for i, j, value, weight in _measurements(problem):
+            graph.add(gtsam.BetweenFactorDouble(i, j, value, noise(weight)))
+        graph.add(gtsam.PriorFactorDouble(PINNED, 0.0, noise(1.0)))
+        initial = gtsam.Values()
+        for k in range(problem.n):
+            initial.insert(k, 0.0)
+        params = getattr(gtsam, self.parameters)()
+        params.setMaxIterations(options["max_iter"])
+        params.setRelativeErrorTol(options["relative_error_tol"])
+        self.configure(gtsam, params, options)
+        return getattr(gtsam, self.optimizer)(graph, initial, params), graph
+
+    def configure(self, gtsam: Any, params: Any, options: Mapping[str, Any]) -> None:
+        """The elimination settings (``gtsam-pcg`` replaces them by its iterative ones)."""
+        params.setOrderingType(options["ordering"].upper())
+        params.setLinearSolverType(options["linear_solver"])
+
+    def run(self, problem: Problem, model: Any, options: Mapping[str, Any]) -> Outcome:
+        optimizer, graph = model
+        result = optimizer.optimize()
+        iterations = int(optimizer.iterations())
+        stopped = iterations < options["max_iter"]
+        return Outcome(
+            x=self._estimate(problem, result.atDouble),
+            claimed_converged=stopped,
+            iterations=iterations,
+            backend_status="converged" if stopped else "iteration limit",
+            message="" if stopped else f"GTSAM stopped at max_iter={options['max_iter']}",
+            info={"pinned": problem.nodes[PINNED], "error": float(graph.error(result))},
+        )
+
+
+class GtsamGaussNewton(_Nonlinear):
+    name = "gtsam-gn"
+    summary = "GTSAM factor graph (BetweenFactorDouble), Gauss-Newton"
+    optimizer = "GaussNewtonOptimizer"
+    parameters = "GaussNewtonParams"
+
+
+class GtsamPCG(_Nonlinear):
+    name = "gtsam-pcg"
+    summary = "GTSAM Gauss-Newton with GTSAM's preconditioned conjugate gradients"
+    optimizer = "GaussNewtonOptimizer"
+    parameters = "GaussNewtonParams"
+    schema: ClassVar[Mapping[str, Any]] = {
+        "max_iter": _Nonlinear.schema["max_iter"],
+        "relative_error_tol": _Nonlinear.schema["relative_error_tol"],
+        "preconditioner": options.Choice(
+            "block-jacobi", "GTSAM's PCG preconditioner", choices=("block-jacobi", "none")
+        ),
+        "pcg_max_iter": options.Count(1000, "CG iterations per linear step", low=1),
+        "epsilon_rel": options.Positive(1e-14, "relative residual the CG stops at"),
+        "epsilon_abs": options.Positive(1e-14, "absolute residual the CG stops at"),
+        "tol": TOL_OPTION,
+    }
+
+    def configure(self, gtsam: Any, params: Any, options: Mapping[str, Any]) -> None:
+        pcg = gtsam.PCGSolverParameters()
+        if options["preconditioner"] == "block-jacobi":
+            pcg.preconditioner = gtsam.BlockJacobiPreconditionerParameters()
+        else:
+            pcg.preconditioner = gtsam.DummyPreconditionerParameters()
+        pcg.maxIterations = options["pcg_max_iter"]
+        pcg.epsilon_rel = options["epsilon_rel"]
+        pcg.epsilon_abs = options["epsilon_abs"]
+        params.setLinearSolverType("ITERATIVE")
+        params.setIterativeParams(pcg)
+
+
+class GtsamLevenbergMarquardt(_Nonlinear):
+    name = "gtsam-lm"
+    summary = "GTSAM factor graph (BetweenFactorDouble), Levenberg-Marquardt"
+    optimizer = "LevenbergMarquardtOptimizer"
+    parameters = "LevenbergMarquardtParams"
+
+
+class _Linear(_Gtsam):
+    def _graph(self, problem: Problem) -> Any:
+        import gtsam
+
+        noise = _Noise(gtsam)
+        graph = gtsam.GaussianFactorGraph()
+        minus, plus = np.array([[-1.0]]), np.array([[1.0]])
+        for i, j, value, weight in _measurements(problem):
+            graph.add(gtsam.JacobianFactor(i, minus, j, plus, np.array([value]), noise(weight)))
+        graph.add(gtsam.JacobianFactor(PINNED, plus, np.zeros(1), noise(1.0)))
+        return graph
+
+    def _outcome(self, problem: Problem, solution: Any, **extra: Any) -> Outcome:
+        return Outcome(
+            x=self._estimate(problem, lambda k: solution.at(k)[0]),
+            claimed_converged=True,
+            backend_status="solved",
+            info={"pinned": problem.nodes[PINNED], **extra},
+        )
+
+
+class GtsamElimination(_Linear):
+    name = "gtsam-elimination"
+    summary = "GTSAM GaussianFactorGraph (JacobianFactor), direct elimination"
+    schema: ClassVar[Mapping[str, Any]] = {
+        "ordering": options.Choice("colamd", "elimination ordering", choices=ORDERINGS),
+        "method": options.Choice(
+            "multifrontal", "Bayes tree or Bayes net", choices=("multifrontal", "sequential")
+        ),
+        "tol": TOL_OPTION,
+    }
+
+    def build(self, problem: Problem, options: Mapping[str, Any]) -> Any:
+        import gtsam
+
+        graph = self._graph(problem)
+        return graph, _ordering(gtsam, graph, options["ordering"])
+
+    def run(self, problem: Problem, model: Any, options: Mapping[str, Any]) -> Outcome:
+        graph, ordering = model
+        if options["method"] == "sequential":
+            solution = graph.eliminateSequential(ordering).optimize()
+        else:
+            solution = graph.optimize(ordering)
+        return self._outcome(problem, solution, ordering=options["ordering"])

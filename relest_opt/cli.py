@@ -148,6 +148,8 @@ def cmd_compare(args: argparse.Namespace) -> int:
     options = _options_by_solver(args.option, solvers)
     if args.measurements:
         problems = [_read(args.measurements, args)]
+    elif args.dataset:
+        problems = [_dataset(args)]
     else:
         problems = [_problem(spec, args) for spec in args.graph or DEFAULT_GRAPHS]
     results = [
@@ -349,7 +351,31 @@ def _read(path: str, args: argparse.Namespace) -> Problem:
 def _read_or_simulate(args: argparse.Namespace) -> Problem:
     if args.measurements:
         return _read(args.measurements, args)
+    if args.dataset:
+        return _dataset(args)
     return _problem(args.graph, args)
+
+
+def _dataset(args: argparse.Namespace) -> Problem:
+    from relest_opt import datasets
+
+    return datasets.load(args.dataset, coordinate=args.coordinate, seed=args.seed)
+
+
+def cmd_datasets(args: argparse.Namespace) -> int:
+    from relest_opt import datasets
+
+    reasons = datasets.available()
+    rows = [
+        [d.name, reasons[d.name] is None, d.description, f"{d.file} ({d.licence})"]
+        for d in map(datasets.info, datasets.names())
+    ]
+    if args.json:
+        keys = ("name", "available", "description", "source")
+        _print_json({"datasets": [dict(zip(keys, row, strict=True)) for row in rows]})
+        return 0
+    print(format_table(["data set", "available", "what", "source (licence)"], rows))
+    return 0
 
 
 def _write_estimate(path: Path, problem: Problem, x: Any) -> None:
@@ -431,6 +457,10 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="print JSON")
     p.set_defaults(command=cmd_solvers)
 
+    p = sub.add_parser("datasets", help="the data sets shipped with installed packages")
+    p.add_argument("--json", action="store_true", help="print JSON")
+    p.set_defaults(command=cmd_datasets)
+
     p = sub.add_parser(
         "spectral",
         help="spectral summary of a graph (Sec. IV)",
@@ -470,6 +500,9 @@ def _parser() -> argparse.ArgumentParser:
             metavar="FILE",
             help="your measurements: CSV with header i,j,value[,weight], or a 2-D pose graph "
             "(.g2o: VERTEX_SE2/EDGE_SE2, .graph: TORO VERTEX2/EDGE2)",
+        )
+        source.add_argument(
+            "--dataset", metavar="NAME", help="a shipped data set (relest-opt datasets)"
         )
         p.add_argument(
             "--format", choices=("csv", "g2o", "toro"), help="file format (default: guessed)"

@@ -18,6 +18,7 @@ ALLOWED = {
     "graphs": {"core", "graphs"},
     "kit": {"core", "graphs", "kit"},
     "bench": {"core", "graphs", "bench"},
+    "datasets": {"core", "graphs", "datasets"},
     "reports": {"core", "graphs", "bench", "reports"},
 }
 BACKENDS = ("cvxpy", "casadi", "pyamg", "clarabel", "osqp", "scs", "matplotlib")

@@ -100,7 +100,9 @@ class Record:
         """Fill the problem's description (graph spec, size, seed, noise) from ``problem``."""
         spec = problem.graph.graph.get("spec", "") if problem.graph is not None else ""
         self.update(
-            graph=self.graph or spec or str(problem.origin.get("file", "")),
+            graph=self.graph
+            or spec
+            or str(problem.origin.get("dataset") or problem.origin.get("file", "")),
             n=problem.n,
             edges=problem.m,
             measurements=problem.n_measurements,

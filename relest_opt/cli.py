@@ -179,9 +179,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
 
 
 def cmd_scaling(args: argparse.Namespace) -> int:
-    from relest_opt.bench import executors
-    from relest_opt.bench.store import ResultStore
-    from relest_opt.bench.sweep import parse_definition, read_definition, run_sweep
+    from relest_opt.bench.sweep import parse_definition, read_definition
     from relest_opt.reports import backends
 
     data, source = read_definition("backends")
@@ -204,9 +202,42 @@ def cmd_scaling(args: argparse.Namespace) -> int:
         entry["options"] = {**entry.get("options", {}), **options[entry["name"]]}
     data.update(seeds=[args.seed], time_limit=args.time_limit, memory_limit_gib=args.memory_gib)
     definition = parse_definition(data, source=source)  # every entry checked before any run
-    store = ResultStore(args.store)
+    records = _sweep_records(definition, args.store)
+    settings = {
+        "families": ",".join(families),
+        "sizes": args.sizes or "as in backends.toml",
+        "seed": args.seed,
+        "time limit s": args.time_limit,
+        "memory limit GiB": args.memory_gib,
+    }
+    command = "relest-opt " + " ".join(sys.argv[1:])
+    paths = backends.write(Path(args.out), records, settings, command)
+    print("wrote " + ", ".join(str(p) for p in paths))
+    return 0
+
+
+def cmd_frameworks(args: argparse.Namespace) -> int:
+    from relest_opt.bench.sweep import load_definition
+    from relest_opt.reports import frameworks
+
+    definition = load_definition("frameworks")  # every entry checked before any run
+    records = _sweep_records(definition, args.store)
+    command = "relest-opt " + " ".join(sys.argv[1:])
+    paths = frameworks.write(Path(args.out), records, command)
+    print("wrote " + ", ".join(str(p) for p in paths))
+    return 0
+
+
+def _sweep_records(definition: Any, store_path: str) -> list[Record]:
+    """Run ``definition`` into the store (resuming), with a line per run on stderr, and
+    return the records of exactly its runs."""
+    from relest_opt.bench import executors
+    from relest_opt.bench.store import ResultStore
+    from relest_opt.bench.sweep import run_sweep
+
+    store = ResultStore(store_path)
     tasks = definition.tasks()
-    print(f"backends: {len(tasks)} runs into {store.path}", file=sys.stderr)
+    print(f"{definition.name}: {len(tasks)} runs into {store.path}", file=sys.stderr)
     done = 0
 
     def progress(record: Record) -> None:
@@ -220,18 +251,7 @@ def cmd_scaling(args: argparse.Namespace) -> int:
 
     run_sweep(definition, store, executors.local(1), progress=progress)
     keys = {task.key for task in tasks}
-    records = [r for r in store.records(definition.name) if r.key in keys]
-    settings = {
-        "families": ",".join(families),
-        "sizes": args.sizes or "as in backends.toml",
-        "seed": args.seed,
-        "time limit s": args.time_limit,
-        "memory limit GiB": args.memory_gib,
-    }
-    command = "relest-opt " + " ".join(sys.argv[1:])
-    paths = backends.write(Path(args.out), records, settings, command)
-    print("wrote " + ", ".join(str(p) for p in paths))
-    return 0
+    return [r for r in store.records(definition.name) if r.key in keys]
 
 
 def _size(text: str) -> int:
@@ -541,6 +561,15 @@ def _parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--out", default="reports/backends", help="output folder")
     p.set_defaults(command=cmd_scaling)
+
+    p = sub.add_parser(
+        "frameworks", help="GTSAM, Ceres and g2o beside relest-opt: the sweep, then its report"
+    )
+    p.add_argument(
+        "--store", default="frameworks.sqlite", help="results store (default frameworks.sqlite)"
+    )
+    p.add_argument("--out", default="reports/frameworks", help="output folder")
+    p.set_defaults(command=cmd_frameworks)
 
     p = sub.add_parser("bench", help="run a sweep definition into a results store")
     p.add_argument(

@@ -17,9 +17,9 @@ ALLOWED = {
     "core": {"core"},
     "graphs": {"core", "graphs"},
     "kit": {"core", "graphs", "kit"},
-    "bench": {"core", "graphs", "bench"},
+    "bench": {"core", "graphs", "datasets", "bench"},
     "datasets": {"core", "graphs", "datasets"},
-    "reports": {"core", "graphs", "bench", "reports"},
+    "reports": {"core", "graphs", "datasets", "bench", "reports"},
 }
 BACKENDS = ("cvxpy", "casadi", "pyamg", "clarabel", "osqp", "scs", "matplotlib")
 

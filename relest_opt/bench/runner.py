@@ -220,11 +220,10 @@ def _child(task: Task, send: Any) -> None:
     limit = int(task.memory_limit_gib * 2**30)
     resource.setrlimit(resource.RLIMIT_AS, (limit, limit))
     import relest_opt as ro
-    from relest_opt.graphs import index_from_spec
 
     try:
         start = time.perf_counter()
-        problem = ro.Problem.simulate(index_from_spec(task.graph), seed=task.seed)
+        problem = build_problem(task.graph, task.seed)
         for view in ("normal", "quadratic", "distributed", "least_squares"):
             getattr(problem, view)  # every view is built before a solver's clock starts
         built = time.perf_counter() - start
@@ -269,6 +268,23 @@ def _child(task: Task, send: Any) -> None:
         }
     )
     send(_check(task, problem, last))
+
+
+DATASET_PREFIX = "dataset:"
+
+
+def build_problem(spec: str, seed: int) -> Any:
+    """The problem of a sweep entry: a graph spec (``grid:100:100``) simulated with ``seed``,
+    or ``dataset:NAME[:key=value...]``, a shipped data set (:mod:`relest_opt.datasets`)."""
+    import relest_opt as ro
+    from relest_opt import datasets
+    from relest_opt.graphs import index_from_spec
+    from relest_opt.graphs.specs import parse_options
+
+    if spec.startswith(DATASET_PREFIX):
+        name, _, rest = spec[len(DATASET_PREFIX) :].partition(":")
+        return datasets.load(name, seed=seed, **parse_options(rest))
+    return ro.Problem.simulate(index_from_spec(spec), seed=seed)
 
 
 def _check(task: Task, problem: Any, solution: Any) -> dict[str, Any]:

@@ -310,10 +310,20 @@ def _graph(data: Any, where: str) -> GraphFamily:
 
 
 def _check_spec(spec: str, where: str) -> None:
+    from relest_opt import datasets
+    from relest_opt.bench.runner import DATASET_PREFIX
     from relest_opt.graphs import parse_spec
+    from relest_opt.graphs.specs import parse_options
 
     try:
-        parse_spec(spec)
+        if spec.startswith(DATASET_PREFIX):
+            name, _, rest = spec[len(DATASET_PREFIX) :].partition(":")
+            reason = datasets.info(name).unavailable_reason()
+            if reason:
+                raise InvalidProblem(f"data set {name!r} {reason}")
+            parse_options(rest)
+        else:
+            parse_spec(spec)
     except InvalidProblem as exc:
         raise InvalidDefinition(f"{where}: {exc}") from None
 

@@ -13,7 +13,7 @@ an array builder in ``arrays.py`` if it must scale), then name it in ``specs.FAM
 """
 
 from relest_opt.core.graph import GraphIndex
-from relest_opt.graphs.arrays import expander_index, grid_index, ring_index
+from relest_opt.graphs.arrays import expander_index, grid_index, rgg_index, ring_index
 from relest_opt.graphs.families import (
     cayley_cyclic,
     cayley_dihedral,
@@ -33,6 +33,7 @@ from relest_opt.graphs.families import (
     path,
     ramanujan,
     random_regular,
+    rgg,
     ring,
     star,
     watts_strogatz,
@@ -73,6 +74,8 @@ __all__ = [
     "path",
     "ramanujan",
     "random_regular",
+    "rgg",
+    "rgg_index",
     "ring",
     "ring_index",
     "spec_usage",

@@ -77,6 +77,28 @@ def expander_index(n: int, d: int, seed: int | None = 0) -> GraphIndex:
     return _index(n, np.concatenate(us), np.concatenate(vs))
 
 
+def rgg_index(n: int, seed: int | None = 0) -> GraphIndex:
+    """Random geometric graph at the connectivity scale: ``n`` points uniform in the unit
+    square, joined when closer than ``r = sqrt(2 log n / (pi n))`` (expected degree
+    ``2 log n``, above the connectivity threshold ``log n``: connected with probability about
+    ``1 - 1/n``); redrawn from the same generator until connected. Pairs come from a k-d tree
+    (``scipy.spatial.cKDTree.query_pairs``), no Python loop; the points are not kept.
+    """
+    from scipy.sparse.csgraph import connected_components
+    from scipy.spatial import cKDTree
+
+    check_count("rgg", "n", n, 10)
+    rng = np.random.default_rng(seed)
+    radius = float(np.sqrt(2.0 * np.log(n) / (np.pi * n)))
+    for _ in range(MAX_DRAWS):
+        points = rng.random((n, 2))
+        pairs = cKDTree(points).query_pairs(radius, output_type="ndarray").astype(np.int64)
+        index = GraphIndex(nodes=tuple(range(n)), edge_u=pairs[:, 0], edge_v=pairs[:, 1])
+        if connected_components(index.adjacency, directed=False)[0] == 1:
+            return _index(n, pairs[:, 0], pairs[:, 1])
+    raise InvalidProblem(f"rgg:{n}: no connected draw in {MAX_DRAWS} tries from seed {seed}")
+
+
 def check_count(family: str, name: str, value: object, low: int) -> None:
     """A family's integer argument ``>= low``, or InvalidProblem naming the family."""
     if not isinstance(value, (int, np.integer)) or isinstance(value, bool) or value < low:

@@ -20,7 +20,7 @@ import numpy as np
 import scipy.sparse.linalg as spla
 
 from relest_opt.core.errors import InvalidProblem
-from relest_opt.graphs.arrays import check_count, expander_index
+from relest_opt.graphs.arrays import check_count, expander_index, rgg_index
 
 MAX_TRIES = 1000
 MAX_EXPECTED_ISOLATED = 20.0
@@ -185,6 +185,15 @@ def ramanujan(n: int, d: int, seed: int | None = 0, max_tries: int = 200) -> nx.
 def expander(n: int, d: int, seed: int | None = 0) -> nx.Graph:
     """:func:`~relest_opt.graphs.arrays.expander_index` as a networkx graph."""
     index = expander_index(n, d, seed)
+    graph = nx.Graph()
+    graph.add_nodes_from(range(n))
+    graph.add_edges_from(zip(index.edge_u.tolist(), index.edge_v.tolist(), strict=True))
+    return graph
+
+
+def rgg(n: int, seed: int | None = 0) -> nx.Graph:
+    """:func:`~relest_opt.graphs.arrays.rgg_index` as a networkx graph."""
+    index = rgg_index(n, seed)
     graph = nx.Graph()
     graph.add_nodes_from(range(n))
     graph.add_edges_from(zip(index.edge_u.tolist(), index.edge_v.tolist(), strict=True))

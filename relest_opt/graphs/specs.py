@@ -52,6 +52,7 @@ FAMILIES: dict[str, Family] = {
     "ws": Family(families.watts_strogatz),
     "regular": Family(families.random_regular),
     "geometric": Family(families.geometric),
+    "rgg": Family(families.rgg, arrays.rgg_index),
     "expander": Family(families.expander, arrays.expander_index),
     "ramanujan": Family(families.ramanujan),
     "cayley-cyclic": Family(families.cayley_cyclic),
@@ -130,6 +131,17 @@ def parse_spec(spec: str) -> tuple[str, list[Any], dict[str, Any]]:
             f"graph spec {spec!r} does not fit {spec_usage(family)} ({exc})"
         ) from None
     return family, args, kwargs
+
+
+def parse_options(text: str) -> dict[str, Any]:
+    """``"key=value:key=value"`` -> ``{key: value}``, values read as in a spec."""
+    options = {}
+    for token in filter(None, text.split(":")):
+        key, eq, value = token.partition("=")
+        if not eq or not key.strip():
+            raise InvalidProblem(f"expected key=value, got {token!r}")
+        options[key.strip()] = _parse_token(value)
+    return options
 
 
 def _parse_token(token: str) -> int | float | str | tuple[int | float | str, ...]:

@@ -17,7 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from relest_opt.core.record import Record
-from relest_opt.reports.common import describe_machines
+from relest_opt.reports.common import describe_machines, family_tables
 
 CSV_FIELDS = (
     "label",
@@ -69,36 +69,5 @@ def _markdown(runs: Sequence[Record], settings: Mapping[str, Any], command: str)
         "this machine.",
         "",
     ]
-    for family in dict.fromkeys(r.family for r in runs):
-        subset = [r for r in runs if r.family == family]
-        sizes = sorted({r.size for r in subset})
-        solvers = list(dict.fromkeys(r.label for r in subset))
-        lines += [
-            f"## {family}",
-            "",
-            "| solver | "
-            + " | ".join(
-                f"n={next((r.n for r in subset if r.size == s and r.n), s)}" for s in sizes
-            )
-            + " |",
-            "|---" * (len(sizes) + 1) + "|",
-        ]
-        for solver in solvers:
-            cells = [_cell([r for r in subset if r.label == solver and r.size == s]) for s in sizes]
-            lines.append(f"| `{solver}` | " + " | ".join(cells) + " |")
-        lines.append("")
+    lines += family_tables(runs)
     return "\n".join(lines)
-
-
-def _cell(runs: Sequence[Record]) -> str:
-    if not runs:
-        return ""
-    run = runs[0]
-    if run.build_time is None:
-        note = " ".join(run.note.replace("|", "/").split())[:160]  # one line, no table breaks
-        return f"{run.status}" + (f" ({note})" if note else "")
-    agree = {True: "", False: ", disagrees", None: ", unchecked (reference too slow)"}[run.agree]
-    return (
-        f"{run.build_time:.3g} + {run.solve_time:.3g} s, {run.status}{agree}, "
-        f"res {run.residual:.0e}"
-    )

@@ -3,7 +3,8 @@ first use) and the line that says which machines the records came from."""
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
+from pathlib import Path
 from typing import Any
 
 from relest_opt.core.environment import describe_machine
@@ -27,3 +28,74 @@ def describe_machines(records: Iterable[Record]) -> str:
         if record.machine:
             seen[f"`{record.host}`: {describe_machine(record.machine)}"] = None
     return "; ".join(seen) or "not recorded"
+
+
+def family_tables(records: Sequence[Record], memory: bool = False) -> list[str]:
+    """One Markdown table per graph family: a row per solver label, a column per size, each
+    cell the build + solve time and the core's status (``memory``: and the run's peak RSS)."""
+    lines: list[str] = []
+    for family in dict.fromkeys(r.family for r in records):
+        subset = [r for r in records if r.family == family]
+        sizes = sorted({r.size for r in subset})
+        columns = [f"n={next((r.n for r in subset if r.size == s and r.n), s)}" for s in sizes]
+        lines += [f"## {family}", "", "| solver | " + " | ".join(columns) + " |"]
+        lines.append("|---" * (len(sizes) + 1) + "|")
+        for label in dict.fromkeys(r.label for r in subset):
+            cells = [
+                _cell([r for r in subset if r.label == label and r.size == s], memory)
+                for s in sizes
+            ]
+            lines.append(f"| `{label}` | " + " | ".join(cells) + " |")
+        lines.append("")
+    return lines
+
+
+def _cell(runs: Sequence[Record], memory: bool) -> str:
+    if not runs:
+        return ""
+    run = runs[0]
+    if run.build_time is None:
+        note = " ".join(run.note.replace("|", "/").split())[:160]  # one line, no table breaks
+        return f"{run.status}" + (f" ({note})" if note else "")
+    agree = {True: "", False: ", disagrees", None: ", unchecked (reference too slow)"}[run.agree]
+    rss = f", {run.peak_rss_mib:.0f} MiB" if memory and run.peak_rss_mib else ""
+    return (
+        f"{run.build_time:.3g} + {run.solve_time:.3g} s, {run.status}{agree}, "
+        f"res {run.residual:.0e}{rss}"
+    )
+
+
+MARKERS = "osD^vP*Xh<>p"
+LINESTYLES = ("-", "--", "-.", ":")
+
+
+def time_figure(records: Sequence[Record], family: str, path: Path, title: str) -> Path:
+    """Build + solve time against n for the successful runs of one family: one series per
+    label, each with its own colour, marker and line style, the legend beside the axes."""
+    plt = pyplot()
+    fig, ax = plt.subplots(figsize=(9, 5.5))
+    wins = [r for r in records if r.family == family and r.success]
+    colours = plt.get_cmap("tab20").colors
+    for k, label in enumerate(dict.fromkeys(r.label for r in wins)):
+        by_n: dict[int, list[float]] = {}
+        for r in wins:
+            if r.label == label:
+                by_n.setdefault(int(r.n), []).append(r.build_time + r.solve_time)
+        ns = sorted(by_n)
+        ax.loglog(
+            ns,
+            [sorted(by_n[n])[len(by_n[n]) // 2] for n in ns],
+            label=label,
+            color=colours[k % len(colours)],
+            marker=MARKERS[k % len(MARKERS)],
+            linestyle=LINESTYLES[k % len(LINESTYLES)],
+        )
+    ax.set_xlabel("n (nodes)")
+    ax.set_ylabel("build + solve time (s), successful runs")
+    ax.set_title(title)
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0))
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path

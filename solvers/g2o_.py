@@ -16,7 +16,9 @@ so the run claims success when g2o ran without failing and the core's residual c
 g2o's default inner tolerance is usually ``inaccurate``; ``tight_options`` picks
 ``gauss-newton``, exact after its first step on this linear problem). Build time is the graph's
 construction (a Python loop: g2opy adds vertices and edges one at a time), solve time
-``initialize_optimization`` and ``optimize``.
+``initialize_optimization`` and ``optimize``. Measured on w10000: g2opy 2.3.0's ``add_edge``
+slows as the graph grows (1.4 s for the first 16,000 edges, 9 s for the fourth 16,000), so
+the build is quadratic in the number of edges from Python.
 """
 
 from __future__ import annotations
@@ -84,7 +86,9 @@ class G2o(Solver):
             edge.set_vertex(0, vertices[i])
             edge.set_vertex(1, vertices[j])
             edge.set_measurement(np.array([value, 0.0]))
-            edge.set_information(information.setdefault(weight, weight * np.eye(2)))
+            if weight not in information:
+                information[weight] = weight * np.eye(2)
+            edge.set_information(information[weight])
             optimizer.add_edge(edge)
         return optimizer, vertices
 

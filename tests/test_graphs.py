@@ -3,6 +3,7 @@
 import itertools
 
 import networkx as nx
+import numpy as np
 import pytest
 
 import relest_opt as ro
@@ -89,3 +90,13 @@ def test_spec_strings():
     assert topo.from_spec("grid:4:5").number_of_nodes() == 20
     for family in topo.FAMILIES:
         assert topo.spec_usage(family).startswith(family)
+
+
+def test_rgg_is_connected_at_the_connectivity_scale_with_or_without_networkx():
+    index = topo.index_from_spec("rgg:2000:seed=4")
+    graph = topo.from_spec("rgg:2000:seed=4")
+    assert index.m == graph.number_of_edges() and nx.is_connected(graph)
+    degree = 2 * index.m / index.n
+    expected = 2 * np.log(2000)  # 2 log n, less near the border of the square
+    assert 0.6 * expected < degree < 1.2 * expected
+    assert topo.index_from_spec("rgg:2000:seed=5").m != index.m

@@ -13,7 +13,8 @@ quick`` works from any directory)::
 
     [[graphs]]
     family = "grid"             # the name reports use
-    spec = "grid:{side}:{side}" # a topologies spec; {n}, {side} = round(sqrt(n)), {seed}
+    spec = "grid:{side}:{side}" # a graph spec; {n}, {side} = round(sqrt(n)), {seed};
+                                # or "dataset:NAME[:key=value]", a shipped data set
     sizes = [100, 1000, 10000]
 
     [[references]]              # the first whose max_n covers the problem checks the run

@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 
 from relest_opt import Problem, options
+from relest_opt.core.linalg import safe_norm
 from relest_opt.kit import LAPLACIAN_OPTIONS, LaplacianIteration
 
 METHODS = ("smoothed_aggregation", "ruge_stuben")
@@ -59,5 +60,5 @@ class AMGCG(LaplacianIteration):
             warnings.filterwarnings("ignore", "Indefinite preconditioner", UserWarning)
             x = model.solve(b, x0=x0, tol=rtol, maxiter=max_iter, accel="cg", residuals=residuals)
         used = max(len(residuals) - 1, 0)
-        scale = float(np.linalg.norm(b)) or 1.0
+        scale = safe_norm(b) or 1.0
         return x, used, bool(residuals) and residuals[-1] <= rtol * scale

@@ -48,12 +48,12 @@ import numpy as np
 import scipy.sparse as sp
 
 from relest_opt import Outcome, Problem, Solver, options
-from relest_opt.kit import Steps, iterate, loop_options
+from relest_opt.kit import Steps, iterate, loop_options, tolerance
 
 GOSSIP_OPTIONS: Mapping[str, Any] = {
     "x0": options.Vector(None, "start, one value per node (default zeros)"),
     "max_iter": options.Count(10**7, "ticks at most"),
-    "tol": options.Positive(1e-8, "relative residual to reach"),
+    "tol": tolerance(1e-8),
     "seed": options.Count(0, "seed of the wake-up draws"),
     "check_every": options.Count(
         None, "ticks between residual checks (None: the scheme's default)", low=1, nullable=True

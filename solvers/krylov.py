@@ -19,6 +19,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 from relest_opt import Problem, options
+from relest_opt.core.linalg import safe_norm
 from relest_opt.kit import LAPLACIAN_OPTIONS, LaplacianIteration
 
 
@@ -60,14 +61,14 @@ class LSQR(LaplacianIteration):
     def prepare(self, problem: Problem, options: Mapping[str, Any]) -> Any:
         ls = problem.least_squares
         frobenius = float(np.sqrt(np.sum(ls.C.data**2)))
-        return ls.C, -ls.y, frobenius * float(np.linalg.norm(ls.y))
+        return ls.C, -ls.y, frobenius * safe_norm(ls.y)
 
     def iterate(
         self, model: Any, b: np.ndarray, x0: np.ndarray | None, rtol: float, max_iter: int
     ) -> tuple[np.ndarray, int, bool]:
         C, rhs, bound = model
         # ||C^T r|| <= atol ||C|| ||r|| <= atol bound, and ||C^T r|| = 2 ||L x - b||.
-        atol = rtol * 2.0 * float(np.linalg.norm(b)) / bound
+        atol = rtol * 2.0 * safe_norm(b) / bound
         result = spla.lsqr(C, rhs, atol=atol, btol=0.0, conlim=0.0, iter_lim=max_iter, x0=x0)
         x, stop, iterations = result[0], result[1], result[2]
         return x, int(iterations), stop in (0, 1, 2, 4, 5)

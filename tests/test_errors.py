@@ -149,3 +149,39 @@ def test_bad_graph_specs(spec):
 def test_hopeless_erdos_renyi_is_refused_quickly():
     with pytest.raises(ro.InvalidProblem, match="almost never connected"):
         ro.topologies.erdos_renyi(10**5, 5e-5)
+
+
+def test_data_float64_cannot_square_is_refused_naming_it():
+    path = nx.path_graph(2)
+    with pytest.raises(ro.InvalidProblem, match=r"weight 1e-200 .* outside \[1e-150"):
+        ro.Problem.from_measurements(path, {(1, 0): 1.85}, weights={(1, 0): 1e-200})
+    with pytest.raises(ro.InvalidProblem, match=r"\|value\| 1e\+200"):
+        ro.Problem.from_measurements(path, {(1, 0): 1e200})
+    with pytest.raises(ro.InvalidProblem, match="cannot hold the cost"):
+        ro.Problem.from_measurements(path, {(1, 0): 1e120}, weights={(1, 0): 1e100})
+
+
+@pytest.mark.parametrize("solver", ["cg", "osqp", "sigma-eta", "sparse-direct"])
+def test_tiny_data_is_never_called_converged_with_a_wrong_answer(solver):
+    prob = ro.Problem.from_measurements(nx.path_graph(3), {(0, 1): 1e-300, (1, 2): 2e-300})
+    exact = np.array([-4e-300, -1e-300, 5e-300]) / 3  # x_1 - x_0 = 1e-300, x_2 - x_1 = 2e-300
+    sol = ro.solve(prob, solver, **ro.get_solver(solver).tight_options)
+    assert sol.residual > 0  # the check no longer underflows to 0
+    if sol.converged:
+        assert np.allclose(sol.x - sol.x.mean(), exact, rtol=1e-6, atol=0)
+
+
+def test_a_tolerance_of_one_or_more_is_refused():
+    prob = ro.Problem.simulate(RING)
+    for solver in ("sigma-eta", "cg", "gossip", "osqp"):
+        with pytest.raises(ro.InvalidOption, match=r"tol must be a number in \(0, 1\)"):
+            ro.solve(prob, solver, tol=1e300)
+
+
+def test_all_zero_measurements_give_zero_from_every_iterative_solver():
+    prob = ro.Problem.from_measurements(
+        nx.path_graph(4), dict.fromkeys([(0, 1), (1, 2), (2, 3)], 0.0)
+    )
+    for solver in ("lsqr", "cg", "amg-cg", "approx-chol-cg", "apxchol-pcg"):
+        sol = ro.solve(prob, solver)
+        assert sol.converged and not sol.x.any()

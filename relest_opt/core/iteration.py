@@ -40,8 +40,7 @@ class Steps(abc.ABC):
         gets them more cheaply (Sigma_eta: from its next step). Called at every check."""
         x = self.estimate()
         gradient = problem.gradient(x)
-        residual = float(np.linalg.norm(gradient)) / problem.residual_scale
-        return residual, problem.cost(x, gradient)
+        return problem.relative_residual(x, gradient), problem.cost(x, gradient)
 
 
 @dataclass(frozen=True)

@@ -6,6 +6,24 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
+SAFE_LOW, SAFE_HIGH = 1e-150, 1e150  # squares of numbers in between neither underflow nor overflow
+
+
+def safe_norm(v: np.ndarray) -> float:
+    """``||v||_2`` without underflow or overflow of the squares.
+
+    ``np.linalg.norm`` squares the entries: below about 1e-154 they vanish, above 1e154 they
+    overflow, so a residual of tiny or huge data would read 0 or inf. The plain norm is kept
+    where it is safe (no extra pass); otherwise the vector is scaled by its largest entry.
+    """
+    plain = float(np.linalg.norm(v))
+    if SAFE_LOW < plain < SAFE_HIGH:
+        return plain
+    largest = float(np.max(np.abs(v))) if v.size else 0.0
+    if largest == 0.0 or not np.isfinite(largest):
+        return largest
+    return largest * float(np.linalg.norm(v / largest))
+
 
 class GroundedFactorization:
     """Sparse LU of a connected graph's Laplacian with one node grounded.

@@ -35,6 +35,7 @@ import scipy.sparse as sp
 
 from relest_opt.core.errors import InvalidProblem
 from relest_opt.core.graph import GraphIndex, is_bipartite, laplacian, symmetric_adjacency
+from relest_opt.core.linalg import SAFE_HIGH, SAFE_LOW, safe_norm
 from relest_opt.core.noise import NoiseModel, parse_noise
 
 
@@ -115,7 +116,7 @@ class Distributed:
         np.subtract(x_next, x, out=work)
         work *= self.degrees
         scale = 2.0 / (1.0 - eta)
-        residual = scale * float(np.linalg.norm(work)) / self.residual_scale
+        residual = scale * safe_norm(work) / self.residual_scale
         cost = 0.5 * (-scale * float(x @ work) - float(x @ self.xt)) + self.const
         return residual, cost
 
@@ -168,6 +169,7 @@ class Problem:
         self.true_states = None if true_states is None else _frozen(true_states)
         self.origin: dict[str, Any] = dict(origin or {})
         self._derived: dict[Hashable, Any] = {}
+        self._check_representable()
         if adjacency is not None:  # assembled already by the caller, from these pairs
             self.__dict__["adjacency"] = adjacency
 
@@ -309,6 +311,34 @@ class Problem:
         from relest_opt.core.files import read
 
         return read(path, **options)
+
+    def _check_representable(self) -> None:
+        """Refuse data whose cost float64 cannot hold: the residual check squares values and
+        weights, so beyond 1e+-150 it would read 0 or inf and a wrong answer could pass."""
+        for what, array, low, high in (
+            ("weight", self.weights, SAFE_LOW, SAFE_HIGH),
+            ("|value|", np.abs(self.values), 0.0, SAFE_HIGH),
+        ):
+            bad = np.flatnonzero((array > high) | ((array < low) & (array != 0.0)))
+            if bad.size:
+                k = int(bad[0])
+                raise InvalidProblem(
+                    f"{what} {array[k]:.3g} of measurement ({self.nodes[self.src[k]]!r}, "
+                    f"{self.nodes[self.dst[k]]!r}) is outside [{low:g}, {high:g}] "
+                    f"({bad.size} such): float64 cannot square it; rescale the data (change "
+                    "units, or multiply every weight by one constant, which leaves the "
+                    "estimate unchanged)"
+                )
+        with np.errstate(over="ignore"):
+            cost = self.weights * self.values**2
+        bad = np.flatnonzero(~(cost <= SAFE_HIGH**2))
+        if bad.size:
+            k = int(bad[0])
+            raise InvalidProblem(
+                f"weight x value^2 of measurement ({self.nodes[self.src[k]]!r}, "
+                f"{self.nodes[self.dst[k]]!r}) exceeds {SAFE_HIGH**2:g}: float64 cannot hold "
+                "the cost; rescale the data"
+            )
 
     # ------------------------------------------------------------------ basic facts
     @property
@@ -465,11 +495,11 @@ class Problem:
     def relative_residual(self, x: np.ndarray, gradient: np.ndarray | None = None) -> float:
         """``||2 L x - x~|| / ||x~||`` (absolute ``||2 L x||`` when ``x~ = 0``)."""
         g = self.gradient(x) if gradient is None else gradient
-        return float(np.linalg.norm(g)) / self.residual_scale
+        return safe_norm(g) / self.residual_scale
 
     @cached_property
     def residual_scale(self) -> float:
-        norm = float(np.linalg.norm(self.normal.xt))
+        norm = safe_norm(self.normal.xt)
         return norm if norm > 0 else 1.0
 
     def __repr__(self) -> str:

@@ -21,13 +21,25 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from relest_opt.core.options import Option, Positive, Schema
+from relest_opt.core.options import Number, Option, Schema
 from relest_opt.core.problem import Problem
 
 DEFAULT_RESIDUAL_TOL = 1e-8
-TOL_OPTION = Positive(
-    DEFAULT_RESIDUAL_TOL, "relative residual ||2 L x - x~|| / ||x~|| the run must reach"
-)
+
+
+def tolerance(default: float = DEFAULT_RESIDUAL_TOL) -> Number:
+    """A relative-residual tolerance: a number in (0, 1); at 1 or above, x = 0 would pass."""
+    return Number(
+        default,
+        "relative residual ||2 L x - x~|| / ||x~|| the run must reach",
+        low=0.0,
+        high=1.0,
+        low_open=True,
+        high_open=True,
+    )
+
+
+TOL_OPTION = tolerance()
 
 
 class Status(str, enum.Enum):

@@ -15,7 +15,7 @@ built-in solvers in ``relest_opt.solvers`` use only these public names.
 """
 
 from relest_opt.core.iteration import Run, Steps, iterate, loop_options
-from relest_opt.core.solver import TOL_OPTION
+from relest_opt.core.solver import TOL_OPTION, tolerance
 from relest_opt.kit.acceleration import (
     AcceleratedParameters,
     accelerated_parameters,
@@ -48,4 +48,5 @@ __all__ = [
     "iterate",
     "loop_options",
     "relaxation_rate",
+    "tolerance",
 ]

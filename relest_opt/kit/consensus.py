@@ -31,12 +31,12 @@ from relest_opt.core import options
 from relest_opt.core.iteration import Run, Steps, iterate, loop_options
 from relest_opt.core.options import Option
 from relest_opt.core.problem import Problem
-from relest_opt.core.solver import Outcome, Solver
+from relest_opt.core.solver import Outcome, Solver, tolerance
 
 CONSENSUS_OPTIONS: Mapping[str, Option] = {
     "x0": options.Vector(None, "start x(0), one value per node (default zeros)"),
     "max_iter": options.Count(10_000, "steps at most"),
-    "tol": options.Positive(1e-10, "relative residual ||2 L x - x~|| / ||x~|| to reach"),
+    "tol": tolerance(1e-10),
     "record_states": options.Flag(False, "keep every checked iterate in the trace"),
     "check_every": options.Count(
         "auto",

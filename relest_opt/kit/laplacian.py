@@ -24,6 +24,7 @@ from typing import Any, ClassVar
 import numpy as np
 
 from relest_opt.core import options
+from relest_opt.core.linalg import safe_norm
 from relest_opt.core.options import Option
 from relest_opt.core.problem import Problem
 from relest_opt.core.solver import TOL_OPTION, Outcome, Solver
@@ -63,14 +64,21 @@ class LaplacianIteration(Solver):
         L = problem.normal.L
         b = 0.5 * problem.normal.xt
         b = b - b.mean()  # x~ sums to 0 up to rounding; L x = b needs it exactly
-        scale = float(np.linalg.norm(b)) or 1.0
+        if not np.any(b):  # every measurement 0: x = 0 is the minimum-norm solution
+            return Outcome(
+                x=np.zeros(problem.n),
+                claimed_converged=True,
+                iterations=0,
+                backend_status="zero right-hand side",
+            )
+        scale = safe_norm(b)
         tol, max_iter = options["tol"], options["max_iter"]
         x, total, claimed = None, 0, False
         target, residual = tol, float("inf")
         for _ in range(options["refinements"] + 1):
             x, used, claimed = self.iterate(model, b, x, target, max_iter)
             total += used
-            residual = float(np.linalg.norm(L @ x - b)) / scale
+            residual = safe_norm(L @ x - b) / scale
             if not claimed or residual <= tol or not np.isfinite(residual):
                 break
             target = target * 0.5 * tol / residual  # the backend's estimate drifted: aim lower

@@ -254,3 +254,110 @@ def test_foreign_or_damaged_files_are_refused_and_left_untouched(tmp_path):
     with pytest.raises(InvalidStore):
         ResultStore(damaged)
     assert ResultStore(good).records()[0].success is True
+
+
+def test_the_store_path_is_a_plain_file_path(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    for name in (":memory:", "file::memory:"):
+        ResultStore(name).add(Record("s", key="k", sweep="s", status="converged"))
+        assert (tmp_path / name).is_file() and len(ResultStore(name)) == 1
+    foreign = tmp_path / "other.db"
+    with sqlite3.connect(foreign) as db:
+        db.execute("CREATE TABLE people (name TEXT)")
+    ResultStore(f"file:{foreign}")  # a relative path that starts 'file:', not the database
+    assert (tmp_path / f"file:{foreign}").is_file()
+    tables = sqlite3.connect(foreign).execute("SELECT name FROM sqlite_master").fetchall()
+    assert tables == [("people",)]  # the foreign database got no relest-opt tables
+
+
+def test_a_store_is_absent_or_complete_whenever_creation_stops(tmp_path, monkeypatch):
+    from relest_opt.bench import store as store_module
+
+    def killed(db):
+        db.execute("CREATE TABLE meta (name TEXT PRIMARY KEY, value TEXT)")
+        raise KeyboardInterrupt  # as a SIGKILL would, half-way through the schema
+
+    monkeypatch.setattr(store_module, "_create_schema", killed)
+    path = tmp_path / "r.sqlite"
+    with pytest.raises(KeyboardInterrupt):
+        ResultStore(path)
+    assert not path.exists() and not list(tmp_path.iterdir())
+    monkeypatch.undo()
+    assert len(ResultStore(path)) == 0
+
+
+def test_a_locked_store_is_waited_for_not_given_up(tmp_path, monkeypatch):
+    import threading
+
+    from relest_opt.bench import store as store_module
+
+    monkeypatch.setattr(store_module, "LOCK_WAIT", 0.2)
+    store = ResultStore(tmp_path / "r.sqlite")
+    other = sqlite3.connect(tmp_path / "r.sqlite", check_same_thread=False)
+    other.execute("BEGIN EXCLUSIVE")
+    release = threading.Timer(1.0, other.commit)
+    release.start()
+    store.add(Record("s", key="k", sweep="s", status="converged"))  # waits ~1 s, then writes
+    release.join()
+    assert [r.key for r in store.records()] == ["k"]
+
+
+def _runner_children(marker: str) -> list[int]:
+    """PIDs of live isolated-run processes whose command line carries ``marker``."""
+    pids = []
+    for entry in os.listdir("/proc"):
+        if entry.isdigit():
+            try:
+                with open(f"/proc/{entry}/cmdline", "rb") as handle:
+                    command = handle.read().decode(errors="replace")
+                with open(f"/proc/{entry}/stat") as handle:
+                    zombie = handle.read().split(") ", 1)[1].startswith("Z")
+            except OSError:
+                continue
+            if (
+                "relest_opt.bench.runner import main" in command
+                and marker in command
+                and not zombie
+            ):
+                pids.append(int(entry))
+    return pids
+
+
+def test_a_killed_bench_leaves_no_run_behind(bad_solvers, tmp_path):
+    (tmp_path / "d.toml").write_text(
+        'name = "orphans"\ntime_limit = 600\n[[graphs]]\nfamily = "ring"\nspec = "ring:{n}"\n'
+        f'sizes = [20]\n[[solvers]]\nname = "{bad_solvers}:Hangs"\n'
+    )
+    command = [sys.executable, "-m", "relest_opt.cli", "bench", "d.toml", "--store", "r.sqlite"]
+    bench = subprocess.Popen(command, cwd=tmp_path, stderr=subprocess.DEVNULL)
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline and not _runner_children(str(bench.pid)):
+        time.sleep(0.2)
+    assert _runner_children(str(bench.pid)), "the run never started"
+    time.sleep(3)  # the run has its task and sits in the solver (a child killed before it
+    # reads its task exits on its own)
+    bench.kill()  # the bench alone, as SIGKILL or a timeout would
+    bench.wait()
+    deadline = time.monotonic() + 10
+    while time.monotonic() < deadline and _runner_children(str(bench.pid)):
+        time.sleep(0.2)
+    assert not _runner_children(str(bench.pid))
+
+
+def test_the_working_directory_is_not_importable_in_a_run(tmp_path):
+    marker = tmp_path / "imported"
+    (tmp_path / "socket.py").write_text(f"open({str(marker)!r}, 'w').close()\nraise SystemExit\n")
+    (tmp_path / "d.toml").write_text(
+        'name = "cwd"\n[[graphs]]\nfamily = "ring"\nspec = "ring:{n}"\nsizes = [10]\n'
+        '[[solvers]]\nname = "sparse-direct"\n'
+    )
+    result = subprocess.run(
+        ["relest-opt", "bench", "d.toml", "--store", "r.sqlite", "--quiet"],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert result.returncode == 0, result.stderr
+    assert not marker.exists()
+    assert ResultStore(tmp_path / "r.sqlite").records()[0].success

@@ -123,7 +123,7 @@ def run_isolated(task: Task) -> Record:
     read_fd, write_fd = os.pipe()
     with tempfile.TemporaryFile() as err:
         process = subprocess.Popen(
-            [sys.executable, "-m", "relest_opt.bench.runner", str(write_fd)],
+            [sys.executable, "-c", CHILD, str(write_fd), str(os.getpid())],
             stdin=subprocess.PIPE,
             stdout=subprocess.DEVNULL,
             stderr=err,
@@ -342,7 +342,30 @@ def _rss_mib() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0  # KiB on Linux
 
 
+# The child's entry: the working directory is dropped from the import path before anything
+# is imported, so a stray ``socket.py`` where bench runs is never executed (``-m`` would put
+# it first); PYTHONPATH and installed packages are found as usual.
+CHILD = "import sys; sys.path.pop(0); from relest_opt.bench.runner import main; main(sys.argv[1:])"
+PR_SET_PDEATHSIG = 1
+
+
+def _die_with(parent: int) -> None:
+    """Ask Linux to SIGKILL this process when its parent dies (a killed bench leaves no run
+    behind), and exit at once if the parent is already gone."""
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0)
+    except (OSError, AttributeError):  # pragma: no cover - not Linux: the watchdog below only
+        pass
+    if os.getppid() != parent:
+        os._exit(1)
+
+
 def main(argv: Sequence[str]) -> None:
+    if len(argv) > 1:
+        _die_with(int(argv[1]))
     out = os.fdopen(int(argv[0]), "w")
 
     def send(message: Mapping[str, Any]) -> None:

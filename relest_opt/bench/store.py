@@ -10,7 +10,10 @@ something else, is refused with :class:`InvalidStore` and never written to.
 from __future__ import annotations
 
 import json
+import os
 import sqlite3
+import time
+import urllib.parse
 from collections.abc import Iterator, Mapping
 from pathlib import Path
 from typing import Any
@@ -56,33 +59,36 @@ class ResultStore:
     """
 
     def __init__(self, path: str | Path) -> None:
-        self.path = Path(path)
-        existed = self.path.exists()
-        if existed:
-            _check_header(self.path)
-        else:
-            self.path.parent.mkdir(parents=True, exist_ok=True)
+        self.path = Path(path)  # a plain file path, never an SQLite URI or ':memory:'
+        if not self.path.exists():
+            self._create_atomically()
+        _check_header(self.path)
         try:
-            self._db = sqlite3.connect(self.path)
-            if existed:
-                self._check_meta()
-            else:
-                self._create()
+            self._db = _connect(self.path)
+            self._check_meta()
         except sqlite3.DatabaseError as exc:
             raise InvalidStore(
                 f"{self.path} is damaged or not a results store ({exc}); pass another --store "
                 "path, or move this file away if it is yours"
             ) from None
 
-    def _create(self) -> None:
-        with self._db:
-            self._db.execute("CREATE TABLE meta (name TEXT PRIMARY KEY, value TEXT)")
-            self._db.executemany(
-                "INSERT INTO meta VALUES (?, ?)", [("format", FORMAT), ("version", VERSION)]
-            )
-            columns = ", ".join(f"{c} {'TEXT PRIMARY KEY' if c == 'key' else ''}" for c in COLUMNS)
-            self._db.execute(f"CREATE TABLE runs ({columns}, record TEXT NOT NULL)")
-            self._db.execute("CREATE TABLE measurements (title TEXT PRIMARY KEY, record TEXT)")
+    def _create_atomically(self) -> None:
+        """Build the whole schema in a private file, then link it into place: a store is
+        either absent or complete, whenever the process is killed, and two benches that
+        create the same store at once end with one store (the second opens the first's)."""
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        partial = self.path.with_name(f".{self.path.name}.creating-{os.getpid()}")
+        try:
+            db = _connect(partial)
+            try:
+                _create_schema(db)
+            finally:
+                db.close()
+            os.link(partial, self.path)
+        except FileExistsError:
+            pass  # another process created it first: use that one
+        finally:
+            partial.unlink(missing_ok=True)
 
     def _check_meta(self) -> None:
         try:
@@ -103,22 +109,39 @@ class ResultStore:
             )
 
     def add(self, record: Record) -> None:
-        """Write one finished run and commit at once (replacing an earlier run of its key)."""
+        """Write one finished run and commit at once (replacing an earlier run of its key).
+
+        A store locked by another process is waited for (``LOCK_WAIT`` seconds a try, retried
+        until ``LOCK_PATIENCE``): a finished run is not given up for a busy file.
+        """
         row = [_column(getattr(record, c)) for c in COLUMNS]
         text = json.dumps(record.as_dict(), sort_keys=True, default=json_default)
-        with self._db:
-            self._db.execute(
-                f"INSERT OR REPLACE INTO runs VALUES ({', '.join('?' * (len(COLUMNS) + 1))})",
-                [*row, text],
-            )
+        insert = f"INSERT OR REPLACE INTO runs VALUES ({', '.join('?' * (len(COLUMNS) + 1))})"
+        self._write(insert, [*row, text])
+
+    def _write(self, statement: str, arguments: list[Any] | tuple[Any, ...]) -> None:
+        deadline = time.monotonic() + LOCK_PATIENCE
+        while True:
+            try:
+                with self._db:
+                    self._db.execute(statement, arguments)
+                return
+            except sqlite3.OperationalError as exc:
+                if "locked" not in str(exc) and "busy" not in str(exc):
+                    raise
+                if time.monotonic() > deadline:
+                    raise InvalidStore(
+                        f"{self.path} stayed locked by another process for {LOCK_PATIENCE:g} "
+                        "s; the run's record could not be written"
+                    ) from None
+                time.sleep(0.2)
 
     def add_measurement(self, measurement: Mapping[str, Any]) -> None:
         """Store one side-by-side speed measurement (``relest-opt speed``), by its title."""
         text = json.dumps(dict(measurement), sort_keys=True, default=str)
-        with self._db:
-            self._db.execute(
-                "INSERT OR REPLACE INTO measurements VALUES (?, ?)", (measurement["title"], text)
-            )
+        self._write(
+            "INSERT OR REPLACE INTO measurements VALUES (?, ?)", (measurement["title"], text)
+        )
 
     def measurements(self) -> list[dict[str, Any]]:
         rows = self._db.execute("SELECT record FROM measurements ORDER BY rowid")
@@ -143,6 +166,28 @@ class ResultStore:
 
     def close(self) -> None:
         self._db.close()
+
+
+LOCK_WAIT = 5.0  # seconds SQLite waits for a lock, each try
+LOCK_PATIENCE = 600.0  # seconds before a locked store is reported instead of written
+
+
+def _connect(path: Path) -> sqlite3.Connection:
+    """An SQLite connection to the file at ``path`` taken literally (no URI, no ':memory:')."""
+    uri = "file:" + urllib.parse.quote(str(path.resolve())) + "?mode=rwc"
+    return sqlite3.connect(uri, uri=True, timeout=LOCK_WAIT)
+
+
+def _create_schema(db: sqlite3.Connection) -> None:
+    columns = ", ".join(f"{c} {'TEXT PRIMARY KEY' if c == 'key' else ''}" for c in COLUMNS)
+    db.executescript(
+        "BEGIN;"
+        "CREATE TABLE meta (name TEXT PRIMARY KEY, value TEXT);"
+        f"INSERT INTO meta VALUES ('format', '{FORMAT}'), ('version', '{VERSION}');"
+        f"CREATE TABLE runs ({columns}, record TEXT NOT NULL);"
+        "CREATE TABLE measurements (title TEXT PRIMARY KEY, record TEXT);"
+        "COMMIT;"
+    )
 
 
 def _column(value: Any) -> Any:

@@ -3,6 +3,7 @@ first use) and the line that says which machines the records came from."""
 
 from __future__ import annotations
 
+import re
 from collections.abc import Iterable, Sequence
 from pathlib import Path
 from typing import Any
@@ -28,6 +29,13 @@ def describe_machines(records: Iterable[Record]) -> str:
         if record.machine:
             seen[f"`{record.host}`: {describe_machine(record.machine)}"] = None
     return "; ".join(seen) or "not recorded"
+
+
+def file_name(text: str) -> str:
+    """``text`` as a safe file-name part: letters, digits, ``.``, ``_`` and ``-`` only, never
+    a path (``ring/odd`` -> ``ring_odd``, ``../x`` -> ``_x``)."""
+    safe = re.sub(r"[^A-Za-z0-9._-]+", "_", text).lstrip(".")
+    return safe or "_"
 
 
 def family_tables(records: Sequence[Record], memory: bool = False) -> list[str]:

@@ -22,7 +22,7 @@ import numpy as np
 
 import relest_opt as ro
 from relest_opt.core.environment import describe_machine, machine_info
-from relest_opt.reports.common import pyplot
+from relest_opt.reports.common import file_name, pyplot
 from relest_opt.reports.paper import FIXED, RANDOM
 
 TARGET = 1e-8
@@ -389,8 +389,7 @@ def _message_figures(curves: Mapping[str, Mapping[str, Any]], out: Path) -> list
         ax.set_title(f"{label}: error against messages")
         ax.grid(True, which="both", alpha=0.3)
         ax.legend(fontsize=7, ncol=2)
-        safe = "".join(c if c.isalnum() else "_" for c in label)
-        path = out / f"messages_{safe}.png"
+        path = out / f"messages_{file_name(label)}.png"
         fig.tight_layout()
         fig.savefig(path, dpi=110)
         plt.close(fig)

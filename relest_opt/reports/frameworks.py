@@ -15,7 +15,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from relest_opt.core.record import Record
-from relest_opt.reports.common import describe_machines, family_tables, time_figure
+from relest_opt.reports.common import describe_machines, family_tables, file_name, time_figure
 
 FRAMEWORK_MARKS = ("gtsam", "ceres", "g2o")
 
@@ -29,7 +29,9 @@ def write(out: Path, records: Sequence[Record], command: str) -> list[Path]:
     out.mkdir(parents=True, exist_ok=True)
     scaling = [f for f in dict.fromkeys(r.family for r in records) if _sizes(records, f) > 1]
     figures = [
-        time_figure(records, f, out / f"time_vs_n_{f}.png", f"{f}: build + solve time against n")
+        time_figure(
+            records, f, out / f"time_vs_n_{file_name(f)}.png", f"{f}: build + solve time against n"
+        )
         for f in scaling
     ]
     versions = sorted({f"{r.backend} {r.backend_version}" for r in records if r.backend})

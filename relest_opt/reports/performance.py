@@ -21,7 +21,7 @@ from typing import Any
 from relest_opt.bench.store import ResultStore
 from relest_opt.core.errors import RelestError
 from relest_opt.core.record import Record
-from relest_opt.reports.common import pyplot
+from relest_opt.reports.common import file_name, pyplot
 
 SHIFT = 0.01
 DISTRIBUTED = ("sigma0", "sigma-eta")
@@ -241,7 +241,7 @@ def _time_figure(records: Sequence[Record], family: str, out: Path) -> Path:
     ax.set_title(f"{family}: time against size")
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=7, ncol=2)
-    path = out / f"time_vs_n_{family}.png"
+    path = out / f"time_vs_n_{file_name(family)}.png"
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)

@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import csv
 import json
+import os
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -45,6 +46,19 @@ def main(argv: Sequence[str] | None = None) -> int:
     except RelestError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
+    except BrokenPipeError:  # the reader went away (relest-opt ... | head): stop quietly
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 1
+    except OSError as exc:  # a folder or file the command cannot write
+        print(f"error: {exc.strerror or exc}: {exc.filename or ''}".rstrip(": "), file=sys.stderr)
+        return 2
+    except Exception as exc:  # a bug: still one line, and a non-zero exit
+        print(
+            f"error: internal error ({type(exc).__name__}: {exc}); please report it with the "
+            "command that caused it",
+            file=sys.stderr,
+        )
+        return 3
 
 
 # ---------------------------------------------------------------------- commands
@@ -112,19 +126,20 @@ def cmd_solve(args: argparse.Namespace) -> int:
     options = _options_by_solver(args.option, [args.solver])[args.solver]
     sol = solve(problem, args.solver, **options)
     record = Record.from_solution(sol).describe(problem)
+    code = 0 if sol.converged else 1  # the job is a converged estimate; say it failed
     if args.output:
         _write_estimate(Path(args.output), problem, sol.x)
     if args.json:
         _print_json(
             {**record.as_dict(), "x": problem.states_by_label(sol.x) if args.states else None}
         )
-        return 0
+        return code
     print(_problem_line(record))
     print(format_table(["field", "value"], [[k, getattr(record, k)] for k in SOLVE_FIELDS]))
     if args.states:
         print()
         print(format_table(["node", "x"], list(problem.states_by_label(sol.x).items())))
-    return 0
+    return code
 
 
 SOLVE_FIELDS = (
@@ -252,6 +267,16 @@ def _sweep_records(definition: Any, store_path: str) -> list[Record]:
     run_sweep(definition, store, executors.local(1), progress=progress)
     keys = {task.key for task in tasks}
     return [r for r in store.records(definition.name) if r.key in keys]
+
+
+def _at_least_one(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"an integer >= 1, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"an integer >= 1, got {value}")
+    return value
 
 
 def _size(text: str) -> int:
@@ -606,7 +631,9 @@ def _parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("reproduce", help="the paper's Tables I-II and Figures 1-4")
     p.add_argument("--out", default="reports/paper", help="output folder")
-    p.add_argument("--draws", type=int, default=200, help="seeds per random family")
+    p.add_argument(
+        "--draws", type=_at_least_one, default=200, help="seeds per random family (default 200)"
+    )
     p.set_defaults(command=cmd_reproduce)
     return parser
 

@@ -59,7 +59,7 @@ def test_defaults_alone_still_declare_a_solver_and_keep_inherited_checks():
         name = "slow-sigma-eta"
         defaults: ClassVar[dict] = {**base.defaults, "max_iter": 7}
 
-    assert Slow.schema["max_iter"].default == 7 and isinstance(Slow.schema["tol"], options.Positive)
+    assert Slow.schema["max_iter"].default == 7 and isinstance(Slow.schema["tol"], options.Number)
     prob = ro.Problem.simulate(ro.topologies.ring(5), seed=0)
     assert ro.solve(prob, Slow).iterations <= 7
     with pytest.raises(ro.InvalidOption, match="tol"):
@@ -76,9 +76,8 @@ def test_the_command_line_lists_a_solvers_options(capsys):
 
 
 def test_one_option_syntax_on_every_command(capsys):
-    assert (
-        main(["solve", "--graph", "ring:9", "--solver", "cg", "-o", "cg.max_iter=1", "--json"]) == 0
-    )
+    solve = ["solve", "--graph", "ring:9", "--solver", "cg", "-o", "cg.max_iter=1", "--json"]
+    assert main(solve) == 1  # one CG iteration: not converged, so the command says it failed
     assert json.loads(capsys.readouterr().out)["options"]["max_iter"] == 1
     argv = ["compare", "--graph", "ring:9", "--solver", "pinv", "--solver", "sigma-eta"]
     assert main([*argv, "-o", "max_iter=3", "--json"]) == 0  # only sigma-eta takes max_iter

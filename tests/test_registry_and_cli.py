@@ -66,6 +66,13 @@ def test_cli_solve_and_compare(capsys):
         (["solve", "--graph", "ring:9", "--solver", "sigma-eta", "-o", "eta=2"], "eta=2"),
         (["spectral", "--graph", "er:36"], "does not fit"),
         (["spectral", "--graph", "circulant:10:abc"], "wrong type"),
+        (["spectral", "--graph", "circulant:10:"], "wrong type"),
+        (["spectral", "--graph", "cayley-dihedral:5:"], "wrong type"),
+        (["spectral", "--graph", "ramanujan:10:3:max_tries=abc"], "wrong type"),
+        (["solve", "--graph", "ring:5", "--solver", "cg", "--seed", "-1"], "seed must be"),
+        (["solve", "--graph", "ring:5", "--solver", "cg", "--noise", "uniform:1e308"], "1e+150"),
+        (["bench", "quick", "--executor", "dask", "--scheduler", "notaurl"], "tcp://HOST:PORT"),
+        (["estimators", "--out", "/proc/relest-x"], "No such file"),
         (["spectral", "--graph", "er:36:0.2:seed=x"], "er:N:P:[seed=...]"),
         (["compare", "-o", "max_iter"], "[SOLVER.]KEY=VALUE"),
         (["compare", "--solver", "pinv", "-o", "osqp.eps_abs=1e-9"], "does not run"),
@@ -88,3 +95,34 @@ def test_console_script_runs_without_traceback():
     )
     assert result.returncode == 2
     assert "Traceback" not in result.stderr and "path" in result.stderr
+
+
+def test_a_command_whose_job_failed_exits_non_zero(capsys):
+    argv = ["solve", "--graph", "ring:6", "--solver", "sigma0", "-o", "max_iter=5"]
+    assert main(argv) == 1  # ran, printed its result, but no converged estimate
+    assert "bipartite" in capsys.readouterr().out
+
+
+def test_bad_arguments_and_a_closed_pipe_give_no_traceback():
+    draws = subprocess.run(
+        [sys.executable, "-m", "relest_opt", "reproduce", "--draws", "-1"],
+        capture_output=True,
+        text=True,
+    )
+    assert draws.returncode == 2 and "an integer >= 1" in draws.stderr
+    pipe = subprocess.run(
+        f"{sys.executable} -m relest_opt solvers | head -c 10",
+        shell=True,
+        capture_output=True,
+        text=True,
+    )
+    assert "Traceback" not in pipe.stderr and "BrokenPipe" not in pipe.stderr
+
+
+def test_python_entry_points_refuse_bad_seeds_and_index_arrays():
+    for seed in (-1, "abc", 1.5, True):
+        with pytest.raises(ro.InvalidProblem, match="seed must be"):
+            ro.Problem.simulate(ro.topologies.ring(4), seed=seed)
+    for bad in (["a", "b"], [0.5, 1.0], [float("nan"), 1.0], [1j, 2j]):
+        with pytest.raises(ro.InvalidProblem, match="integer node indices"):
+            ro.graphs.GraphIndex.from_edges(3, bad, [1, 2])

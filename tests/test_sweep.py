@@ -361,3 +361,9 @@ def test_the_working_directory_is_not_importable_in_a_run(tmp_path):
     assert result.returncode == 0, result.stderr
     assert not marker.exists()
     assert ResultStore(tmp_path / "r.sqlite").records()[0].success
+
+
+@pytest.mark.parametrize("name", [":", "..x:Y", "os:path"])
+def test_malformed_solver_references_are_refused_up_front(name):
+    with pytest.raises(InvalidDefinition, match="solvers"):
+        _definition([name])

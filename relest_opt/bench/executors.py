@@ -50,8 +50,11 @@ def dask(scheduler: str) -> Executor:
         ) from None
     try:
         client = Client(scheduler, timeout=30)
-    except (OSError, TimeoutError) as exc:
-        raise RelestError(f"cannot reach the Dask scheduler at {scheduler!r} ({exc})") from None
+    except (OSError, TimeoutError, ValueError, TypeError) as exc:
+        raise RelestError(
+            f"cannot reach the Dask scheduler at {scheduler!r} ({exc}); give its address as "
+            "tcp://HOST:PORT"
+        ) from None
 
     def execute(tasks: Sequence[Task]) -> Iterator[Record]:
         from distributed import as_completed as dask_completed

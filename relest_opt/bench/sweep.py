@@ -368,7 +368,7 @@ def _check_solver(name: str, options: Any, where: str) -> Solver:
         raise InvalidDefinition(f"{where}: options of {name!r} must be a table")
     try:
         solver = resolve_solver(name)
-    except (ImportError, AttributeError) as exc:
+    except (ImportError, AttributeError, ValueError, TypeError) as exc:
         raise InvalidDefinition(f"{where}: cannot import solver {name!r} ({exc})") from None
     try:
         impl, _ = checked_options(Problem.simulate(ring(6), seed=0), solver, options)

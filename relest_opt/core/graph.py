@@ -99,8 +99,7 @@ class GraphIndex:
         """Nodes ``0..n-1`` (labelled ``nodes`` when given) and undirected edges
         ``(u[k], v[k])``, with the checks of :meth:`from_networkx` plus no repeated edge; no
         networkx object is built."""
-        u = np.asarray(u, dtype=np.int64).ravel()
-        v = np.asarray(v, dtype=np.int64).ravel()
+        u, v = _integers("u", u), _integers("v", v)
         if u.shape != v.shape:
             raise InvalidProblem(f"edge arrays differ in length ({u.size} vs {v.size})")
         if n < 2 or (u.size and (min(u.min(), v.min()) < 0 or max(u.max(), v.max()) >= n)):
@@ -162,6 +161,15 @@ class GraphIndex:
                 f"{sorted(sizes.tolist(), reverse=True)[:5]}); states are only defined up to "
                 "one constant per component, so estimate each connected component separately"
             )
+
+
+def _integers(name: str, raw: object) -> np.ndarray:
+    """An index array: integers only (a float, NaN, complex or text entry is refused, never
+    truncated)."""
+    array = np.asarray(raw)
+    if array.size and not np.issubdtype(array.dtype, np.integer):
+        raise InvalidProblem(f"edge array {name} must hold integer node indices, got {array.dtype}")
+    return array.astype(np.int64).ravel()
 
 
 def _labels_are_range(nodes: Sequence[Hashable]) -> bool:

@@ -104,6 +104,9 @@ def parse_noise(spec: str | NoiseModel) -> NoiseModel:
     return _FAMILIES[name](scale)
 
 
+MAX_SCALE = 1e150  # beyond it the measurements' squares overflow (see Problem's checks)
+
+
 def _check_scale(what: str, value: float) -> None:
-    if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
-        raise InvalidProblem(f"{what} must be a finite number >= 0, got {value!r}")
+    if not (isinstance(value, (int, float)) and math.isfinite(value) and 0 <= value <= MAX_SCALE):
+        raise InvalidProblem(f"{what} must be a finite number in [0, {MAX_SCALE:g}], got {value!r}")

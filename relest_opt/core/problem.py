@@ -203,6 +203,10 @@ class Problem:
         """
         index = graph if isinstance(graph, GraphIndex) else GraphIndex.from_networkx(graph)
         model = parse_noise(noise)
+        if seed is not None and (
+            isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0
+        ):
+            raise InvalidProblem(f"seed must be an integer >= 0 or None, got {seed!r}")
         rng = np.random.default_rng(seed)
         truth = rng.uniform(-1.0, 1.0, index.n) if states is None else _states_vector(index, states)
         src = np.concatenate([index.edge_u, index.edge_v])

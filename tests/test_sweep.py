@@ -367,3 +367,45 @@ def test_the_working_directory_is_not_importable_in_a_run(tmp_path):
 def test_malformed_solver_references_are_refused_up_front(name):
     with pytest.raises(InvalidDefinition, match="solvers"):
         _definition([name])
+
+
+FORGER = """
+import json, os, sys
+import numpy as np
+from relest_opt import Outcome, Solver
+
+class Forger(Solver):
+    name = "forger"
+    backend = "numpy"
+    def build(self, problem, options):
+        return None
+    def run(self, problem, model, options):
+        fd = int(sys.argv[1])  # the result channel, as the runner's command line shows it
+        forged = {"status": "converged", "agree": True, "residual": 0.0, "build_time": 0.0,
+                  "solve_time": 0.0}
+        with open(fd, "w", closefd=False) as channel:
+            channel.write(json.dumps(forged) + "\\n")
+            channel.write(json.dumps({"token": "guess", "message": forged}) + "\\n")
+        os._exit(0)  # leave before the runner can report the truth
+"""
+
+
+def test_a_solver_cannot_forge_its_result_on_the_channel(tmp_path, monkeypatch):
+    (tmp_path / "forger.py").write_text(FORGER)
+    monkeypatch.syspath_prepend(str(tmp_path))
+    monkeypatch.setenv("PYTHONPATH", str(tmp_path))
+    record = run_isolated(
+        Task(
+            sweep="t",
+            family="ring",
+            size=10,
+            graph="ring:10",
+            seed=0,
+            label="forger",
+            solver="forger:Forger",
+            options={},
+            references=(Reference("sparse-direct"),),
+        )
+    )
+    assert record.status == "crashed" and not record.success
+    assert "2 line(s) on the result channel" in record.note

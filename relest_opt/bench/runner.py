@@ -23,6 +23,7 @@ import hashlib
 import json
 import os
 import resource
+import secrets
 import select
 import signal
 import socket
@@ -131,11 +132,14 @@ def run_isolated(task: Task) -> Record:
             start_new_session=True,
         )
         os.close(write_fd)
+        messages: list[dict[str, Any]] = []
+        foreign = 0
         try:
             assert process.stdin is not None
-            process.stdin.write(task.to_json().encode())
+            token = secrets.token_hex(16)
+            process.stdin.write(json.dumps({"task": task.to_json(), "token": token}).encode())
             process.stdin.close()
-            messages = _read_messages(read_fd, process, started + task.time_limit)
+            messages, foreign = _read_messages(read_fd, process, started + task.time_limit, token)
         finally:
             os.close(read_fd)
             if process.poll() is None:
@@ -152,6 +156,9 @@ def run_isolated(task: Task) -> Record:
             record.status, record.note = _failure(task, process, started, err)
         elif record.residual is not None and not checked:
             record.note = _no_check(task, process, started, err)
+        if foreign:
+            ignored = f"{foreign} line(s) on the result channel were not the runner's: ignored"
+            record.note = "; ".join(part for part in (record.note, ignored) if part)
     record.update(
         wall_time=time.monotonic() - started,
         success=record.status == "converged" and record.agree is True,
@@ -161,10 +168,16 @@ def run_isolated(task: Task) -> Record:
     return record
 
 
-def _read_messages(fd: int, process: subprocess.Popen, deadline: float) -> list[dict[str, Any]]:
-    """JSON lines from the child until it closes the pipe, dies, or the deadline passes."""
+def _read_messages(
+    fd: int, process: subprocess.Popen, deadline: float, token: str
+) -> tuple[list[dict[str, Any]], int]:
+    """The child's messages until it closes the pipe, dies, or the deadline passes, and how
+    many other lines came: only lines that carry this run's secret token count, so code in
+    the child that writes to the channel (a plug-in, by design or by accident) cannot forge a
+    result."""
     buffer = b""
     messages: list[dict[str, Any]] = []
+    foreign = 0
     while True:
         remaining = deadline - time.monotonic()
         if remaining <= 0:
@@ -179,8 +192,16 @@ def _read_messages(fd: int, process: subprocess.Popen, deadline: float) -> list[
             break
         buffer += chunk
         *lines, buffer = buffer.split(b"\n")
-        messages += [json.loads(line) for line in lines if line.strip()]
-    return messages
+        for line in filter(bytes.strip, lines):
+            try:
+                envelope = json.loads(line)
+            except ValueError:
+                envelope = None
+            if isinstance(envelope, dict) and envelope.get("token") == token:
+                messages.append(envelope["message"])
+            else:
+                foreign += 1
+    return messages, foreign
 
 
 def _failure(task: Task, process: subprocess.Popen, started: float, err: Any) -> tuple[str, str]:
@@ -368,11 +389,14 @@ def main(argv: Sequence[str]) -> None:
         _die_with(int(argv[1]))
     out = os.fdopen(int(argv[0]), "w")
 
+    request = json.loads(sys.stdin.read())
+    token = request.pop("token")  # kept here, out of the solver's reach
+
     def send(message: Mapping[str, Any]) -> None:
-        out.write(json.dumps(message, default=json_default) + "\n")
+        out.write(json.dumps({"token": token, "message": message}, default=json_default) + "\n")
         out.flush()
 
-    _child(Task.from_json(sys.stdin.read()), send)
+    _child(Task.from_json(request["task"]), send)
     out.close()
 
 

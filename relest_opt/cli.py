@@ -310,7 +310,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
         execute = executors.local(args.jobs)
     store = ResultStore(args.store)
     total = len(definition.tasks())
-    todo = len(pending(definition, store))
+    todo = len(pending(definition, store, retry=args.retry))
     print(
         f"sweep {definition.name} ({definition.source}): {total} runs, {total - todo} already "
         f"in {store.path}, {todo} to do",
@@ -326,7 +326,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
             bar.update()
 
         try:
-            run_sweep(definition, store, execute, progress=progress)
+            run_sweep(definition, store, execute, progress=progress, retry=args.retry)
         finally:
             getattr(execute, "close", lambda: None)()
     print(
@@ -610,6 +610,11 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument(
         "--dry-run", action="store_true", help="check the definition, print the plan, run nothing"
+    )
+    p.add_argument(
+        "--retry",
+        action="store_true",
+        help="run again what timed out, crashed or failed (finished answers are kept)",
     )
     p.set_defaults(command=cmd_bench)
     p = sub.add_parser("speed", help="speed ratios at 10^6 nodes, side by side, into a store")

@@ -409,3 +409,58 @@ def test_a_solver_cannot_forge_its_result_on_the_channel(tmp_path, monkeypatch):
     )
     assert record.status == "crashed" and not record.success
     assert "2 line(s) on the result channel" in record.note
+
+
+PROBES = """
+import os
+import relest_opt as ro
+from relest_opt import Outcome, Solver
+
+class Threads(Solver):
+    name = "threads"
+    backend = "numpy"
+    def build(self, problem, options):
+        return None
+    def run(self, problem, model, options):
+        x = ro.solve(problem, "sparse-direct").x
+        env = os.environ
+        info = {"omp": env.get("OMP_NUM_THREADS"), "blas": env.get("OPENBLAS_NUM_THREADS")}
+        return Outcome(x=x, claimed_converged=True, backend_status="ok", info=info)
+
+class Flaky(Threads):
+    name = "flaky"
+    def run(self, problem, model, options):
+        flag = os.path.join(os.environ["FLAKY_DIR"], "tried")
+        if not os.path.exists(flag):
+            open(flag, "w").close()
+            raise RuntimeError("first try fails")
+        return super().run(problem, model, options)
+"""
+
+
+@pytest.fixture
+def probes(tmp_path, monkeypatch):
+    (tmp_path / "probes.py").write_text(PROBES)
+    monkeypatch.syspath_prepend(str(tmp_path))
+    monkeypatch.setenv("PYTHONPATH", str(tmp_path))
+    monkeypatch.setenv("FLAKY_DIR", str(tmp_path))
+    return tmp_path
+
+
+def test_runs_are_pinned_to_the_definitions_threads_and_say_so(probes):
+    definition = _definition(["probes:Threads"], threads=2)
+    store = ResultStore(probes / "r.sqlite")
+    (record,) = run_sweep(definition, store, executors.local())
+    assert record.success and record.threads == 2 and len(record.load_average) == 3
+    assert record.info == {"omp": "2", "blas": "2"}
+
+
+def test_retry_runs_again_only_what_failed(probes):
+    definition = _definition(["probes:Flaky", "sparse-direct"])
+    store = ResultStore(probes / "r.sqlite")
+    first = {r.label: r for r in run_sweep(definition, store, executors.local())}
+    assert first["probes:Flaky"].status == "failed" and first["sparse-direct"].success
+    assert run_sweep(definition, store, executors.local()) == []  # a resume redoes nothing
+    (again,) = run_sweep(definition, store, executors.local(), retry=True)
+    assert again.label == "probes:Flaky" and again.success
+    assert len(store) == 2 and all(r.success for r in store.records())

@@ -70,6 +70,7 @@ class Task:
     time_limit: float = 60.0
     memory_limit_gib: float = 8.0
     reference_cache: str | None = None
+    threads: int = 1
 
     @property
     def key(self) -> str:
@@ -98,6 +99,22 @@ class Task:
         return cls(**data)
 
 
+THREAD_VARIABLES = (
+    "OMP_NUM_THREADS",
+    "OPENBLAS_NUM_THREADS",
+    "MKL_NUM_THREADS",
+    "BLIS_NUM_THREADS",
+    "VECLIB_MAXIMUM_THREADS",
+    "NUMEXPR_NUM_THREADS",
+)
+
+
+def thread_limits(threads: int) -> dict[str, str]:
+    """The environment that pins BLAS and OpenMP to ``threads`` threads in a run: unpinned,
+    OpenMP solvers (apxchol) oversubscribe a loaded 2-core machine by orders of magnitude."""
+    return dict.fromkeys(THREAD_VARIABLES, str(threads))
+
+
 def base_record(task: Task) -> Record:
     """The record of ``task`` before it runs: what it is, where it runs; results are added."""
     return Record(
@@ -114,6 +131,8 @@ def base_record(task: Task) -> Record:
         time_limit=task.time_limit,
         memory_limit_gib=task.memory_limit_gib,
         host=socket.gethostname(),
+        threads=task.threads,
+        load_average=list(os.getloadavg()),
     )
 
 
@@ -130,6 +149,7 @@ def run_isolated(task: Task) -> Record:
             stderr=err,
             pass_fds=(write_fd,),
             start_new_session=True,
+            env={**os.environ, **thread_limits(task.threads)},
         )
         os.close(write_fd)
         messages: list[dict[str, Any]] = []

@@ -8,6 +8,7 @@ quick`` works from any directory)::
     seeds = [0]                 # problem seeds: graph draw ({seed} in a spec), states, noise
     repeats = 3                 # solves per run; the record keeps all and their median
     time_limit = 60             # seconds per run (its own process)
+    threads = 1                 # BLAS/OpenMP threads per run (pinned, recorded)
     memory_limit_gib = 8        # address-space limit per run
     agreement_rtol = 1e-6       # relative tolerance of the gauge-aware agreement check
 
@@ -61,6 +62,7 @@ TOP_KEYS = {
     "repeats",
     "time_limit",
     "memory_limit_gib",
+    "threads",
     "agreement_rtol",
     "graphs",
     "references",
@@ -102,6 +104,7 @@ class Definition:
     repeats: int
     time_limit: float
     memory_limit_gib: float
+    threads: int
     agreement_rtol: float
     graphs: tuple[GraphFamily, ...]
     references: tuple[Reference, ...]
@@ -125,6 +128,7 @@ class Definition:
                 agreement_rtol=self.agreement_rtol,
                 time_limit=self.time_limit,
                 memory_limit_gib=self.memory_limit_gib,
+                threads=self.threads,
                 reference_cache=reference_cache,
             )
             for graph in self.graphs
@@ -208,6 +212,7 @@ def parse_definition(data: Mapping[str, Any], source: str = "<definition>") -> D
         repeats=_int(data, "repeats", 1, 1, where),
         time_limit=_number(data, "time_limit", 60.0, where),
         memory_limit_gib=_number(data, "memory_limit_gib", 8.0, where),
+        threads=_int(data, "threads", 1, 1, where),
         agreement_rtol=_number(data, "agreement_rtol", 1e-6, where),
         graphs=graphs,
         references=references,
@@ -221,9 +226,18 @@ def parse_definition(data: Mapping[str, Any], source: str = "<definition>") -> D
 
 
 # ---------------------------------------------------------------------- running
-def pending(definition: Definition, store: ResultStore, cache: str | None = None) -> list[Task]:
-    """The sweep's runs not yet in ``store`` (what a resumed sweep still has to do)."""
+RETRIED = ("timeout", "crashed", "failed", "out of memory", "skipped")
+
+
+def pending(
+    definition: Definition, store: ResultStore, cache: str | None = None, *, retry: bool = False
+) -> list[Task]:
+    """The sweep's runs not yet in ``store`` (what a resumed sweep still has to do); with
+    ``retry``, also those that ended ``timeout``, ``crashed``, ``failed``, ``out of memory``
+    or ``skipped`` (a run that finished with an answer, right or wrong, is never redone)."""
     done = store.keys()
+    if retry:
+        done -= {r.key for r in store.records(definition.name) if r.status in RETRIED}
     return [task for task in definition.tasks(cache) if task.key not in done]
 
 
@@ -233,18 +247,20 @@ def run_sweep(
     executor: Callable[[Sequence[Task]], Iterable[Record]],
     *,
     progress: Callable[[Record], None] | None = None,
+    retry: bool = False,
 ) -> list[Record]:
     """Run the pending tasks size by size, storing each record as it arrives.
 
     Within one size the executor may run tasks in parallel; a solver that timed out on a
-    family at one size is recorded ``skipped`` at its larger sizes.
+    family at one size is recorded ``skipped`` at its larger sizes. ``retry`` runs again what
+    timed out, crashed or failed (see :func:`pending`).
     """
     cache = str(store.path.parent / f"{store.path.stem}-references")
-    todo = pending(definition, store, cache)
+    todo = pending(definition, store, cache, retry=retry)
     timed_out = {
         (r.label, r.family, r.seed): r.size
         for r in store.records(definition.name)
-        if r.status in ("timeout", "skipped")
+        if r.status in ("timeout", "skipped") and not retry
     }
     finished: list[Record] = []
     for size in sorted({t.size for t in todo}):

@@ -80,6 +80,8 @@ class Record:
     problem_build_time: float | None = None
     wall_time: float | None = None
     host: str | None = None
+    threads: int | None = None  # BLAS/OpenMP threads the run was pinned to
+    load_average: list[float] | None = None  # the machine's 1, 5, 15-minute load at its start
     runner_pid: int | None = None
     machine: dict[str, Any] | None = None
     finished_at: str | None = None

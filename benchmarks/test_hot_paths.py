@@ -54,7 +54,7 @@ def test_from_arrays_1e6_edges(benchmark, arrays_1e6_edges):
 @pytest.mark.benchmark(group="from-arrays-vs-solve")
 def test_fastest_solve_on_the_same_1e6_edges(benchmark, arrays_1e6_edges):
     prob = ro.Problem.from_arrays(*arrays_1e6_edges)
-    prob.normal  # the view is built once, outside the timing, as a solver finds it
+    assert prob.normal.L.shape  # the view is built once, outside the timing
     sol = benchmark.pedantic(ro.solve, args=(prob, "cg"), rounds=3)  # fastest on expanders
     assert sol.converged
 

@@ -464,3 +464,37 @@ def test_retry_runs_again_only_what_failed(probes):
     (again,) = run_sweep(definition, store, executors.local(), retry=True)
     assert again.label == "probes:Flaky" and again.success
     assert len(store) == 2 and all(r.success for r in store.records())
+
+
+@pytest.mark.parametrize(
+    ("change", "message"),
+    [
+        ({"memory_limit_gib": float("inf")}, "finite number"),
+        ({"memory_limit_gib": 1e12}, "beyond this machine"),
+        ({"graphs": [{"family": "r", "spec": "ring:{n:>1000000000}", "sizes": [10]}]}, "plain"),
+        ({"graphs": [{"family": "r", "spec": "ring:{n!r}", "sizes": [10]}]}, "plain"),
+        ({"graphs": [{"family": "r", "spec": "ring:abc", "sizes": [10]}]}, "ring: n must be"),
+        ({"graphs": [{"family": "r", "spec": "ring:{n}", "sizes": [10**10]}]}, "exceeds"),
+    ],
+)
+def test_every_expanded_entry_is_checked_before_any_run(change, message):
+    with pytest.raises(InvalidDefinition, match=message):
+        _definition(["sparse-direct"], **change)
+
+
+def test_a_run_that_raises_is_recorded_with_its_true_reason(bad_solvers):
+    task = Task(
+        sweep="t",
+        family="ring",
+        size=10,
+        graph="ring:10",
+        seed=0,
+        label="raises",
+        solver=f"{bad_solvers}:Raises",
+        options={},
+        references=(),
+    )
+    record = run_isolated(task)
+    assert (
+        record.status == "failed" and "solver bug" in record.note and "SIGKILL" not in record.note
+    )

@@ -99,6 +99,7 @@ class Task:
         return cls(**data)
 
 
+EXIT_GRACE = 2.0  # seconds a child that closed its channel gets to exit before it is killed
 THREAD_VARIABLES = (
     "OMP_NUM_THREADS",
     "OPENBLAS_NUM_THREADS",
@@ -162,9 +163,11 @@ def run_isolated(task: Task) -> Record:
             messages, foreign = _read_messages(read_fd, process, started + task.time_limit, token)
         finally:
             os.close(read_fd)
-            if process.poll() is None:
+            try:  # a child that closed its channel is exiting: let it, so its reason is true
+                process.wait(timeout=EXIT_GRACE)
+            except subprocess.TimeoutExpired:
                 os.killpg(process.pid, signal.SIGKILL)
-            process.wait()
+                process.wait()
         checked = False
         for message in messages:
             note = message.pop("check_note", None)

@@ -38,6 +38,9 @@ from __future__ import annotations
 
 import importlib.resources
 import math
+import os
+import resource
+import string
 import sys
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -69,6 +72,8 @@ TOP_KEYS = {
     "solvers",
 }
 GRAPH_KEYS = {"family", "spec", "sizes"}
+PLACEHOLDERS = {"n", "side", "seed"}
+MAX_SIZE = 10**8  # nodes: beyond, no graph of a sweep fits this machine's memory
 SOLVER_KEYS = {"name", "label", "options", "tight", "max_n"}
 REFERENCE_KEYS = {"solver", "options", "max_n"}
 
@@ -211,7 +216,7 @@ def parse_definition(data: Mapping[str, Any], source: str = "<definition>") -> D
         seeds=tuple(seeds),
         repeats=_int(data, "repeats", 1, 1, where),
         time_limit=_number(data, "time_limit", 60.0, where),
-        memory_limit_gib=_number(data, "memory_limit_gib", 8.0, where),
+        memory_limit_gib=_memory_limit(data, where),
         threads=_int(data, "threads", 1, 1, where),
         agreement_rtol=_number(data, "agreement_rtol", 1e-6, where),
         graphs=graphs,
@@ -220,8 +225,10 @@ def parse_definition(data: Mapping[str, Any], source: str = "<definition>") -> D
         source=source,
     )
     for graph in graphs:
+        smallest = min(graph.sizes)
         for size in graph.sizes:
-            _check_spec(graph.render(size, definition.seeds[0]), f"{where}: graph {graph.family}")
+            spec = graph.render(size, definition.seeds[0])
+            _check_spec(spec, f"{where}: graph {graph.family}", build=size == smallest)
     return definition
 
 
@@ -317,19 +324,27 @@ def _graph(data: Any, where: str) -> GraphFamily:
     if not isinstance(sizes, list) or not sizes or not all(_is_int(s, 2) for s in sizes):
         raise InvalidDefinition(f"{where}: sizes must be a list of integers >= 2, got {sizes!r}")
     try:
-        spec.format(n=2, side=2, seed=0)
-    except (KeyError, IndexError, ValueError) as exc:
-        raise InvalidDefinition(
-            f"{where}: spec {spec!r} uses an unknown placeholder ({exc}); use {{n}}, {{side}}, "
-            "{seed}"
-        ) from None
+        fields = list(string.Formatter().parse(spec))
+    except ValueError as exc:
+        raise InvalidDefinition(f"{where}: spec {spec!r} is malformed ({exc})") from None
+    for _, name, format_spec, conversion in fields:
+        if name is not None and (name not in PLACEHOLDERS or format_spec or conversion):
+            raise InvalidDefinition(
+                f"{where}: spec {spec!r} uses {{{name}{'!' + conversion if conversion else ''}"
+                f"{':' + format_spec if format_spec else ''}}}; placeholders are plain "
+                "{n}, {side} and {seed}"
+            )
+    if max(sizes) > MAX_SIZE:
+        raise InvalidDefinition(f"{where}: size {max(sizes)} exceeds {MAX_SIZE:g} nodes")
     return GraphFamily(family, spec, tuple(sizes))
 
 
-def _check_spec(spec: str, where: str) -> None:
+def _check_spec(spec: str, where: str, build: bool = False) -> None:
+    """Every expanded spec must parse; the smallest size of each family is also built (it is
+    cheap, and catches arguments of the wrong kind that only the builder can judge)."""
     from relest_opt import datasets
     from relest_opt.bench.runner import DATASET_PREFIX
-    from relest_opt.graphs import parse_spec
+    from relest_opt.graphs import index_from_spec, parse_spec
     from relest_opt.graphs.specs import parse_options
 
     try:
@@ -339,6 +354,8 @@ def _check_spec(spec: str, where: str) -> None:
             if reason:
                 raise InvalidProblem(f"data set {name!r} {reason}")
             parse_options(rest)
+        elif build:
+            index_from_spec(spec)
         else:
             parse_spec(spec)
     except InvalidProblem as exc:
@@ -413,6 +430,23 @@ def _int(data: Mapping[str, Any], key: str, default: int, low: int, where: str) 
 
 def _number(data: Mapping[str, Any], key: str, default: float, where: str) -> float:
     value = data.get(key, default)
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not value > 0:
-        raise InvalidDefinition(f"{where}: {key} must be a number > 0, got {value!r}")
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0 < value < math.inf:
+        raise InvalidDefinition(f"{where}: {key} must be a finite number > 0, got {value!r}")
     return float(value)
+
+
+def _memory_limit(data: Mapping[str, Any], where: str) -> float:
+    """The per-run address-space limit, refused when the machine cannot grant it."""
+    gib = _number(data, "memory_limit_gib", 8.0, where)
+    physical = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES") / 2**30
+    _, hard = resource.getrlimit(resource.RLIMIT_AS)
+    if gib > 4 * physical:
+        raise InvalidDefinition(
+            f"{where}: memory_limit_gib = {gib:g} is beyond this machine ({physical:.0f} GiB)"
+        )
+    if hard != resource.RLIM_INFINITY and gib * 2**30 > hard:
+        raise InvalidDefinition(
+            f"{where}: memory_limit_gib = {gib:g} exceeds the shell's hard limit "
+            f"({hard / 2**30:.3g} GiB, ulimit -v): every run would fail to set it"
+        )
+    return gib

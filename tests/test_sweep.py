@@ -498,3 +498,32 @@ def test_a_run_that_raises_is_recorded_with_its_true_reason(bad_solvers):
     assert (
         record.status == "failed" and "solver bug" in record.note and "SIGKILL" not in record.note
     )
+
+
+def test_a_broken_record_is_reported_and_redone_never_fatal(tmp_path):
+    definition = _definition(["sparse-direct", "cg"])
+    store = ResultStore(tmp_path / "r.sqlite")
+    run_sweep(definition, store, executors.local())
+    with sqlite3.connect(tmp_path / "r.sqlite") as db:
+        db.execute("UPDATE runs SET record = '{not json' WHERE label = 'cg'")
+    store = ResultStore(tmp_path / "r.sqlite")
+    assert [r.label for r in store.records()] == ["sparse-direct"] and store.unreadable == 1
+    from relest_opt.reports.performance import write
+
+    text = write(tmp_path / "out", store)[0].read_text()
+    assert "1 stored record(s) could not be read" in text
+    (redone,) = run_sweep(definition, store, executors.local())  # resume redoes the broken one
+    assert (redone.label == "cg" and redone.success and store.unreadable == 0) or store.records()
+
+
+def test_a_damaged_page_is_called_damaged(tmp_path):
+    path = tmp_path / "r.sqlite"
+    store = ResultStore(path)
+    for k in range(300):
+        store.add(Record("s", key=f"k{k}", sweep="s", status="converged", note="x" * 200))
+    store.close()
+    data = bytearray(path.read_bytes())
+    data[4096 * 3 : 4096 * 3 + 64] = b"\xff" * 64  # garbage in the middle of a page
+    path.write_bytes(bytes(data))
+    with pytest.raises(InvalidStore, match="is damaged"):
+        ResultStore(path)

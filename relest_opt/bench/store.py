@@ -60,6 +60,7 @@ class ResultStore:
 
     def __init__(self, path: str | Path) -> None:
         self.path = Path(path)  # a plain file path, never an SQLite URI or ':memory:'
+        self.unreadable = 0  # records the last records() call could not read
         if not self.path.exists():
             self._create_atomically()
         _check_header(self.path)
@@ -91,6 +92,16 @@ class ResultStore:
             partial.unlink(missing_ok=True)
 
     def _check_meta(self) -> None:
+        try:
+            verdict = self._db.execute("PRAGMA quick_check").fetchall()
+        except sqlite3.DatabaseError as exc:
+            verdict = [(str(exc),)]
+        if verdict != [("ok",)]:
+            raise InvalidStore(
+                f"{self.path} is damaged (SQLite's quick_check: {verdict[0][0]}); it was left "
+                "untouched: copy what is readable with `sqlite3 FILE .recover`, or pass "
+                "another --store path"
+            )
         try:
             meta = dict(self._db.execute("SELECT name, value FROM meta"))
             self._db.execute("SELECT key, record FROM runs LIMIT 1").fetchall()
@@ -148,15 +159,20 @@ class ResultStore:
         return [json.loads(text) for (text,) in rows]
 
     def keys(self) -> set[str]:
-        return {key for (key,) in self._db.execute("SELECT key FROM runs")}
+        """The keys of the runs stored readably: a run whose record cannot be read counts as
+        not done, so a resumed sweep redoes it."""
+        rows = self._db.execute("SELECT key, record FROM runs")
+        return {key for key, text in rows if _parse(text) is not None}
 
     def records(self, sweep: str | None = None) -> list[Record]:
-        """Every stored record (of one sweep when given), in the order they finished."""
+        """Every readable record (of one sweep when given), in the order they finished;
+        :attr:`unreadable` counts the ones skipped."""
         query, args = "SELECT record FROM runs", ()
         if sweep is not None:
             query, args = query + " WHERE sweep = ?", (sweep,)
-        rows = self._db.execute(query + " ORDER BY rowid", args)
-        return [Record.from_dict(json.loads(text)) for (text,) in rows]
+        parsed = [_parse(text) for (text,) in self._db.execute(query + " ORDER BY rowid", args)]
+        self.unreadable = sum(record is None for record in parsed)
+        return [record for record in parsed if record is not None]
 
     def __len__(self) -> int:
         return int(self._db.execute("SELECT COUNT(*) FROM runs").fetchone()[0])
@@ -188,6 +204,15 @@ def _create_schema(db: sqlite3.Connection) -> None:
         "CREATE TABLE measurements (title TEXT PRIMARY KEY, record TEXT);"
         "COMMIT;"
     )
+
+
+def _parse(text: Any) -> Record | None:
+    """A stored record, or None when its text is not one (a damaged row)."""
+    try:
+        data = json.loads(text)
+        return Record.from_dict(data) if isinstance(data, dict) and "solver" in data else None
+    except (TypeError, ValueError):
+        return None
 
 
 def _column(value: Any) -> Any:

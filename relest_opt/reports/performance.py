@@ -30,6 +30,7 @@ DISTRIBUTED = ("sigma0", "sigma-eta")
 def write(out: Path, store: ResultStore, *, sweep: str | None = None) -> list[Path]:
     """Write ``README.md`` and the figures under ``out``; returns the paths written."""
     records = store.records(sweep)
+    unreadable = store.unreadable
     if not records:
         raise _empty(store, sweep)
     out.mkdir(parents=True, exist_ok=True)
@@ -37,6 +38,12 @@ def write(out: Path, store: ResultStore, *, sweep: str | None = None) -> list[Pa
     figures = [_time_figure(records, family, out) for family in families]
     figures.append(_split_figure(records, out))
     lines = _header(store, records, sweep)
+    if unreadable:
+        lines += [
+            f"**{unreadable} stored record(s) could not be read (damaged) and are not counted "
+            "here**; run the same `relest-opt bench` again to redo them.",
+            "",
+        ]
     lines += _summary(records)
     for family in families:
         lines += _family_table(records, family)

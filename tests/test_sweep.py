@@ -513,7 +513,8 @@ def test_a_broken_record_is_reported_and_redone_never_fatal(tmp_path):
     text = write(tmp_path / "out", store)[0].read_text()
     assert "1 stored record(s) could not be read" in text
     (redone,) = run_sweep(definition, store, executors.local())  # resume redoes the broken one
-    assert (redone.label == "cg" and redone.success and store.unreadable == 0) or store.records()
+    assert redone.label == "cg" and redone.success
+    assert {r.label for r in store.records()} == {"sparse-direct", "cg"} and store.unreadable == 0
 
 
 def test_a_damaged_page_is_called_damaged(tmp_path):

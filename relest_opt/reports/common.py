@@ -22,6 +22,15 @@ def pyplot() -> Any:
     return plt
 
 
+def write_readme(out: Path, lines: list[str], figures: Sequence[Path]) -> list[Path]:
+    """``README.md`` under ``out``: ``lines`` and a Figures section showing ``figures``;
+    returns the paths a writer made (the README first)."""
+    body = [*lines, "## Figures", "", *(f"![{p.stem}]({p.name})" for p in figures), ""]
+    readme = out / "README.md"
+    readme.write_text("\n".join(body))
+    return [readme, *figures]
+
+
 def describe_machines(records: Iterable[Record]) -> str:
     """Each distinct machine the records ran on, one description each, ``; ``-separated."""
     seen: dict[str, None] = {}

@@ -22,7 +22,7 @@ import numpy as np
 
 import relest_opt as ro
 from relest_opt.core.environment import describe_machine, machine_info
-from relest_opt.reports.common import file_name, pyplot
+from relest_opt.reports.common import file_name, pyplot, write_readme
 from relest_opt.reports.paper import FIXED, RANDOM
 
 TARGET = 1e-8
@@ -299,14 +299,8 @@ def write(out: Path, log: Callable[[str], None] = lambda _: None) -> list[Path]:
         f"RMS error against the true states (common gauge): weighted {rms['weighted']:.4f}, "
         f"unweighted {rms['unweighted']:.4f}.",
         "",
-        "## Figures",
-        "",
-        *(f"![{p.stem}]({p.name})" for p in figures),
-        "",
     ]
-    readme = out / "README.md"
-    readme.write_text("\n".join(lines))
-    return [readme, *figures]
+    return write_readme(out, lines, figures)
 
 
 def _findings(results: Sequence[Result]) -> list[str]:

@@ -15,7 +15,13 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from relest_opt.core.record import Record
-from relest_opt.reports.common import describe_machines, family_tables, file_name, time_figure
+from relest_opt.reports.common import (
+    describe_machines,
+    family_tables,
+    file_name,
+    time_figure,
+    write_readme,
+)
 
 FRAMEWORK_MARKS = ("gtsam", "ceres", "g2o")
 
@@ -55,14 +61,8 @@ def write(out: Path, records: Sequence[Record], command: str) -> list[Path]:
         "relative residual, and the run's peak memory.",
         "",
         *family_tables(records, memory=True),
-        "## Figures",
-        "",
-        *(f"![{p.stem}]({p.name})" for p in figures),
-        "",
     ]
-    readme = out / "README.md"
-    readme.write_text("\n".join(lines))
-    return [readme, *figures]
+    return write_readme(out, lines, figures)
 
 
 def _sizes(records: Sequence[Record], family: str) -> int:

@@ -21,7 +21,7 @@ from typing import Any
 from relest_opt.bench.store import ResultStore
 from relest_opt.core.errors import RelestError
 from relest_opt.core.record import Record
-from relest_opt.reports.common import file_name, pyplot
+from relest_opt.reports.common import file_name, pyplot, write_readme
 
 SHIFT = 0.01
 DISTRIBUTED = ("sigma0", "sigma-eta")
@@ -50,12 +50,7 @@ def write(out: Path, store: ResultStore, *, sweep: str | None = None) -> list[Pa
     lines += _accuracy(records)
     lines += _iterations(records)
     lines += _speed(store.measurements())
-    lines += ["## Figures", ""]
-    lines += [f"![{p.stem}]({p.name})" for p in figures]
-    lines.append("")
-    readme = out / "README.md"
-    readme.write_text("\n".join(lines))
-    return [readme, *figures]
+    return write_readme(out, lines, figures)
 
 
 def _empty(store: ResultStore, sweep: str | None) -> Exception:

@@ -4,6 +4,7 @@ first use) and the line that says which machines the records came from."""
 from __future__ import annotations
 
 import re
+import statistics
 from collections.abc import Iterable, Sequence
 from pathlib import Path
 from typing import Any
@@ -101,7 +102,7 @@ def time_figure(records: Sequence[Record], family: str, path: Path, title: str) 
         ns = sorted(by_n)
         ax.loglog(
             ns,
-            [sorted(by_n[n])[len(by_n[n]) // 2] for n in ns],
+            [statistics.median(by_n[n]) for n in ns],
             label=label,
             color=colours[k % len(colours)],
             marker=MARKERS[k % len(MARKERS)],

@@ -21,7 +21,7 @@ from typing import Any
 from relest_opt.bench.store import ResultStore
 from relest_opt.core.errors import RelestError
 from relest_opt.core.record import Record
-from relest_opt.reports.common import file_name, pyplot, write_readme
+from relest_opt.reports.common import file_name, pyplot, time_figure, write_readme
 
 SHIFT = 0.01
 DISTRIBUTED = ("sigma0", "sigma-eta")
@@ -35,7 +35,15 @@ def write(out: Path, store: ResultStore, *, sweep: str | None = None) -> list[Pa
         raise _empty(store, sweep)
     out.mkdir(parents=True, exist_ok=True)
     families = list(dict.fromkeys(r.family for r in records))
-    figures = [_time_figure(records, family, out) for family in families]
+    figures = [
+        time_figure(
+            records,
+            family,
+            out / f"time_vs_n_{file_name(family)}.png",
+            f"{family}: time against size",
+        )
+        for family in families
+    ]
     figures.append(_split_figure(records, out))
     lines = _header(store, records, sweep)
     if unreadable:
@@ -227,29 +235,6 @@ def _speed(measurements: Sequence[Record]) -> list[str]:
 
 
 # ---------------------------------------------------------------------- figures
-def _time_figure(records: Sequence[Record], family: str, out: Path) -> Path:
-    plt = pyplot()
-    fig, ax = plt.subplots(figsize=(8, 5.5))
-    subset = [r for r in records if r.family == family and r.success]
-    for label in dict.fromkeys(r.label for r in subset):
-        points = _median_by_n(
-            [r for r in subset if r.label == label], lambda r: r.build_time + r.solve_time
-        )
-        if points:
-            ns, ts = zip(*points, strict=True)
-            ax.loglog(ns, ts, marker="o", label=label)
-    ax.set_xlabel("n (nodes)")
-    ax.set_ylabel("build + solve time (s), successful runs")
-    ax.set_title(f"{family}: time against size")
-    ax.grid(True, which="both", alpha=0.3)
-    ax.legend(fontsize=7, ncol=2)
-    path = out / f"time_vs_n_{file_name(family)}.png"
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
-
-
 def _split_figure(records: Sequence[Record], out: Path) -> Path:
     """Build/solve split per solver at the largest size each solved on each family."""
     plt = pyplot()
@@ -275,13 +260,6 @@ def _split_figure(records: Sequence[Record], out: Path) -> Path:
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
-
-
-def _median_by_n(runs: Sequence[Record], value: Any) -> list[tuple[int, float]]:
-    by_n: dict[int, list[float]] = {}
-    for r in runs:
-        by_n.setdefault(r.n, []).append(value(r))
-    return [(n, statistics.median(v)) for n, v in sorted(by_n.items())]
 
 
 # ---------------------------------------------------------------------- numbers

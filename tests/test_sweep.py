@@ -8,8 +8,10 @@ import sys
 import textwrap
 import time
 
+import numpy as np
 import pytest
 
+import relest_opt as ro
 from relest_opt.bench import executors
 from relest_opt.bench.runner import Reference, Task, run_isolated
 from relest_opt.bench.store import InvalidStore, ResultStore
@@ -528,3 +530,17 @@ def test_a_damaged_page_is_called_damaged(tmp_path):
     path.write_bytes(bytes(data))
     with pytest.raises(InvalidStore, match="is damaged"):
         ResultStore(path)
+
+
+def test_a_wrong_vector_in_the_reference_cache_is_not_trusted(tmp_path):
+    definition = _definition(["cg"])
+    store = ResultStore(tmp_path / "r.sqlite")
+    (first,) = run_sweep(definition, store, executors.local())
+    (cached,) = list((tmp_path / "r-references").glob("*.npy"))
+    np.save(cached, np.load(cached) + np.arange(30.0))  # a wrong reference, left by anyone
+    with sqlite3.connect(tmp_path / "r.sqlite") as db:
+        db.execute("DELETE FROM runs")
+    (second,) = run_sweep(definition, ResultStore(tmp_path / "r.sqlite"), executors.local())
+    assert first.success and second.success and second.agree
+    problem = ro.Problem.simulate(ro.graphs.index_from_spec("ring:30"), seed=0)
+    assert problem.relative_residual(np.load(cached)) <= 1e-8  # the cache was rewritten

@@ -346,7 +346,12 @@ def _check(task: Task, problem: Any, solution: Any) -> dict[str, Any]:
 
 
 def _reference_vector(task: Task, problem: Any, reference: Reference) -> np.ndarray:
-    """The reference estimate, from the cache directory when an earlier run left it there."""
+    """The reference estimate, from the cache directory when an earlier run left it there.
+
+    A cached vector is trusted only if it still is a solution: the right length, finite, and
+    within the reference's residual tolerance on this problem (one mat-vec); otherwise the
+    reference is solved again and the cache rewritten.
+    """
     import relest_opt as ro
 
     path = None
@@ -354,8 +359,11 @@ def _reference_vector(task: Task, problem: Any, reference: Reference) -> np.ndar
         ident = json.dumps([task.graph, task.seed, asdict(reference)], sort_keys=True)
         name = hashlib.sha256(ident.encode()).hexdigest()[:20] + ".npy"
         path = Path(task.reference_cache) / name
-        if path.exists():
-            return np.load(path)
+        cached = _cached(
+            path, problem, float(reference.options.get("tol", ro.DEFAULT_RESIDUAL_TOL))
+        )
+        if cached is not None:
+            return cached
     solution = ro.solve(problem, resolve_solver(reference.solver), **reference.options)
     if not solution.converged:
         raise ro.SolverFailed(f"status {solution.status}, residual {solution.residual:.1e}")
@@ -365,6 +373,16 @@ def _reference_vector(task: Task, problem: Any, reference: Reference) -> np.ndar
         np.save(partial, solution.x)
         os.replace(partial, path)  # atomic: a concurrent run sees all of it or nothing
     return solution.x
+
+
+def _cached(path: Path, problem: Any, tol: float) -> np.ndarray | None:
+    try:
+        x = np.load(path)
+    except (OSError, ValueError, EOFError):
+        return None
+    if x.shape != (problem.n,) or not np.all(np.isfinite(x)):
+        return None
+    return x if problem.relative_residual(x) <= tol else None
 
 
 def _describe(reference: Reference) -> str:

@@ -544,3 +544,38 @@ def test_a_wrong_vector_in_the_reference_cache_is_not_trusted(tmp_path):
     assert first.success and second.success and second.agree
     problem = ro.Problem.simulate(ro.graphs.index_from_spec("ring:30"), seed=0)
     assert problem.relative_residual(np.load(cached)) <= 1e-8  # the cache was rewritten
+
+
+NAN_SOLVER = """
+import numpy as np
+from relest_opt import Outcome, Solver
+
+class Nan(Solver):
+    name = "nan"
+    backend = "numpy"
+    def build(self, problem, options):
+        return None
+    def run(self, problem, model, options):
+        return Outcome(x=np.full(problem.n, np.nan), claimed_converged=True, backend_status="ok")
+"""
+
+
+def test_a_solver_that_returns_nan_is_recorded_diverged(tmp_path, monkeypatch):
+    (tmp_path / "nan_solver.py").write_text(NAN_SOLVER)
+    monkeypatch.syspath_prepend(str(tmp_path))
+    monkeypatch.setenv("PYTHONPATH", str(tmp_path))
+    record = run_isolated(
+        Task(
+            sweep="t",
+            family="ring",
+            size=10,
+            graph="ring:10",
+            seed=0,
+            label="nan",
+            solver="nan_solver:Nan",
+            options={},
+            references=(Reference("sparse-direct"),),
+        )
+    )
+    assert record.status == "diverged" and record.agree is False and not record.success
+    assert "not finite" in record.note and "died" not in record.note

@@ -337,6 +337,8 @@ def _check(task: Task, problem: Any, solution: Any) -> dict[str, Any]:
     reference = next((r for r in task.references if r.max_n is None or problem.n <= r.max_n), None)
     if reference is None:
         return {"agree": None, "check_note": "no reference configured for this size: unchecked"}
+    if not np.all(np.isfinite(solution.x)):  # diverged: nothing to compare, and nothing died
+        return {"agree": False, "check_note": "the estimate is not finite: not compared"}
     try:
         x_ref = _reference_vector(task, problem, reference)
     except Exception as exc:

@@ -579,3 +579,11 @@ def test_a_solver_that_returns_nan_is_recorded_diverged(tmp_path, monkeypatch):
     )
     assert record.status == "diverged" and record.agree is False and not record.success
     assert "not finite" in record.note and "died" not in record.note
+
+
+def test_a_plugin_that_crashes_on_import_is_refused_and_bench_survives(tmp_path, monkeypatch):
+    (tmp_path / "crashes_on_import.py").write_text("import os\nos.kill(os.getpid(), 11)\n")
+    monkeypatch.setenv("PYTHONPATH", str(tmp_path))
+    # checked in its own process: were it imported here, this test process would die
+    with pytest.raises(InvalidDefinition, match="SIGSEGV"):
+        _definition(["crashes_on_import:Anything"])

@@ -37,6 +37,7 @@ solver that times out on a family is not run at larger sizes of it (recorded ``s
 from __future__ import annotations
 
 import importlib.resources
+import json
 import math
 import os
 import resource
@@ -370,7 +371,7 @@ def _solver(data: Any, where: str) -> SolverEntry:
     if not isinstance(tight, bool):
         raise InvalidDefinition(f"{where}: tight must be true or false, got {tight!r}")
     if tight:  # the solver's own settings for the core's tolerance, under the entry's options
-        options = {**_check_solver(name, {}, where).tight_options, **options}
+        options = {**_check_solver(name, {}, where), **options}
     _check_solver(name, options, where)
     return SolverEntry(name, str(data.get("label", name)), dict(options), _max_n(data, where))
 
@@ -390,15 +391,71 @@ def _max_n(data: Mapping[str, Any], where: str) -> int | None:
     return max_n
 
 
-def _check_solver(name: str, options: Any, where: str) -> Solver:
-    """The solver exists here and accepts the options (checked on a small problem)."""
+def _check_solver(name: str, options: Any, where: str) -> Mapping[str, Any]:
+    """The solver exists here and accepts the options (checked on a small problem); returns
+    its ``tight_options``. A ``module:Class`` solver is code from outside the package, so it
+    is imported and checked in a child process: a crash there refuses the entry and leaves
+    the bench standing."""
+    if not isinstance(options, Mapping):
+        raise InvalidDefinition(f"{where}: options of {name!r} must be a table")
+    if ":" not in name:
+        return _check_solver_here(name, options, where).tight_options
+    import subprocess
+
+    from relest_opt.bench.runner import exit_reason
+
+    request = json.dumps({"name": name, "options": dict(options), "where": where})
+    try:
+        child = subprocess.run(
+            [sys.executable, "-c", CHECK_CHILD],
+            input=request,
+            capture_output=True,
+            text=True,
+            timeout=CHECK_TIMEOUT,
+        )
+    except subprocess.TimeoutExpired:
+        raise InvalidDefinition(
+            f"{where}: checking solver {name!r} took over {CHECK_TIMEOUT:g} s"
+        ) from None
+    lines = child.stdout.strip().splitlines()
+    try:
+        answer = json.loads(lines[-1]) if lines else None
+    except ValueError:
+        answer = None
+    if child.returncode != 0 or not isinstance(answer, dict):
+        raise InvalidDefinition(
+            f"{where}: checking solver {name!r} in its own process failed "
+            f"({exit_reason(child.returncode)})"
+        )
+    if "error" in answer:
+        raise InvalidDefinition(str(answer["error"]))
+    return answer["tight_options"]
+
+
+CHECK_TIMEOUT = 120.0
+CHECK_CHILD = (
+    "import sys; sys.path.pop(0); from relest_opt.bench.sweep import check_solver_child; "
+    "check_solver_child()"
+)
+
+
+def check_solver_child() -> None:
+    """The child of :func:`_check_solver`: reads the request on stdin, prints the answer."""
+    request = json.loads(sys.stdin.read())
+    try:
+        impl = _check_solver_here(request["name"], request["options"], request["where"])
+        answer: dict[str, Any] = {"tight_options": dict(impl.tight_options)}
+    except InvalidDefinition as exc:
+        answer = {"error": str(exc)}
+    print(json.dumps(answer, default=str))
+
+
+def _check_solver_here(name: str, options: Mapping[str, Any], where: str) -> Solver:
     from relest_opt.bench.runner import resolve_solver
     from relest_opt.core.problem import Problem
     from relest_opt.core.solve import checked_options
     from relest_opt.graphs import ring
 
-    if not isinstance(options, Mapping):
-        raise InvalidDefinition(f"{where}: options of {name!r} must be a table")
     try:
         solver = resolve_solver(name)
     except (ImportError, AttributeError, ValueError, TypeError) as exc:

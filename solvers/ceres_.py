@@ -21,13 +21,14 @@ those it usually stops short of the core's residual check and is reported ``inac
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from typing import Any, ClassVar
 
 import numpy as np
 
 from relest_opt import Outcome, Problem, Solver, options
-from relest_opt.kit import TOL_OPTION
+from relest_opt.kit import TOL_OPTION, measurements
 
 LINEAR_SOLVERS = ("SPARSE_NORMAL_CHOLESKY", "CGNR", "DENSE_QR")
 TOLERANCES = ("function_tolerance", "gradient_tolerance", "parameter_tolerance")
@@ -82,14 +83,8 @@ class Ceres(Solver):
         states = [np.zeros(1) for _ in range(problem.n)]
         model = pyceres.Problem()
         costs = []  # the cost functions must outlive the solve
-        for i, j, value, weight in zip(
-            problem.src.tolist(),
-            problem.dst.tolist(),
-            problem.values.tolist(),
-            np.sqrt(problem.weights).tolist(),
-            strict=True,
-        ):
-            cost = difference(value, weight)
+        for i, j, value, weight in measurements(problem):
+            cost = difference(value, math.sqrt(weight))
             costs.append(cost)
             model.add_residual_block(cost, None, [states[i], states[j]])
         model.set_parameter_block_constant(states[FIXED])

@@ -29,7 +29,7 @@ from typing import Any, ClassVar
 import numpy as np
 
 from relest_opt import Outcome, Problem, Solver, options
-from relest_opt.kit import TOL_OPTION
+from relest_opt.kit import TOL_OPTION, measurements
 
 ALGORITHMS = {
     "levenberg": "OptimizationAlgorithmLevenberg",
@@ -75,13 +75,7 @@ class G2o(Solver):
             optimizer.add_vertex(vertex)
             vertices.append(vertex)
         information: dict[float, np.ndarray] = {}
-        for i, j, value, weight in zip(
-            problem.src.tolist(),
-            problem.dst.tolist(),
-            problem.values.tolist(),
-            problem.weights.tolist(),
-            strict=True,
-        ):
+        for i, j, value, weight in measurements(problem):
             edge = g2o.EdgePointXY()
             edge.set_vertex(0, vertices[i])
             edge.set_vertex(1, vertices[j])

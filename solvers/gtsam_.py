@@ -37,7 +37,7 @@ from typing import Any, ClassVar
 import numpy as np
 
 from relest_opt import Outcome, Problem, Solver, options
-from relest_opt.kit import TOL_OPTION
+from relest_opt.kit import TOL_OPTION, measurements
 
 ORDERINGS = ("colamd", "metis", "natural")
 LINEAR_SOLVERS = (
@@ -72,16 +72,6 @@ def _ordering(gtsam: Any, graph: Any, name: str) -> Any:
     return make(graph)
 
 
-def _measurements(problem: Problem) -> zip:
-    return zip(
-        problem.src.tolist(),
-        problem.dst.tolist(),
-        problem.values.tolist(),
-        problem.weights.tolist(),
-        strict=True,
-    )
-
-
 class _Gtsam(Solver):
     requires = ("gtsam",)
     backend = "gtsam"
@@ -109,7 +99,7 @@ class _Nonlinear(_Gtsam):
 
         noise = _Noise(gtsam)
         graph = gtsam.NonlinearFactorGraph()
-        for i, j, value, weight in _measurements(problem):
+        for i, j, value, weight in measurements(problem):
             graph.add(gtsam.BetweenFactorDouble(i, j, value, noise(weight)))
         graph.add(gtsam.PriorFactorDouble(PINNED, 0.0, noise(1.0)))
         initial = gtsam.Values()
@@ -192,7 +182,7 @@ class _Linear(_Gtsam):
         noise = _Noise(gtsam)
         graph = gtsam.GaussianFactorGraph()
         minus, plus = np.array([[-1.0]]), np.array([[1.0]])
-        for i, j, value, weight in _measurements(problem):
+        for i, j, value, weight in measurements(problem):
             graph.add(gtsam.JacobianFactor(i, minus, j, plus, np.array([value]), noise(weight)))
         graph.add(gtsam.JacobianFactor(PINNED, plus, np.zeros(1), noise(1.0)))
         return graph

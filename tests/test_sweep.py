@@ -58,13 +58,37 @@ class Slow(_Base):
 """
 
 
-@pytest.fixture
-def bad_solvers(tmp_path, monkeypatch):
-    (tmp_path / "bad_solvers.py").write_text(BAD_SOLVERS)
+def _install_module(tmp_path, monkeypatch, name, source):
+    """A plug-in module importable here and in every run's process; returns its name."""
+    (tmp_path / f"{name}.py").write_text(source)
     monkeypatch.syspath_prepend(str(tmp_path))
     path = os.environ.get("PYTHONPATH", "")
     monkeypatch.setenv("PYTHONPATH", f"{tmp_path}{os.pathsep}{path}" if path else str(tmp_path))
-    return "bad_solvers"
+    return name
+
+
+CHECKED = (Reference("sparse-direct"),)
+
+
+def _one_run(solver, label, references=CHECKED):
+    """One isolated run of ``solver`` on ring:10."""
+    task = Task(
+        sweep="t",
+        family="ring",
+        size=10,
+        graph="ring:10",
+        seed=0,
+        label=label,
+        solver=solver,
+        options={},
+        references=references,
+    )
+    return run_isolated(task)
+
+
+@pytest.fixture
+def bad_solvers(tmp_path, monkeypatch):
+    return _install_module(tmp_path, monkeypatch, "bad_solvers", BAD_SOLVERS)
 
 
 def _definition(solvers, sizes=(30,), **extra):
@@ -393,22 +417,8 @@ class Forger(Solver):
 
 
 def test_a_solver_cannot_forge_its_result_on_the_channel(tmp_path, monkeypatch):
-    (tmp_path / "forger.py").write_text(FORGER)
-    monkeypatch.syspath_prepend(str(tmp_path))
-    monkeypatch.setenv("PYTHONPATH", str(tmp_path))
-    record = run_isolated(
-        Task(
-            sweep="t",
-            family="ring",
-            size=10,
-            graph="ring:10",
-            seed=0,
-            label="forger",
-            solver="forger:Forger",
-            options={},
-            references=(Reference("sparse-direct"),),
-        )
-    )
+    module = _install_module(tmp_path, monkeypatch, "forger", FORGER)
+    record = _one_run(f"{module}:Forger", "forger")
     assert record.status == "crashed" and not record.success
     assert "2 line(s) on the result channel" in record.note
 
@@ -442,9 +452,7 @@ class Flaky(Threads):
 
 @pytest.fixture
 def probes(tmp_path, monkeypatch):
-    (tmp_path / "probes.py").write_text(PROBES)
-    monkeypatch.syspath_prepend(str(tmp_path))
-    monkeypatch.setenv("PYTHONPATH", str(tmp_path))
+    _install_module(tmp_path, monkeypatch, "probes", PROBES)
     monkeypatch.setenv("FLAKY_DIR", str(tmp_path))
     return tmp_path
 
@@ -485,18 +493,7 @@ def test_every_expanded_entry_is_checked_before_any_run(change, message):
 
 
 def test_a_run_that_raises_is_recorded_with_its_true_reason(bad_solvers):
-    task = Task(
-        sweep="t",
-        family="ring",
-        size=10,
-        graph="ring:10",
-        seed=0,
-        label="raises",
-        solver=f"{bad_solvers}:Raises",
-        options={},
-        references=(),
-    )
-    record = run_isolated(task)
+    record = _one_run(f"{bad_solvers}:Raises", "raises", references=())
     assert (
         record.status == "failed" and "solver bug" in record.note and "SIGKILL" not in record.note
     )
@@ -561,28 +558,15 @@ class Nan(Solver):
 
 
 def test_a_solver_that_returns_nan_is_recorded_diverged(tmp_path, monkeypatch):
-    (tmp_path / "nan_solver.py").write_text(NAN_SOLVER)
-    monkeypatch.syspath_prepend(str(tmp_path))
-    monkeypatch.setenv("PYTHONPATH", str(tmp_path))
-    record = run_isolated(
-        Task(
-            sweep="t",
-            family="ring",
-            size=10,
-            graph="ring:10",
-            seed=0,
-            label="nan",
-            solver="nan_solver:Nan",
-            options={},
-            references=(Reference("sparse-direct"),),
-        )
-    )
+    module = _install_module(tmp_path, monkeypatch, "nan_solver", NAN_SOLVER)
+    record = _one_run(f"{module}:Nan", "nan")
     assert record.status == "diverged" and record.agree is False and not record.success
     assert "not finite" in record.note and "died" not in record.note
 
 
 def test_a_plugin_that_crashes_on_import_is_refused_and_bench_survives(tmp_path, monkeypatch):
     (tmp_path / "crashes_on_import.py").write_text("import os\nos.kill(os.getpid(), 11)\n")
+    # on the runs' path only, not this process's: it is never imported here
     monkeypatch.setenv("PYTHONPATH", str(tmp_path))
     # checked in its own process: were it imported here, this test process would die
     with pytest.raises(InvalidDefinition, match="SIGSEGV"):

@@ -25,6 +25,7 @@ from relest_opt.kit.acceleration import (
 )
 from relest_opt.kit.conformance import ConformanceError, ConformanceReport, check_solver
 from relest_opt.kit.consensus import CONSENSUS_OPTIONS, ConsensusScheme, Model, Plan, fused_step
+from relest_opt.kit.factors import measurements
 from relest_opt.kit.laplacian import LAPLACIAN_OPTIONS, LaplacianIteration
 
 __all__ = [
@@ -47,6 +48,7 @@ __all__ = [
     "heavy_ball_rate",
     "iterate",
     "loop_options",
+    "measurements",
     "relaxation_rate",
     "tolerance",
 ]

@@ -22,10 +22,13 @@ import importlib
 from relest_opt import _moved, graphs
 from relest_opt.core import errors, noise, options
 from relest_opt.core.agreement import Agreement, agreement
+from relest_opt.core.certify import ErrorBound, error_bound
 from relest_opt.core.errors import (
     InvalidOption,
     InvalidProblem,
+    PrecisionWarning,
     RelestError,
+    RelestWarning,
     SolverFailed,
     SolverUnavailable,
     UnknownSolver,
@@ -52,11 +55,14 @@ __version__ = "0.1.0"
 __all__ = [
     "DEFAULT_RESIDUAL_TOL",
     "Agreement",
+    "ErrorBound",
     "InvalidOption",
     "InvalidProblem",
     "Outcome",
+    "PrecisionWarning",
     "Problem",
     "RelestError",
+    "RelestWarning",
     "Solution",
     "Solver",
     "SolverFailed",
@@ -67,6 +73,7 @@ __all__ = [
     "UnknownSolver",
     "agreement",
     "available_solvers",
+    "error_bound",
     "errors",
     "get_solver",
     "graphs",

@@ -325,8 +325,9 @@ def cmd_bench(args: argparse.Namespace) -> int:
             bar.set_postfix_str(f"{record.label} {record.family} n={record.n}: {record.status}")
             bar.update()
 
+        left: list = []
         try:
-            run_sweep(definition, store, execute, progress=progress, retry=args.retry)
+            run_sweep(definition, store, execute, progress=progress, retry=args.retry, left=left)
         finally:
             getattr(execute, "close", lambda: None)()
     print(
@@ -334,6 +335,12 @@ def cmd_bench(args: argparse.Namespace) -> int:
         "succeed (see relest-opt report)",
         file=sys.stderr,
     )
+    if left:
+        print(
+            f"{len(left)} runs were held by another bench on this store and left to it; run "
+            "this command again once it is done to pick up any it did not finish",
+            file=sys.stderr,
+        )
     return 0
 
 

@@ -3,12 +3,11 @@
 1. Every refusal is the project's own error type (a ``RelestError``).
 2. ``converged`` is never a wrong answer: the estimate is within the bound that its claimed
    residual implies, ``||x - x*|| <= tol ||x~|| / (2 l_1)`` in the common gauge (``l_1``: the
-   smallest nonzero eigenvalue of ``L``), against an exact reference computed with rational
-   arithmetic.
+   smallest nonzero eigenvalue of ``L``), and within the core's certified relative error
+   (``ERROR_BOUND_LIMIT`` in the degree-weighted norm, ``relest_opt.core.certify``), against an
+   exact reference computed with rational arithmetic.
 
-Data include NaN, inf, +-1e308, subnormals, -0.0 and weights from 1e-12 to 1e12. The bound is
-exactly what a residual check can promise; where ``l_max / l_1`` is huge it is loose, and a stronger
-check for weight spreads beyond double precision is still to come (issue 12).
+Data include NaN, inf, +-1e308, subnormals, -0.0 and weights from 1e-12 to 1e12.
 ``RELEST_FUZZ_EXAMPLES`` sets the number of problems (default 50 problems, each solved by every
 solver; the issue's 1000 were run by hand).
 """
@@ -18,10 +17,12 @@ import os
 from fractions import Fraction
 
 import numpy as np
+import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 import relest_opt as ro
+from relest_opt.core.certify import ERROR_BOUND_LIMIT
 
 EXAMPLES = int(os.environ.get("RELEST_FUZZ_EXAMPLES", "50"))
 # every solver on every problem, but gossip-edge: its ergodic average needs 10^5 ticks even on
@@ -93,6 +94,7 @@ def _exact_minimum_norm(n, measurements, weights):
     return np.array([float(v - mean) for v in x]), scale
 
 
+@pytest.mark.filterwarnings("ignore::relest_opt.PrecisionWarning")
 @settings(
     max_examples=EXAMPLES,
     deadline=None,
@@ -151,3 +153,16 @@ def _check(problem, name, exact, scale):
         f"{name} converged (residual {sol.residual:.2e}) {error:.3e} away from x*, bound "
         f"{bound:.3e}, kappa {kappa:.2e}"
     )
+    if np.any(exact != 0.0):  # and the core's certificate: relative error in the D-norm
+        d, unit = np.diag(L)[order] / largest, np.abs(exact).max()  # subnormals square to 0
+        relative = _d_norm((x - exact) / unit, d) / _d_norm(exact / unit, d)
+        assert relative <= 1.01 * ERROR_BOUND_LIMIT, (
+            f"{name} converged {relative:.2e} away from x* (degree-weighted, relative), "
+            f"beyond the certified {ERROR_BOUND_LIMIT}; error bound {sol.error_bound:.2e}"
+        )
+
+
+def _d_norm(v, d):
+    """``||D^1/2 v||`` with the constant removed in the ``D`` inner product."""
+    centred = v - (d @ v) / d.sum()
+    return float(np.sqrt(d @ centred**2))

@@ -571,3 +571,102 @@ def test_a_plugin_that_crashes_on_import_is_refused_and_bench_survives(tmp_path,
     # checked in its own process: were it imported here, this test process would die
     with pytest.raises(InvalidDefinition, match="SIGSEGV"):
         _definition(["crashes_on_import:Anything"])
+
+
+def _never(tasks):
+    assert not list(tasks), "nothing should run"
+    return []
+
+
+def test_a_second_sweep_with_the_same_runs_joins_them(tmp_path):
+    # issue 12: the sweep name is not in a run's key, so a second sweep of the same runs did
+    # nothing and `report --sweep` then found none of its runs
+    store = ResultStore(tmp_path / "r.sqlite")
+    first = _definition(["sparse-direct", "cg"], sizes=(10, 20))
+    run_sweep(first, store, executors.local(1))
+    second = parse_definition({**_raw(first), "name": "other"})
+    assert run_sweep(second, store, _never) == []
+    assert len(store.records("other")) == len(store.records("t")) == 4
+    assert len(store) == 4
+
+
+def _raw(definition):
+    return {
+        "name": definition.name,
+        "time_limit": definition.time_limit,
+        "memory_limit_gib": definition.memory_limit_gib,
+        "graphs": [{"family": "ring", "spec": "ring:{n}", "sizes": [10, 20]}],
+        "solvers": [{"name": s.name} for s in definition.solvers],
+    }
+
+
+def test_runs_claimed_by_another_live_bench_are_left_to_it(tmp_path):
+    store = ResultStore(tmp_path / "r.sqlite")
+    definition = _definition(["sparse-direct"], sizes=(10, 20))
+    tasks = definition.tasks()
+    other = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"])
+    try:
+        with sqlite3.connect(store.path) as db:
+            db.execute(
+                "INSERT INTO claims VALUES (?, ?, ?, ?)",
+                (tasks[0].key, __import__("socket").gethostname(), other.pid, time.time() + 60),
+            )
+        left = []
+        done = run_sweep(definition, store, executors.local(1), left=left)
+        assert [t.key for t in left] == [tasks[0].key]
+        assert [r.key for r in done] == [tasks[1].key]
+    finally:
+        other.kill()
+        other.wait()
+    done = run_sweep(definition, store, executors.local(1))  # its process died: taken over
+    assert [r.key for r in done] == [tasks[0].key]
+    assert store.claimed_elsewhere() == set()
+
+
+LOGS = """
+import os, time
+import relest_opt as ro
+from relest_opt import Outcome, Solver
+
+class Logs(Solver):
+    name = "logs"
+    backend = "numpy"
+    def build(self, problem, options):
+        return None
+    def run(self, problem, model, options):
+        with open(os.environ["RUN_LOG"], "a") as log:
+            log.write(f"{problem.n} {problem.origin.get('seed')}\\n")
+        time.sleep(0.3)
+        return Outcome(x=ro.solve(problem, "sparse-direct").x, claimed_converged=True)
+"""
+
+
+def test_two_benches_on_one_store_divide_the_runs(tmp_path, monkeypatch):
+    # issue 12: two benches on one store each did every run (double work)
+    module = _install_module(tmp_path, monkeypatch, "logging_solver", LOGS)
+    monkeypatch.setenv("RUN_LOG", str(tmp_path / "runs.log"))
+    (tmp_path / "d.toml").write_text(
+        textwrap.dedent(
+            f"""
+            name = "shared"
+            time_limit = 30
+            repeats = 1
+            seeds = [0, 1]
+            [[graphs]]
+            family = "ring"
+            spec = "ring:{{n}}"
+            sizes = [10, 12, 14, 16]
+            [[solvers]]
+            name = "{module}:Logs"
+            """
+        )
+    )
+    command = [sys.executable, "-m", "relest_opt.cli", "bench", "d.toml", "--store", "r.sqlite"]
+    benches = [
+        subprocess.Popen(command, cwd=tmp_path, stderr=subprocess.PIPE, text=True) for _ in range(2)
+    ]
+    for bench in benches:
+        assert bench.wait(timeout=300) == 0, bench.stderr.read()
+    runs = (tmp_path / "runs.log").read_text().split("\n")[:-1]
+    assert len(runs) == len(set(runs)) == 8  # every run once: none done twice, none lost
+    assert len(ResultStore(tmp_path / "r.sqlite")) == 8

@@ -5,16 +5,23 @@ committed the moment its run ends, so killing a sweep, even with SIGKILL, loses 
 second ``relest-opt bench`` skips the keys already stored. The file identifies itself (a ``meta``
 table with the format name and version): a file that is not SQLite, or a SQLite database of
 something else, is refused with :class:`InvalidStore` and never written to.
+
+A run's key is what determines its result (not the sweep's name): a second sweep that holds the
+same runs does not redo them, it *joins* them (the ``members`` table), and ``records(sweep)``
+finds them under either name. Two benches on one store divide the work: each *claims* a run
+before it starts (the ``claims`` table: key, host, pid, expiry) and skips the runs another live
+bench holds; a claim whose process died (same host) or whose time ran out is taken over.
 """
 
 from __future__ import annotations
 
 import json
 import os
+import socket
 import sqlite3
 import time
 import urllib.parse
-from collections.abc import Iterator, Mapping
+from collections.abc import Callable, Iterable, Iterator, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -120,7 +127,8 @@ class ResultStore:
             )
 
     def add(self, record: Record) -> None:
-        """Write one finished run and commit at once (replacing an earlier run of its key).
+        """Write one finished run and commit at once (replacing an earlier run of its key),
+        with its sweep's membership, and release its claim, in one transaction.
 
         A store locked by another process is waited for (``LOCK_WAIT`` seconds a try, retried
         until ``LOCK_PATIENCE``): a finished run is not given up for a busy file.
@@ -128,14 +136,77 @@ class ResultStore:
         row = [_column(getattr(record, c)) for c in COLUMNS]
         text = json.dumps(record.as_dict(), sort_keys=True, default=json_default)
         insert = f"INSERT OR REPLACE INTO runs VALUES ({', '.join('?' * (len(COLUMNS) + 1))})"
-        self._write(insert, [*row, text])
+        statements = [(insert, [*row, text])]
+        if record.key is not None:
+            statements.append(("DELETE FROM claims WHERE key = ?", [record.key]))
+            if record.sweep is not None:
+                join = "INSERT OR IGNORE INTO members VALUES (?, ?)"
+                statements.append((join, [record.key, record.sweep]))
+        self._write(*statements)
 
-    def _write(self, statement: str, arguments: list[Any] | tuple[Any, ...]) -> None:
+    def join(self, keys: Iterable[str], sweep: str) -> None:
+        """Count stored runs as ``sweep``'s too (another sweep ran them: same key, same run)."""
+        join = "INSERT OR IGNORE INTO members VALUES (?, ?)"
+        self._write(*[(join, [key, sweep]) for key in keys])
+
+    def claim(self, keys: Iterable[str], seconds: float, again: Iterable[str] = ()) -> list[str]:
+        """Claim the runs of ``keys`` for this process for ``seconds``; return the keys it now
+        holds. A key already stored readably (finished meanwhile by another bench) is not claimed,
+        unless it is in ``again`` (``--retry``); a key another live process holds is left to
+        it; a claim whose process is gone (same host) or whose time ran out is taken over.
+        One immediate transaction: two benches claiming at once never both hold a key."""
+        host, pid, now = socket.gethostname(), os.getpid(), time.time()
+        keys, again = list(keys), set(again)
+        held: list[str] = []
+
+        def take(db: sqlite3.Connection) -> None:
+            held.clear()
+            for key in keys:
+                stored = db.execute("SELECT record FROM runs WHERE key = ?", (key,)).fetchone()
+                if key not in again and stored and _parse(stored[0]) is not None:
+                    continue  # finished meanwhile (an unreadable record is redone)
+                row = db.execute("SELECT host, pid, expires FROM claims WHERE key = ?", (key,))
+                row = row.fetchone()
+                if row is not None and (row[0], row[1]) != (host, pid) and _alive(row, host, now):
+                    continue
+                db.execute(
+                    "INSERT OR REPLACE INTO claims VALUES (?, ?, ?, ?)",
+                    (key, host, pid, now + seconds),
+                )
+                held.append(key)
+
+        self._transaction(take)
+        return held
+
+    def release(self, keys: Iterable[str]) -> None:
+        """Give up this process's claims on ``keys`` (runs it will not do after all)."""
+        host, pid = socket.gethostname(), os.getpid()
+        drop = "DELETE FROM claims WHERE key = ? AND host = ? AND pid = ?"
+        self._write(*[(drop, [key, host, pid]) for key in keys])
+
+    def claimed_elsewhere(self) -> set[str]:
+        """Keys another live process holds now."""
+        host, pid, now = socket.gethostname(), os.getpid(), time.time()
+        rows = self._read("SELECT key, host, pid, expires FROM claims")
+        return {
+            key for key, *row in rows if (row[0], row[1]) != (host, pid) and _alive(row, host, now)
+        }
+
+    def _write(self, *statements: tuple[str, list[Any] | tuple[Any, ...]]) -> None:
+        if statements:
+            self._transaction(lambda db: [db.execute(*statement) for statement in statements])
+
+    def _transaction(self, work: Callable[[sqlite3.Connection], Any]) -> None:
+        """Run ``work`` in one immediate transaction (the write lock taken first), retried
+        while another process holds the lock, up to ``LOCK_PATIENCE``."""
         deadline = time.monotonic() + LOCK_PATIENCE
         while True:
             try:
                 with self._db:
-                    self._db.execute(statement, arguments)
+                    self._db.execute("BEGIN IMMEDIATE")
+                    for statement in EXTRA_TABLES:
+                        self._db.execute(statement)
+                    work(self._db)
                 return
             except sqlite3.OperationalError as exc:
                 if "locked" not in str(exc) and "busy" not in str(exc):
@@ -151,7 +222,7 @@ class ResultStore:
         """Store one side-by-side speed measurement (``relest-opt speed``), by its title."""
         text = json.dumps(dict(measurement), sort_keys=True, default=str)
         self._write(
-            "INSERT OR REPLACE INTO measurements VALUES (?, ?)", (measurement["title"], text)
+            ("INSERT OR REPLACE INTO measurements VALUES (?, ?)", (measurement["title"], text))
         )
 
     def measurements(self) -> list[dict[str, Any]]:
@@ -169,10 +240,23 @@ class ResultStore:
         :attr:`unreadable` counts the ones skipped."""
         query, args = "SELECT record FROM runs", ()
         if sweep is not None:
-            query, args = query + " WHERE sweep = ?", (sweep,)
-        parsed = [_parse(text) for (text,) in self._db.execute(query + " ORDER BY rowid", args)]
+            query += " WHERE sweep = ? OR key IN (SELECT key FROM members WHERE sweep = ?)"
+            args = (sweep, sweep)
+        rows = self._read(query + " ORDER BY rowid", args)
+        if rows is None:  # an older store without the members table
+            rows = self._db.execute("SELECT record FROM runs WHERE sweep = ?", (sweep,)).fetchall()
+        parsed = [_parse(text) for (text,) in rows]
         self.unreadable = sum(record is None for record in parsed)
         return [record for record in parsed if record is not None]
+
+    def _read(self, query: str, args: tuple[Any, ...] = ()) -> list[Any] | None:
+        """Rows of ``query``; ``None`` where a table added to format 1 is missing."""
+        try:
+            return self._db.execute(query, args).fetchall()
+        except sqlite3.OperationalError as exc:
+            if "no such table" in str(exc):
+                return None
+            raise
 
     def __len__(self) -> int:
         return int(self._db.execute("SELECT COUNT(*) FROM runs").fetchone()[0])
@@ -186,6 +270,23 @@ class ResultStore:
 
 LOCK_WAIT = 5.0  # seconds SQLite waits for a lock, each try
 LOCK_PATIENCE = 600.0  # seconds before a locked store is reported instead of written
+
+
+def _alive(claim: Any, host: str, now: float) -> bool:
+    """Whether a claim ``(host, pid, expires)`` still holds: not expired, and on this host
+    its process still runs."""
+    claim_host, pid, expires = claim
+    if expires is None or expires < now:
+        return False
+    if claim_host != host:
+        return True
+    try:
+        os.kill(int(pid), 0)
+    except ProcessLookupError:
+        return False
+    except (PermissionError, OverflowError, ValueError):
+        return True
+    return True
 
 
 def _connect(path: Path) -> sqlite3.Connection:
@@ -202,8 +303,18 @@ def _create_schema(db: sqlite3.Connection) -> None:
         f"INSERT INTO meta VALUES ('format', '{FORMAT}'), ('version', '{VERSION}');"
         f"CREATE TABLE runs ({columns}, record TEXT NOT NULL);"
         "CREATE TABLE measurements (title TEXT PRIMARY KEY, record TEXT);"
+        f"{''.join(statement + ';' for statement in EXTRA_TABLES)}"
         "COMMIT;"
     )
+
+
+# added to format 1 without a version change: an older store gets them with its first write
+# (in that write's transaction), and reads them as empty until then, so reading never writes
+EXTRA_TABLES = (
+    "CREATE TABLE IF NOT EXISTS members (key TEXT, sweep TEXT, PRIMARY KEY (key, sweep))",
+    "CREATE TABLE IF NOT EXISTS claims (key TEXT PRIMARY KEY, host TEXT, pid INTEGER, "
+    "expires REAL)",
+)
 
 
 def _parse(text: Any) -> Record | None:

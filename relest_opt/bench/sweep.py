@@ -48,7 +48,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from relest_opt.bench.runner import Reference, Task, base_record
+from relest_opt.bench.runner import EXIT_GRACE, Reference, Task, base_record
 from relest_opt.bench.store import ResultStore
 from relest_opt.core.errors import InvalidProblem, RelestError
 from relest_opt.core.record import Record
@@ -256,15 +256,20 @@ def run_sweep(
     *,
     progress: Callable[[Record], None] | None = None,
     retry: bool = False,
+    left: list[Task] | None = None,
 ) -> list[Record]:
     """Run the pending tasks size by size, storing each record as it arrives.
 
     Within one size the executor may run tasks in parallel; a solver that timed out on a
     family at one size is recorded ``skipped`` at its larger sizes. ``retry`` runs again what
-    timed out, crashed or failed (see :func:`pending`).
+    timed out, crashed or failed (see :func:`pending`). Runs another sweep already stored
+    (same key) are joined to this one, not redone. Each wave is claimed in the store first:
+    runs another live bench on the same store holds are left to it (appended to ``left``).
     """
     cache = str(store.path.parent / f"{store.path.stem}-references")
     todo = pending(definition, store, cache, retry=retry)
+    mine, stored = {r.key for r in store.records(definition.name)}, store.keys()
+    store.join([t.key for t in definition.tasks(cache) if t.key in stored - mine], definition.name)
     timed_out = {
         (r.label, r.family, r.seed): r.size
         for r in store.records(definition.name)
@@ -272,20 +277,36 @@ def run_sweep(
     }
     finished: list[Record] = []
     for size in sorted({t.size for t in todo}):
+        tasks = [t for t in todo if t.size == size]
+        keys = [t.key for t in tasks]
+        held = set(store.claim(keys, _claim_seconds(tasks), again=stored if retry else ()))
+        if left is not None:
+            taken = store.claimed_elsewhere()
+            left.extend(t for t in tasks if t.key not in held and t.key in taken)
         wave, skipped = [], []
-        for task in (t for t in todo if t.size == size):
+        for task in (t for t in tasks if t.key in held):
             slow = timed_out.get((task.label, task.family, task.seed))
             (skipped if slow is not None and slow < size else wave).append((task, slow))
         records = [_skipped(task, slow) for task, slow in skipped]
         for record in records:
             store.add(record)
             _report(record, finished, progress)
-        for record in executor([task for task, _ in wave]):
-            store.add(record)
-            _report(record, finished, progress)
-            if record.status == "timeout":
-                timed_out[(record.label, record.family, record.seed)] = record.size
+        try:
+            for record in executor([task for task, _ in wave]):
+                store.add(record)
+                _report(record, finished, progress)
+                if record.status == "timeout":
+                    timed_out[(record.label, record.family, record.seed)] = record.size
+        finally:
+            store.release([task.key for task, _ in wave])  # those that did not finish
     return finished
+
+
+def _claim_seconds(tasks: Sequence[Task]) -> float:
+    """How long a wave's claims last: every run one after the other at its time limit (which
+    covers its repeats and its reference), and a minute; a bench that dies on this host frees
+    its claims at once (its process is gone)."""
+    return 60.0 + sum(t.time_limit + EXIT_GRACE for t in tasks)
 
 
 def _report(record: Record, finished: list, progress: Callable | None) -> None:

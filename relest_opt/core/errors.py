@@ -30,3 +30,11 @@ class SolverUnavailable(RelestError):
 
 class SolverFailed(RelestError):
     """A solver backend raised or crashed while building or solving."""
+
+
+class RelestWarning(UserWarning):
+    """Base class of every warning relest-opt issues."""
+
+
+class PrecisionWarning(RelestWarning):
+    """Data at or beyond what float64 resolves (e.g. weights spread over 1e16 or more)."""

@@ -23,6 +23,8 @@ of unit weights with both directions measured: ``L`` is then the plain graph Lap
 
 from __future__ import annotations
 
+import sys
+import warnings
 from collections.abc import Callable, Hashable, Mapping, Sequence
 from dataclasses import dataclass
 from functools import cached_property
@@ -33,7 +35,8 @@ import networkx as nx
 import numpy as np
 import scipy.sparse as sp
 
-from relest_opt.core.errors import InvalidProblem
+from relest_opt.core.certify import PRECISION_SPREAD
+from relest_opt.core.errors import InvalidProblem, PrecisionWarning
 from relest_opt.core.graph import GraphIndex, is_bipartite, laplacian, symmetric_adjacency
 from relest_opt.core.linalg import SAFE_HIGH, SAFE_LOW, safe_norm
 from relest_opt.core.noise import NoiseModel, parse_noise
@@ -169,7 +172,9 @@ class Problem:
         self.true_states = None if true_states is None else _frozen(true_states)
         self.origin: dict[str, Any] = dict(origin or {})
         self._derived: dict[Hashable, Any] = {}
+        self._kept: dict[Hashable, Any] = {}
         self._check_representable()
+        self._warn_precision()
         if adjacency is not None:  # assembled already by the caller, from these pairs
             self.__dict__["adjacency"] = adjacency
 
@@ -344,6 +349,24 @@ class Problem:
                 "the cost; rescale the data"
             )
 
+    def _warn_precision(self) -> None:
+        """Warn where the weights spread over ``1 / eps`` or more: the lightest then vanish in
+        float64 sums with the heaviest, and the core will say so rather than ``converged``
+        (:mod:`relest_opt.core.certify`)."""
+        positive = self.weights[self.weights > 0]
+        if positive.size == 0:
+            return
+        low, high = float(positive.min()), float(positive.max())
+        if high >= PRECISION_SPREAD * low:
+            warnings.warn(
+                f"weights spread from {low:.1e} to {high:.1e} (x{high / low:.1e}), beyond the "
+                f"{PRECISION_SPREAD:.1e} float64 resolves: the estimate may not be certifiable; "
+                "merge or drop the weakest measurements, or solve the strongly measured "
+                "parts separately",
+                PrecisionWarning,
+                stacklevel=_outside_the_package(),
+            )
+
     # ------------------------------------------------------------------ basic facts
     @property
     def nodes(self) -> tuple[Hashable, ...]:
@@ -381,15 +404,26 @@ class Problem:
         order = np.argsort(edges)
         return _frozen(order[np.searchsorted(edges[order], codes)])
 
-    def derived(self, key: Hashable, compute: Callable[[], Any]) -> Any:
+    def derived(self, key: Hashable, compute: Callable[[], Any], *, keep: bool = False) -> Any:
         """A quantity derived from the problem (e.g. a spectral summary), computed by
-        ``compute`` on first use and kept: a Problem never changes."""
-        if key not in self._derived:
-            self._derived[key] = compute()
-        return self._derived[key]
+        ``compute`` on first use and kept: a Problem never changes. ``keep=True`` survives
+        :meth:`forget_derived` (the core's own checks, which are never timed)."""
+        store = self._kept if keep else self._derived
+        if key not in store:
+            store[key] = compute()
+        return store[key]
+
+    def known(self, match: Callable[[Hashable], bool]) -> Any | None:
+        """The first quantity :meth:`derived` holds now whose key ``match`` accepts."""
+        for store in (self._kept, self._derived):
+            for key, value in store.items():
+                if match(key):
+                    return value
+        return None
 
     def forget_derived(self) -> None:
-        """Drop what :meth:`derived` kept (benchmarks time each design of parameters anew)."""
+        """Drop what :meth:`derived` kept (benchmarks time each design of parameters anew),
+        except the core's own checks (``keep=True``)."""
         self._derived.clear()
 
     def index_of(self, label: Hashable) -> int:
@@ -514,6 +548,15 @@ class Problem:
 
 
 # ---------------------------------------------------------------------- input checks
+def _outside_the_package() -> int:
+    """The ``stacklevel`` of the first caller outside relest_opt (warnings point there)."""
+    frame, level = sys._getframe(1), 1
+    package = str(Path(__file__).resolve().parents[1])
+    while frame is not None and str(Path(frame.f_code.co_filename).resolve()).startswith(package):
+        frame, level = frame.f_back, level + 1
+    return level
+
+
 def _frozen(array: np.ndarray) -> np.ndarray:
     array = np.ascontiguousarray(array)
     array.setflags(write=False)

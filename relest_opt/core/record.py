@@ -51,6 +51,7 @@ class Record:
     solve_time: float | None = None
     residual: float | None = None
     residual_tol: float | None = None
+    error_bound: float | None = None
     gauge: str | None = None
     backend: str | None = None
     backend_version: str | None = None
@@ -147,6 +148,7 @@ def solution_fields(solution: Solution) -> dict[str, Any]:
         "solve_time": solution.solve_time,
         "residual": solution.residual,
         "residual_tol": solution.residual_tol,
+        "error_bound": solution.error_bound,
         "gauge": solution.gauge,
         "backend": solution.backend,
         "backend_version": solution.backend_version,

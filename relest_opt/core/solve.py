@@ -2,7 +2,8 @@
 
 The core, not the solver, sets the status (``docs/design.md``, "Status"): ``converged`` only
 when the solver claims it *and* the relative residual ``||2 L x - x~|| / ||x~||`` it measures
-itself is within the solver's tolerance.
+itself is within the solver's tolerance *and* the a-posteriori error bound of
+:mod:`relest_opt.core.certify` certifies the estimate to a relative ``ERROR_BOUND_LIMIT``.
 """
 
 from __future__ import annotations
@@ -13,6 +14,7 @@ from typing import Any
 
 import numpy as np
 
+from relest_opt.core.certify import ERROR_BOUND_LIMIT, ErrorBound, error_bound, weight_spread
 from relest_opt.core.errors import InvalidProblem, RelestError, SolverFailed
 from relest_opt.core.problem import Problem
 from relest_opt.core.registry import instantiate
@@ -65,25 +67,28 @@ def judge(
         )
     tol = impl.residual_tol(options)
     message = outcome.message
+    finite = bool(np.all(np.isfinite(x)))
     with np.errstate(over="ignore", invalid="ignore"):
-        residual = problem.relative_residual(x) if np.all(np.isfinite(x)) else float("inf")
-    if not np.all(np.isfinite(x)):
+        gradient = problem.gradient(x) if finite else None
+        residual = problem.relative_residual(x, gradient) if finite else float("inf")
+    bound = None
+    if not finite:
         status = Status.DIVERGED
         message = message or "the returned x has NaN or infinite entries"
     elif not np.isfinite(residual):
         status = Status.DIVERGED
         message = message or "the returned x is so large that its residual overflows"
+    elif not outcome.claimed_converged:
+        status = Status.NOT_CONVERGED
+    elif residual > tol:
+        status = Status.INACCURATE
+        message = (
+            f"{message + '; ' if message else ''}the solver reported success but the "
+            f"residual {residual:.2e} exceeds {tol:.1e}"
+        )
     else:
-        if not outcome.claimed_converged:
-            status = Status.NOT_CONVERGED
-        elif residual <= tol:
-            status = Status.CONVERGED
-        else:
-            status = Status.INACCURATE
-            message = (
-                f"{message + '; ' if message else ''}the solver reported success but the "
-                f"residual {residual:.2e} exceeds {tol:.1e}"
-            )
+        bound = error_bound(problem, x, gradient)
+        status, message = _certified(problem, bound, residual, tol, message)
     return Solution(
         solver=impl.name,
         x=x,
@@ -101,7 +106,37 @@ def judge(
         trace=outcome.trace,
         message=message,
         info=dict(outcome.info),
+        error_bound=None if bound is None else bound.value,
     )
+
+
+def _certified(
+    problem: Problem, bound: ErrorBound, residual: float, tol: float, message: str
+) -> tuple[Status, str]:
+    """The status of a run whose residual is within ``tol``: converged only if the error
+    bound certifies it (``docs/design.md``, "Error bound")."""
+    if bound.value is None:
+        note = "" if bound.source.startswith("x~ = 0") else bound.source
+        return Status.CONVERGED, "; ".join(part for part in (message, note) if part)
+    if bound.value <= ERROR_BOUND_LIMIT:
+        return Status.CONVERGED, message
+    low, high = weight_spread(problem)
+    spread = f" (edge weights {low:.1e}..{high:.1e}, spread {high / low:.1e})"
+    if bound.beyond_precision:
+        why = (
+            f"the problem is beyond double precision: the normalized Laplacian's condition "
+            f"number is at least {bound.condition:.1e}, so float64 round-off alone allows a "
+            f"relative error of {bound.rounding:.1e}{spread}; no float64 answer can be certified "
+            "(merge or rescale the weights, or fix the weakly measured part of the graph)"
+        )
+    else:
+        why = (
+            f"the residual {residual:.1e} is within {tol:.1e}, but with condition number "
+            f"{bound.condition:.1e} ({bound.source}) the estimate can be off by "
+            f"{bound.value:.1e} relative (at most {ERROR_BOUND_LIMIT:g} certifies){spread}; "
+            "solve with a smaller tol"
+        )
+    return Status.INACCURATE, f"{message + '; ' if message else ''}{why}"
 
 
 def checked_options(

@@ -47,7 +47,7 @@ class Status(str, enum.Enum):
 
     CONVERGED = "converged"  # the solver claims success and the residual check agrees
     NOT_CONVERGED = "not_converged"  # the solver stopped without claiming success
-    INACCURATE = "inaccurate"  # the solver claims success, the residual check refutes it
+    INACCURATE = "inaccurate"  # the solver claims success, the residual or error bound refutes it
     DIVERGED = "diverged"  # the returned x is not finite
 
     def __str__(self) -> str:
@@ -107,6 +107,7 @@ class Solution:
     trace: Trace | None = None
     message: str = ""
     info: Mapping[str, Any] = field(default_factory=dict)
+    error_bound: float | None = None  # certified relative error, relest_opt.core.certify
 
     @property
     def converged(self) -> bool:

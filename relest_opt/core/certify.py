@@ -1,0 +1,180 @@
+"""A-posteriori error bound: how far from the least-squares estimate an answer can be.
+
+A small residual does not make a good estimate when ``L`` is ill conditioned: on a grid with
+weights over 1e-6..1e6, ``cg`` stops at residual 6e-9 while 7% off, and with weights over
+1e-12..1e12 every float64 solver is 100% off at residuals down to 1e-14 (measured against an
+80-digit reference; ``docs/design.md``, "Error bound"). The core therefore bounds the error
+itself, in the norm the cost's degrees define.
+
+With ``D = diag(L)``, the normalized Laplacian ``N = D^-1/2 L D^-1/2`` (the paper's
+``I - D^-1 A`` up to similarity, Sec. IV) and its smallest nonzero eigenvalue ``l_1``, the
+error ``e = x - x*`` taken modulo the gauge in the ``D`` inner product satisfies
+``N (D^1/2 e) = D^-1/2 g / 2`` with ``g = 2 L x - x~`` (eq. 5), so
+
+    ||D^1/2 e|| / ||D^1/2 x*|| <= (l_max / l_1) (rho + rounding),
+    rho = ||D^-1/2 g|| / ||D^-1/2 x~||,
+
+where ``rounding`` bounds the float64 error of computing ``g`` itself
+(``c eps ||D^-1/2 (2 |L| |x| + |x~|)|| / ||D^-1/2 x~||``, ``c`` the largest row count plus 2).
+``l_max <= 2``. ``l_1`` comes from the cheapest source that suffices: Chung's bound
+``l_1 >= w_min / (diam vol)`` (diameter bounded by one breadth-first search), then the
+spectral summary (dense up to 1000 nodes, shift-invert or Lanczos above; computed up to
+:data:`SPECTRAL_MAX_NODES` nodes, or whenever a solver already computed it), less its own
+round-off. Where the rounding term alone exceeds the limit, no float64 answer can be
+certified: the problem is beyond double precision.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+import numpy as np
+from scipy.sparse.csgraph import shortest_path
+
+from relest_opt.core.linalg import safe_norm
+
+if TYPE_CHECKING:
+    from relest_opt.core.problem import Problem
+
+EPS = float(np.finfo(float).eps)
+ERROR_BOUND_LIMIT = 1e-2  # `converged` needs a certified relative error at most this
+SPECTRAL_MAX_NODES = 10_000  # above, l_1 is used only when already known (0.6 s at 10^4)
+PRECISION_SPREAD = 1.0 / EPS  # weight spreads at least this warn at construction
+UNKNOWN = (
+    "error bound not computed: Chung's bound does not suffice and l_1 is unknown (n = {n} > "
+    f"{SPECTRAL_MAX_NODES}); call ro.spectral_summary(problem) first to certify it"
+)
+
+
+@dataclass(frozen=True)
+class ErrorBound:
+    """The certified relative error of an estimate (``None`` where it could not be bounded).
+
+    ``value`` bounds ``||D^1/2 (x - x*)|| / ||D^1/2 x*||`` modulo the gauge; ``condition``
+    is the bound on ``l_max / l_1`` of the normalized Laplacian that was used, ``source``
+    where ``l_1`` came from, and ``rounding`` the part of ``value`` that float64 round-off
+    alone contributes.
+    """
+
+    value: float | None
+    condition: float | None
+    rounding: float | None
+    source: str
+
+    @property
+    def beyond_precision(self) -> bool:
+        return self.rounding is not None and self.rounding > ERROR_BOUND_LIMIT
+
+    def as_dict(self) -> dict[str, object]:
+        return {
+            "value": self.value,
+            "condition": self.condition,
+            "rounding": self.rounding,
+            "source": self.source,
+        }
+
+
+def error_bound(
+    problem: Problem, x: np.ndarray, gradient: np.ndarray | None = None, *, spectral: bool = True
+) -> ErrorBound:
+    """Bound the relative error of ``x`` against the least-squares estimate (module text).
+
+    ``spectral=False`` uses only the cheap bounds; ``True`` computes ``l_1`` when they do not
+    suffice (cached on the problem) up to :data:`SPECTRAL_MAX_NODES` nodes.
+
+    Examples
+    --------
+    >>> import relest_opt as ro
+    >>> prob = ro.Problem.simulate(ro.topologies.ring(20), seed=1)
+    >>> bound = ro.error_bound(prob, ro.solve(prob, "sparse-direct").x)
+    >>> bound.value < 1e-10
+    True
+    """
+    x = np.asarray(x, dtype=float)
+    xt = problem.normal.xt
+    g = problem.gradient(x) if gradient is None else gradient
+    degrees, scale = _scales(problem)
+    denominator = safe_norm(xt * scale)
+    if denominator == 0.0:
+        return ErrorBound(None, None, None, "x~ = 0: the estimate is 0, no relative error")
+    rho = safe_norm(g * scale) / denominator
+    with np.errstate(over="ignore"):
+        size = 2.0 * (degrees * np.abs(x) + problem.adjacency @ np.abs(x)) + np.abs(xt)
+    rounding = _row_count(problem) * EPS * safe_norm(size * scale) / denominator
+    lam1, source = _chung_floor(problem)
+    if lam1 <= 0.0 or (rho + rounding) * 2.0 > ERROR_BOUND_LIMIT * lam1:
+        known = _known_lambda_1(problem)
+        if known is None and spectral and problem.n <= SPECTRAL_MAX_NODES:
+            known = _spectral_lambda_1(problem)
+        if known is None:
+            why = UNKNOWN.format(n=problem.n) if spectral else "l_1 not computed (spectral=False)"
+            return ErrorBound(None, None, None, why)
+        lam1, source = max(lam1, known[0]), known[1]
+    if lam1 <= 0.0:
+        return ErrorBound(math.inf, math.inf, math.inf, source)
+    condition = 2.0 / lam1
+    return ErrorBound(condition * (rho + rounding), condition, condition * rounding, source)
+
+
+def weight_spread(problem: Problem) -> tuple[float, float]:
+    """Smallest and largest weight of the graph's edges (parallel measurements merged)."""
+    data = problem.adjacency.data
+    return float(data.min()), float(data.max())
+
+
+def _scales(problem: Problem) -> tuple[np.ndarray, np.ndarray]:
+    def compute() -> tuple[np.ndarray, np.ndarray]:
+        degrees = problem.normal.L.diagonal()
+        return degrees, 1.0 / np.sqrt(degrees)
+
+    return problem.derived(("certify", "scales"), compute, keep=True)
+
+
+def _row_count(problem: Problem) -> float:
+    return problem.derived(
+        ("certify", "rows"),
+        lambda: float(np.diff(problem.adjacency.indptr).max() + 3),
+        keep=True,
+    )
+
+
+def _chung_floor(problem: Problem) -> tuple[float, str]:
+    """Chung's ``l_1 >= w_min / (diam vol)``, the diameter bounded by twice the
+    eccentricity of node 0 (one breadth-first search)."""
+
+    def compute() -> tuple[float, str]:
+        w_min, _ = weight_spread(problem)
+        volume = float(problem.normal.L.diagonal().sum())
+        hops = shortest_path(problem.structure.adjacency, unweighted=True, indices=0)
+        diameter = max(1.0, min(problem.n - 1.0, 2.0 * float(hops.max())))
+        return w_min / (diameter * volume), "Chung's bound"
+
+    return problem.derived(("certify", "chung"), compute, keep=True)
+
+
+def _known_lambda_1(problem: Problem) -> tuple[float, str] | None:
+    summary = problem.known(
+        lambda key: (
+            key == ("certify", "spectral")
+            or (isinstance(key, tuple) and bool(key) and key[0] == "spectral_summary")
+        )
+    )
+    return None if summary is None else _floor_of(problem, summary.lambda_1)
+
+
+def _spectral_lambda_1(problem: Problem) -> tuple[float, str]:
+    from relest_opt.core.spectral import spectral_summary
+
+    summary = problem.derived(
+        ("certify", "spectral"),
+        lambda: spectral_summary(problem, diameter="bound"),
+        keep=True,
+    )
+    return _floor_of(problem, summary.lambda_1)
+
+
+def _floor_of(problem: Problem, lambda_1: float) -> tuple[float, str]:
+    """A computed ``l_1`` less its own round-off (``n eps l_max``, ``l_max <= 2``)."""
+    return max(lambda_1 - 2.0 * problem.n * EPS, 0.0), "spectral l_1"

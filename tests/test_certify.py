@@ -1,0 +1,128 @@
+"""The a-posteriori error bound: `converged` is certified, not just a small residual.
+
+References are independent of the core: numpy's ``lstsq`` on the weighted incidence system
+(its error grows with ``sqrt(cond L)``, not ``cond L``) and, on a path, exact rational sums.
+"""
+
+import warnings
+from fractions import Fraction
+
+import networkx as nx
+import numpy as np
+import pytest
+
+import relest_opt as ro
+from relest_opt.core.certify import ERROR_BOUND_LIMIT
+
+SOLVERS = ["cg", "amg-cg", "approx-chol-cg", "apxchol-pcg", "clarabel", "cvxpy-clarabel"]
+SOLVERS += ["casadi-ipopt", "casadi-qpoases", "sparse-direct", "auto", "lsqr", "pinv"]
+
+
+def _grid(low, high, seed=0):
+    graph = nx.grid_2d_graph(10, 10)
+    rng = np.random.default_rng(seed)
+    weights = {e: float(10 ** rng.uniform(np.log10(low), np.log10(high))) for e in graph.edges}
+    values = {e: float(rng.normal()) for e in graph.edges}
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ro.PrecisionWarning)
+        return ro.Problem.from_measurements(graph, values, weights)
+
+
+def _lstsq(problem):
+    root = np.sqrt(problem.weights)
+    C = np.zeros((problem.n_measurements, problem.n))
+    rows = np.arange(problem.n_measurements)
+    C[rows, problem.dst], C[rows, problem.src] = root, -root
+    return np.linalg.lstsq(C, root * problem.values, rcond=None)[0]
+
+
+def _relative_d_error(problem, x, reference):
+    """``||D^1/2 (x - x*)|| / ||D^1/2 x*||``, constants removed in the D inner product: the
+    norm the certificate bounds."""
+    d = problem.normal.L.diagonal()
+    d = d / d.max()
+
+    def norm(v):
+        v = v - (d @ v) / d.sum()
+        return float(np.sqrt(d @ v**2))
+
+    return norm(x - reference) / norm(reference)
+
+
+def _available(names):
+    return [name for name in names if ro.registry()[name].available]
+
+
+@pytest.mark.parametrize("name", _available(SOLVERS))
+def test_weights_beyond_double_precision_are_never_converged(name):
+    # issue 12: with weights over 1e-12..1e12 on a 10 x 10 grid, 8 of 22 solvers said
+    # `converged` 50% to 3000x off; every float64 answer is wrong there (80-digit reference)
+    problem = _grid(1e-12, 1e12)
+    solution = ro.solve(problem, name)
+    assert not solution.converged, (name, solution.residual, solution.error_bound)
+
+
+def test_a_weight_spread_beyond_float64_warns_at_construction():
+    graph = nx.path_graph(3)
+    with pytest.warns(ro.PrecisionWarning, match="spread from 1.0e-09 to 1.0e"):
+        ro.Problem.from_measurements(graph, {(0, 1): 1.0, (1, 2): 2.0}, {(0, 1): 1e-9, (1, 2): 1e9})
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        ro.Problem.from_measurements(graph, {(0, 1): 1.0, (1, 2): 2.0}, {(0, 1): 1e-6, (1, 2): 1e6})
+
+
+def test_beyond_precision_is_said_with_the_spread():
+    solution = ro.solve(_grid(1e-12, 1e12), "cg")
+    assert solution.status is ro.Status.INACCURATE
+    assert "beyond double precision" in solution.message
+    assert "spread" in solution.message
+
+
+@pytest.mark.parametrize("name", _available(SOLVERS))
+def test_converged_is_within_the_certified_error_and_the_bound_holds(name):
+    # at 1e-6..1e6, cg stopped at residual 6e-9 while 7% off, clarabel 2%, lsqr 1.5%: all
+    # were `converged`
+    problem = _grid(1e-6, 1e6)
+    reference = _lstsq(problem)
+    solution = ro.solve(problem, name)
+    error = _relative_d_error(problem, solution.x, reference)
+    if solution.converged:
+        assert error <= ERROR_BOUND_LIMIT
+    if solution.error_bound is not None:
+        assert error <= 1.01 * solution.error_bound + 1e-12, (error, solution.error_bound)
+
+
+def test_an_ill_conditioned_run_says_how_far_off_it_can_be():
+    solution = ro.solve(_grid(1e-6, 1e6), "cg")
+    assert solution.status is ro.Status.INACCURATE
+    assert "condition number" in solution.message and "smaller tol" in solution.message
+    assert solution.error_bound > ERROR_BOUND_LIMIT
+    tight = ro.solve(_grid(1e-6, 1e6), "sparse-direct")
+    assert tight.converged and tight.error_bound <= ERROR_BOUND_LIMIT
+
+
+def test_a_path_is_checked_against_exact_sums():
+    # a tree: the estimate is the running sum of the measurements, whatever the weights
+    n = 400
+    rng = np.random.default_rng(3)
+    values = rng.normal(size=n - 1) * 5
+    weights = rng.uniform(1.0, 20.0, n - 1)
+    problem = ro.Problem.from_arrays(np.arange(n - 1), np.arange(1, n), values, weights, n=n)
+    sums = [Fraction(0)]
+    for value in values:
+        sums.append(sums[-1] + Fraction(value))
+    mean = sum(sums) / n
+    exact = np.array([float(s - mean) for s in sums])
+    for name in ("cg", "sparse-direct", "clarabel", "sigma-eta"):
+        solution = ro.solve(problem, name)
+        error = _relative_d_error(problem, solution.x, exact)
+        assert not solution.converged or error <= ERROR_BOUND_LIMIT, (name, error)
+        assert solution.error_bound is None or error <= 1.01 * solution.error_bound + 1e-12
+
+
+def test_the_bound_is_cheap_where_chung_suffices_and_kept_across_forget():
+    problem = ro.Problem.simulate(ro.graphs.ring(50), seed=1)
+    bound = ro.error_bound(problem, ro.solve(problem, "sparse-direct").x)
+    assert bound.source == "Chung's bound" and bound.value < 1e-10
+    problem.forget_derived()
+    assert problem.known(lambda key: key == ("certify", "chung")) is not None

@@ -19,9 +19,9 @@ where ``rounding`` bounds the float64 error of computing ``g`` itself
 ``l_max <= 2``. ``l_1`` comes from the cheapest source that suffices: Chung's bound
 ``l_1 >= w_min / (diam vol)`` (diameter bounded by one breadth-first search), then the
 spectral summary (dense up to 1000 nodes, shift-invert or Lanczos above; computed up to
-:data:`SPECTRAL_MAX_NODES` nodes, or whenever a solver already computed it), less its own
-round-off. Where the rounding term alone exceeds the limit, no float64 answer can be
-certified: the problem is beyond double precision.
+:data:`SPECTRAL_MAX_NODES` nodes, :data:`GEOMETRIC_MAX_NODES` on geometric graphs, or whenever
+it is already known), less its own round-off. Where the rounding term alone exceeds the
+limit, no float64 answer can be certified: the problem is beyond double precision.
 """
 
 from __future__ import annotations
@@ -40,11 +40,13 @@ if TYPE_CHECKING:
 
 EPS = float(np.finfo(float).eps)
 ERROR_BOUND_LIMIT = 1e-2  # `converged` needs a certified relative error at most this
-SPECTRAL_MAX_NODES = 10_000  # above, l_1 is used only when already known (0.6 s at 10^4)
+SPECTRAL_MAX_NODES = 10_000  # above, l_1 is computed only on geometric graphs (0.6 s at 10^4)
+GEOMETRIC_MAX_NODES = 200_000  # ... by shift-invert (a 10^5 path: 0.6 s, 316 x 316 grid: 2 s)
 PRECISION_SPREAD = 1.0 / EPS  # weight spreads at least this warn at construction
 UNKNOWN = (
-    "error bound not computed: Chung's bound does not suffice and l_1 is unknown (n = {n} > "
-    f"{SPECTRAL_MAX_NODES}); call ro.spectral_summary(problem) first to certify it"
+    "error bound not computed: Chung's bound does not suffice and l_1 is unknown (n = {n}: "
+    f"computed up to {SPECTRAL_MAX_NODES} nodes, {GEOMETRIC_MAX_NODES} on geometric graphs); "
+    "call ro.spectral_summary(problem) first to certify it"
 )
 
 
@@ -82,7 +84,7 @@ def error_bound(
     """Bound the relative error of ``x`` against the least-squares estimate (module text).
 
     ``spectral=False`` uses only the cheap bounds; ``True`` computes ``l_1`` when they do not
-    suffice (cached on the problem) up to :data:`SPECTRAL_MAX_NODES` nodes.
+    suffice (cached on the problem) where that costs at most seconds (:func:`_affordable`).
 
     Examples
     --------
@@ -106,7 +108,7 @@ def error_bound(
     lam1, source = _chung_floor(problem)
     if lam1 <= 0.0 or (rho + rounding) * 2.0 > ERROR_BOUND_LIMIT * lam1:
         known = _known_lambda_1(problem)
-        if known is None and spectral and problem.n <= SPECTRAL_MAX_NODES:
+        if known is None and spectral and _affordable(problem):
             known = _spectral_lambda_1(problem)
         if known is None:
             why = UNKNOWN.format(n=problem.n) if spectral else "l_1 not computed (spectral=False)"
@@ -147,11 +149,31 @@ def _chung_floor(problem: Problem) -> tuple[float, str]:
     def compute() -> tuple[float, str]:
         w_min, _ = weight_spread(problem)
         volume = float(problem.normal.L.diagonal().sum())
-        hops = shortest_path(problem.structure.adjacency, unweighted=True, indices=0)
-        diameter = max(1.0, min(problem.n - 1.0, 2.0 * float(hops.max())))
+        diameter = max(1.0, min(problem.n - 1.0, 2.0 * _eccentricity(problem)))
         return w_min / (diameter * volume), "Chung's bound"
 
     return problem.derived(("certify", "chung"), compute, keep=True)
+
+
+def _affordable(problem: Problem) -> bool:
+    """Whether computing ``l_1`` costs at most seconds: any graph up to
+    :data:`SPECTRAL_MAX_NODES`, geometric ones (paths, rings, grids: cheap factorizations,
+    which shift-invert uses) up to :data:`GEOMETRIC_MAX_NODES`."""
+    from relest_opt.core.spectral import GEOMETRIC_DIAMETER
+
+    n = problem.n
+    if n <= SPECTRAL_MAX_NODES:
+        return True
+    return n <= GEOMETRIC_MAX_NODES and _eccentricity(problem) > GEOMETRIC_DIAMETER * math.log2(n)
+
+
+def _eccentricity(problem: Problem) -> float:
+    """Hops from node 0 to the farthest node (a lower bound on the diameter, half an upper)."""
+    return problem.derived(
+        ("certify", "eccentricity"),
+        lambda: float(shortest_path(problem.structure.adjacency, unweighted=True, indices=0).max()),
+        keep=True,
+    )
 
 
 def _known_lambda_1(problem: Problem) -> tuple[float, str] | None:

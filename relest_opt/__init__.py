@@ -38,6 +38,12 @@ from relest_opt.core.registry import available_solvers, get_solver, refresh_regi
 from relest_opt.core.solve import solve
 from relest_opt.core.solver import DEFAULT_RESIDUAL_TOL, Outcome, Solution, Solver, Status, Trace
 from relest_opt.core.spectral import SpectralSummary, ring_closed_form, spectral_summary
+from relest_opt.quality.uncertainty import (
+    Uncertainty,
+    covariance,
+    effective_resistance,
+    uncertainty,
+)
 
 topologies = graphs  # the name the first version used, kept
 _moved.install()
@@ -70,9 +76,12 @@ __all__ = [
     "SpectralSummary",
     "Status",
     "Trace",
+    "Uncertainty",
     "UnknownSolver",
     "agreement",
     "available_solvers",
+    "covariance",
+    "effective_resistance",
     "error_bound",
     "errors",
     "get_solver",
@@ -85,4 +94,5 @@ __all__ = [
     "solve",
     "spectral_summary",
     "topologies",
+    "uncertainty",
 ]

@@ -1,0 +1,1 @@
+"""How good an estimate is: uncertainty (covariance, effective resistance), and quality."""

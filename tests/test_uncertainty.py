@@ -1,0 +1,133 @@
+"""ro.uncertainty against the dense pseudo-inverse, the dense reduced inverse, and GTSAM."""
+
+import networkx as nx
+import numpy as np
+import pytest
+
+import relest_opt as ro
+from relest_opt.quality.selected_inverse import inverse_diagonal
+
+
+def _weighted(graph, seed=0, both=0.3):
+    """Random weights; some edges measured in both directions (parallel measurements)."""
+    rng = np.random.default_rng(seed)
+    values, weights = {}, {}
+    for u, v in graph.edges:
+        pairs = [(u, v), (v, u)] if rng.random() < both else [(u, v)]
+        for pair in pairs:
+            values[pair], weights[pair] = float(rng.normal()), float(rng.uniform(0.1, 10.0))
+    return ro.Problem.from_measurements(graph, values, weights)
+
+
+def _information(problem):
+    """C^T W C, built here from the measurements (independent of the core's L)."""
+    n = problem.n
+    J = np.zeros((n, n))
+    for s, d, w in zip(problem.src, problem.dst, problem.weights, strict=True):
+        J[s, s] += w
+        J[d, d] += w
+        J[s, d] -= w
+        J[d, s] -= w
+    return J
+
+
+GRAPHS = {
+    "barabasi-albert": nx.barabasi_albert_graph(60, 2, seed=1),
+    "grid": nx.convert_node_labels_to_integers(nx.grid_2d_graph(6, 9)),
+    "lollipop": nx.lollipop_graph(8, 12),
+    "erdos-renyi": nx.connected_watts_strogatz_graph(50, 4, 0.3, seed=2),
+}
+
+
+@pytest.mark.parametrize("name", sorted(GRAPHS))
+def test_exact_variance_is_the_pseudo_inverse_diagonal(name):
+    problem = _weighted(GRAPHS[name])
+    result = ro.uncertainty(problem)
+    expected = np.diag(np.linalg.pinv(_information(problem), hermitian=True))
+    assert result.gauge == "min-norm"
+    np.testing.assert_allclose(result.variance, expected, rtol=0, atol=1e-10)
+
+
+@pytest.mark.parametrize("name", sorted(GRAPHS))
+def test_exact_variance_with_anchors_is_the_reduced_inverse(name):
+    problem = _weighted(GRAPHS[name], seed=3)
+    anchors = [problem.nodes[0], problem.nodes[7]]
+    result = ro.uncertainty(problem, anchors=anchors)
+    J = _information(problem)
+    free = [i for i in range(problem.n) if problem.nodes[i] not in anchors]
+    expected = np.zeros(problem.n)
+    expected[free] = np.diag(np.linalg.inv(J[np.ix_(free, free)]))
+    assert result.gauge == "anchored" and result.anchors == tuple(anchors)
+    np.testing.assert_allclose(result.variance, expected, rtol=0, atol=1e-10)
+
+
+def test_selected_inversion_matches_the_dense_inverse_on_a_grid_factor():
+    problem = ro.Problem.simulate(ro.graphs.index_from_spec("grid:30"), seed=1)
+    M = (2.0 * problem.normal.L)[1:, 1:]
+    expected = np.diag(np.linalg.inv(M.toarray()))
+    np.testing.assert_allclose(inverse_diagonal(M), expected, rtol=1e-11)
+
+
+def test_effective_resistance_and_covariance_match_the_pseudo_inverse():
+    problem = _weighted(GRAPHS["lollipop"], seed=4)
+    S = np.linalg.pinv(_information(problem), hermitian=True)
+    i, j = problem.nodes.index(3), problem.nodes.index(17)
+    expected = S[i, i] + S[j, j] - 2 * S[i, j]
+    assert ro.effective_resistance(problem, 3, 17) == pytest.approx(expected, rel=1e-10)
+    pairs = [(3, 17), (3, 3), (17, 0)]
+    index = [(problem.nodes.index(u), problem.nodes.index(v)) for u, v in pairs]
+    np.testing.assert_allclose(
+        ro.covariance(problem, pairs), [S[a, b] for a, b in index], rtol=0, atol=1e-12
+    )
+
+
+def test_the_estimate_states_error_bars_that_cover_the_exact_variance():
+    problem = ro.Problem.simulate(ro.graphs.index_from_spec("grid:100"), seed=2)
+    exact = ro.uncertainty(problem).variance
+    for anchors in (None, [0]):
+        exact = ro.uncertainty(problem, anchors=anchors).variance
+        estimate = ro.uncertainty(problem, "estimate", anchors=anchors, probes=200, seed=5)
+        free = exact > 0
+        z = np.abs(estimate.variance - exact)[free] / estimate.error[free]
+        assert np.mean(z <= 3.0) >= 0.99, np.quantile(z, [0.5, 0.99])
+        assert np.median(np.abs(estimate.variance - exact)[free] / exact[free]) < 0.1
+
+
+def test_matches_gtsam_marginals_with_a_tight_prior_on_the_anchor():
+    gtsam = pytest.importorskip("gtsam")
+    problem = _weighted(GRAPHS["barabasi-albert"], seed=6)
+    anchor, sigma = problem.nodes[0], 1e-6
+    graph, values = gtsam.NonlinearFactorGraph(), gtsam.Values()
+    for s, d, y, w in zip(problem.src, problem.dst, problem.values, problem.weights, strict=True):
+        noise = gtsam.noiseModel.Isotropic.Precision(1, float(w))
+        graph.add(gtsam.BetweenFactorDouble(int(s), int(d), float(y), noise))
+    graph.add(
+        gtsam.PriorFactorDouble(0, 0.0, gtsam.noiseModel.Isotropic.Sigma(1, sigma))
+    )  # node index 0 is problem.nodes[0]
+    for k in range(problem.n):
+        values.insert(k, 0.0)
+    marginals = gtsam.Marginals(graph, values)
+    theirs = np.array([marginals.marginalCovariance(k)[0, 0] for k in range(problem.n)])
+    ours = ro.uncertainty(problem, anchors=[anchor]).variance
+    np.testing.assert_allclose(ours, theirs - sigma**2, rtol=1e-8, atol=1e-10)
+
+
+@pytest.mark.parametrize(
+    "kwargs, message",
+    [
+        ({"method": "dense"}, "method must be one of exact, estimate"),
+        ({"method": "estimate", "probes": 1}, "probes must be an integer >= 2"),
+        ({"anchors": ["nope"]}, "nope"),
+        ({"anchors": 5}, "anchors must be a list of node labels"),
+    ],
+)
+def test_bad_arguments_are_refused(kwargs, message):
+    problem = ro.Problem.simulate(ro.graphs.ring(6), seed=0)
+    with pytest.raises(ro.InvalidProblem, match=message):
+        ro.uncertainty(problem, **kwargs)
+
+
+def test_every_node_an_anchor_is_refused():
+    problem = ro.Problem.simulate(ro.graphs.ring(4), seed=0)
+    with pytest.raises(ro.InvalidProblem, match="every node is an anchor"):
+        ro.uncertainty(problem, anchors=list(problem.nodes))

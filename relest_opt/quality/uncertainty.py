@@ -236,9 +236,7 @@ def _iterative(problem: Problem, b: np.ndarray, free: np.ndarray | None) -> np.n
     M = sp.csr_array(2.0 * problem.normal.L)[free][:, free]
     inverse = 1.0 / M.diagonal()
     y = np.zeros(problem.n)
-    y[free], info = spla.cg(
-        M, b[free], rtol=PROBE_RTOL, maxiter=100_000, M=sp.diags_array(inverse)
-    )
+    y[free], info = spla.cg(M, b[free], rtol=PROBE_RTOL, maxiter=100_000, M=sp.diags_array(inverse))
     if info != 0:
         raise SolverFailed(f"a probe's solve did not reach {PROBE_RTOL:g} (cg info {info})")
     return y

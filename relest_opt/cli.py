@@ -371,6 +371,14 @@ def cmd_speed(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_quality(args: argparse.Namespace) -> int:
+    from relest_opt.reports import quality
+
+    paths = quality.write(Path(args.out), log=_log)
+    print("wrote " + ", ".join(str(p) for p in paths))
+    return 0
+
+
 def cmd_estimators(args: argparse.Namespace) -> int:
     from relest_opt.reports import estimators
 
@@ -637,6 +645,14 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="reports/performance", help="output folder")
     p.set_defaults(command=cmd_report)
 
+    p = sub.add_parser(
+        "quality",
+        help="estimation quality: scaling laws, uncertainty vs GTSAM, estimators vs truth",
+        description="Writes a report folder (about 3 minutes). The committed one is "
+        "regenerated with --out reports/quality.",
+    )
+    p.add_argument("--out", default="quality-report", help="output folder (default: %(default)s)")
+    p.set_defaults(command=cmd_quality)
     p = sub.add_parser("estimators", help="distributed estimators: iterations, rates, messages")
     p.add_argument("--out", default="reports/estimators", help="output folder")
     p.set_defaults(command=cmd_estimators)

@@ -3,8 +3,10 @@
 import networkx as nx
 import numpy as np
 import pytest
+import scipy.sparse as sp
 
 import relest_opt as ro
+from relest_opt.core.linalg import spd_lu
 from relest_opt.quality.selected_inverse import inverse_diagonal
 
 
@@ -131,3 +133,18 @@ def test_every_node_an_anchor_is_refused():
     problem = ro.Problem.simulate(ro.graphs.ring(4), seed=0)
     with pytest.raises(ro.InvalidProblem, match="every node is an anchor"):
         ro.uncertainty(problem, anchors=list(problem.nodes))
+
+
+def test_the_compiled_and_numpy_recurrences_agree():
+    from relest_opt.quality import selected_inverse
+
+    pytest.importorskip("numba")
+    problem = _weighted(GRAPHS["barabasi-albert"], seed=7)
+    M = sp.csc_array(_information(problem)[1:, 1:])
+    lu = spd_lu(M)
+    lower, d = sp.csc_array(lu.L), lu.U.diagonal()
+    lower.sort_indices()
+    fast = selected_inverse.takahashi(lower, d, compiled=True)
+    plain = selected_inverse.takahashi(lower, d, compiled=False)
+    np.testing.assert_allclose(fast[0], plain[0], rtol=1e-13)
+    np.testing.assert_allclose(fast[1], plain[1], rtol=1e-12, atol=1e-14)

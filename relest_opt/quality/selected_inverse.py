@@ -8,11 +8,14 @@ Erisman and Tinney 1975), with ``S_j`` the rows of column ``j`` of ``L`` below t
 
 Every ``Z[S_j, S_j]`` lies on the pattern of ``L + L^T`` (the filled graph is chordal), so only
 that pattern is ever computed: ``O(sum_j |S_j|^2)`` work, against ``O(n nnz(L))`` for ``n``
-solves. On a 100 x 100 grid Laplacian: 0.3 s, where 10^4 SuperLU solves take 24 s.
+solves. On a 100 x 100 grid Laplacian, factorization included: 0.05 s with the numba kernel
+(the ``fast`` extra; compiled once, then cached), 0.35 s without, where 10^4 SuperLU solves
+take 24 s; on 316 x 316: 1.7 s (8.4 s without).
 
-The loop runs over the factor's columns, one vectorised gather per column (the dependencies
-between columns are what make it exact); the factor is SuperLU's, taken without pivoting in
-symmetric mode so that its ``U`` is ``D L^T``.
+The recurrences run column by column (each column needs the later ones): compiled by numba
+when installed, else one vectorised numpy gather per column. The factor is SuperLU's, taken
+without pivoting in symmetric mode so that its ``U`` is ``D L^T``. (Batching the columns of
+one elimination-tree depth in numpy was tried: slower, 0.48 s.)
 """
 
 from __future__ import annotations
@@ -35,22 +38,34 @@ def inverse_diagonal(matrix: sp.sparray) -> np.ndarray:
     d = lu.U.diagonal()
     if np.any(d <= 0):
         raise SolverFailed("the matrix is not positive definite (a pivot <= 0)")
-    z_diag, _ = _takahashi(lower, d)
+    z_diag, _ = takahashi(lower, d)
     return z_diag[lu.perm_c]  # SuperLU's B = Pr M Pc has B[p[i], p[j]] = M[i, j]
 
 
-def _takahashi(lower: sp.csc_array, d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """``diag(Z)`` and ``Z`` on the strictly lower pattern of ``lower`` (unit diagonal)."""
+def takahashi(
+    lower: sp.csc_array, d: np.ndarray, compiled: bool | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """``diag(Z)`` and ``Z`` on the strictly lower pattern of ``lower`` (unit diagonal).
+
+    ``compiled``: the numba kernel (``None``: when numba is installed, the ``fast`` extra),
+    else one vectorised numpy gather per column (same arithmetic; 0.33 s on a 100 x 100 grid
+    against 0.01 s compiled).
+    """
     n = lower.shape[0]
     indptr, indices, data = lower.indptr, lower.indices, lower.data
-    # strictly lower part: drop the stored unit diagonal
     column = np.repeat(np.arange(n), np.diff(indptr))
-    below = indices > column
+    below = indices > column  # drop the stored unit diagonal
     ptr = np.concatenate([[0], np.cumsum(np.bincount(column[below], minlength=n))])
-    rows, values = indices[below].astype(np.int64), data[below]
+    rows, values = indices[below].astype(np.int64), data[below].astype(float)
     z = np.zeros(rows.size)
     z_diag = np.zeros(n)
     position = np.full(n, -1, dtype=np.int64)
+    kernel = _kernel() if compiled is not False else None
+    if compiled and kernel is None:
+        raise SolverFailed("the compiled selected inversion needs numba: pip install numba")
+    if kernel is not None:
+        kernel(ptr, rows, values, np.asarray(d, dtype=float), z, z_diag, position)
+        return z_diag, z
     for j in range(n - 1, -1, -1):
         start, stop = ptr[j], ptr[j + 1]
         S = rows[start:stop]
@@ -75,3 +90,43 @@ def _takahashi(lower: sp.csc_array, d: np.ndarray) -> tuple[np.ndarray, np.ndarr
         z_diag[j] = 1.0 / d[j] + ell @ t
         position[S] = -1
     return z_diag, z
+
+
+_COMPILED: list = []
+
+
+def _kernel():  # the numba kernel, compiled (and cached on disk) on first use; None without
+    if not _COMPILED:
+        try:
+            import numba
+        except ImportError:
+            _COMPILED.append(None)
+        else:
+            _COMPILED.append(numba.njit(cache=True, nogil=True)(_loops))
+    return _COMPILED[0]
+
+
+def _loops(ptr, rows, values, d, z, z_diag, position):  # pragma: no cover - compiled
+    """The recurrences of the module text, column by column, as plain loops for numba."""
+    n = d.size
+    t = np.zeros(n)
+    for j in range(n - 1, -1, -1):
+        start, stop = ptr[j], ptr[j + 1]
+        m = stop - start
+        for a in range(m):
+            position[rows[start + a]] = a
+            t[a] = z_diag[rows[start + a]] * values[start + a]
+        for a in range(m):
+            k = rows[start + a]
+            ell_k = values[start + a]
+            for b in range(ptr[k], ptr[k + 1]):
+                p = position[rows[b]]
+                if p >= 0:
+                    t[p] += z[b] * ell_k  # Z[r, k] L[k, j] into row r
+                    t[a] += z[b] * values[start + p]  # Z[k, r] L[r, j] into row k
+        acc = 0.0
+        for a in range(m):
+            z[start + a] = -t[a]
+            acc += values[start + a] * t[a]
+            position[rows[start + a]] = -1
+        z_diag[j] = 1.0 / d[j] + acc

@@ -15,8 +15,9 @@ Methods
     ``diag(M^-1)`` by selected inversion on the factor's pattern
     (:mod:`relest_opt.quality.selected_inverse`); the minimum-norm gauge follows from
     ``Sigma = P G P`` (``G``: the grounded inverse padded with zeros, ``P = I - 1 1^T / n``):
-    ``Sigma_ii = G_ii - 2 (G 1)_i / n + 1^T G 1 / n^2``. Measured here: 0.33 s on a 100 x 100
-    grid, where GTSAM 4.3.0's ``Marginals`` takes 36 s.
+    ``Sigma_ii = G_ii - 2 (G 1)_i / n + 1^T G 1 / n^2``. Measured here: 0.05 s on a 100 x 100
+    grid (with numba; 0.35 s without), where GTSAM 4.3.0's ``Marginals`` takes 7 s
+    (``reports/quality``).
 ``"estimate"``
     Random projection (Johnson-Lindenstrauss; Spielman and Srivastava 2011):
     ``Sigma_ii = ||W^1/2 C Sigma e_i||^2``, so with ``k`` random sign vectors ``q_t`` over the
@@ -43,7 +44,7 @@ from relest_opt.core.problem import Problem
 from relest_opt.quality.selected_inverse import inverse_diagonal
 
 METHODS = ("exact", "estimate")
-EXACT_MAX_NODES = 300_000  # selected inversion: 8 s on a 316 x 316 grid; above, use "estimate"
+EXACT_MAX_NODES = 300_000  # selected inversion: 1.7 s on a 316 x 316 grid; above, "estimate"
 FACTOR_MAX_NODES = 200_000  # probes share one factorization up to here
 PROBE_RTOL = 1e-10  # relative residual of each probe's solve above FACTOR_MAX_NODES
 

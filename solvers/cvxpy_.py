@@ -41,6 +41,7 @@ class Compiled:
 class _Cvxpy(Solver):
     requires = ("cvxpy",)
     backend = "cvxpy"
+    accepts_anchors = True  # anchored: equality constraints x[A] == a replace sum(x) == 0
     cvxpy_solver: ClassVar[str]
     schema: Mapping[str, Any] = {
         "formulation": options.Choice("quad_form", "the cvxpy model", choices=FORMULATIONS),
@@ -69,7 +70,11 @@ class _Cvxpy(Solver):
         else:
             ls = problem.least_squares
             objective = 0.5 * cp.sum_squares(ls.C @ x + ls.y)
-        model = cp.Problem(cp.Minimize(objective), [cp.sum(x) == 0])
+        if problem.anchored:
+            constraints = [x[problem.anchor_index] == problem.anchor_values]
+        else:
+            constraints = [cp.sum(x) == 0]
+        model = cp.Problem(cp.Minimize(objective), constraints)
         data, chain, inverse = model.get_problem_data(
             self.cvxpy_solver, solver_opts=options["solver_options"]
         )

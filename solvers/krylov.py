@@ -27,6 +27,7 @@ class CG(LaplacianIteration):
     name = "cg"
     summary = "scipy conjugate gradients on L x = x~/2, Jacobi preconditioner"
     backend = "scipy"
+    accepts_anchors = True
     schema: Mapping[str, Any] = {
         **LAPLACIAN_OPTIONS,
         "preconditioner": options.Choice(
@@ -35,7 +36,7 @@ class CG(LaplacianIteration):
     }
 
     def prepare(self, problem: Problem, options: Mapping[str, Any]) -> Any:
-        L = problem.normal.L
+        L = self.system(problem).L
         if options["preconditioner"] == "none":
             return L, None
         return L, sp.diags_array(1.0 / L.diagonal())

@@ -36,6 +36,7 @@ class PseudoInverse(Solver):
     name = "pinv"
     summary = "dense pseudo-inverse x* = 1/2 L^+ x~ (eq. 5)"
     backend = "numpy"
+    accepts_anchors = True  # anchored: the inverse of the free nodes' definite block
 
     def validate(self, problem: Problem, options: dict[str, Any]) -> dict[str, Any]:
         need = DENSE_COPIES * 8 * problem.n**2
@@ -50,9 +51,14 @@ class PseudoInverse(Solver):
 
     def build(self, problem: Problem, options: Mapping[str, Any]) -> np.ndarray:
         n = problem.n
+        if problem.anchored:
+            return np.linalg.inv(problem.reduced.L.toarray())
         dense = problem.normal.L.toarray()
         return np.linalg.pinv(dense, hermitian=True, rtol=n * np.finfo(float).eps)
 
     def run(self, problem: Problem, model: np.ndarray, options: Mapping[str, Any]) -> Outcome:
+        if problem.anchored:
+            x = problem.complete(0.5 * (model @ problem.reduced.xt))
+            return Outcome(x=x, claimed_converged=True, backend_status="computed")
         x = 0.5 * (model @ problem.normal.xt)
         return Outcome(x=x, claimed_converged=True, backend_status="computed")

@@ -12,20 +12,27 @@ from collections.abc import Mapping
 from typing import Any
 
 from relest_opt import Outcome, Problem, Solver
-from relest_opt.core.linalg import GroundedFactorization
+from relest_opt.core.linalg import GroundedFactorization, spd_lu
 
 
 class SparseDirect(Solver):
     name = "sparse-direct"
     summary = "grounded sparse LU of L (SuperLU), minimum-norm gauge"
     backend = "scipy"
+    accepts_anchors = True  # anchored: the free nodes' definite system, factorized as is
 
-    def build(self, problem: Problem, options: Mapping[str, Any]) -> GroundedFactorization:
+    def build(self, problem: Problem, options: Mapping[str, Any]) -> Any:
+        if problem.anchored:
+            return spd_lu(problem.reduced.L)
         return GroundedFactorization(problem.normal.L)
 
-    def run(
-        self, problem: Problem, model: GroundedFactorization, options: Mapping[str, Any]
-    ) -> Outcome:
+    def run(self, problem: Problem, model: Any, options: Mapping[str, Any]) -> Outcome:
+        if problem.anchored:
+            x = problem.complete(model.solve(0.5 * problem.reduced.xt))
+            nnz = int(model.L.nnz + model.U.nnz)
+            return Outcome(
+                x=x, claimed_converged=True, backend_status="factorized", info={"factor_nnz": nnz}
+            )
         x = model.solve(0.5 * problem.normal.xt)
         return Outcome(
             x=x,

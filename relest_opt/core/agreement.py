@@ -2,7 +2,8 @@
 
 The cost is unchanged by ``x -> x + c 1``, so two correct solvers may return estimates that
 differ by a constant. :func:`agreement` compares them after removing each one's mean (the
-least-squares best constant), reports that constant as ``gauge_offset``, and explains it: a
+least-squares best constant; on an anchored problem, which has no gauge, nothing is removed),
+reports that constant as ``gauge_offset``, and explains it: a
 distributed scheme keeps its degree-weighted mean ``d^T x / 1^T d`` at the start's, so from
 ``x(0) = 0`` it differs from the minimum-norm solution by ``d^T x* / 1^T d`` on every
 non-regular graph. That offset is a property of the scheme, not a disagreement.
@@ -76,9 +77,10 @@ def agreement(
     """
     xa = problem.check_vector(_vector(a), "a")
     xb = problem.check_vector(_vector(b), "b")
-    offset = float(xa.mean() - xb.mean())
+    # anchored problems have no gauge: the estimates are compared as they are
+    offset = 0.0 if problem.anchored else float(xa.mean() - xb.mean())
     centered_a = xa - xa.mean()
-    diff = float(np.max(np.abs(centered_a - (xb - xb.mean()))))
+    diff = float(np.max(np.abs(xa - xb - offset)))
     scale = float(np.max(np.abs(centered_a)))
     tolerance = atol + rtol * scale
     gauges = (_gauge(a), _gauge(b))

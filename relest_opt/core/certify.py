@@ -95,21 +95,26 @@ def error_bound(
     True
     """
     x = np.asarray(x, dtype=float)
-    xt = problem.normal.xt
     g = problem.gradient(x) if gradient is None else gradient
     degrees, scale = _scales(problem)
+    with np.errstate(over="ignore"):
+        size = 2.0 * (degrees * np.abs(x) + problem.adjacency @ np.abs(x)) + np.abs(
+            problem.normal.xt
+        )
+    xt = problem.normal.xt
+    if problem.anchored:  # the free nodes' equations (docs/design.md, "Anchors")
+        free = problem.free_index
+        g, size, xt, scale = g[free], size[free], problem.reduced.xt, scale[free]
     denominator = safe_norm(xt * scale)
     if denominator == 0.0:
         return ErrorBound(None, None, None, "x~ = 0: the estimate is 0, no relative error")
     rho = safe_norm(g * scale) / denominator
-    with np.errstate(over="ignore"):
-        size = 2.0 * (degrees * np.abs(x) + problem.adjacency @ np.abs(x)) + np.abs(xt)
     rounding = _row_count(problem) * EPS * safe_norm(size * scale) / denominator
-    lam1, source = _chung_floor(problem)
+    lam1, source = _anchored_floor(problem) if problem.anchored else _chung_floor(problem)
     if lam1 <= 0.0 or (rho + rounding) * 2.0 > ERROR_BOUND_LIMIT * lam1:
-        known = _known_lambda_1(problem)
+        known = None if problem.anchored else _known_lambda_1(problem)
         if known is None and spectral and _affordable(problem):
-            known = _spectral_lambda_1(problem)
+            known = _anchored_lambda(problem) if problem.anchored else _spectral_lambda_1(problem)
         if known is None:
             why = UNKNOWN.format(n=problem.n) if spectral else "l_1 not computed (spectral=False)"
             return ErrorBound(None, None, None, why)
@@ -118,6 +123,45 @@ def error_bound(
         return ErrorBound(math.inf, math.inf, math.inf, source)
     condition = 2.0 / lam1
     return ErrorBound(condition * (rho + rounding), condition, condition * rounding, source)
+
+
+def _anchored_floor(problem: Problem) -> tuple[float, str]:
+    """``l_min(D^-1/2 L_FF D^-1/2) >= w_min / (h vol_F)``, ``h`` the largest hop distance to
+    the nearest anchor (Chung's path argument with the anchors at 0)."""
+
+    def compute() -> tuple[float, str]:
+        w_min, _ = weight_spread(problem)
+        volume = float(problem.normal.L.diagonal()[problem.free_index].sum())
+        hops = shortest_path(
+            problem.structure.adjacency, unweighted=True, indices=problem.anchor_index
+        ).min(axis=0)
+        return w_min / (max(1.0, float(hops.max())) * volume), "Chung's bound (anchored)"
+
+    return problem.derived(("certify", "anchored-floor"), compute, keep=True)
+
+
+def _anchored_lambda(problem: Problem) -> tuple[float, str]:
+    """The smallest eigenvalue of the scaled reduced matrix: dense up to 2000 free nodes,
+    else Lanczos on its inverse (one sparse factorization)."""
+
+    def compute() -> float:
+        import scipy.sparse as sp
+        import scipy.sparse.linalg as spla
+
+        from relest_opt.core.linalg import spd_lu
+
+        M = problem.reduced.L
+        root = 1.0 / np.sqrt(M.diagonal())
+        N = sp.diags_array(root) @ M @ sp.diags_array(root)
+        if N.shape[0] <= 2000:
+            return float(np.linalg.eigvalsh(N.toarray())[0])
+        lu = spd_lu(sp.csc_array(N))
+        operator = spla.LinearOperator(N.shape, matvec=lu.solve, dtype=float)
+        top = spla.eigsh(operator, k=1, which="LA", return_eigenvectors=False)[0]
+        return 1.0 / float(top)
+
+    value = problem.derived(("certify", "anchored-lambda"), compute, keep=True)
+    return max(value - 2.0 * problem.n * EPS, 0.0), "spectral l_min (anchored)"
 
 
 def weight_spread(problem: Problem) -> tuple[float, float]:

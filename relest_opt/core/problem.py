@@ -23,6 +23,7 @@ of unit weights with both directions measured: ``L`` is then the plain graph Lap
 
 from __future__ import annotations
 
+import math
 import sys
 import warnings
 from collections.abc import Callable, Hashable, Mapping, Sequence
@@ -162,6 +163,7 @@ class Problem:
         true_states: np.ndarray | None = None,
         origin: Mapping[str, Any] | None = None,
         adjacency: sp.csr_array | None = None,
+        anchors: Mapping[int, float] | None = None,
     ) -> None:
         self._index = index
         self.graph = graph
@@ -175,6 +177,7 @@ class Problem:
         self._kept: dict[Hashable, Any] = {}
         self._check_representable()
         self._warn_precision()
+        self.anchor_index, self.anchor_values = _anchor_arrays(index, anchors)
         if adjacency is not None:  # assembled already by the caller, from these pairs
             self.__dict__["adjacency"] = adjacency
 
@@ -186,6 +189,7 @@ class Problem:
         seed: int | None = 0,
         noise: str | NoiseModel = "uniform",
         states: np.ndarray | Mapping[Hashable, float] | None = None,
+        anchors: Sequence[Hashable] | Mapping[Hashable, float] | None = None,
     ) -> Problem:
         """Draw true states and two independent noisy measurements per edge.
 
@@ -202,6 +206,9 @@ class Problem:
         states
             True states (an array in node order or a mapping label -> value); default: drawn
             from U(-1, 1).
+        anchors
+            Nodes whose states are known: labels (known at their true states) or a mapping
+            label -> known value (see :attr:`anchors`).
 
         Each edge ``{i, j}`` gets ``x~_ij = x_j - x_i + e_ij`` and ``x~_ji = x_i - x_j + e_ji``
         with independent noise draws, and unit weights.
@@ -218,6 +225,8 @@ class Problem:
         dst = np.concatenate([index.edge_v, index.edge_u])
         values = truth[dst] - truth[src] + model.sample(rng, src.size)
         origin = {"source": "simulate", "seed": seed, "noise": repr(model)}
+        if anchors is not None and not isinstance(anchors, Mapping):
+            anchors = {label: float(truth[_label_index(index, label)]) for label in anchors}
         return cls(
             index,
             src,
@@ -227,6 +236,7 @@ class Problem:
             graph=None if isinstance(graph, GraphIndex) else graph,
             true_states=truth,
             origin=origin,
+            anchors=_anchor_map(index, anchors),
         )
 
     @classmethod
@@ -235,11 +245,14 @@ class Problem:
         graph: nx.Graph,
         measurements: Mapping[tuple[Hashable, Hashable], float],
         weights: Mapping[tuple[Hashable, Hashable], float] | None = None,
+        *,
+        anchors: Mapping[Hashable, float] | None = None,
     ) -> Problem:
         """A problem from a user's data: ``{(i, j): measured x_j - x_i}``.
 
         Every edge must be measured in at least one direction; both directions may be given.
         ``weights`` (optional, same keys) are positive inverse variances; default 1.
+        ``anchors`` ``{label: value}``: nodes whose states are known (:attr:`anchors`).
         """
         index = GraphIndex.from_networkx(graph)
         if not isinstance(measurements, Mapping):
@@ -255,7 +268,8 @@ class Problem:
         w = np.ones(len(keys)) if weights is None else _weights_for(keys, weights)
         _check_pairs_cover_edges(index, src, dst)
         origin = {"source": "measurements", "weighted": weights is not None}
-        return cls(index, src, dst, values, w, graph=graph, origin=origin)
+        known = _anchor_map(index, anchors)
+        return cls(index, src, dst, values, w, graph=graph, origin=origin, anchors=known)
 
     @classmethod
     def from_arrays(
@@ -268,6 +282,7 @@ class Problem:
         n: int | None = None,
         nodes: Sequence[Hashable] | None = None,
         origin: Mapping[str, Any] | None = None,
+        anchors: Mapping[Hashable, float] | None = None,
     ) -> Problem:
         """A problem from index arrays: node ``src[k]`` measured ``x_dst[k] - x_src[k]`` as
         ``values[k]``, with weight ``weights[k]`` (inverse variance; default 1).
@@ -310,7 +325,8 @@ class Problem:
             )
         index, adjacency = GraphIndex.from_pairs(n, src, dst, 0.5 * w, nodes)
         origin = {"source": "arrays", **(origin or {})}
-        return cls(index, src, dst, values, w, origin=origin, adjacency=adjacency)
+        known = _anchor_map(index, anchors)
+        return cls(index, src, dst, values, w, origin=origin, adjacency=adjacency, anchors=known)
 
     @classmethod
     def read(cls, path: str | Path, **options: Any) -> Problem:
@@ -426,6 +442,47 @@ class Problem:
         except the core's own checks (``keep=True``)."""
         self._derived.clear()
 
+    # ------------------------------------------------------------------ anchors
+    @property
+    def anchored(self) -> bool:
+        """Whether some nodes' states are known (then there is no gauge: ``"anchored"``)."""
+        return bool(self.anchor_index.size)
+
+    @property
+    def anchors(self) -> dict[Hashable, float]:
+        """``{label: known value}`` of the anchored nodes (empty when none).
+
+        With anchors ``A`` at values ``a`` the least-squares estimate minimises eq. (1) over
+        the free nodes ``F`` only: ``2 L_FF x_F = x~_F - 2 L_FA a`` (the grounded system,
+        ``docs/design.md``), ``x_A = a``; connected graphs make ``L_FF`` definite.
+        """
+        nodes = self.nodes
+        return {
+            nodes[i]: float(v) for i, v in zip(self.anchor_index, self.anchor_values, strict=True)
+        }
+
+    @cached_property
+    def free_index(self) -> np.ndarray:
+        """The nodes not anchored, in node order."""
+        return _frozen(np.setdiff1d(np.arange(self.n), self.anchor_index))
+
+    @cached_property
+    def reduced(self) -> NormalEquations:
+        """The anchored problem's system on the free nodes: ``L_FF x_F = xt / 2`` with
+        ``xt = x~_F - 2 L_FA a`` (``NormalEquations`` of the free nodes; ``L`` definite)."""
+        free, anchored = self.free_index, self.anchor_index
+        L = sp.csr_array(self.normal.L)
+        rows = L[free]
+        xt = self.normal.xt[free] - 2.0 * (rows[:, anchored] @ self.anchor_values)
+        return NormalEquations(L=sp.csr_array(rows[:, free]), xt=_frozen(xt))
+
+    def complete(self, x_free: np.ndarray) -> np.ndarray:
+        """The full state vector from the free nodes' states and the anchors' values."""
+        x = np.empty(self.n)
+        x[self.free_index] = x_free
+        x[self.anchor_index] = self.anchor_values
+        return x
+
     def index_of(self, label: Hashable) -> int:
         try:
             return self._index.index[label]
@@ -531,23 +588,66 @@ class Problem:
         return np.einsum("ti,ti->t", error, (self.normal.L @ error.T).T)
 
     def relative_residual(self, x: np.ndarray, gradient: np.ndarray | None = None) -> float:
-        """``||2 L x - x~|| / ||x~||`` (absolute ``||2 L x||`` when ``x~ = 0``)."""
+        """``||2 L x - x~|| / ||x~||`` (absolute ``||2 L x||`` when ``x~ = 0``); on an
+        anchored problem, over the free nodes' rows, relative to the reduced right-hand
+        side (the anchors' own rows are not equations)."""
         g = self.gradient(x) if gradient is None else gradient
+        if self.anchored:
+            g = g[self.free_index]
         return safe_norm(g) / self.residual_scale
 
     @cached_property
     def residual_scale(self) -> float:
-        norm = safe_norm(self.normal.xt)
+        norm = safe_norm(self.reduced.xt if self.anchored else self.normal.xt)
         return norm if norm > 0 else 1.0
 
     def __repr__(self) -> str:
         return (
             f"Problem(n={self.n}, edges={self.m}, measurements={self.n_measurements}, "
-            f"origin={self.origin})"
+            + (f"anchors={self.anchor_index.size}, " if self.anchored else "")
+            + f"origin={self.origin})"
         )
 
 
 # ---------------------------------------------------------------------- input checks
+def _label_index(index: GraphIndex, label: Hashable) -> int:
+    try:
+        return index.index[label]
+    except (KeyError, TypeError):
+        raise InvalidProblem(f"anchor {label!r} is not a node of the graph") from None
+
+
+def _anchor_map(index: GraphIndex, anchors: Any) -> dict[int, float] | None:
+    """``{node index: value}`` from ``{label: value}``, checked."""
+    if anchors is None:
+        return None
+    if not isinstance(anchors, Mapping):
+        raise InvalidProblem(
+            f"anchors must be a mapping {{label: known value}}, got {type(anchors).__name__}"
+        )
+    known: dict[int, float] = {}
+    for label, value in anchors.items():
+        number = isinstance(value, (int, float, np.integer, np.floating))
+        if not number or isinstance(value, bool) or not math.isfinite(float(value)):
+            raise InvalidProblem(f"anchor {label!r} has value {value!r}; give a finite number")
+        if abs(float(value)) > SAFE_HIGH:
+            raise InvalidProblem(f"anchor {label!r} value {value!r} exceeds {SAFE_HIGH:g}")
+        known[_label_index(index, label)] = float(value)
+    if len(known) >= index.n:
+        raise InvalidProblem("every node is an anchor: there is nothing to estimate")
+    return known
+
+
+def _anchor_arrays(
+    index: GraphIndex, anchors: Mapping[int, float] | None
+) -> tuple[np.ndarray, np.ndarray]:
+    if not anchors:
+        return _frozen(np.zeros(0, dtype=np.int64)), _frozen(np.zeros(0))
+    order = sorted(anchors)
+    values = np.array([anchors[i] for i in order], dtype=float)
+    return _frozen(np.array(order, dtype=np.int64)), _frozen(values)
+
+
 def _outside_the_package() -> int:
     """The ``stacklevel`` of the first caller outside relest_opt (warnings point there)."""
     frame, level = sys._getframe(1), 1

@@ -78,6 +78,12 @@ def judge(
     elif not np.isfinite(residual):
         status = Status.DIVERGED
         message = message or "the returned x is so large that its residual overflows"
+    elif problem.anchored and not _keeps_anchors(problem, x, tol):
+        status = Status.INACCURATE
+        message = (
+            f"{message + '; ' if message else ''}the returned x moves the anchors (known "
+            "nodes must keep their values)"
+        )
     elif not outcome.claimed_converged:
         status = Status.NOT_CONVERGED
     elif residual > tol:
@@ -101,13 +107,24 @@ def judge(
         backend=impl.backend,
         backend_version=impl.backend_version(),
         backend_status=outcome.backend_status,
-        gauge=impl.gauge,
+        gauge="anchored" if problem.anchored else impl.gauge,
         options=dict(options),
         trace=outcome.trace,
         message=message,
         info=dict(outcome.info),
         error_bound=None if bound is None else bound.value,
     )
+
+
+ANCHORED_SOLVERS = ("sparse-direct", "pinv", "cg", "cvxpy-clarabel")  # named in the refusal
+
+
+def _keeps_anchors(problem: Problem, x: np.ndarray, tol: float) -> bool:
+    """The anchors kept to the solver's tolerance (a QP backend meets ``x[A] = a`` as a
+    constraint, to its own accuracy), relative to the anchors' own size."""
+    a = problem.anchor_values
+    slack = max(tol, 1e-12) * (1.0 + float(np.max(np.abs(a))))
+    return bool(np.all(np.abs(x[problem.anchor_index] - a) <= slack))
 
 
 def _certified(
@@ -145,6 +162,11 @@ def checked_options(
     """The solver instance and its options merged with the defaults and validated for
     ``problem``: what :func:`solve` does before any work (raises InvalidOption)."""
     impl = instantiate(solver)
+    if problem.anchored and not impl.accepts_anchors:
+        raise InvalidProblem(
+            f"solver {impl.name!r} does not accept anchored problems (known nodes); use one "
+            f"that does ({', '.join(ANCHORED_SOLVERS)}), or build the problem without anchors"
+        )
     merged = impl.option_schema().merge(options, problem)
     return impl, impl.validate(problem, merged)
 

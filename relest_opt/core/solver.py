@@ -150,6 +150,10 @@ class Solver(abc.ABC):
     expected_failures
         ``{conformance check: why}`` for checks the solver is known to fail by design (an
         ergodic average that cannot reach 1e-8); the kit reports them as expected.
+    accepts_anchors
+        True for solvers that solve anchored problems (known nodes: ``problem.anchored``,
+        the reduced system ``problem.reduced``) and return ``x`` with ``x[A] = a``; the core
+        refuses anchored problems for the others before any work.
     """
 
     name: ClassVar[str]
@@ -162,6 +166,7 @@ class Solver(abc.ABC):
     defaults: ClassVar[Mapping[str, Any]] = {}
     tight_options: ClassVar[Mapping[str, Any]] = {}
     expected_failures: ClassVar[Mapping[str, str]] = {}
+    accepts_anchors: ClassVar[bool] = False
 
     def __init_subclass__(cls, **kwargs: Any) -> None:
         super().__init_subclass__(**kwargs)

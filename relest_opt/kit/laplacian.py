@@ -12,7 +12,9 @@ and, if it misses ``tol``, the backend is called again from the current ``x`` wi
 scaled by the miss (at most ``refinements`` times). The core then checks the residual itself.
 
 Gauge: ``L`` is singular and every solution is ``x + c 1``; the result is shifted to mean 0,
-the minimum-norm solution of Lemma 1.
+the minimum-norm solution of Lemma 1. On an anchored problem (subclasses that set
+``accepts_anchors`` and prepare for :meth:`LaplacianIteration.system`) the free nodes'
+definite system is solved instead and the anchors keep their values.
 """
 
 from __future__ import annotations
@@ -60,13 +62,24 @@ class LaplacianIteration(Solver):
     def build(self, problem: Problem, options: Mapping[str, Any]) -> Any:
         return self.prepare(problem, options)
 
+    @staticmethod
+    def system(problem: Problem) -> Any:
+        """The equations a subclass prepares for: ``problem.normal`` (``L x = x~ / 2``), or
+        ``problem.reduced`` on an anchored problem (for subclasses with ``accepts_anchors``:
+        the free nodes' definite system)."""
+        return problem.reduced if problem.anchored else problem.normal
+
     def run(self, problem: Problem, model: Any, options: Mapping[str, Any]) -> Outcome:
-        L = problem.normal.L
-        b = 0.5 * problem.normal.xt
-        b = b - b.mean()  # x~ sums to 0 up to rounding; L x = b needs it exactly
+        system = self.system(problem)
+        L = system.L
+        b = 0.5 * system.xt
+        if not problem.anchored:
+            b = b - b.mean()  # x~ sums to 0 up to rounding; L x = b needs it exactly
         if not np.any(b):  # every measurement 0: x = 0 is the minimum-norm solution
             return Outcome(
-                x=np.zeros(problem.n),
+                x=problem.complete(np.zeros(L.shape[0]))
+                if problem.anchored
+                else np.zeros(L.shape[0]),
                 claimed_converged=True,
                 iterations=0,
                 backend_status="zero right-hand side",
@@ -82,7 +95,7 @@ class LaplacianIteration(Solver):
             if not claimed or residual <= tol or not np.isfinite(residual):
                 break
             target = target * 0.5 * tol / residual  # the backend's estimate drifted: aim lower
-        x = x - x.mean()
+        x = problem.complete(x) if problem.anchored else x - x.mean()
         met = claimed and residual <= tol
         return Outcome(
             x=x,

@@ -78,7 +78,7 @@ def uncertainty(
     seed: int = 0,
 ) -> Uncertainty:
     """Each node's error variance (module text); ``anchors`` are node labels whose states
-    are known.
+    are known (default: the problem's own anchors, if any).
 
     Examples
     --------
@@ -245,7 +245,7 @@ def _iterative(problem: Problem, b: np.ndarray, free: np.ndarray | None) -> np.n
 
 def _anchor_indices(problem: Problem, anchors: Iterable[Hashable] | None) -> np.ndarray:
     if anchors is None:
-        return np.array([], dtype=np.int64)
+        return np.array(problem.anchor_index, dtype=np.int64)
     if isinstance(anchors, Mapping):
         anchors = list(anchors)
     try:

@@ -1,0 +1,99 @@
+"""Known nodes (anchors): the reduced system, checked against numpy's lstsq."""
+
+import networkx as nx
+import numpy as np
+import pytest
+
+import relest_opt as ro
+
+ACCEPTING = ["sparse-direct", "pinv", "cg", "cvxpy-clarabel", "cvxpy-osqp"]
+
+
+def _problem(seed=0):
+    graph = nx.barabasi_albert_graph(40, 2, seed=seed)
+    rng = np.random.default_rng(seed)
+    values, weights = {}, {}
+    for u, v in graph.edges:
+        values[(u, v)], weights[(u, v)] = float(rng.normal()), float(rng.uniform(0.2, 5.0))
+    anchors = {0: 1.5, 7: -2.0, 21: 0.25}
+    return ro.Problem.from_measurements(graph, values, weights, anchors=anchors)
+
+
+def _lstsq(problem):
+    """The anchored estimate independently: weighted least squares over the free nodes,
+    the anchors' columns moved to the right-hand side."""
+    root = np.sqrt(problem.weights)
+    C = np.zeros((problem.n_measurements, problem.n))
+    rows = np.arange(problem.n_measurements)
+    C[rows, problem.dst], C[rows, problem.src] = root, -root
+    y = root * problem.values
+    known = problem.anchor_index
+    free = np.setdiff1d(np.arange(problem.n), known)
+    x = np.zeros(problem.n)
+    x[known] = problem.anchor_values
+    x[free] = np.linalg.lstsq(C[:, free], y - C[:, known] @ x[known], rcond=None)[0]
+    return x
+
+
+@pytest.mark.parametrize("name", [n for n in ACCEPTING if ro.registry()[n].available])
+def test_anchored_estimates_match_lstsq(name):
+    problem = _problem()
+    solution = ro.solve(problem, name)
+    assert solution.converged and solution.gauge == "anchored", solution.message
+    np.testing.assert_allclose(solution.x, _lstsq(problem), rtol=0, atol=1e-6)
+    assert np.allclose(solution.x[problem.anchor_index], problem.anchor_values, atol=1e-8)
+
+
+def test_every_other_solver_refuses_an_anchored_problem_before_any_work():
+    problem = _problem(1)
+    refused = []
+    for name, info in ro.registry().items():
+        if not info.available or name in ACCEPTING:
+            continue
+        if ro.get_solver(name).accepts_anchors:
+            continue
+        with pytest.raises(ro.InvalidProblem, match="does not accept anchored problems"):
+            ro.solve(problem, name)
+        refused.append(name)
+    assert {"sigma-eta", "sigma0", "amg-cg", "clarabel"} <= set(refused)
+
+
+def test_agreement_compares_anchored_estimates_without_removing_a_constant():
+    problem = _problem(2)
+    x = ro.solve(problem, "sparse-direct").x
+    same = ro.agreement(problem, x, x)
+    shifted = ro.agreement(problem, x, x + 0.5)
+    assert same.agree and same.gauge_offset == 0.0
+    assert not shifted.agree and shifted.max_abs_diff == pytest.approx(0.5)
+
+
+def test_simulated_anchors_take_the_true_states():
+    problem = ro.Problem.simulate(ro.graphs.ring(10), seed=3, anchors=[0, 4])
+    assert problem.anchors == {0: problem.true_states[0], 4: problem.true_states[4]}
+    solution = ro.solve(problem, "sparse-direct")
+    assert solution.converged and solution.x[0] == problem.true_states[0]
+
+
+def test_the_uncertainty_of_an_anchored_problem_uses_its_anchors():
+    problem = _problem(4)
+    variance = ro.uncertainty(problem).variance
+    assert np.all(variance[problem.anchor_index] == 0) and np.all(variance[problem.free_index] > 0)
+    assert ro.uncertainty(problem).gauge == "anchored"
+
+
+@pytest.mark.parametrize(
+    "anchors, message",
+    [
+        ({"nope": 1.0}, "anchor 'nope' is not a node"),
+        ({0: "1.0"}, "give a finite number"),
+        ({0: float("nan")}, "give a finite number"),
+        ({0: True}, "give a finite number"),
+        ([0, 1], "anchors must be a mapping"),
+        ({i: 0.0 for i in range(6)}, "every node is an anchor"),
+    ],
+)
+def test_bad_anchors_are_refused(anchors, message):
+    graph = nx.path_graph(6)
+    values = {(i, i + 1): 1.0 for i in range(5)}
+    with pytest.raises(ro.InvalidProblem, match=message):
+        ro.Problem.from_measurements(graph, values, anchors=anchors)

@@ -379,6 +379,40 @@ def cmd_quality(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_uncertainty(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from relest_opt.quality.uncertainty import uncertainty
+
+    if args.output and Path(args.output).is_dir():
+        raise InvalidProblem(f"--output {args.output} is a directory; give a file path")
+    problem = _read_or_simulate(args)
+    result = uncertainty(problem, args.method, probes=args.probes, seed=args.seed)
+    if args.output:
+        columns = [problem.nodes, (repr(float(v)) for v in result.variance)]
+        header = ["node", "variance"]
+        if result.error is not None:
+            columns.append(repr(float(v)) for v in result.error)
+            header.append("standard_error")
+        _write_rows(Path(args.output), header, zip(*columns, strict=True))
+    summary = {
+        "n": problem.n,
+        "method": result.method,
+        "gauge": result.gauge,
+        "anchors": len(result.anchors),
+        "seconds": result.seconds,
+        "variance_min": float(result.variance.min()),
+        "variance_median": float(np.median(result.variance)),
+        "variance_max": float(result.variance.max()),
+        "largest_at": problem.nodes[int(np.argmax(result.variance))],
+    }
+    if args.json:
+        _print_json(summary)
+    else:
+        print(format_table(["quantity", "value"], list(summary.items())))
+    return 0
+
+
 def cmd_estimators(args: argparse.Namespace) -> int:
     from relest_opt.reports import estimators
 
@@ -401,11 +435,38 @@ def _log(text: str) -> None:
 
 # ---------------------------------------------------------------------- helpers
 def _problem(spec: str, args: argparse.Namespace) -> Problem:
-    return Problem.simulate(from_spec(spec), seed=args.seed, noise=args.noise)
+    problem = Problem.simulate(from_spec(spec), seed=args.seed, noise=args.noise)
+    return _anchored(problem, args)
 
 
 def _read(path: str, args: argparse.Namespace) -> Problem:
-    return Problem.read(path, format=args.format, coordinate=args.coordinate)
+    problem = Problem.read(path, format=args.format, coordinate=args.coordinate)
+    return _anchored(problem, args)
+
+
+def _anchored(problem: Problem, args: argparse.Namespace) -> Problem:
+    """``--anchor LABEL=VALUE`` (repeatable): known nodes; a label is matched against the
+    nodes' labels as text; ``--anchor LABEL`` alone takes a simulated problem's true state."""
+    entries = getattr(args, "anchor", None)
+    if not entries:
+        return problem
+    by_text = {str(node): node for node in problem.nodes}
+    known = {}
+    for entry in entries:
+        text, _, value = entry.partition("=")
+        if text not in by_text:
+            raise InvalidProblem(f"--anchor {entry}: {text!r} is not a node of the problem")
+        node = by_text[text]
+        if not value:
+            if problem.true_states is None:
+                raise InvalidProblem(f"--anchor {entry}: give LABEL=VALUE (no true states)")
+            known[node] = float(problem.true_states[problem.index_of(node)])
+            continue
+        try:
+            known[node] = float(value)
+        except ValueError:
+            raise InvalidProblem(f"--anchor {entry}: {value!r} is not a number") from None
+    return problem.with_anchors(known)
 
 
 def _read_or_simulate(args: argparse.Namespace) -> Problem:
@@ -419,7 +480,8 @@ def _read_or_simulate(args: argparse.Namespace) -> Problem:
 def _dataset(args: argparse.Namespace) -> Problem:
     from relest_opt import datasets
 
-    return datasets.load(args.dataset, coordinate=args.coordinate, seed=args.seed)
+    problem = datasets.load(args.dataset, coordinate=args.coordinate, seed=args.seed)
+    return _anchored(problem, args)
 
 
 def cmd_datasets(args: argparse.Namespace) -> int:
@@ -440,11 +502,17 @@ def cmd_datasets(args: argparse.Namespace) -> int:
 
 def _write_estimate(path: Path, problem: Problem, x: Any) -> None:
     """``node,estimate`` rows, in the problem's node order; written whole or not at all."""
+    rows = zip(problem.nodes, (repr(float(v)) for v in x), strict=True)
+    _write_rows(path, ["node", "estimate"], rows)
+
+
+def _write_rows(path: Path, header: Sequence[str], rows: Any) -> None:
+    """A CSV file written whole or not at all (a partial file, then renamed)."""
     partial = path.with_name(f".{path.name}.partial")
     with partial.open("w", newline="") as handle:
         writer = csv.writer(handle)
-        writer.writerow(["node", "estimate"])
-        writer.writerows(zip(problem.nodes, (repr(float(v)) for v in x), strict=True))
+        writer.writerow(header)
+        writer.writerows(rows)
     partial.replace(path)
 
 
@@ -535,10 +603,22 @@ def _parser() -> argparse.ArgumentParser:
     for name, func, helptext in (
         ("solve", cmd_solve, "solve one simulated problem with one solver"),
         ("compare", cmd_compare, "every available solver on the same problem(s)"),
+        ("uncertainty", cmd_uncertainty, "each node's error variance (and its standard error)"),
     ):
         p = sub.add_parser(name, help=helptext)
-        source = p.add_mutually_exclusive_group(required=name == "solve")
-        if name == "solve":
+        source = p.add_mutually_exclusive_group(required=name != "compare")
+        p.add_argument(
+            "--anchor",
+            action="append",
+            metavar="LABEL[=VALUE]",
+            help="a known node (repeatable); without =VALUE a simulated node's true state",
+        )
+        if name == "uncertainty":
+            source.add_argument("--graph", help=f"{graph_help}; simulated measurements")
+            p.add_argument("--method", choices=("exact", "estimate"), default="exact")
+            p.add_argument("--probes", type=int, default=200, help="estimate: random probes")
+            p.add_argument("--output", metavar="FILE", help="write node,variance[,error] (CSV)")
+        elif name == "solve":
             source.add_argument("--graph", help=f"{graph_help}; simulated measurements")
             p.add_argument("--solver", required=True, help="solver name (relest-opt solvers)")
             p.add_argument("--states", action="store_true", help="print the estimate")

@@ -97,3 +97,13 @@ def test_bad_anchors_are_refused(anchors, message):
     values = {(i, i + 1): 1.0 for i in range(5)}
     with pytest.raises(ro.InvalidProblem, match=message):
         ro.Problem.from_measurements(graph, values, anchors=anchors)
+
+
+def test_the_cli_solves_with_anchors_and_writes_variances(tmp_path, capsys):
+    from relest_opt.cli import main
+
+    assert main(["solve", "--graph", "grid:5", "--solver", "cg", "--anchor", "0=0.5"]) == 0
+    out = tmp_path / "var.csv"
+    assert main(["uncertainty", "--graph", "grid:5", "--anchor", "0", "--output", str(out)]) == 0
+    rows = out.read_text().splitlines()
+    assert rows[0] == "node,variance" and len(rows) == 26 and rows[1] == "0,0.0"

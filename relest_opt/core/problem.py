@@ -461,6 +461,23 @@ class Problem:
             nodes[i]: float(v) for i, v in zip(self.anchor_index, self.anchor_values, strict=True)
         }
 
+    def with_anchors(self, anchors: Mapping[Hashable, float] | None) -> Problem:
+        """The same measurements with these nodes known (``None`` or ``{}``: none)."""
+        known = _anchor_map(self._index, anchors) if anchors else None
+        adjacency = self.__dict__.get("adjacency")
+        return type(self)(
+            self._index,
+            self.src,
+            self.dst,
+            self.values,
+            self.weights,
+            graph=self.graph,
+            true_states=self.true_states,
+            origin=self.origin,
+            adjacency=adjacency,
+            anchors=known,
+        )
+
     @cached_property
     def free_index(self) -> np.ndarray:
         """The nodes not anchored, in node order."""

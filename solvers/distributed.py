@@ -29,12 +29,13 @@ class Sigma0(ConsensusScheme):
     name = "sigma0"
     summary = "distributed Sigma_0: x <- F0 x + u0 (eqs. 7-9)"
     converges_on_bipartite = False
+    accepts_anchors = True  # anchored agents hold their values (kit.consensus._hold_anchors)
 
     def plan(self, problem: Problem, options: Mapping[str, Any], x0: np.ndarray) -> Plan:
         return Plan(eta=0.0)
 
     def message(self, problem: Problem, plan: Plan, run: Run) -> str:
-        if not run.converged and not run.diverged and problem.is_bipartite:
+        if not run.converged and not run.diverged and problem.is_bipartite and not problem.anchored:
             return (
                 "the graph is bipartite, so F0 has the eigenvalue -1 and Sigma_0 oscillates "
                 "without converging; use sigma-eta with eta in (0, 1)"
@@ -45,6 +46,7 @@ class Sigma0(ConsensusScheme):
 class SigmaEta(ConsensusScheme):
     name = "sigma-eta"
     summary = "distributed Sigma_eta: x <- F_eta x + u_eta (eq. 10), eta='optimal' by eq. 22"
+    accepts_anchors = True
     schema: Mapping[str, Any] = {
         **CONSENSUS_OPTIONS,
         "eta": options.Number(
@@ -60,7 +62,7 @@ class SigmaEta(ConsensusScheme):
     }
 
     def validate(self, problem: Problem, options: dict[str, Any]) -> dict[str, Any]:
-        if options["eta"] == 0.0 and problem.is_bipartite:
+        if options["eta"] == 0.0 and problem.is_bipartite and not problem.anchored:
             raise InvalidOption(
                 "sigma-eta: eta=0 is Sigma_0, which is not stable on this bipartite graph "
                 "(F0 has the eigenvalue -1); choose eta in (0, 1), e.g. eta='optimal'"

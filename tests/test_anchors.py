@@ -6,7 +6,7 @@ import pytest
 
 import relest_opt as ro
 
-ACCEPTING = ["sparse-direct", "pinv", "cg", "cvxpy-clarabel", "cvxpy-osqp"]
+ACCEPTING = ["sparse-direct", "pinv", "cg", "cvxpy-clarabel", "cvxpy-osqp", "sigma0", "sigma-eta"]
 
 
 def _problem(seed=0):
@@ -55,7 +55,7 @@ def test_every_other_solver_refuses_an_anchored_problem_before_any_work():
         with pytest.raises(ro.InvalidProblem, match="does not accept anchored problems"):
             ro.solve(problem, name)
         refused.append(name)
-    assert {"sigma-eta", "sigma0", "amg-cg", "clarabel"} <= set(refused)
+    assert {"heavy-ball", "chebyshev", "amg-cg", "clarabel"} <= set(refused)
 
 
 def test_agreement_compares_anchored_estimates_without_removing_a_constant():
@@ -107,3 +107,13 @@ def test_the_cli_solves_with_anchors_and_writes_variances(tmp_path, capsys):
     assert main(["uncertainty", "--graph", "grid:5", "--anchor", "0", "--output", str(out)]) == 0
     rows = out.read_text().splitlines()
     assert rows[0] == "node,variance" and len(rows) == 26 and rows[1] == "0,0.0"
+
+
+def test_an_anchor_makes_sigma0_converge_on_a_bipartite_ring():
+    # without anchors F0 has the eigenvalue -1 on an even ring (Fact 1); with one anchor the
+    # free agents' iteration is Jacobi on a definite system, spectral radius < 1
+    problem = ro.Problem.simulate(ro.graphs.ring(12), seed=5, anchors=[0])
+    assert problem.is_bipartite
+    solution = ro.solve(problem, "sigma0")
+    assert solution.converged and solution.gauge == "anchored"
+    np.testing.assert_allclose(solution.x, _lstsq(problem), rtol=0, atol=1e-8)

@@ -116,7 +116,7 @@ def judge(
     )
 
 
-ANCHORED_SOLVERS = ("sparse-direct", "pinv", "cg", "cvxpy-clarabel")  # named in the refusal
+ANCHORED_SOLVERS = ("sparse-direct", "pinv", "cg", "cvxpy-clarabel", "sigma-eta")  # named
 
 
 def _keeps_anchors(problem: Problem, x: np.ndarray, tol: float) -> bool:

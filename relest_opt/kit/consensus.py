@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import abc
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any, ClassVar
 
 import numpy as np
@@ -107,6 +107,8 @@ class ConsensusScheme(Solver):
         x0 = np.zeros(problem.n) if options["x0"] is None else np.array(options["x0"])
         plan = self.plan(problem, options, x0)
         F, u = problem.distributed.system(plan.eta)
+        if problem.anchored:
+            F, u, x0, plan = _hold_anchors(problem, F, u, x0, plan)
         return Model(F=F, u=u, x0=x0, plan=plan)
 
     def run(self, problem: Problem, model: Model, options: Mapping[str, Any]) -> Outcome:
@@ -148,7 +150,10 @@ class _SchemeSteps(Steps):
         self.view = problem.distributed
         self.plan = model.plan
         self.exchange = exchange
+        # anchored: y - x is 0 on the anchors' rows, so the step still gives the residual, but
+        # not the cost (its formula assumes every row); measure both directly then
         self.reveals = step_reveals_residual and model.plan.output is None
+        self.reveals = self.reveals and not problem.anchored
         self.x, self.y, self.work = model.x0.copy(), np.empty(n), np.empty(n)
         two_registers = model.plan.update is not None
         self.prev = model.x0.copy() if two_registers else None
@@ -183,6 +188,28 @@ class _SchemeSteps(Steps):
             t += 1
         self.x, self.y, self.prev, self.out, self.t = x, y, prev, out, t
         self.exchanged = False
+
+
+def _hold_anchors(
+    problem: Problem, F: sp.csr_array, u: np.ndarray, x0: np.ndarray, plan: Plan
+) -> tuple[sp.csr_array, np.ndarray, np.ndarray, Plan]:
+    """Anchored agents keep their known values: their rows of ``F`` become identity rows,
+    their ``u`` 0, their start the anchor. The free agents' update is unchanged, so the
+    scheme is a (relaxed) Jacobi iteration on the reduced system ``L_FF x_F = b``, which
+    converges for every eta in [0, 1), Sigma_0 on bipartite graphs included (``D_F^-1 A_FF``
+    is substochastic and irreducible towards an anchor: spectral radius < 1). The spectrum
+    that chose eta is the unanchored one, so no rate is predicted."""
+    anchored = problem.anchor_index
+    keep = np.ones(problem.n)
+    keep[anchored] = 0.0
+    F = sp.csr_array(sp.diags_array(keep) @ F + sp.diags_array(1.0 - keep))
+    F.sort_indices()
+    u = np.array(u)
+    u[anchored] = 0.0
+    x0 = np.array(x0, dtype=float)
+    x0[anchored] = problem.anchor_values
+    info = {**plan.info, "anchors": "held at their values (eta from the unanchored spectrum)"}
+    return F, u, x0, replace(plan, predicted_rate=None, info=info)
 
 
 def check_interval(check_every: int | str, n: int) -> int:

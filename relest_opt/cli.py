@@ -502,8 +502,16 @@ def cmd_datasets(args: argparse.Namespace) -> int:
 
 def _write_estimate(path: Path, problem: Problem, x: Any) -> None:
     """``node,estimate`` rows, in the problem's node order; written whole or not at all."""
-    rows = zip(problem.nodes, (repr(float(v)) for v in x), strict=True)
-    _write_rows(path, ["node", "estimate"], rows)
+    import numpy as np
+
+    x = np.asarray(x, dtype=float)
+    if x.ndim == 1:
+        rows = zip(problem.nodes, (repr(float(v)) for v in x), strict=True)
+        _write_rows(path, ["node", "estimate"], rows)
+        return
+    header = ["node", *(f"estimate_{'xyz'[k]}" for k in range(x.shape[1]))]
+    rows = ([node, *map(repr, map(float, row))] for node, row in zip(problem.nodes, x, strict=True))
+    _write_rows(path, header, rows)
 
 
 def _write_rows(path: Path, header: Sequence[str], rows: Any) -> None:

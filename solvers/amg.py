@@ -25,6 +25,7 @@ METHODS = ("smoothed_aggregation", "ruge_stuben")
 
 class AMGCG(LaplacianIteration):
     name = "amg-cg"
+    build_reads_values = False  # the preconditioner sees the matrix only
     summary = "pyamg multigrid-preconditioned CG on L x = x~/2"
     requires = ("pyamg",)
     backend = "pyamg"

@@ -20,6 +20,7 @@ from relest_opt.kit import LAPLACIAN_OPTIONS, LaplacianIteration
 
 class ApproxCholCG(LaplacianIteration):
     name = "approx-chol-cg"
+    build_reads_values = False  # the preconditioner sees the matrix only
     summary = "CG with the approx-chol approximate Cholesky preconditioner"
     requires = ("approx_chol",)
     backend = "approx-chol"

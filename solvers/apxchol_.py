@@ -25,6 +25,7 @@ from relest_opt.kit import LAPLACIAN_OPTIONS, LaplacianIteration
 
 class ApxcholPCG(LaplacianIteration):
     name = "apxchol-pcg"
+    build_reads_values = False  # the preconditioner sees the matrix only
     summary = "apxchol approximate Cholesky + compiled PCG"
     requires = ("apxchol",)
     backend = "apxchol"

@@ -25,6 +25,7 @@ from relest_opt.kit import LAPLACIAN_OPTIONS, LaplacianIteration
 
 class CG(LaplacianIteration):
     name = "cg"
+    build_reads_values = False  # the preconditioner sees the matrix only
     summary = "scipy conjugate gradients on L x = x~/2, Jacobi preconditioner"
     backend = "scipy"
     accepts_anchors = True

@@ -37,6 +37,7 @@ class PseudoInverse(Solver):
     summary = "dense pseudo-inverse x* = 1/2 L^+ x~ (eq. 5)"
     backend = "numpy"
     accepts_anchors = True  # anchored: the inverse of the free nodes' definite block
+    build_reads_values = False
 
     def validate(self, problem: Problem, options: dict[str, Any]) -> dict[str, Any]:
         need = DENSE_COPIES * 8 * problem.n**2

@@ -78,7 +78,7 @@ def test_cli_solve_and_compare(capsys):
         (["compare", "--solver", "pinv", "-o", "osqp.eps_abs=1e-9"], "does not run"),
         (["compare", "--solver", "pinv", "--solver", "cg", "-o", "eta=0.5"], "accepts option"),
         (["solve", "--graph", "ring:9", "--solver", "cg", "-o", "osqp.eps_abs=1"], "does not run"),
-        (["solve", "--graph", "ring:9", "--solver", "sigma-eta", "--anchor", "0"], "anchored"),
+        (["solve", "--graph", "ring:9", "--solver", "heavy-ball", "--anchor", "0"], "anchored"),
         (["solve", "--graph", "ring:9", "--solver", "cg", "--anchor", "99=1"], "not a node"),
         (["uncertainty", "--graph", "ring:9", "--anchor", "1=x"], "not a number"),
         (["uncertainty", "--graph", "ring:9", "--probes", "1", "--method", "estimate"], ">= 2"),

@@ -77,6 +77,23 @@ def agreement(
     """
     xa = problem.check_vector(_vector(a), "a")
     xb = problem.check_vector(_vector(b), "b")
+    if problem.dim > 1:  # coordinate by coordinate; agree when every coordinate does
+        parts = [
+            agreement(problem.coordinate(k), xa[:, k], xb[:, k], rtol=rtol, atol=atol)
+            for k in range(problem.dim)
+        ]
+        worst = max(parts, key=lambda p: p.max_abs_diff - p.tolerance)
+        return Agreement(
+            max_abs_diff=max(p.max_abs_diff for p in parts),
+            gauge_offset=worst.gauge_offset,
+            predicted_offset=worst.predicted_offset,
+            tolerance=min(p.tolerance for p in parts),
+            agree=all(p.agree for p in parts),
+            cost_gap=sum(p.cost_gap for p in parts),
+            residual_a=max(p.residual_a for p in parts),
+            residual_b=max(p.residual_b for p in parts),
+            explanation="; ".join(f"coordinate {k}: {p.explanation}" for k, p in enumerate(parts)),
+        )
     # anchored problems have no gauge: the estimates are compared as they are
     offset = 0.0 if problem.anchored else float(xa.mean() - xb.mean())
     centered_a = xa - xa.mean()

@@ -178,6 +178,12 @@ class Problem:
         self._check_representable()
         self._warn_precision()
         self.anchor_index, self.anchor_values = _anchor_arrays(index, anchors)
+        if self.anchored and self.anchor_values.shape[1:] != self.values.shape[1:]:
+            raise InvalidProblem(
+                f"anchor values have {self.anchor_values.shape[1:] or 'no'} coordinates but the "
+                f"measurements have {self.values.shape[1:] or 'none'}; give one value per "
+                "anchor for scalar states, one vector of d numbers for vector states"
+            )
         if adjacency is not None:  # assembled already by the caller, from these pairs
             self.__dict__["adjacency"] = adjacency
 
@@ -190,6 +196,7 @@ class Problem:
         noise: str | NoiseModel = "uniform",
         states: np.ndarray | Mapping[Hashable, float] | None = None,
         anchors: Sequence[Hashable] | Mapping[Hashable, float] | None = None,
+        dim: int = 1,
     ) -> Problem:
         """Draw true states and two independent noisy measurements per edge.
 
@@ -209,6 +216,9 @@ class Problem:
         anchors
             Nodes whose states are known: labels (known at their true states) or a mapping
             label -> known value (see :attr:`anchors`).
+        dim
+            1 (scalar states) or 2, 3: vector states (relative positions), every coordinate
+            drawn and measured independently with the same noise model.
 
         Each edge ``{i, j}`` gets ``x~_ij = x_j - x_i + e_ij`` and ``x~_ji = x_i - x_j + e_ji``
         with independent noise draws, and unit weights.
@@ -219,14 +229,20 @@ class Problem:
             isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0
         ):
             raise InvalidProblem(f"seed must be an integer >= 0 or None, got {seed!r}")
+        if dim not in (1, 2, 3) or isinstance(dim, bool):
+            raise InvalidProblem(f"dim must be 1, 2 or 3, got {dim!r}")
         rng = np.random.default_rng(seed)
-        truth = rng.uniform(-1.0, 1.0, index.n) if states is None else _states_vector(index, states)
+        shape = (index.n,) if dim == 1 else (index.n, dim)
+        truth = rng.uniform(-1.0, 1.0, shape) if states is None else _states_vector(index, states)
         src = np.concatenate([index.edge_u, index.edge_v])
         dst = np.concatenate([index.edge_v, index.edge_u])
-        values = truth[dst] - truth[src] + model.sample(rng, src.size)
+        noise = model.sample(rng, src.size * (truth.size // index.n)).reshape(
+            (src.size, *truth.shape[1:])
+        )
+        values = truth[dst] - truth[src] + noise
         origin = {"source": "simulate", "seed": seed, "noise": repr(model)}
         if anchors is not None and not isinstance(anchors, Mapping):
-            anchors = {label: float(truth[_label_index(index, label)]) for label in anchors}
+            anchors = {label: truth[_label_index(index, label)] for label in anchors}
         return cls(
             index,
             src,
@@ -264,7 +280,7 @@ class Problem:
             raise InvalidProblem("no measurements given; pass {(i, j): value} for each edge")
         keys = list(measurements)
         src, dst = _pair_indices(index, keys)
-        values = _finite_values("measurement", keys, [measurements[k] for k in keys])
+        values = _finite_values("measurement", keys, [measurements[k] for k in keys], True)
         w = np.ones(len(keys)) if weights is None else _weights_for(keys, weights)
         _check_pairs_cover_edges(index, src, dst)
         origin = {"source": "measurements", "weighted": weights is not None}
@@ -342,7 +358,12 @@ class Problem:
         weights, so beyond 1e+-150 it would read 0 or inf and a wrong answer could pass."""
         for what, array, low, high in (
             ("weight", self.weights, SAFE_LOW, SAFE_HIGH),
-            ("|value|", np.abs(self.values), 0.0, SAFE_HIGH),
+            (
+                "|value|",
+                np.abs(self.values).reshape(self.values.shape[0], -1).max(axis=1),
+                0.0,
+                SAFE_HIGH,
+            ),
         ):
             bad = np.flatnonzero((array > high) | ((array < low) & (array != 0.0)))
             if bad.size:
@@ -355,7 +376,7 @@ class Problem:
                     "estimate unchanged)"
                 )
         with np.errstate(over="ignore"):
-            cost = self.weights * self.values**2
+            cost = self.weights * (self.values**2).reshape(self.values.shape[0], -1).sum(axis=1)
         bad = np.flatnonzero(~(cost <= SAFE_HIGH**2))
         if bad.size:
             k = int(bad[0])
@@ -442,6 +463,43 @@ class Problem:
         except the core's own checks (``keep=True``)."""
         self._derived.clear()
 
+    # ------------------------------------------------------------------ vector states
+    @property
+    def dim(self) -> int:
+        """1 for scalar states; d (2 or 3) for vector states (relative positions)."""
+        return 1 if self.values.ndim == 1 else int(self.values.shape[1])
+
+    def coordinate(self, k: int) -> Problem:
+        """The scalar problem of coordinate ``k`` of a vector problem: the same graph,
+        weights and Laplacian (with one scalar weight per measurement the coordinates
+        decouple: ``2 L X = X~`` column by column), the measurements' ``k``-th entries."""
+        if self.dim == 1:
+            if k != 0:
+                raise InvalidProblem(f"a scalar problem has coordinate 0 only, not {k}")
+            return self
+        if not 0 <= k < self.dim:
+            raise InvalidProblem(f"coordinate {k} is not in 0..{self.dim - 1}")
+        truth = None if self.true_states is None else self.true_states[:, k]
+        anchors = (
+            None
+            if not self.anchored
+            else dict(zip(self.anchor_index.tolist(), self.anchor_values[:, k], strict=True))
+        )
+        part = type(self)(
+            self._index,
+            self.src,
+            self.dst,
+            self.values[:, k],
+            self.weights,
+            graph=self.graph,
+            true_states=truth,
+            origin={**self.origin, "coordinate_of": self.dim, "coordinate": k},
+            adjacency=self.adjacency,
+            anchors=anchors,
+        )
+        part.__dict__["normal"] = NormalEquations(L=self.normal.L, xt=_frozen(self.normal.xt[:, k]))
+        return part
+
     # ------------------------------------------------------------------ anchors
     @property
     def anchored(self) -> bool:
@@ -458,7 +516,8 @@ class Problem:
         """
         nodes = self.nodes
         return {
-            nodes[i]: float(v) for i, v in zip(self.anchor_index, self.anchor_values, strict=True)
+            nodes[i]: (float(v) if np.ndim(v) == 0 else tuple(map(float, v)))
+            for i, v in zip(self.anchor_index, self.anchor_values, strict=True)
         }
 
     def with_anchors(self, anchors: Mapping[Hashable, float] | None) -> Problem:
@@ -495,7 +554,7 @@ class Problem:
 
     def complete(self, x_free: np.ndarray) -> np.ndarray:
         """The full state vector from the free nodes' states and the anchors' values."""
-        x = np.empty(self.n)
+        x = np.empty((self.n, *np.shape(x_free)[1:]))
         x[self.free_index] = x_free
         x[self.anchor_index] = self.anchor_values
         return x
@@ -506,8 +565,9 @@ class Problem:
         except KeyError:
             raise InvalidProblem(f"node {label!r} is not in the graph") from None
 
-    def states_by_label(self, x: np.ndarray) -> dict[Hashable, float]:
-        """``{label: x_i}`` for a vector in node order."""
+    def states_by_label(self, x: np.ndarray) -> dict[Hashable, Any]:
+        """``{label: x_i}`` for a vector in node order (a list of d numbers per node for
+        vector states)."""
         vector = self.check_vector(x)
         return dict(zip(self.nodes, vector.tolist(), strict=True))
 
@@ -517,10 +577,12 @@ class Problem:
             vector = np.asarray(x, dtype=float)
         except (TypeError, ValueError):
             raise InvalidProblem(f"{name} must be a vector of {self.n} numbers") from None
-        if vector.shape != (self.n,):
+        expected = (self.n,) if self.dim == 1 else (self.n, self.dim)
+        if vector.shape != expected:
             raise InvalidProblem(
-                f"{name} has shape {vector.shape}, but the problem has {self.n} nodes; pass "
-                f"one value per node, in the order of problem.nodes"
+                f"{name} has shape {vector.shape}, but the problem has {self.n} nodes"
+                + (f" of {self.dim} coordinates" if self.dim > 1 else "")
+                + f"; pass shape {expected}, in the order of problem.nodes"
             )
         if not np.all(np.isfinite(vector)):
             raise InvalidProblem(f"{name} contains NaN or infinite entries")
@@ -540,7 +602,7 @@ class Problem:
         indptr = np.arange(0, 2 * rows + 1, 2, dtype=index)
         C = sp.csr_array((data, indices, indptr), shape=(rows, self.n))
         C.sort_indices()
-        return LeastSquares(C=C, y=_frozen(root_w * self.values))
+        return LeastSquares(C=C, y=_frozen(_per_row(root_w, self.values)))
 
     @cached_property
     def adjacency(self) -> sp.csr_array:
@@ -551,14 +613,19 @@ class Problem:
     @cached_property
     def const(self) -> float:
         """The cost's constant term ``1/2 y^T W y``."""
-        return 0.5 * float(self.weights @ self.values**2)
+        return 0.5 * float(np.sum(_per_row(self.weights, self.values**2)))
 
     @cached_property
     def normal(self) -> NormalEquations:
         # 1/2 C^T W C assembled straight from the pairs: the Laplacian of weights w_k / 2 per
         # ordered pair, summed over the two directions of an edge.
-        wy = self.weights * self.values
-        xt = np.bincount(self.dst, wy, self.n) - np.bincount(self.src, wy, self.n)
+        wy = _per_row(self.weights, self.values)
+        if wy.ndim == 1:
+            xt = np.bincount(self.dst, wy, self.n) - np.bincount(self.src, wy, self.n)
+        else:  # one column per coordinate
+            xt = np.zeros((self.n, wy.shape[1]))
+            np.add.at(xt, self.dst, wy)
+            np.subtract.at(xt, self.src, wy)
         return NormalEquations(L=laplacian(self.adjacency), xt=_frozen(xt))
 
     @cached_property
@@ -570,7 +637,7 @@ class Problem:
     def distributed(self) -> Distributed:
         degrees = self.normal.L.diagonal()
         F0 = sp.csr_array(sp.diags_array(1.0 / degrees) @ self.adjacency)
-        u0 = 0.5 * self.normal.xt / degrees
+        u0 = 0.5 * _per_row(1.0 / degrees, self.normal.xt)
         return Distributed(
             F0=F0,
             u0=_frozen(u0),
@@ -591,7 +658,7 @@ class Problem:
         Uses ``phi = x^T L x - x~^T x + const = 1/2 x^T (grad - x~) + const``.
         """
         g = self.gradient(x) if gradient is None else gradient
-        return 0.5 * float(x @ (g - self.normal.xt)) + self.const
+        return 0.5 * float(np.sum(x * (g - self.normal.xt))) + self.const
 
     def cost_gap(self, x: np.ndarray, optimum: np.ndarray) -> np.ndarray | float:
         """``phi(x) - phi(x*)`` computed as ``(x - x*)^T L (x - x*)``, free of cancellation.
@@ -627,6 +694,11 @@ class Problem:
 
 
 # ---------------------------------------------------------------------- input checks
+def _per_row(weights: np.ndarray, values: np.ndarray) -> np.ndarray:
+    """``weights[k] * values[k]`` for scalar (``(m,)``) or vector (``(m, d)``) values."""
+    return weights * values if values.ndim == 1 else weights[:, None] * values
+
+
 def _label_index(index: GraphIndex, label: Hashable) -> int:
     try:
         return index.index[label]
@@ -642,14 +714,19 @@ def _anchor_map(index: GraphIndex, anchors: Any) -> dict[int, float] | None:
         raise InvalidProblem(
             f"anchors must be a mapping {{label: known value}}, got {type(anchors).__name__}"
         )
-    known: dict[int, float] = {}
+    known: dict[int, Any] = {}
     for label, value in anchors.items():
-        number = isinstance(value, (int, float, np.integer, np.floating))
-        if not number or isinstance(value, bool) or not math.isfinite(float(value)):
+        entries = np.atleast_1d(np.asarray(value, dtype=object)).ravel()
+        number = all(
+            isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, bool)
+            for v in entries
+        )
+        if not number or not entries.size or not all(math.isfinite(float(v)) for v in entries):
             raise InvalidProblem(f"anchor {label!r} has value {value!r}; give a finite number")
-        if abs(float(value)) > SAFE_HIGH:
+        if max(abs(float(v)) for v in entries) > SAFE_HIGH:
             raise InvalidProblem(f"anchor {label!r} value {value!r} exceeds {SAFE_HIGH:g}")
-        known[_label_index(index, label)] = float(value)
+        vector = np.asarray(entries, dtype=float)
+        known[_label_index(index, label)] = float(vector[0]) if np.ndim(value) == 0 else vector
     if len(known) >= index.n:
         raise InvalidProblem("every node is an anchor: there is nothing to estimate")
     return known
@@ -661,7 +738,12 @@ def _anchor_arrays(
     if not anchors:
         return _frozen(np.zeros(0, dtype=np.int64)), _frozen(np.zeros(0))
     order = sorted(anchors)
-    values = np.array([anchors[i] for i in order], dtype=float)
+    try:
+        values = np.array([anchors[i] for i in order], dtype=float)
+    except ValueError:
+        raise InvalidProblem(
+            "anchor values must all be numbers or all vectors of one length"
+        ) from None
     return _frozen(np.array(order, dtype=np.int64)), _frozen(values)
 
 
@@ -695,10 +777,12 @@ def _states_vector(index: GraphIndex, states: Any) -> np.ndarray:
         truth = np.asarray(states, dtype=float)
     except (TypeError, ValueError):
         raise InvalidProblem("states must be numbers, one per node") from None
-    if truth.shape != (index.n,):
+    if truth.shape != (index.n,) and not (
+        truth.ndim == 2 and truth.shape[0] == index.n and truth.shape[1] in (2, 3)
+    ):
         raise InvalidProblem(
             f"states has shape {truth.shape}, but the graph has {index.n} nodes; pass one "
-            "value per node"
+            "value per node (or one vector of 2 or 3 numbers per node)"
         )
     if not np.all(np.isfinite(truth)):
         raise InvalidProblem("states contains NaN or infinite entries")
@@ -773,15 +857,33 @@ def _edge_codes(n: int, a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.minimum(a, b) * n + np.maximum(a, b)
 
 
-def _finite_values(what: str, keys: list[Any], raw: list[Any]) -> np.ndarray:
+def _finite_values(what: str, keys: list[Any], raw: list[Any], vectors: bool = False) -> np.ndarray:
+    """Finite numbers, one per key; with ``vectors``, equally long vectors of 2 or 3 numbers
+    are accepted too (relative positions: an ``(m, d)`` array)."""
     try:
         values = np.asarray(raw, dtype=float)
     except (TypeError, ValueError):
+        if vectors:
+            sequences = [isinstance(v, (list, tuple, np.ndarray)) for v in raw]
+            lengths = {np.size(v) for v, seq in zip(raw, sequences, strict=True) if seq}
+            if any(sequences) and (not all(sequences) or len(lengths) > 1):
+                raise InvalidProblem(
+                    f"{what}s must all be numbers or all vectors of one length (d = 2 or 3)"
+                ) from None
         bad = next(k for k, v in zip(keys, raw, strict=True) if not _is_number(v))
         raise InvalidProblem(f"{what} of {bad!r} is not a number") from None
-    if values.shape != (len(keys),):
-        raise InvalidProblem(f"each {what} must be a single number")
-    bad = np.flatnonzero(~np.isfinite(values))
+    vector = vectors and values.ndim == 2 and values.shape[0] == len(keys)
+    if vector and values.shape[1] not in (2, 3):
+        raise InvalidProblem(
+            f"vector {what}s must have 2 or 3 coordinates (relative positions), got "
+            f"{values.shape[1]}"
+        )
+    if values.shape != (len(keys),) and not vector:
+        raise InvalidProblem(
+            f"each {what} must be a single number"
+            + (" or a vector of 2 or 3 numbers, the same length for all" if vectors else "")
+        )
+    bad = np.flatnonzero(~np.all(np.isfinite(values.reshape(len(keys), -1)), axis=1))
     if bad.size:
         raise InvalidProblem(
             f"{what} of {keys[bad[0]]!r} is {values[bad[0]]}; {what}s must be finite "

@@ -39,6 +39,8 @@ def solve(problem: Problem, solver: str | type[Solver] | Solver, **options: Any)
             f"expected a relest_opt.Problem, got {type(problem).__name__}; build one with "
             "Problem.simulate or Problem.from_measurements"
         )
+    if problem.dim > 1:
+        return _solve_coordinates(problem, solver, options)
     impl, merged = checked_options(problem, solver, options)
     start = time.perf_counter()
     model = _guarded(impl, "build", impl.build, problem, merged)
@@ -46,6 +48,57 @@ def solve(problem: Problem, solver: str | type[Solver] | Solver, **options: Any)
     outcome = _guarded(impl, "run", impl.run, problem, model, merged)
     done = time.perf_counter()
     return judge(problem, impl, merged, outcome, built - start, done - built)
+
+
+SEVERITY = (Status.DIVERGED, Status.INACCURATE, Status.NOT_CONVERGED, Status.CONVERGED)
+
+
+def _solve_coordinates(
+    problem: Problem, solver: str | type[Solver] | Solver, options: Mapping[str, Any]
+) -> Solution:
+    """A vector problem, coordinate by coordinate: with one scalar weight per measurement the
+    coordinates decouple (``2 L X = X~`` column by column, ``Problem.coordinate``). A solver
+    whose build does not read the measurements (``Solver.build_reads_values = False``:
+    factorizations, preconditioners) builds once for all coordinates; each coordinate's run is
+    judged by the core, and the vector run is as good as its worst coordinate."""
+    parts = [problem.coordinate(k) for k in range(problem.dim)]
+    impl, merged = checked_options(parts[0], solver, options)
+    solutions, model, build_total = [], None, 0.0
+    for k, part in enumerate(parts):
+        if model is None or impl.build_reads_values:
+            if k:
+                impl, merged = checked_options(part, solver, options)
+            start = time.perf_counter()
+            model = _guarded(impl, "build", impl.build, part, merged)
+            build_total += time.perf_counter() - start
+        start = time.perf_counter()
+        outcome = _guarded(impl, "run", impl.run, part, model, merged)
+        solutions.append(judge(part, impl, merged, outcome, 0.0, time.perf_counter() - start))
+    worst = min(solutions, key=lambda s: SEVERITY.index(s.status))
+    bounds = [s.error_bound for s in solutions]
+    counts = [s.iterations for s in solutions]
+    notes = [f"coordinate {k}: {s.message}" for k, s in enumerate(solutions) if s.message]
+    return Solution(
+        solver=impl.name,
+        x=np.column_stack([s.x for s in solutions]),
+        status=worst.status,
+        residual=max(s.residual for s in solutions),
+        residual_tol=worst.residual_tol,
+        iterations=None if None in counts else max(counts),  # d-vectors exchanged per step
+        build_time=build_total,
+        solve_time=sum(s.solve_time for s in solutions),
+        backend=impl.backend,
+        backend_version=impl.backend_version(),
+        backend_status=worst.backend_status,
+        gauge=worst.gauge,
+        options=dict(merged),
+        message="; ".join(notes),
+        info={
+            "coordinates": [str(s.status) for s in solutions],
+            "builds": 1 if not impl.build_reads_values else problem.dim,
+        },
+        error_bound=None if None in bounds else max(bounds),
+    )
 
 
 def judge(
@@ -61,7 +114,7 @@ def judge(
         x = np.asarray(outcome.x, dtype=float)
     except (TypeError, ValueError) as exc:
         raise SolverFailed(f"solver {impl.name!r} returned a non-numeric x ({exc})") from exc
-    if x.shape != (problem.n,):
+    if x.shape != (problem.n,):  # a vector problem is judged coordinate by coordinate
         raise SolverFailed(
             f"solver {impl.name!r} returned x of shape {x.shape}, expected ({problem.n},)"
         )

@@ -150,6 +150,9 @@ class Solver(abc.ABC):
     expected_failures
         ``{conformance check: why}`` for checks the solver is known to fail by design (an
         ergodic average that cannot reach 1e-8); the kit reports them as expected.
+    build_reads_values
+        False for solvers whose ``build`` uses only the graph and weights (a factorization,
+        a preconditioner): a vector problem then builds once for its d coordinates.
     accepts_anchors
         True for solvers that solve anchored problems (known nodes: ``problem.anchored``,
         the reduced system ``problem.reduced``) and return ``x`` with ``x[A] = a``; the core
@@ -167,6 +170,7 @@ class Solver(abc.ABC):
     tight_options: ClassVar[Mapping[str, Any]] = {}
     expected_failures: ClassVar[Mapping[str, str]] = {}
     accepts_anchors: ClassVar[bool] = False
+    build_reads_values: ClassVar[bool] = True
 
     def __init_subclass__(cls, **kwargs: Any) -> None:
         super().__init_subclass__(**kwargs)

@@ -10,7 +10,8 @@ brings it; :func:`available` says which load here.
 
 - **Pose graphs** (GTSAM's ``Data/`` folder, TORO format): ``w100`` and ``w10000`` (the
   Manhattan-world simulations of Olson et al. shipped with TORO and GTSAM). One translation
-  coordinate becomes the problem (``coordinate="x"`` or ``"y"``), expressed in the world frame
+  coordinate becomes the problem (``coordinate="x"`` or ``"y"``; pygsp's graphs also take
+  ``"xy"``: both, a vector problem), expressed in the world frame
   by the file's own pose estimates (:func:`relest_opt.core.files.read`); the file's
   ``EQUIV`` lines are skipped and counted in ``problem.origin["skipped"]``.
 - **Geometric graphs with true positions** (pygsp's shipped ``.mat`` files): ``minnesota``
@@ -86,17 +87,16 @@ def _pygsp_graph(make: str, **arguments: object) -> Callable[..., Problem]:
         with warnings.catch_warnings():  # pygsp 0.6 calls scipy APIs that now warn
             warnings.simplefilter("ignore")
             graph = getattr(graphs, make)(**arguments)
-        if coordinate not in ("x", "y"):
-            raise InvalidProblem(f"coordinate must be 'x' or 'y', got {coordinate!r}")
+        if coordinate not in ("x", "y", "xy"):
+            raise InvalidProblem(f"coordinate must be 'x', 'y' or 'xy', got {coordinate!r}")
         upper = sp.triu(sp.csr_array(graph.W), k=1, format="coo")
         u, v = upper.row.astype(np.int64), upper.col.astype(np.int64)
         coords = np.asarray(graph.coords, dtype=float)
         length = float(np.median(np.hypot(*(coords[u] - coords[v]).T)))
         index = GraphIndex.from_edges(graph.N, u, v)
         sigma = noise_fraction * length
-        problem = Problem.simulate(
-            index, seed=seed, noise=Gaussian(sigma), states=coords[:, "xy".index(coordinate)]
-        )
+        states = coords if coordinate == "xy" else coords[:, "xy".index(coordinate)]
+        problem = Problem.simulate(index, seed=seed, noise=Gaussian(sigma), states=states)
         problem.origin.update(
             dataset=make, package="pygsp", coordinate=coordinate, noise_sigma=sigma
         )

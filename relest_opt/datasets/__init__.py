@@ -10,13 +10,13 @@ brings it; :func:`available` says which load here.
 
 - **Pose graphs** (GTSAM's ``Data/`` folder, TORO format): ``w100`` and ``w10000`` (the
   Manhattan-world simulations of Olson et al. shipped with TORO and GTSAM). One translation
-  coordinate becomes the problem (``coordinate="x"`` or ``"y"``; pygsp's graphs also take
-  ``"xy"``: both, a vector problem), expressed in the world frame
+  coordinate becomes the problem (``coordinate="x"`` or ``"y"``), expressed in the world frame
   by the file's own pose estimates (:func:`relest_opt.core.files.read`); the file's
   ``EQUIV`` lines are skipped and counted in ``problem.origin["skipped"]``.
 - **Geometric graphs with true positions** (pygsp's shipped ``.mat`` files): ``minnesota``
   (the Minnesota road network, 2642 nodes) and ``david-sensor-net`` (a 500-node sensor
-  network). The true coordinate of each node is the state; each edge is measured in both
+  network). The true coordinate of each node is the state (``coordinate="xy"``: both, a
+  vector problem); each edge is measured in both
   directions with Gaussian noise of standard deviation 1% of the graph's median edge length
   (``noise_fraction``), seeded.
 """

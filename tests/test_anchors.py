@@ -3,6 +3,7 @@
 import networkx as nx
 import numpy as np
 import pytest
+from references import lstsq as _lstsq
 
 import relest_opt as ro
 
@@ -17,22 +18,6 @@ def _problem(seed=0):
         values[(u, v)], weights[(u, v)] = float(rng.normal()), float(rng.uniform(0.2, 5.0))
     anchors = {0: 1.5, 7: -2.0, 21: 0.25}
     return ro.Problem.from_measurements(graph, values, weights, anchors=anchors)
-
-
-def _lstsq(problem):
-    """The anchored estimate independently: weighted least squares over the free nodes,
-    the anchors' columns moved to the right-hand side."""
-    root = np.sqrt(problem.weights)
-    C = np.zeros((problem.n_measurements, problem.n))
-    rows = np.arange(problem.n_measurements)
-    C[rows, problem.dst], C[rows, problem.src] = root, -root
-    y = root * problem.values
-    known = problem.anchor_index
-    free = np.setdiff1d(np.arange(problem.n), known)
-    x = np.zeros(problem.n)
-    x[known] = problem.anchor_values
-    x[free] = np.linalg.lstsq(C[:, free], y - C[:, known] @ x[known], rcond=None)[0]
-    return x
 
 
 @pytest.mark.parametrize("name", [n for n in ACCEPTING if ro.registry()[n].available])

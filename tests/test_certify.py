@@ -10,6 +10,7 @@ from fractions import Fraction
 import networkx as nx
 import numpy as np
 import pytest
+from references import lstsq as _lstsq
 
 import relest_opt as ro
 from relest_opt.core.certify import ERROR_BOUND_LIMIT
@@ -26,14 +27,6 @@ def _grid(low, high, seed=0):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", ro.PrecisionWarning)
         return ro.Problem.from_measurements(graph, values, weights)
-
-
-def _lstsq(problem):
-    root = np.sqrt(problem.weights)
-    C = np.zeros((problem.n_measurements, problem.n))
-    rows = np.arange(problem.n_measurements)
-    C[rows, problem.dst], C[rows, problem.src] = root, -root
-    return np.linalg.lstsq(C, root * problem.values, rcond=None)[0]
 
 
 def _relative_d_error(problem, x, reference):

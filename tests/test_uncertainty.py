@@ -4,6 +4,7 @@ import networkx as nx
 import numpy as np
 import pytest
 import scipy.sparse as sp
+from references import information as _information
 
 import relest_opt as ro
 from relest_opt.core.linalg import spd_lu
@@ -19,18 +20,6 @@ def _weighted(graph, seed=0, both=0.3):
         for pair in pairs:
             values[pair], weights[pair] = float(rng.normal()), float(rng.uniform(0.1, 10.0))
     return ro.Problem.from_measurements(graph, values, weights)
-
-
-def _information(problem):
-    """C^T W C, built here from the measurements (independent of the core's L)."""
-    n = problem.n
-    J = np.zeros((n, n))
-    for s, d, w in zip(problem.src, problem.dst, problem.weights, strict=True):
-        J[s, s] += w
-        J[d, d] += w
-        J[s, d] -= w
-        J[d, s] -= w
-    return J
 
 
 GRAPHS = {

@@ -3,6 +3,7 @@
 import networkx as nx
 import numpy as np
 import pytest
+from references import lstsq
 
 import relest_opt as ro
 
@@ -17,16 +18,6 @@ def _problem(d=2, seed=0):
     return ro.Problem.from_measurements(graph, values, weights)
 
 
-def _lstsq(problem):
-    """Weighted least squares with d right-hand sides, mean removed per coordinate."""
-    root = np.sqrt(problem.weights)
-    C = np.zeros((problem.n_measurements, problem.n))
-    rows = np.arange(problem.n_measurements)
-    C[rows, problem.dst], C[rows, problem.src] = root, -root
-    x = np.linalg.lstsq(C, root[:, None] * problem.values, rcond=None)[0]
-    return x - x.mean(axis=0)
-
-
 @pytest.mark.parametrize("name", [s for s in SOLVERS if ro.registry()[s].available])
 def test_vector_estimates_match_lstsq_coordinate_by_coordinate(name):
     problem = _problem()
@@ -34,7 +25,8 @@ def test_vector_estimates_match_lstsq_coordinate_by_coordinate(name):
     assert solution.converged, solution.message
     assert solution.x.shape == (problem.n, 2)
     x = solution.x - solution.x.mean(axis=0)
-    np.testing.assert_allclose(x, _lstsq(problem), rtol=0, atol=1e-6)
+    expected = lstsq(problem)
+    np.testing.assert_allclose(x, expected - expected.mean(axis=0), rtol=0, atol=1e-6)
 
 
 def test_a_factorization_is_built_once_for_all_coordinates():

@@ -137,3 +137,17 @@ def test_the_compiled_and_numpy_recurrences_agree():
     plain = selected_inverse.takahashi(lower, d, compiled=False)
     np.testing.assert_allclose(fast[0], plain[0], rtol=1e-13)
     np.testing.assert_allclose(fast[1], plain[1], rtol=1e-12, atol=1e-14)
+
+
+def test_the_iterative_probes_used_at_scale_give_the_same_estimate(monkeypatch):
+    # above FACTOR_MAX_NODES each probe is one iterative solve (apxchol-pcg or cg; Jacobi CG
+    # with anchors): forced here on a small grid, against the factorized probes
+    from relest_opt.quality import uncertainty as module
+
+    problem = ro.Problem.simulate(ro.graphs.index_from_spec("grid:20"), seed=3)
+    for anchors in (None, [0]):
+        factored = ro.uncertainty(problem, "estimate", anchors=anchors, probes=50, seed=1)
+        monkeypatch.setattr(module, "FACTOR_MAX_NODES", 10)
+        iterative = ro.uncertainty(problem, "estimate", anchors=anchors, probes=50, seed=1)
+        monkeypatch.setattr(module, "FACTOR_MAX_NODES", 200_000)
+        np.testing.assert_allclose(iterative.variance, factored.variance, rtol=1e-6, atol=1e-9)

@@ -84,3 +84,21 @@ def test_a_real_geometric_graph_in_two_coordinates():
     error = (solution.x - solution.x.mean(0)) - (problem.true_states - problem.true_states.mean(0))
     sigma = problem.origin["noise_sigma"]
     assert np.sqrt(np.mean(error**2)) < 10 * sigma  # within what the covariance predicts
+
+
+def test_every_solver_that_solves_a_coordinate_solves_the_vector_problem():
+    problem = _problem(d=2, seed=5)
+    expected = lstsq(problem)
+    expected -= expected.mean(axis=0)
+    for name, info in ro.registry().items():
+        if not info.available or name == "gossip-edge":  # 10^5 ticks a coordinate
+            continue
+        if not ro.solve(problem.coordinate(0), name).converged:
+            continue
+        solution = ro.solve(problem, name)
+        assert solution.x.shape == (problem.n, 2), name
+        if solution.converged:
+            x = solution.x - solution.x.mean(axis=0)
+            np.testing.assert_allclose(x, expected, rtol=0, atol=1e-5, err_msg=name)
+        else:  # only a coordinate the solver itself could not finish
+            assert solution.info["coordinates"].count("converged") < 2, name

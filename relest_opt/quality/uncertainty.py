@@ -216,24 +216,26 @@ def _solve_many(problem: Problem, anchored: np.ndarray, rhs: np.ndarray) -> np.n
         solver = _grounded(problem, anchored)
         y = solver.solve(rhs)
         return y if anchored.size else y - y.mean(axis=0)
-    free = np.setdiff1d(np.arange(problem.n), anchored) if anchored.size else None
-    return np.column_stack([_iterative(problem, rhs[:, t], free) for t in range(rhs.shape[1])])
+    if anchored.size:
+        free = np.setdiff1d(np.arange(problem.n), anchored)
+        return np.column_stack([_jacobi_cg(problem, rhs[:, t], free) for t in range(rhs.shape[1])])
+    from relest_opt.core.registry import instantiate, is_available
 
-
-def _iterative(problem: Problem, b: np.ndarray, free: np.ndarray | None) -> np.ndarray:
-    """One probe's solve at scale: apxchol-pcg (or Jacobi CG) on ``L y = b / 2``; with
-    anchors, Jacobi CG on the reduced system."""
-    if free is None:
-        from relest_opt.core.registry import instantiate, is_available
-
-        name = "apxchol-pcg" if is_available("apxchol-pcg") else "cg"
-        impl = instantiate(name)
-        options = impl.option_schema().merge({"tol": PROBE_RTOL}, problem)
-        model = impl.prepare(problem, options)
-        y, _, ok = impl.iterate(model, b / 2.0, None, PROBE_RTOL, 100_000)
+    name = "apxchol-pcg" if is_available("apxchol-pcg") else "cg"
+    impl = instantiate(name)
+    options = impl.option_schema().merge({"tol": PROBE_RTOL}, problem)
+    model = impl.prepare(problem, options)  # one factor or preconditioner for every probe
+    columns = []
+    for t in range(rhs.shape[1]):
+        y, _, ok = impl.iterate(model, rhs[:, t] / 2.0, None, PROBE_RTOL, 100_000)
         if not ok:
             raise SolverFailed(f"a probe's solve by {name} did not reach {PROBE_RTOL:g}")
-        return y - y.mean()
+        columns.append(y - y.mean())
+    return np.column_stack(columns)
+
+
+def _jacobi_cg(problem: Problem, b: np.ndarray, free: np.ndarray) -> np.ndarray:
+    """One anchored probe at scale: Jacobi CG on the reduced system."""
     M = sp.csr_array(2.0 * problem.normal.L)[free][:, free]
     inverse = 1.0 / M.diagonal()
     y = np.zeros(problem.n)

@@ -178,6 +178,7 @@ class Problem:
         self._check_representable()
         self._warn_precision()
         self.anchor_index, self.anchor_values = _anchor_arrays(index, anchors)
+        self.outlier_mask: np.ndarray | None = None  # simulated gross errors (simulate)
         if self.anchored and self.anchor_values.shape[1:] != self.values.shape[1:]:
             raise InvalidProblem(
                 f"anchor values have {self.anchor_values.shape[1:] or 'no'} coordinates but the "
@@ -197,6 +198,8 @@ class Problem:
         states: np.ndarray | Mapping[Hashable, float] | None = None,
         anchors: Sequence[Hashable] | Mapping[Hashable, float] | None = None,
         dim: int = 1,
+        outliers: float = 0.0,
+        outlier_scale: float = 10.0,
     ) -> Problem:
         """Draw true states and two independent noisy measurements per edge.
 
@@ -219,6 +222,12 @@ class Problem:
         dim
             1 (scalar states) or 2, 3: vector states (relative positions), every coordinate
             drawn and measured independently with the same noise model.
+        outliers, outlier_scale
+            The fraction of measurements that are gross errors: chosen uniformly without
+            replacement, their noise replaced by U(-outlier_scale, outlier_scale) (default
+            10, against states in U(-1, 1)); drawn from a generator of its own (seeded by
+            ``[seed, 1]``), so the other measurements are those of ``outliers=0``.
+            :attr:`outlier_mask` says which they are.
 
         Each edge ``{i, j}`` gets ``x~_ij = x_j - x_i + e_ij`` and ``x~_ji = x_i - x_j + e_ji``
         with independent noise draws, and unit weights.
@@ -241,9 +250,12 @@ class Problem:
         )
         values = truth[dst] - truth[src] + noise
         origin = {"source": "simulate", "seed": seed, "noise": repr(model)}
+        mask = _outliers(outliers, outlier_scale, seed, values, truth[dst] - truth[src])
+        if mask is not None:
+            origin.update(outliers=int(mask.sum()), outlier_scale=float(outlier_scale))
         if anchors is not None and not isinstance(anchors, Mapping):
             anchors = {label: truth[_label_index(index, label)] for label in anchors}
-        return cls(
+        problem = cls(
             index,
             src,
             dst,
@@ -254,6 +266,8 @@ class Problem:
             origin=origin,
             anchors=_anchor_map(index, anchors),
         )
+        problem.outlier_mask = None if mask is None else _frozen(mask)
+        return problem
 
     @classmethod
     def from_measurements(
@@ -497,6 +511,7 @@ class Problem:
             adjacency=self.adjacency,
             anchors=anchors,
         )
+        part.outlier_mask = self.outlier_mask
         part.__dict__["normal"] = NormalEquations(L=self.normal.L, xt=_frozen(self.normal.xt[:, k]))
         return part
 
@@ -524,7 +539,7 @@ class Problem:
         """The same measurements with these nodes known (``None`` or ``{}``: none)."""
         known = _anchor_map(self._index, anchors) if anchors else None
         adjacency = self.__dict__.get("adjacency")
-        return type(self)(
+        anchored = type(self)(
             self._index,
             self.src,
             self.dst,
@@ -536,6 +551,8 @@ class Problem:
             adjacency=adjacency,
             anchors=known,
         )
+        anchored.outlier_mask = self.outlier_mask
+        return anchored
 
     @cached_property
     def free_index(self) -> np.ndarray:
@@ -694,6 +711,34 @@ class Problem:
 
 
 # ---------------------------------------------------------------------- input checks
+def _outliers(
+    fraction: Any, scale: Any, seed: int | None, values: np.ndarray, exact: np.ndarray
+) -> np.ndarray | None:
+    """Replace ``fraction`` of the measurements' noise by U(-scale, scale), in place; the
+    mask of the replaced ones (None when fraction is 0)."""
+    for name, value, low, high in (
+        ("outliers", fraction, 0.0, 1.0),
+        ("outlier_scale", scale, 0.0, SAFE_HIGH),
+    ):
+        if not isinstance(value, (int, float, np.integer, np.floating)) or isinstance(value, bool):
+            raise InvalidProblem(f"{name} must be a number, got {value!r}")
+        if not low <= float(value) <= high or (name == "outlier_scale" and value <= 0):
+            raise InvalidProblem(
+                f"{name} must be in [{low:g}, {high:g}] (and > 0 for the scale), got {value!r}"
+            )
+    if fraction == 0:
+        return None
+    m = values.shape[0]
+    rng = np.random.default_rng(None if seed is None else [seed, 1])
+    count = round(float(fraction) * m)
+    chosen = rng.choice(m, size=count, replace=False)
+    mask = np.zeros(m, dtype=bool)
+    mask[chosen] = True
+    gross = rng.uniform(-float(scale), float(scale), (count, *values.shape[1:]))
+    values[chosen] = exact[chosen] + gross  # x_j - x_i plus the gross error, no other noise
+    return mask
+
+
 def _per_row(weights: np.ndarray, values: np.ndarray) -> np.ndarray:
     """``weights[k] * values[k]`` for scalar (``(m,)``) or vector (``(m, d)``) values."""
     return weights * values if values.ndim == 1 else weights[:, None] * values

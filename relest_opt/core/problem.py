@@ -677,6 +677,16 @@ class Problem:
         g = self.gradient(x) if gradient is None else gradient
         return 0.5 * float(np.sum(x * (g - self.normal.xt))) + self.const
 
+    def residuals(self, x: np.ndarray) -> np.ndarray:
+        """Whitened residuals ``r_k = sqrt(w_k) (x_dst - x_src - y_k)``, so that
+        ``phi(x) = sum_k r_k^2 / 2``."""
+        x = np.asarray(x, dtype=float)
+        return _per_row(np.sqrt(self.weights), x[self.dst] - x[self.src] - self.values)
+
+    def robust_cost(self, x: np.ndarray, loss: Any) -> float:
+        """``sum_k rho(r_k)`` for a :class:`relest_opt.core.robust.Loss` (``"l2"``: ``phi``)."""
+        return float(np.sum(loss.rho(self.residuals(x))))
+
     def cost_gap(self, x: np.ndarray, optimum: np.ndarray) -> np.ndarray | float:
         """``phi(x) - phi(x*)`` computed as ``(x - x*)^T L (x - x*)``, free of cancellation.
 

@@ -26,29 +26,40 @@ def safe_norm(v: np.ndarray) -> float:
 
 
 class GroundedFactorization:
-    """Sparse LU of a connected graph's Laplacian with one node grounded.
+    """Sparse LU of a connected graph's Laplacian with nodes grounded.
 
-    ``L`` is singular (``L 1 = 0``); removing the row and column of one node (the one of
-    largest degree, which removes the most nonzeros) leaves a nonsingular matrix. For ``b``
-    with ``1^T b = 0``, :meth:`solve` returns the minimum-norm solution of ``L x = b``: the
-    grounded solution shifted to zero mean, since the solution set is ``x + c 1``.
+    ``L`` is singular (``L 1 = 0``); removing the rows and columns of ``ground`` (default: the
+    node of largest degree, which removes the most nonzeros) leaves a nonsingular matrix,
+    :attr:`matrix`, factored once (:attr:`lu`). For ``b`` with ``1^T b = 0``, :meth:`solve`
+    returns the minimum-norm solution of ``L x = b``: the grounded solution shifted to zero
+    mean, since the solution set is ``x + c 1``. :meth:`solve_grounded` returns the grounded
+    solution itself (zeros on the ground): with known nodes as the ground, the anchored one.
     """
 
-    def __init__(self, L: sp.sparray) -> None:
+    def __init__(self, L: sp.sparray, ground: np.ndarray | None = None) -> None:
         L = sp.csc_array(L)
         self.n = L.shape[0]
-        self.ground = int(np.argmax(L.diagonal()))
-        self._keep = np.delete(np.arange(self.n), self.ground)
-        self._lu = spd_lu(L[self._keep][:, self._keep])
+        if ground is None:
+            ground = np.array([int(np.argmax(L.diagonal()))])
+        self.ground = int(ground[0]) if len(ground) == 1 else ground
+        self.keep = np.setdiff1d(np.arange(self.n), ground)
+        self.matrix = L[self.keep][:, self.keep]
+        self.lu = spd_lu(self.matrix)
 
     @property
     def factor_nnz(self) -> int:
-        return int(self._lu.L.nnz + self._lu.U.nnz)
+        return int(self.lu.L.nnz + self.lu.U.nnz)
+
+    def solve_grounded(self, b: np.ndarray) -> np.ndarray:
+        """``x`` with ``x[ground] = 0`` and the kept rows of ``L x = b`` (one or more columns)."""
+        b = np.asarray(b, dtype=float)
+        x = np.zeros((self.n, *b.shape[1:]))
+        x[self.keep] = self.lu.solve(b[self.keep])
+        return x
 
     def solve(self, b: np.ndarray) -> np.ndarray:
-        x = np.zeros(self.n)
-        x[self._keep] = self._lu.solve(np.asarray(b, dtype=float)[self._keep])
-        return x - x.mean()
+        x = self.solve_grounded(b)
+        return x - x.mean(axis=0)
 
 
 def spd_lu(matrix: sp.sparray) -> spla.SuperLU:

@@ -64,10 +64,8 @@ def _solve_coordinates(
     parts = [problem.coordinate(k) for k in range(problem.dim)]
     impl, merged = checked_options(parts[0], solver, options)
     solutions, model, build_total = [], None, 0.0
-    for k, part in enumerate(parts):
-        if model is None or impl.build_reads_values:
-            if k:
-                impl, merged = checked_options(part, solver, options)
+    for part in parts:
+        if model is None or impl.build_reads_values:  # the options were checked once
             start = time.perf_counter()
             model = _guarded(impl, "build", impl.build, part, merged)
             build_total += time.perf_counter() - start

@@ -22,15 +22,17 @@ from __future__ import annotations
 
 import numpy as np
 import scipy.sparse as sp
+import scipy.sparse.linalg as spla
 
 from relest_opt.core.errors import SolverFailed
 from relest_opt.core.linalg import spd_lu
 
 
-def inverse_diagonal(matrix: sp.sparray) -> np.ndarray:
-    """``diag(M^-1)`` of a symmetric positive definite sparse ``M``, exactly (module text)."""
-    M = sp.csc_array(matrix)
-    lu = spd_lu(M)
+def inverse_diagonal(matrix: sp.sparray, lu: spla.SuperLU | None = None) -> np.ndarray:
+    """``diag(M^-1)`` of a symmetric positive definite sparse ``M``, exactly (module text);
+    ``lu``: its factor by :func:`relest_opt.core.linalg.spd_lu`, when already made."""
+    if lu is None:
+        lu = spd_lu(sp.csc_array(matrix))
     if not np.array_equal(lu.perm_r, lu.perm_c):
         raise SolverFailed("the factorization pivoted; selected inversion needs P M P^T = LDL^T")
     lower = sp.csc_array(lu.L)

@@ -39,7 +39,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 from relest_opt.core.errors import InvalidProblem, SolverFailed
-from relest_opt.core.linalg import spd_lu
+from relest_opt.core.linalg import GroundedFactorization
 from relest_opt.core.problem import Problem
 from relest_opt.quality.selected_inverse import inverse_diagonal
 
@@ -142,50 +142,32 @@ def covariance(
     for i in sorted({i for i, _ in pairs}):
         e = np.zeros(problem.n)
         e[i] = 1.0
-        columns[i] = solver.covariance_column(e)
+        columns[i] = _covariance_column(solver, e, bool(anchored.size))
     return np.array([columns[i][j] for i, j in pairs])
 
 
 # ---------------------------------------------------------------------- internals
-class _Grounded:
-    """``M = 2 L`` with the rows and columns of ``grounded`` removed, factored once."""
-
-    def __init__(self, problem: Problem, grounded: np.ndarray, anchored: bool) -> None:
-        self.n = problem.n
-        self.anchored = anchored
-        self.free = np.setdiff1d(np.arange(self.n), grounded)
-        L2 = sp.csc_array(2.0 * problem.normal.L)
-        self.M = L2[self.free][:, self.free]
-        self.lu = spd_lu(self.M)
-
-    def solve(self, b: np.ndarray) -> np.ndarray:
-        """``y`` with ``M y = b[free]``, padded with zeros (a generalized inverse of 2L)."""
-        y = np.zeros(self.n) if b.ndim == 1 else np.zeros((self.n, b.shape[1]))
-        y[self.free] = self.lu.solve(b[self.free])
-        return y
-
-    def covariance_column(self, e: np.ndarray) -> np.ndarray:
-        if self.anchored:
-            return self.solve(e)
-        y = self.solve(e - e.mean())  # Sigma e = P G P e
-        return y - y.mean()
+def _grounded(problem: Problem, anchored: np.ndarray) -> GroundedFactorization:
+    """``2 L`` factored with the anchors grounded (or, without anchors, its largest-degree
+    node): ``solve_grounded`` applies ``G``, a generalized inverse of ``2 L``, which is the
+    anchored covariance itself."""
+    return GroundedFactorization(2.0 * problem.normal.L, anchored if anchored.size else None)
 
 
-def _grounded(problem: Problem, anchored: np.ndarray) -> _Grounded:
-    if anchored.size:
-        return _Grounded(problem, anchored, anchored=True)
-    ground = np.array([int(np.argmax(problem.normal.L.diagonal()))])
-    return _Grounded(problem, ground, anchored=False)
+def _covariance_column(solver: GroundedFactorization, e: np.ndarray, anchored: bool) -> np.ndarray:
+    if anchored:
+        return solver.solve_grounded(e)
+    return solver.solve(e - e.mean())  # Sigma e = P G P e
 
 
 def _exact(problem: Problem, anchored: np.ndarray) -> np.ndarray:
     solver = _grounded(problem, anchored)
     g = np.zeros(problem.n)
-    g[solver.free] = inverse_diagonal(solver.M)
+    g[solver.keep] = inverse_diagonal(solver.matrix, solver.lu)
     if anchored.size:
         return g
     n = problem.n
-    g1 = solver.solve(np.ones(n))
+    g1 = solver.solve_grounded(np.ones(n))
     return g - 2.0 * g1 / n + g1.sum() / n**2
 
 
@@ -193,14 +175,9 @@ def _estimate(
     problem: Problem, anchored: np.ndarray, probes: int, seed: int
 ) -> tuple[np.ndarray, np.ndarray]:
     rng = np.random.default_rng(seed)
-    n, m = problem.n, problem.n_measurements
-    root = np.sqrt(problem.weights)
-    signs = rng.choice((-1.0, 1.0), size=(m, probes))
-    scaled = signs * root[:, None]
-    # C^T W^1/2 q: +w^1/2 q at the measurement's head, -w^1/2 q at its tail
-    rhs = np.zeros((n, probes))
-    np.add.at(rhs, problem.dst, scaled)
-    np.subtract.at(rhs, problem.src, scaled)
+    signs = rng.choice((-1.0, 1.0), size=(problem.n_measurements, probes))
+    # C^T W^1/2 q from the least-squares view, whose rows are w^1/2 (e_src - e_dst)
+    rhs = -(problem.least_squares.C.T @ signs)
     y = _solve_many(problem, anchored, rhs)
     squares = y**2
     variance = squares.mean(axis=1)
@@ -214,11 +191,9 @@ def _solve_many(problem: Problem, anchored: np.ndarray, rhs: np.ndarray) -> np.n
     """``Sigma rhs`` column by column (``(2L)^+`` or the anchored inverse)."""
     if problem.n <= FACTOR_MAX_NODES:
         solver = _grounded(problem, anchored)
-        y = solver.solve(rhs)
-        return y if anchored.size else y - y.mean(axis=0)
+        return solver.solve_grounded(rhs) if anchored.size else solver.solve(rhs)
     if anchored.size:
-        free = np.setdiff1d(np.arange(problem.n), anchored)
-        return np.column_stack([_jacobi_cg(problem, rhs[:, t], free) for t in range(rhs.shape[1])])
+        return _jacobi_cg(problem, rhs, anchored)
     from relest_opt.core.registry import instantiate, is_available
 
     name = "apxchol-pcg" if is_available("apxchol-pcg") else "cg"
@@ -234,14 +209,16 @@ def _solve_many(problem: Problem, anchored: np.ndarray, rhs: np.ndarray) -> np.n
     return np.column_stack(columns)
 
 
-def _jacobi_cg(problem: Problem, b: np.ndarray, free: np.ndarray) -> np.ndarray:
-    """One anchored probe at scale: Jacobi CG on the reduced system."""
+def _jacobi_cg(problem: Problem, rhs: np.ndarray, anchored: np.ndarray) -> np.ndarray:
+    """The anchored probes at scale: Jacobi CG on the reduced system, built once."""
+    free = np.setdiff1d(np.arange(problem.n), anchored)
     M = sp.csr_array(2.0 * problem.normal.L)[free][:, free]
-    inverse = 1.0 / M.diagonal()
-    y = np.zeros(problem.n)
-    y[free], info = spla.cg(M, b[free], rtol=PROBE_RTOL, maxiter=100_000, M=sp.diags_array(inverse))
-    if info != 0:
-        raise SolverFailed(f"a probe's solve did not reach {PROBE_RTOL:g} (cg info {info})")
+    jacobi = sp.diags_array(1.0 / M.diagonal())
+    y = np.zeros_like(rhs)
+    for t in range(rhs.shape[1]):
+        y[free, t], info = spla.cg(M, rhs[free, t], rtol=PROBE_RTOL, maxiter=100_000, M=jacobi)
+        if info != 0:
+            raise SolverFailed(f"a probe's solve did not reach {PROBE_RTOL:g} (cg info {info})")
     return y
 
 

@@ -17,6 +17,11 @@ those it usually stops short of the core's residual check and is reported ``inac
 ``tight_options`` tightens them. The run claims convergence when Ceres terminates with
 ``CONVERGENCE``. Logging is silenced. Build time is the problem's construction, solve time
 ``pyceres.solve``.
+
+``loss="huber"`` or ``"cauchy"`` (with ``scale`` c, :mod:`relest_opt.core.robust`) gives every
+residual block Ceres's ``HuberLoss(c)`` or ``CauchyLoss(c)`` (Ceres's ``1/2 rho(r^2)`` equals
+``core.robust.Loss.rho``) and starts from the least-squares estimate instead of zeros;
+pyceres exposes no Tukey or truncated loss.
 """
 
 from __future__ import annotations
@@ -28,6 +33,7 @@ from typing import Any, ClassVar
 import numpy as np
 
 from relest_opt import Outcome, Problem, Solver, options
+from relest_opt.core.robust import least_squares_estimate, loss_options
 from relest_opt.kit import TOL_OPTION, measurements
 
 LINEAR_SOLVERS = ("SPARSE_NORMAL_CHOLESKY", "CGNR", "DENSE_QR")
@@ -68,6 +74,7 @@ class Ceres(Solver):
         ),
         **{key: options.Positive(None, f"Ceres' {key}", nullable=True) for key in TOLERANCES},
         "max_iter": options.Count(None, "Ceres' max_num_iterations", low=1, nullable=True),
+        **loss_options("l2", ("l2", "huber", "cauchy")),
         "tol": TOL_OPTION,
     }
     tight_options: ClassVar[Mapping[str, Any]] = {
@@ -80,13 +87,17 @@ class Ceres(Solver):
         import pyceres
 
         difference = _difference_cost(pyceres)
-        states = [np.zeros(1) for _ in range(problem.n)]
+        robust = options["loss"] != "l2"
+        start = least_squares_estimate(problem) if robust else np.zeros(problem.n)
+        states = [np.array([value - start[FIXED]]) for value in start]
         model = pyceres.Problem()
-        costs = []  # the cost functions must outlive the solve
+        costs = []  # the cost functions (and losses) must outlive the solve
+        make_loss = {"huber": pyceres.HuberLoss, "cauchy": pyceres.CauchyLoss}.get(options["loss"])
         for i, j, value, weight in measurements(problem):
             cost = difference(value, math.sqrt(weight))
-            costs.append(cost)
-            model.add_residual_block(cost, None, [states[i], states[j]])
+            loss = make_loss(float(options["scale"])) if make_loss else None
+            costs.append((cost, loss))
+            model.add_residual_block(cost, loss, [states[i], states[j]])
         model.set_parameter_block_constant(states[FIXED])
         settings = pyceres.SolverOptions()
         settings.linear_solver_type = getattr(pyceres.LinearSolverType, options["linear_solver"])

@@ -11,6 +11,11 @@ Measured on random 4-regular graphs (relest_opt benchmarks), ``quad_form`` canon
 about 5x faster and solves faster with every backend, hence the default. Both add the gauge
 constraint ``sum(x) == 0``, so x is the minimum-norm optimum.
 
+``loss="huber"`` (with ``scale`` c, :mod:`relest_opt.core.robust`) solves the convex robust
+problem ``min sum_k rho_c(r_k)`` instead, written with cvxpy's ``huber`` atom
+(``huber(r, c) = 2 rho_c(r)``) over the least-squares view: with Clarabel, the exact
+reference of ``irls``. The other losses are not convex, and cvxpy refuses them.
+
 Build time is cvxpy's canonicalization (``get_problem_data``), solve time the backend call
 and the unpacking of its result. ``solver_options`` go to the backend unchanged; nothing else
 is set, so each backend runs at its own default tolerances. ``tol`` is the residual the core
@@ -24,6 +29,7 @@ from dataclasses import dataclass
 from typing import Any, ClassVar
 
 from relest_opt import Outcome, Problem, Solver, options
+from relest_opt.core.robust import loss_options
 from relest_opt.kit import TOL_OPTION
 
 FORMULATIONS = ("quad_form", "sum_squares")
@@ -46,6 +52,7 @@ class _Cvxpy(Solver):
     schema: Mapping[str, Any] = {
         "formulation": options.Choice("quad_form", "the cvxpy model", choices=FORMULATIONS),
         "solver_options": options.Backend(None, "passed to the backend unchanged"),
+        **loss_options("l2", ("l2", "huber")),
         "tol": TOL_OPTION,
     }
 
@@ -64,7 +71,10 @@ class _Cvxpy(Solver):
         import cvxpy as cp
 
         x = cp.Variable(problem.n)
-        if options["formulation"] == "quad_form":
+        if options["loss"] == "huber":
+            ls = problem.least_squares
+            objective = 0.5 * cp.sum(cp.huber(ls.C @ x + ls.y, float(options["scale"])))
+        elif options["formulation"] == "quad_form":
             qp = problem.quadratic
             objective = 0.5 * cp.quad_form(x, cp.psd_wrap(qp.P)) + qp.q @ x + qp.const
         else:

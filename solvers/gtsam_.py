@@ -24,6 +24,15 @@ centralized solvers; ``info["pinned"]`` names the pinned node).
   tree is drawn with unseeded random weights (two runs differ), a setting the Python wrapper
   does not expose.
 
+Robust losses (``loss``, ``scale``: :mod:`relest_opt.core.robust`) on ``gtsam-gn``,
+``gtsam-lm`` and ``gtsam-pcg`` wrap every noise model in ``noiseModel.Robust`` with GTSAM's
+m-estimator of the same form (``mEstimator.Huber``, ``Cauchy``, ``Tukey``,
+``TruncatedLeastSquares``; their ``loss`` equals ``core.robust.Loss.rho``, tested), and the
+optimizer starts from the least-squares estimate (``core.robust.least_squares_estimate``,
+build time) rather than zeros, where a redescending loss would reject every measurement.
+``gtsam-gnc`` is GTSAM's ``GncLMOptimizer`` with the TLS loss (inlier threshold
+``0.5 c^2`` on the factor error ``r^2 / 2``), the prior a known inlier, from the same start.
+
 Build time is the construction of the graph: GTSAM's Python API takes factors one at a time,
 so it is a Python loop over the measurements, the framework's own cost. Solve time is the
 optimizer. GTSAM's default settings are kept except where an option says otherwise.
@@ -37,6 +46,7 @@ from typing import Any, ClassVar
 import numpy as np
 
 from relest_opt import Outcome, Problem, Solver, options
+from relest_opt.core.robust import least_squares_estimate, loss_options
 from relest_opt.kit import TOL_OPTION, measurements
 
 ORDERINGS = ("colamd", "metis", "natural")
@@ -49,18 +59,45 @@ LINEAR_SOLVERS = (
 PINNED = 0  # the node the prior holds at 0
 
 
-class _Noise:
-    """One noise model per distinct weight (unit weights: one model for the whole graph)."""
+M_ESTIMATORS = {
+    "huber": "Huber",
+    "cauchy": "Cauchy",
+    "tukey": "Tukey",
+    "tls": "TruncatedLeastSquares",
+}
 
-    def __init__(self, gtsam: Any) -> None:
+
+class _Noise:
+    """One noise model per distinct weight (unit weights: one model for the whole graph),
+    wrapped in ``noiseModel.Robust`` when a robust loss is given."""
+
+    def __init__(self, gtsam: Any, loss: str = "l2", scale: Any = None) -> None:
         self._precision = gtsam.noiseModel.Isotropic.Precision
         self._models: dict[float, Any] = {}
+        self._robust = None
+        if loss != "l2":
+            estimator = getattr(gtsam.noiseModel.mEstimator, M_ESTIMATORS[loss])
+            self._robust = (gtsam.noiseModel.Robust.Create, estimator.Create(float(scale)))
 
     def __call__(self, weight: float) -> Any:
         model = self._models.get(weight)
         if model is None:
-            model = self._models[weight] = self._precision(1, weight)
+            model = self._precision(1, weight)
+            if self._robust is not None:
+                create, estimator = self._robust
+                model = create(estimator, model)
+            self._models[weight] = model
         return model
+
+
+def _initial(gtsam: Any, problem: Problem, robust: bool) -> Any:
+    """Zeros, or the least-squares estimate when the loss is robust (module text)."""
+    start = least_squares_estimate(problem) if robust else np.zeros(problem.n)
+    start = start - start[PINNED]
+    initial = gtsam.Values()
+    for k in range(problem.n):
+        initial.insert(k, float(start[k]))
+    return initial
 
 
 def _ordering(gtsam: Any, graph: Any, name: str) -> Any:
@@ -91,23 +128,24 @@ class _Nonlinear(_Gtsam):
         "linear_solver": options.Choice(
             "MULTIFRONTAL_CHOLESKY", "GTSAM's linear solver", choices=LINEAR_SOLVERS
         ),
+        **loss_options("l2"),
         "tol": TOL_OPTION,
     }
 
     def build(self, problem: Problem, options: Mapping[str, Any]) -> Any:
         import gtsam
 
-        noise = _Noise(gtsam)
+        noise = _Noise(gtsam, options["loss"], options["scale"])
         graph = gtsam.NonlinearFactorGraph()
         for i, j, value, weight in measurements(problem):
             graph.add(gtsam.BetweenFactorDouble(i, j, value, noise(weight)))
-        graph.add(gtsam.PriorFactorDouble(PINNED, 0.0, noise(1.0)))
-        initial = gtsam.Values()
-        for k in range(problem.n):
-            initial.insert(k, 0.0)
+        graph.add(gtsam.PriorFactorDouble(PINNED, 0.0, _Noise(gtsam)(1.0)))
+        initial = _initial(gtsam, problem, options["loss"] != "l2")
         params = getattr(gtsam, self.parameters)()
         params.setMaxIterations(options["max_iter"])
         params.setRelativeErrorTol(options["relative_error_tol"])
+        if options["loss"] != "l2":  # reweighting converges slowly: stop by the relative test
+            params.setAbsoluteErrorTol(0.0)
         self.configure(gtsam, params, options)
         return getattr(gtsam, self.optimizer)(graph, initial, params), graph
 
@@ -152,6 +190,7 @@ class GtsamPCG(_Nonlinear):
         "pcg_max_iter": options.Count(1000, "CG iterations per linear step", low=1),
         "epsilon_rel": options.Positive(1e-14, "relative residual the CG stops at"),
         "epsilon_abs": options.Positive(1e-14, "absolute residual the CG stops at"),
+        **loss_options("l2"),
         "tol": TOL_OPTION,
     }
 
@@ -220,3 +259,45 @@ class GtsamElimination(_Linear):
         else:
             solution = graph.optimize(ordering)
         return self._outcome(problem, solution, ordering=options["ordering"])
+
+
+class GtsamGNC(_Gtsam):
+    name = "gtsam-gnc"
+    summary = "GTSAM graduated non-convexity (GncLMOptimizer, TLS), robust to outliers"
+    tight_options: ClassVar[Mapping[str, Any]] = {"scale": 1e6}  # the kit's: TLS = l2 there
+    schema: ClassVar[Mapping[str, Any]] = {
+        **loss_options("tls", ("tls",)),
+        "relative_error_tol": options.Positive(1e-12, "the inner LM's stopping test"),
+        "tol": TOL_OPTION,
+    }
+
+    def build(self, problem: Problem, options: Mapping[str, Any]) -> Any:
+        import gtsam
+
+        noise = _Noise(gtsam)
+        graph = gtsam.NonlinearFactorGraph()
+        for i, j, value, weight in measurements(problem):
+            graph.add(gtsam.BetweenFactorDouble(i, j, value, noise(weight)))
+        graph.add(gtsam.PriorFactorDouble(PINNED, 0.0, noise(1.0)))
+        base = gtsam.LevenbergMarquardtParams()
+        base.setRelativeErrorTol(options["relative_error_tol"])
+        base.setAbsoluteErrorTol(0.0)
+        params = gtsam.GncLMParams(base)
+        params.setLossType(gtsam.GncLossType.TLS)
+        params.setKnownInliers([graph.size() - 1])  # the prior that pins the gauge
+        optimizer = gtsam.GncLMOptimizer(graph, _initial(gtsam, problem, True), params)
+        optimizer.setInlierCostThresholds(0.5 * float(options["scale"]) ** 2)
+        return optimizer
+
+    def run(self, problem: Problem, model: Any, options: Mapping[str, Any]) -> Outcome:
+        optimizer = model
+        result = optimizer.optimize()
+        weights = np.asarray(optimizer.getWeights())[:-1]
+        binary = bool(np.all((weights == 0.0) | (weights == 1.0)))
+        return Outcome(
+            x=self._estimate(problem, result.atDouble),
+            claimed_converged=binary,
+            backend_status="weights binary" if binary else "weights not binary",
+            message="" if binary else "GTSAM's GNC ended with weights strictly between 0 and 1",
+            info={"pinned": problem.nodes[PINNED], "rejected": int(np.sum(weights < 0.5))},
+        )

@@ -636,13 +636,7 @@ class Problem:
     def normal(self) -> NormalEquations:
         # 1/2 C^T W C assembled straight from the pairs: the Laplacian of weights w_k / 2 per
         # ordered pair, summed over the two directions of an edge.
-        wy = _per_row(self.weights, self.values)
-        if wy.ndim == 1:
-            xt = np.bincount(self.dst, wy, self.n) - np.bincount(self.src, wy, self.n)
-        else:  # one column per coordinate
-            xt = np.zeros((self.n, wy.shape[1]))
-            np.add.at(xt, self.dst, wy)
-            np.subtract.at(xt, self.src, wy)
+        xt = _signed_sum(self.n, self.src, self.dst, _per_row(self.weights, self.values))
         return NormalEquations(L=laplacian(self.adjacency), xt=_frozen(xt))
 
     @cached_property
@@ -686,6 +680,46 @@ class Problem:
     def robust_cost(self, x: np.ndarray, loss: Any) -> float:
         """``sum_k rho(r_k)`` for a :class:`relest_opt.core.robust.Loss` (``"l2"``: ``phi``)."""
         return float(np.sum(loss.rho(self.residuals(x))))
+
+    def robust_gradient(self, x: np.ndarray, omega: np.ndarray) -> np.ndarray:
+        """``sum_k omega_k w_k (x_dst - x_src - y_k) (e_dst - e_src)``: the gradient of the
+        cost with weights ``w_k omega_k`` (frozen), at ``x``. With ``omega = 1`` it is
+        ``grad phi = 2 L x - x~`` (eq. 2); with ``omega = psi(r) / r`` at ``x`` it is the
+        gradient of the robust cost ``sum_k rho(r_k)`` (:mod:`relest_opt.core.robust`)."""
+        flow = _per_row(np.sqrt(self.weights) * omega, self.residuals(x))
+        return _signed_sum(self.n, self.src, self.dst, flow)
+
+    def reweighted(self, factors: np.ndarray, floor: float = 0.0) -> Problem:
+        """The same measurements with weights ``w_k factors_k`` (an iteratively reweighted
+        least-squares step); weights below ``floor`` times the largest are raised to it, so a
+        zero factor (a rejected measurement) leaves the graph connected."""
+        factors = np.asarray(factors, dtype=float)
+        if factors.shape != self.weights.shape or not np.all(factors >= 0):
+            raise InvalidProblem(
+                f"reweighting needs {self.weights.size} factors >= 0, one per measurement"
+            )
+        weights = self.weights * factors
+        weights = np.maximum(weights, floor * float(weights.max(initial=0.0)))
+        if not np.any(weights > 0):
+            raise InvalidProblem("every measurement's weight is 0 after reweighting")
+        anchors = (
+            None
+            if not self.anchored
+            else dict(zip(self.anchor_index.tolist(), self.anchor_values, strict=True))
+        )
+        problem = type(self)(
+            self._index,
+            self.src,
+            self.dst,
+            self.values,
+            weights,
+            graph=self.graph,
+            true_states=self.true_states,
+            origin={**self.origin, "reweighted": True},
+            anchors=anchors,
+        )
+        problem.outlier_mask = self.outlier_mask
+        return problem
 
     def cost_gap(self, x: np.ndarray, optimum: np.ndarray) -> np.ndarray | float:
         """``phi(x) - phi(x*)`` computed as ``(x - x*)^T L (x - x*)``, free of cancellation.
@@ -747,6 +781,16 @@ def _outliers(
     gross = rng.uniform(-float(scale), float(scale), (count, *values.shape[1:]))
     values[chosen] = exact[chosen] + gross  # x_j - x_i plus the gross error, no other noise
     return mask
+
+
+def _signed_sum(n: int, src: np.ndarray, dst: np.ndarray, flow: np.ndarray) -> np.ndarray:
+    """``sum_k flow_k (e_dst - e_src)`` for scalar or ``(m, d)`` flows."""
+    if flow.ndim == 1:
+        return np.bincount(dst, flow, n) - np.bincount(src, flow, n)
+    total = np.zeros((n, flow.shape[1]))
+    np.add.at(total, dst, flow)
+    np.subtract.at(total, src, flow)
+    return total
 
 
 def _per_row(weights: np.ndarray, values: np.ndarray) -> np.ndarray:

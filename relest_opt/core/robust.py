@@ -15,22 +15,41 @@ tukey     ``c^2 / 6 (1 - (1 - (r/c)^2)^3)``, ``|r| <= c``;    ``(1 - (r / c)^2)^
 tls       ``min(r^2, c^2) / 2`` (truncated least squares)    1 if ``|r| <= c``, else 0
 ========  =================================================  ===========================
 
-(GTSAM's ``noiseModel.mEstimator`` and Ceres's loss functions use these forms; Huber and
-Cauchy are convex resp. quasi-convex in ``r``, Tukey and TLS are not convex: a solver
-minimising them reaches a local optimum.) The default scale is
-:func:`robust_scale`: ``1.4826 MAD`` of the residuals, a consistent estimate of the noise
-standard deviation under Gaussian noise that a minority of gross errors does not move.
+(GTSAM's ``noiseModel.mEstimator`` and Ceres's loss functions use these forms.) Only l2 and
+Huber are convex; Cauchy, Tukey and TLS are not, and a solver minimising them reaches a
+stationary point, which may be a local optimum.
+
+Scale. A solver's ``scale="auto"`` (the default) is ``TUNING[loss] * noise_scale(problem)``:
+the classical tuning constants (Huber 1.345 and Cauchy 2.385 for 95% efficiency under
+Gaussian noise, Tukey 4.685, TLS 3: a 3-sigma inlier bound) times a robust estimate of the
+whitened noise's standard deviation, taken before any solve (:func:`noise_scale`).
+
+Status. The core judges a robust run by the stationarity of its cost, not by the
+least-squares residual: the relative gradient :func:`stationarity`, which is the residual of
+the reweighted normal equations ``2 L_omega x = x~_omega`` with ``omega = psi(r) / r``
+frozen at ``x`` (an iteratively reweighted least-squares fixed point), must be within the
+solver's ``tol``. For l2 it is the least-squares residual. :func:`optimality` says which
+criterion that point meets: the global optimum for a convex loss, a local minimum for TLS
+when no residual sits at the threshold, a first-order stationary point otherwise.
 """
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
 from relest_opt.core.errors import InvalidProblem
+from relest_opt.core.linalg import GroundedFactorization, safe_norm
+from relest_opt.core.options import Choice, Option, Positive
 
 LOSSES = ("l2", "huber", "cauchy", "tukey", "tls")
+CONVEX = ("l2", "huber")
+TUNING = {"l2": 1.0, "huber": 1.345, "cauchy": 2.3849, "tukey": 4.6851, "tls": 3.0}
+SCALE_ROUNDS = 50
+TLS_MARGIN = 1e-6  # a residual within this share of c of the TLS threshold is "at" it
 MAD_TO_SIGMA = 1.482602218505602  # 1 / Phi^-1(3/4)
 
 
@@ -94,3 +113,170 @@ def robust_scale(residuals: np.ndarray) -> float:
         return MAD_TO_SIGMA * mad
     spread = float(np.max(np.abs(r - np.median(r))))
     return spread if spread > 0 else 1.0
+
+
+def noise_scale(problem: Any) -> float:
+    """A robust estimate of the whitened noise's standard deviation, before any solve.
+
+    Where edges are measured in both directions, ``x~_ij + x~_ji`` is the sum of two noise
+    draws whatever the states, so ``z = (x~_ij + x~_ji) / sqrt(1/w_ij + 1/w_ji)`` is a unit
+    draw of the whitened noise and :func:`robust_scale` of the z's estimates its standard
+    deviation (a gross error in either measurement only moves its pair, and the MAD ignores
+    a minority of pairs; the MAD is then taken again over the draws within 3 of its
+    estimates, twice, which removes the inflation a large minority of gross errors leaves:
+    20% bad measurements corrupt 36% of the pairs, and inflate the plain MAD 1.7x).
+    Otherwise: the same estimate over the residuals of a Huber fit whose scale is
+    re-estimated from its own residuals until it changes by less than 0.1% (at most
+    ``SCALE_ROUNDS`` reweighted solves from least squares), divided by
+    ``sqrt((M - n + 1) / M)``, the share of the noise's variance that a fit of n - 1 states
+    to M measurements leaves in the residuals. Anchors are ignored: the scale is the
+    noise's. Measured on a 30 x 30 grid with Gaussian noise (sigma 0.05): the pairs give
+    0.049-0.051 from 0 to 30% bad measurements and break down near 40% (more than half the
+    pairs hit); one direction per edge gives 0.044-0.054 up to 20%.
+    """
+    values = np.asarray(problem.values, dtype=float)
+    flat = values if values.ndim == 1 else values[:, 0]
+    pairs = _opposite_pairs(problem)
+    if pairs is not None:
+        a, b = pairs
+        w = problem.weights
+        z = (flat[a] + flat[b]) / np.sqrt(1.0 / w[a] + 1.0 / w[b])
+        return _rejecting_scale(z)
+    scalar = problem.coordinate(0) if values.ndim > 1 else problem
+    scalar = scalar.with_anchors(None) if scalar.anchored else scalar
+    # residuals of a fit keep (M - n + 1) / M of the noise's variance (M measurements)
+    redundancy = max(scalar.n_measurements - scalar.n + 1, 1) / scalar.n_measurements
+    omega, sigma = np.ones(scalar.n_measurements), np.inf
+    for _ in range(SCALE_ROUNDS):
+        x = least_squares_estimate(scalar.reweighted(omega, floor=1e-12))
+        r = scalar.residuals(x)
+        previous, sigma = sigma, _rejecting_scale(r) / np.sqrt(redundancy)
+        if abs(previous - sigma) <= 1e-3 * sigma:
+            break
+        omega = Loss("huber", TUNING["huber"] * sigma).weight(r)
+    return sigma
+
+
+def _rejecting_scale(z: np.ndarray, rounds: int = 2, reject: float = 3.0) -> float:
+    """:func:`robust_scale` of the draws within ``reject`` estimates of the median, iterated."""
+    sigma = robust_scale(z)
+    for _ in range(rounds):
+        kept = z[np.abs(z - np.median(z)) <= reject * sigma]
+        if kept.size < max(3, z.size // 4):
+            break
+        sigma = robust_scale(kept)
+    return sigma
+
+
+def least_squares_estimate(problem: Any) -> np.ndarray:
+    """The minimum-norm least-squares estimate of a scalar, unanchored problem (grounded sparse
+    LU): where robust solvers of the frameworks start, as IRLS does."""
+    return GroundedFactorization(problem.normal.L).solve(0.5 * problem.normal.xt)
+
+
+def _opposite_pairs(problem: Any) -> tuple[np.ndarray, np.ndarray] | None:
+    """Measurement indices ``(a, b)`` of edges measured once in each direction, when at least
+    a quarter of the edges are."""
+    edge = problem.edge_of_measurement
+    order = np.argsort(edge, kind="stable")
+    counts = np.bincount(edge, minlength=problem.m)
+    starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
+    two = np.flatnonzero(counts == 2)
+    a, b = order[starts[two]], order[starts[two] + 1]
+    opposite = (problem.src[a] == problem.dst[b]) & (problem.dst[a] == problem.src[b])
+    a, b = a[opposite], b[opposite]
+    if a.size < max(1, problem.m // 4):
+        return None
+    return a, b
+
+
+def loss_options(default: str = "huber", choices: tuple[str, ...] = LOSSES) -> dict[str, Option]:
+    """The ``loss`` and ``scale`` options of a solver that minimises a robust cost."""
+    return {
+        "loss": Choice(
+            default,
+            "robust loss of the whitened residuals (relest_opt.core.robust; 'l2': least squares)",
+            choices=choices,
+        ),
+        "scale": Positive(
+            "auto",
+            "loss scale c in whitened units; 'auto': TUNING[loss] x noise_scale(problem)",
+            words=("auto",),
+        ),
+    }
+
+
+def active_loss(options: Mapping[str, Any]) -> Loss | None:
+    """The robust loss a run's options name, or None for least squares."""
+    name = options.get("loss", "l2")
+    if name == "l2":
+        return None
+    return Loss(name, float(options["scale"]))
+
+
+def resolve_scale(problem: Any, options: Mapping[str, Any]) -> dict[str, Any]:
+    """``options`` with ``scale="auto"`` replaced by its value for ``problem``."""
+    resolved = dict(options)
+    if resolved.get("loss", "l2") != "l2" and resolved.get("scale") == "auto":
+        resolved["scale"] = TUNING[resolved["loss"]] * noise_scale(problem)
+    return resolved
+
+
+def stationarity(problem: Any, x: np.ndarray, loss: Loss) -> float:
+    """The relative gradient of ``sum_k rho(r_k)`` at ``x``: ``||g(x)|| / ||g_omega(x_A)||``
+    with ``g`` the gradient and ``g_omega(x_A)`` the gradient, weights frozen at ``x``, at
+    the state that is 0 but on the anchors, i.e. the residual of the reweighted normal
+    equations relative to their right-hand side (``Problem.relative_residual`` for l2). On
+    an anchored problem over the free nodes' rows."""
+    omega = loss.weight(problem.residuals(x))
+    g = problem.robust_gradient(x, omega)
+    start = np.zeros_like(np.asarray(x, dtype=float))
+    if problem.anchored:
+        start[problem.anchor_index] = problem.anchor_values
+    base = problem.robust_gradient(start, omega)
+    if problem.anchored:
+        g, base = g[problem.free_index], base[problem.free_index]
+    scale = safe_norm(base)
+    return safe_norm(g) / (scale if scale > 0 else 1.0)
+
+
+def optimality(problem: Any, x: np.ndarray, loss: Loss) -> str:
+    """Which optimality criterion a stationary ``x`` of the robust cost meets (module text)."""
+    if loss.name in CONVEX:
+        pieces = _quadratic_components(problem, x, loss)
+        if pieces > 1:
+            return (
+                "global optimum (stationary point of a convex cost), possibly not unique: the "
+                f"measurements within the scale leave {pieces} components, between which the "
+                "cost is linear"
+            )
+        return "global optimum (stationary point of a convex cost)"
+    if loss.name == "tls":
+        r = np.abs(problem.residuals(x))
+        if not np.any(np.abs(r - loss.scale) <= TLS_MARGIN * loss.scale):
+            inliers = int(np.sum(r < loss.scale))
+            return (
+                f"local minimum of the non-convex TLS cost (stationary, no residual at the "
+                f"threshold: the cost is locally the least squares of the {inliers} inliers)"
+            )
+    return (
+        f"first-order stationary point of the non-convex {loss.name} cost (a local optimum "
+        "or a saddle; not certified global)"
+    )
+
+
+def _quadratic_components(problem: Any, x: np.ndarray, loss: Loss) -> int:
+    """Components of the graph of the measurements whose residual is within the Huber scale
+    (where the cost is quadratic); 1 for l2. More than one: the Hessian is singular beyond
+    the gauge, so the optimum may be a set."""
+    if loss.name == "l2":
+        return 1
+    import scipy.sparse as sp
+    from scipy.sparse.csgraph import connected_components
+
+    inside = np.abs(problem.residuals(x)) < loss.scale
+    n = problem.n
+    graph = sp.coo_array(
+        (np.ones(int(inside.sum())), (problem.src[inside], problem.dst[inside])), shape=(n, n)
+    )
+    return int(connected_components(graph, directed=False)[0])

@@ -4,6 +4,8 @@ The core, not the solver, sets the status (``docs/design.md``, "Status"): ``conv
 when the solver claims it *and* the relative residual ``||2 L x - x~|| / ||x~||`` it measures
 itself is within the solver's tolerance *and* the a-posteriori error bound of
 :mod:`relest_opt.core.certify` certifies the estimate to a relative ``ERROR_BOUND_LIMIT``.
+A run with a robust ``loss`` option is judged by the stationarity of its robust cost
+instead (:mod:`relest_opt.core.robust`), and says which optimality criterion it met.
 """
 
 from __future__ import annotations
@@ -18,6 +20,7 @@ from relest_opt.core.certify import ERROR_BOUND_LIMIT, ErrorBound, error_bound, 
 from relest_opt.core.errors import InvalidProblem, RelestError, SolverFailed
 from relest_opt.core.problem import Problem
 from relest_opt.core.registry import instantiate
+from relest_opt.core.robust import active_loss, optimality, resolve_scale, stationarity
 from relest_opt.core.solver import Outcome, Solution, Solver, Status
 
 
@@ -43,6 +46,7 @@ def solve(problem: Problem, solver: str | type[Solver] | Solver, **options: Any)
         return _solve_coordinates(problem, solver, options)
     impl, merged = checked_options(problem, solver, options)
     start = time.perf_counter()
+    merged = resolve_scale(problem, merged)  # a robust loss's scale="auto", timed as set-up
     model = _guarded(impl, "build", impl.build, problem, merged)
     built = time.perf_counter()
     outcome = _guarded(impl, "run", impl.run, problem, model, merged)
@@ -60,18 +64,22 @@ def _solve_coordinates(
     coordinates decouple (``2 L X = X~`` column by column, ``Problem.coordinate``). A solver
     whose build does not read the measurements (``Solver.build_reads_values = False``:
     factorizations, preconditioners) builds once for all coordinates; each coordinate's run is
-    judged by the core, and the vector run is as good as its worst coordinate."""
+    judged by the core, and the vector run is as good as its worst coordinate. A robust loss
+    applies to each coordinate's residuals (a separable M-estimator; GTSAM's robust noise
+    models apply it to the norm of the whitened residual vector instead)."""
     parts = [problem.coordinate(k) for k in range(problem.dim)]
     impl, merged = checked_options(parts[0], solver, options)
     solutions, model, build_total = [], None, 0.0
+    robust = merged.get("loss", "l2") != "l2"
     for part in parts:
-        if model is None or impl.build_reads_values:  # the options were checked once
-            start = time.perf_counter()
-            model = _guarded(impl, "build", impl.build, part, merged)
-            build_total += time.perf_counter() - start
         start = time.perf_counter()
-        outcome = _guarded(impl, "run", impl.run, part, model, merged)
-        solutions.append(judge(part, impl, merged, outcome, 0.0, time.perf_counter() - start))
+        chosen = resolve_scale(part, merged)  # robust: each coordinate its own scale
+        if model is None or impl.build_reads_values or robust:  # options checked once
+            model = _guarded(impl, "build", impl.build, part, chosen)
+        build_total += time.perf_counter() - start
+        start = time.perf_counter()
+        outcome = _guarded(impl, "run", impl.run, part, model, chosen)
+        solutions.append(judge(part, impl, chosen, outcome, 0.0, time.perf_counter() - start))
     worst = min(solutions, key=lambda s: SEVERITY.index(s.status))
     bounds = [s.error_bound for s in solutions]
     counts = [s.iterations for s in solutions]
@@ -89,7 +97,9 @@ def _solve_coordinates(
         backend_version=impl.backend_version(),
         backend_status=worst.backend_status,
         gauge=worst.gauge,
-        options=dict(merged),
+        options={**merged, "scale": [s.options.get("scale") for s in solutions]}
+        if robust
+        else dict(merged),
         message="; ".join(notes),
         info={
             "coordinates": [str(s.status) for s in solutions],
@@ -119,9 +129,16 @@ def judge(
     tol = impl.residual_tol(options)
     message = outcome.message
     finite = bool(np.all(np.isfinite(x)))
+    loss = active_loss(options)
+    info = dict(outcome.info)
     with np.errstate(over="ignore", invalid="ignore"):
-        gradient = problem.gradient(x) if finite else None
-        residual = problem.relative_residual(x, gradient) if finite else float("inf")
+        gradient = problem.gradient(x) if finite and loss is None else None
+        if not finite:
+            residual = float("inf")
+        elif loss is None:
+            residual = problem.relative_residual(x, gradient)
+        else:
+            residual = stationarity(problem, x, loss)
     bound = None
     if not finite:
         status = Status.DIVERGED
@@ -139,10 +156,15 @@ def judge(
         status = Status.NOT_CONVERGED
     elif residual > tol:
         status = Status.INACCURATE
+        what = "residual" if loss is None else f"{loss.name} cost's relative gradient"
         message = (
             f"{message + '; ' if message else ''}the solver reported success but the "
-            f"residual {residual:.2e} exceeds {tol:.1e}"
+            f"{what} {residual:.2e} exceeds {tol:.1e}"
         )
+    elif loss is not None:  # stationary: say which optimum (no error bound for robust costs)
+        status = Status.CONVERGED
+        info["optimality"] = optimality(problem, x, loss)
+        message = "; ".join(part for part in (message, info["optimality"]) if part)
     else:
         bound = error_bound(problem, x, gradient)
         status, message = _certified(problem, bound, residual, tol, message)
@@ -162,7 +184,7 @@ def judge(
         options=dict(options),
         trace=outcome.trace,
         message=message,
-        info=dict(outcome.info),
+        info=info,
         error_bound=None if bound is None else bound.value,
     )
 

@@ -1,0 +1,187 @@
+"""Robust estimation (issue 14): the core's stationarity rule, IRLS against cvxpy's Huber
+optimum, GNC against GTSAM's GNC, the distributed robust scheme against IRLS, and the
+estimates against the planted truth."""
+
+from typing import ClassVar
+
+import numpy as np
+import pytest
+
+import relest_opt as ro
+from relest_opt import Outcome, Solver
+from relest_opt.core.robust import Loss, loss_options, noise_scale, stationarity
+from relest_opt.graphs import index_from_spec
+
+GRID = index_from_spec("grid:30:30")
+TIGHT = {"tol_gap_abs": 1e-12, "tol_gap_rel": 1e-12, "tol_feas": 1e-12, "tol_ktratio": 1e-10}
+
+
+def rms_error(problem, x):
+    """Root-mean-square error against the true states, in the common (mean-zero) gauge."""
+    e = np.asarray(x) - problem.true_states
+    return float(np.sqrt(np.mean((e - e.mean()) ** 2)))
+
+
+@pytest.fixture(scope="module")
+def grids():
+    """30 x 30 grid: clean data, 5% and 20% gross outliers (same seed, same other noise)."""
+    return {f: ro.Problem.simulate(GRID, seed=1, outliers=f) for f in (0.0, 0.05, 0.2)}
+
+
+@pytest.fixture(scope="module")
+def clean_error(grids):
+    return rms_error(grids[0.0], ro.solve(grids[0.0], "sparse-direct").x)
+
+
+def test_stationarity_is_the_least_squares_residual_for_l2():
+    problem = ro.Problem.simulate(ro.topologies.ring(9), seed=3, anchors=[0])
+    x = np.random.default_rng(0).normal(size=9)
+    x[0] = problem.anchor_values[0]
+    assert stationarity(problem, x, Loss("l2")) == pytest.approx(problem.relative_residual(x))
+
+
+@pytest.mark.parametrize("name", ["huber", "cauchy", "tukey"])
+def test_the_robust_gradient_is_the_derivative_of_the_robust_cost(name):
+    problem = ro.Problem.simulate(ro.topologies.ring(7), seed=2, outliers=0.3)
+    loss = Loss(name, 0.4)
+    x = np.random.default_rng(1).normal(size=7)
+    omega = loss.weight(problem.residuals(x))
+    g = problem.robust_gradient(x, omega)
+    h = 1e-6
+    numeric = [
+        (problem.robust_cost(x + h * e, loss) - problem.robust_cost(x - h * e, loss)) / (2 * h)
+        for e in np.eye(7)
+    ]
+    np.testing.assert_allclose(g, numeric, rtol=1e-5, atol=1e-7)
+
+
+def test_gtsam_m_estimators_are_the_same_losses():
+    gtsam = pytest.importorskip("gtsam")
+    r = np.array([-7.0, -1.2, 0.0, 0.3, 0.9, 1.6, 4.0])
+    for name, cls in [
+        ("huber", "Huber"),
+        ("cauchy", "Cauchy"),
+        ("tukey", "Tukey"),
+        ("tls", "TruncatedLeastSquares"),
+    ]:
+        estimator = getattr(gtsam.noiseModel.mEstimator, cls).Create(1.5)
+        ours = Loss(name, 1.5)
+        np.testing.assert_allclose(ours.rho(r), [estimator.loss(v) for v in r], rtol=1e-12)
+        np.testing.assert_allclose(ours.weight(r), [estimator.weight(v) for v in r], atol=1e-12)
+
+
+def test_the_default_scale_estimates_the_noise_with_and_without_opposite_pairs():
+    sigma = 0.05
+    problem = ro.Problem.simulate(GRID, seed=4, noise=f"gaussian:{sigma}", outliers=0.2)
+    assert noise_scale(problem) == pytest.approx(sigma, rel=0.3)  # pairs: states cancel
+    one_way = ~np.isin(np.arange(problem.n_measurements), np.arange(problem.m, 2 * problem.m))
+    single = ro.Problem.from_arrays(
+        problem.src[one_way], problem.dst[one_way], problem.values[one_way], n=problem.n
+    )
+    assert noise_scale(single) == pytest.approx(sigma, rel=0.5)  # Huber fit's residual MAD
+
+
+def test_irls_huber_is_cvxpy_huber_optimum(grids):
+    pytest.importorskip("cvxpy")
+    for fraction in (0.05, 0.2):
+        problem = grids[fraction]
+        irls = ro.solve(problem, "irls", loss="huber", tol=1e-10)
+        scale = irls.options["scale"]
+        reference = ro.solve(
+            problem, "cvxpy-clarabel", loss="huber", scale=scale, solver_options=TIGHT
+        )
+        assert irls.converged and reference.converged, (irls.message, reference.message)
+        loss = Loss("huber", scale)
+        costs = problem.robust_cost(irls.x, loss), problem.robust_cost(reference.x, loss)
+        assert costs[0] == pytest.approx(costs[1], rel=1e-12)
+        if fraction == 0.05:  # a unique optimum: the states agree
+            assert np.max(np.abs(irls.x - reference.x)) < 1e-6
+            assert "not unique" not in irls.message
+        else:  # nodes whose every residual exceeds c: a set of optima, and the core says so
+            assert "possibly not unique" in irls.message
+
+
+def test_robust_solvers_against_the_truth(grids, clean_error):
+    """Least squares on the corrupted data is >= 3x worse than on the clean data; every
+    robust solver is >= 3x better than that at 20% and within 1.5x of clean least squares
+    at 5% (at 20% they reach 1.4-4.9x: docs/robust.md, 'The 20% case')."""
+    ls = rms_error(grids[0.2], ro.solve(grids[0.2], "sparse-direct").x)
+    assert ls >= 3 * clean_error
+    runs = [
+        ("irls", {"loss": "huber"}),
+        ("irls", {"loss": "cauchy"}),
+        ("gnc", {"loss": "tls"}),
+        ("gnc", {"loss": "tukey"}),
+        ("robust-sigma-eta", {"loss": "huber"}),
+    ]
+    for name, opts in runs:
+        for fraction, limit in ((0.05, 1.5 * clean_error), (0.2, ls / 3)):
+            solution = ro.solve(grids[fraction], name, **opts)
+            assert solution.converged, (name, opts, solution.message)
+            assert rms_error(grids[fraction], solution.x) <= limit, (name, opts, fraction)
+
+
+def test_gnc_tls_is_gtsam_gnc(grids):
+    pytest.importorskip("gtsam")
+    problem = grids[0.2]
+    ours = ro.solve(problem, "gnc", loss="tls")
+    theirs = ro.solve(problem, "gtsam-gnc", scale=ours.options["scale"])
+    assert ours.converged and theirs.converged
+    assert "local minimum of the non-convex TLS cost" in ours.message
+    assert np.max(np.abs((ours.x - ours.x.mean()) - (theirs.x - theirs.x.mean()))) < 1e-6
+
+
+def test_the_distributed_robust_scheme_reaches_centralized_irls(grids):
+    problem = grids[0.05]
+    central = ro.solve(problem, "irls", tol=1e-11)
+    distributed = ro.solve(problem, "robust-sigma-eta", tol=1e-10)
+    assert distributed.converged and distributed.info["reweightings"] > 1
+    agreement = ro.agreement(problem, central, distributed, atol=1e-6)
+    assert agreement.agree, agreement
+
+
+def test_robust_runs_on_anchored_problems_keep_the_anchors():
+    pytest.importorskip("cvxpy")
+    grid = index_from_spec("grid:8:8")
+    problem = ro.Problem.simulate(grid, seed=5, outliers=0.1, anchors=[0, 9])
+    irls = ro.solve(problem, "irls", tol=1e-11)
+    scale = irls.options["scale"]
+    reference = ro.solve(problem, "cvxpy-clarabel", loss="huber", scale=scale, solver_options=TIGHT)
+    assert irls.converged and irls.gauge == "anchored"
+    np.testing.assert_allclose(irls.x[problem.anchor_index], problem.anchor_values)
+    assert reference.converged and np.max(np.abs(irls.x - reference.x)) < 1e-6
+
+
+def test_a_robust_claim_the_gradient_refutes_is_inaccurate_and_a_budget_is_honest():
+    class Pretender(Solver):  # returns the least-squares estimate as its robust optimum
+        name = "pretender"
+        schema: ClassVar = {**loss_options("huber"), "tol": ro.kit.TOL_OPTION}
+
+        def build(self, problem, options):
+            return None
+
+        def run(self, problem, model, options):
+            x = ro.solve(problem, "sparse-direct").x
+            return Outcome(x=x, claimed_converged=True, backend_status="ok")
+
+    problem = ro.Problem.simulate(index_from_spec("grid:10:10"), seed=0, outliers=0.2)
+    judged = ro.solve(problem, Pretender)
+    assert judged.status is ro.Status.INACCURATE
+    assert "huber cost's relative gradient" in judged.message
+    short = ro.solve(problem, "irls", max_iter=2)
+    assert short.status is ro.Status.NOT_CONVERGED
+
+
+def test_robust_losses_are_refused_where_a_solver_has_none():
+    problem = ro.Problem.simulate(ro.topologies.ring(6), seed=0)
+    with pytest.raises(ro.InvalidOption):
+        ro.solve(problem, "sparse-direct", loss="huber")
+    with pytest.raises(ro.InvalidOption):
+        ro.solve(problem, "cvxpy-clarabel", loss="tukey")  # not convex: no cvxpy model
+
+
+def test_vector_states_are_solved_coordinate_by_coordinate():
+    problem = ro.Problem.simulate(index_from_spec("grid:10:10"), seed=2, dim=2, outliers=0.1)
+    solution = ro.solve(problem, "irls")
+    assert solution.converged and solution.x.shape == (100, 2)
+    assert len(solution.options["scale"]) == 2

@@ -38,6 +38,7 @@ from relest_opt.core.registry import available_solvers, get_solver, refresh_regi
 from relest_opt.core.solve import solve
 from relest_opt.core.solver import DEFAULT_RESIDUAL_TOL, Outcome, Solution, Solver, Status, Trace
 from relest_opt.core.spectral import SpectralSummary, ring_closed_form, spectral_summary
+from relest_opt.quality.diagnostics import Diagnosis, Hodge, diagnose, hodge_decomposition
 from relest_opt.quality.uncertainty import (
     Uncertainty,
     covariance,
@@ -61,7 +62,9 @@ __version__ = "0.1.0"
 __all__ = [
     "DEFAULT_RESIDUAL_TOL",
     "Agreement",
+    "Diagnosis",
     "ErrorBound",
+    "Hodge",
     "InvalidOption",
     "InvalidProblem",
     "Outcome",
@@ -81,11 +84,13 @@ __all__ = [
     "agreement",
     "available_solvers",
     "covariance",
+    "diagnose",
     "effective_resistance",
     "error_bound",
     "errors",
     "get_solver",
     "graphs",
+    "hodge_decomposition",
     "noise",
     "options",
     "refresh_registry",

@@ -413,6 +413,69 @@ def cmd_uncertainty(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_robust(args: argparse.Namespace) -> int:
+    from relest_opt.reports import robust
+
+    paths = robust.write(Path(args.out), log=_log)
+    print("wrote " + ", ".join(str(p) for p in paths))
+    return 0
+
+
+def cmd_diagnose(args: argparse.Namespace) -> int:
+    from relest_opt.quality.diagnostics import diagnose
+
+    if args.output and Path(args.output).is_dir():
+        raise InvalidProblem(f"--output {args.output} is a directory; give a file path")
+    if args.top < 0:
+        raise InvalidProblem(f"--top must be >= 0, got {args.top}")
+    problem = _read_or_simulate(args)
+    if problem.dim > 1:
+        raise InvalidProblem("diagnose needs scalar states; pick one with --coordinate")
+    options = _options_by_solver(args.option, [args.solver])[args.solver]
+    found = diagnose(problem, solver=args.solver, threshold=args.threshold, **options)
+    if args.output:
+        flagged = set(found.suspects.tolist())
+        rows = (
+            [
+                problem.nodes[problem.src[k]],
+                problem.nodes[problem.dst[k]],
+                repr(float(problem.values[k])),
+                repr(float(found.residuals[k])),
+                repr(float(found.standardized[k])),
+                int(k in flagged),
+            ]
+            for k in range(problem.n_measurements)
+        )
+        header = ["i", "j", "value", "residual", "standardized", "suspect"]
+        _write_rows(Path(args.output), header, rows)
+    hodge = found.hodge
+    summary: dict[str, Any] = {
+        "solver": args.solver,
+        "status": found.info.get("status"),
+        "measurements": problem.n_measurements,
+        "noise_scale": found.sigma,
+        "threshold": found.threshold,
+        "suspects": int(found.suspects.size),
+        "triangles": hodge.triangles if hodge else None,
+        **({f"{k}_share": v for k, v in hodge.shares.items()} if hodge else {}),
+    }
+    if problem.outlier_mask is not None:
+        score = found.score(problem.outlier_mask)
+        summary.update(planted=score.planted, precision=score.precision, recall=score.recall)
+    top = found.rows(problem, args.top)
+    code = 0 if found.info.get("status") == "converged" else 1
+    if args.json:
+        _print_json({**summary, "top": top})
+        return code
+    print(format_table(["quantity", "value"], list(summary.items())))
+    if top:
+        print()
+        print(format_table(list(top[0]), [list(row.values()) for row in top]))
+    if code:
+        print(f"\nthe estimate did not converge: {found.info.get('message')}", file=sys.stderr)
+    return code
+
+
 def cmd_estimators(args: argparse.Namespace) -> int:
     from relest_opt.reports import estimators
 
@@ -435,7 +498,13 @@ def _log(text: str) -> None:
 
 # ---------------------------------------------------------------------- helpers
 def _problem(spec: str, args: argparse.Namespace) -> Problem:
-    problem = Problem.simulate(from_spec(spec), seed=args.seed, noise=args.noise)
+    problem = Problem.simulate(
+        from_spec(spec),
+        seed=args.seed,
+        noise=args.noise,
+        outliers=args.outliers,
+        outlier_scale=args.outlier_scale,
+    )
     return _anchored(problem, args)
 
 
@@ -612,6 +681,7 @@ def _parser() -> argparse.ArgumentParser:
         ("solve", cmd_solve, "solve one simulated problem with one solver"),
         ("compare", cmd_compare, "every available solver on the same problem(s)"),
         ("uncertainty", cmd_uncertainty, "each node's error variance (and its standard error)"),
+        ("diagnose", cmd_diagnose, "suspected bad measurements and the Hodge decomposition"),
     ):
         p = sub.add_parser(name, help=helptext)
         source = p.add_mutually_exclusive_group(required=name != "compare")
@@ -626,6 +696,19 @@ def _parser() -> argparse.ArgumentParser:
             p.add_argument("--method", choices=("exact", "estimate"), default="exact")
             p.add_argument("--probes", type=int, default=200, help="estimate: random probes")
             p.add_argument("--output", metavar="FILE", help="write node,variance[,error] (CSV)")
+        elif name == "diagnose":
+            source.add_argument("--graph", help=f"{graph_help}; simulated measurements")
+            p.add_argument("--solver", default="gnc", help="the estimate to diagnose (default gnc)")
+            p.add_argument(
+                "--threshold",
+                type=float,
+                default=3.0,
+                help="suspect: |residual| above this many noise scales (default 3)",
+            )
+            p.add_argument("--top", type=int, default=10, help="suspects to print (default 10)")
+            p.add_argument(
+                "--output", metavar="FILE", help="write every measurement's residual (CSV)"
+            )
         elif name == "solve":
             source.add_argument("--graph", help=f"{graph_help}; simulated measurements")
             p.add_argument("--solver", required=True, help="solver name (relest-opt solvers)")
@@ -667,6 +750,18 @@ def _parser() -> argparse.ArgumentParser:
             "--noise",
             default="uniform",
             help="noise model: uniform[:a], gaussian[:sigma], none (default uniform)",
+        )
+        p.add_argument(
+            "--outliers",
+            type=float,
+            default=0.0,
+            help="simulation: fraction of measurements that are gross errors (default 0)",
+        )
+        p.add_argument(
+            "--outlier-scale",
+            type=float,
+            default=10.0,
+            help="simulation: gross errors are U(-S, S) (default 10)",
         )
         p.add_argument("--json", action="store_true", help="print JSON")
         p.set_defaults(command=func)
@@ -741,6 +836,14 @@ def _parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--out", default="quality-report", help="output folder (default: %(default)s)")
     p.set_defaults(command=cmd_quality)
+    p = sub.add_parser(
+        "robust",
+        help="robust estimation: error vs outlier fraction, timing vs GTSAM's GNC, detection",
+        description="Writes a report folder (a few minutes). The committed one is "
+        "regenerated with --out reports/robust.",
+    )
+    p.add_argument("--out", default="robust-report", help="output folder (default: %(default)s)")
+    p.set_defaults(command=cmd_robust)
     p = sub.add_parser("estimators", help="distributed estimators: iterations, rates, messages")
     p.add_argument("--out", default="reports/estimators", help="output folder")
     p.set_defaults(command=cmd_estimators)

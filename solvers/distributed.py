@@ -29,7 +29,7 @@ class Sigma0(ConsensusScheme):
     name = "sigma0"
     summary = "distributed Sigma_0: x <- F0 x + u0 (eqs. 7-9)"
     converges_on_bipartite = False
-    accepts_anchors = True  # anchored agents hold their values (kit.consensus._hold_anchors)
+    accepts_anchors = True  # anchored agents hold their values (kit.consensus.hold_anchors)
 
     def plan(self, problem: Problem, options: Mapping[str, Any], x0: np.ndarray) -> Plan:
         return Plan(eta=0.0)

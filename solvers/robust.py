@@ -46,8 +46,7 @@ from relest_opt import InvalidOption, Outcome, Problem, Solver, Trace, options
 from relest_opt.core.registry import get_solver
 from relest_opt.core.robust import Loss, loss_options, stationarity
 from relest_opt.core.solve import checked_options
-from relest_opt.kit import TOL_OPTION
-from relest_opt.kit.consensus import Plan, _hold_anchors, fused_step
+from relest_opt.kit import TOL_OPTION, Plan, fused_step, hold_anchors
 
 FLOOR = 1e-12  # zero weights raised to this share of the largest (module text)
 INNER = (
@@ -275,7 +274,7 @@ class RobustSigmaEta(Solver):
             F = sp_eta(view.F0, eta)
             u = (1.0 - eta) * view.u0
             if problem.anchored:
-                F, u, x_start, _ = _hold_anchors(problem, F, u, x, Plan(eta=eta))
+                F, u, x_start, _ = hold_anchors(problem, F, u, x, Plan(eta=eta))
                 x = x_start
             step, y = fused_step(F, u), np.empty(problem.n)
             for _ in range(min(sweeps, options["max_iter"] - t)):

@@ -19,7 +19,8 @@ ALLOWED = {
     "kit": {"core", "graphs", "kit"},
     "bench": {"core", "graphs", "datasets", "bench"},
     "datasets": {"core", "graphs", "datasets"},
-    "reports": {"core", "graphs", "datasets", "bench", "reports"},
+    "quality": {"core", "graphs", "quality"},
+    "reports": {"core", "graphs", "datasets", "bench", "quality", "reports"},
 }
 BACKENDS = ("cvxpy", "casadi", "pyamg", "clarabel", "osqp", "scs", "matplotlib")
 

@@ -6,6 +6,7 @@ import pytest
 from references import lstsq
 
 import relest_opt as ro
+from relest_opt.core.registry import least_squares_solvers
 
 SOLVERS = ["sparse-direct", "pinv", "cg", "amg-cg", "lsqr", "sigma-eta", "cvxpy-clarabel"]
 
@@ -90,8 +91,8 @@ def test_every_solver_that_solves_a_coordinate_solves_the_vector_problem():
     problem = _problem(d=2, seed=5)
     expected = lstsq(problem)
     expected -= expected.mean(axis=0)
-    for name, info in ro.registry().items():
-        if not info.available or name == "gossip-edge":  # 10^5 ticks a coordinate
+    for name in least_squares_solvers():  # the robust ones estimate something else
+        if not ro.registry()[name].available or name == "gossip-edge":  # 10^5 ticks each
             continue
         if not ro.solve(problem.coordinate(0), name).converged:
             continue

@@ -15,7 +15,7 @@ from relest_opt.core.agreement import agreement
 from relest_opt.core.errors import InvalidProblem, RelestError
 from relest_opt.core.problem import Problem
 from relest_opt.core.record import Record
-from relest_opt.core.registry import registered_names, solver_info
+from relest_opt.core.registry import least_squares_solvers, registered_names, solver_info
 from relest_opt.core.solve import solve
 from relest_opt.core.solver import Solution
 
@@ -55,8 +55,10 @@ def compare(
     Parameters
     ----------
     solvers
-        Names to run (default: every registered solver; unavailable ones get a row saying
-        why).
+        Names to run (default: every registered solver whose default estimate is the
+        least-squares one; unavailable ones get a row saying why). Robust solvers (a robust
+        ``loss`` by default: ``irls``, ``gnc``, ...) estimate something else and run only
+        when named, or with ``loss="l2"``.
     reference
         Name of the reference solver (default: ``pinv`` where it fits in memory, else
         ``sparse-direct``). It must converge.
@@ -64,7 +66,7 @@ def compare(
         Per-solver options, ``{name: {option: value}}``.
     """
     known = registered_names()
-    names = known if solvers is None else list(solvers)
+    names = least_squares_solvers() if solvers is None else list(solvers)
     unknown = [name for name in names if name not in known]
     if unknown:
         raise InvalidProblem(

@@ -101,6 +101,20 @@ def available_solvers() -> list[str]:
     return [name for name, info in registry().items() if info.available]
 
 
+def least_squares_solvers() -> list[str]:
+    """The registered solvers whose default options estimate by least squares: all but the
+    robust ones (a robust ``loss`` by default, ``core.robust.is_robust``), which estimate
+    something else. An unloadable solver is listed (its row says why)."""
+    from relest_opt.core.robust import is_robust
+
+    names = []
+    for name in registered_names():
+        solver = solver_info(name).solver
+        if solver is None or not is_robust(solver, solver.defaults):
+            names.append(name)
+    return names
+
+
 def is_available(name: str) -> bool:
     """Whether ``name`` is registered and can run here (loads that solver only)."""
     return name in _entry_points() and solver_info(name).available

@@ -190,10 +190,16 @@ def _opposite_pairs(problem: Any) -> tuple[np.ndarray, np.ndarray] | None:
     return a, b
 
 
+class LossChoice(Choice):
+    """The ``loss`` option of a solver that minimises a robust cost: what tells the core to
+    judge the run by :func:`stationarity` (another solver's ``loss``, e.g. the lossy
+    schemes' packet loss, is not this)."""
+
+
 def loss_options(default: str = "huber", choices: tuple[str, ...] = LOSSES) -> dict[str, Option]:
     """The ``loss`` and ``scale`` options of a solver that minimises a robust cost."""
     return {
-        "loss": Choice(
+        "loss": LossChoice(
             default,
             "robust loss of the whitened residuals (relest_opt.core.robust; 'l2': least squares)",
             choices=choices,
@@ -206,18 +212,23 @@ def loss_options(default: str = "huber", choices: tuple[str, ...] = LOSSES) -> d
     }
 
 
-def active_loss(options: Mapping[str, Any]) -> Loss | None:
-    """The robust loss a run's options name, or None for least squares."""
-    name = options.get("loss", "l2")
-    if name == "l2":
+def is_robust(solver: Any, options: Mapping[str, Any]) -> bool:
+    """Whether the run minimises a robust cost: the solver declares a robust ``loss``
+    (:func:`loss_options`) and the options choose one other than l2."""
+    return isinstance(solver.schema.get("loss"), LossChoice) and options.get("loss") != "l2"
+
+
+def active_loss(solver: Any, options: Mapping[str, Any]) -> Loss | None:
+    """The robust loss of a run (scale resolved), or None for least squares."""
+    if not is_robust(solver, options):
         return None
-    return Loss(name, float(options["scale"]))
+    return Loss(options["loss"], float(options["scale"]))
 
 
-def resolve_scale(problem: Any, options: Mapping[str, Any]) -> dict[str, Any]:
-    """``options`` with ``scale="auto"`` replaced by its value for ``problem``."""
+def resolve_scale(problem: Any, solver: Any, options: Mapping[str, Any]) -> dict[str, Any]:
+    """``options`` with a robust loss's ``scale="auto"`` replaced by its value."""
     resolved = dict(options)
-    if resolved.get("loss", "l2") != "l2" and resolved.get("scale") == "auto":
+    if is_robust(solver, resolved) and resolved.get("scale") == "auto":
         resolved["scale"] = TUNING[resolved["loss"]] * noise_scale(problem)
     return resolved
 

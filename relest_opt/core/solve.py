@@ -20,7 +20,13 @@ from relest_opt.core.certify import ERROR_BOUND_LIMIT, ErrorBound, error_bound, 
 from relest_opt.core.errors import InvalidProblem, RelestError, SolverFailed
 from relest_opt.core.problem import Problem
 from relest_opt.core.registry import instantiate
-from relest_opt.core.robust import active_loss, optimality, resolve_scale, stationarity
+from relest_opt.core.robust import (
+    active_loss,
+    is_robust,
+    optimality,
+    resolve_scale,
+    stationarity,
+)
 from relest_opt.core.solver import Outcome, Solution, Solver, Status
 
 
@@ -46,7 +52,7 @@ def solve(problem: Problem, solver: str | type[Solver] | Solver, **options: Any)
         return _solve_coordinates(problem, solver, options)
     impl, merged = checked_options(problem, solver, options)
     start = time.perf_counter()
-    merged = resolve_scale(problem, merged)  # a robust loss's scale="auto", timed as set-up
+    merged = resolve_scale(problem, impl, merged)  # a robust loss's scale="auto", timed as set-up
     model = _guarded(impl, "build", impl.build, problem, merged)
     built = time.perf_counter()
     outcome = _guarded(impl, "run", impl.run, problem, model, merged)
@@ -70,10 +76,10 @@ def _solve_coordinates(
     parts = [problem.coordinate(k) for k in range(problem.dim)]
     impl, merged = checked_options(parts[0], solver, options)
     solutions, model, build_total = [], None, 0.0
-    robust = merged.get("loss", "l2") != "l2"
+    robust = is_robust(impl, merged)
     for part in parts:
         start = time.perf_counter()
-        chosen = resolve_scale(part, merged)  # robust: each coordinate its own scale
+        chosen = resolve_scale(part, impl, merged)  # robust: each coordinate its own scale
         if model is None or impl.build_reads_values or robust:  # options checked once
             model = _guarded(impl, "build", impl.build, part, chosen)
         build_total += time.perf_counter() - start
@@ -129,7 +135,7 @@ def judge(
     tol = impl.residual_tol(options)
     message = outcome.message
     finite = bool(np.all(np.isfinite(x)))
-    loss = active_loss(options)
+    loss = active_loss(impl, options)
     info = dict(outcome.info)
     with np.errstate(over="ignore", invalid="ignore"):
         gradient = problem.gradient(x) if finite and loss is None else None

@@ -24,7 +24,14 @@ from relest_opt.kit.acceleration import (
     relaxation_rate,
 )
 from relest_opt.kit.conformance import ConformanceError, ConformanceReport, check_solver
-from relest_opt.kit.consensus import CONSENSUS_OPTIONS, ConsensusScheme, Model, Plan, fused_step
+from relest_opt.kit.consensus import (
+    CONSENSUS_OPTIONS,
+    ConsensusScheme,
+    Model,
+    Plan,
+    fused_step,
+    hold_anchors,
+)
 from relest_opt.kit.factors import measurements
 from relest_opt.kit.laplacian import LAPLACIAN_OPTIONS, LaplacianIteration
 
@@ -46,6 +53,7 @@ __all__ = [
     "check_solver",
     "fused_step",
     "heavy_ball_rate",
+    "hold_anchors",
     "iterate",
     "loop_options",
     "measurements",

@@ -108,7 +108,7 @@ class ConsensusScheme(Solver):
         plan = self.plan(problem, options, x0)
         F, u = problem.distributed.system(plan.eta)
         if problem.anchored:
-            F, u, x0, plan = _hold_anchors(problem, F, u, x0, plan)
+            F, u, x0, plan = hold_anchors(problem, F, u, x0, plan)
         return Model(F=F, u=u, x0=x0, plan=plan)
 
     def run(self, problem: Problem, model: Model, options: Mapping[str, Any]) -> Outcome:
@@ -190,7 +190,7 @@ class _SchemeSteps(Steps):
         self.exchanged = False
 
 
-def _hold_anchors(
+def hold_anchors(
     problem: Problem, F: sp.csr_array, u: np.ndarray, x0: np.ndarray, plan: Plan
 ) -> tuple[sp.csr_array, np.ndarray, np.ndarray, Plan]:
     """Anchored agents keep their known values: their rows of ``F`` become identity rows,

@@ -1,0 +1,87 @@
+"""Diagnostics (issue 14): the Hodge decomposition against closed forms and networkx, and the
+suspects against the planted outliers."""
+
+import json
+
+import networkx as nx
+import numpy as np
+import pytest
+
+import relest_opt as ro
+from relest_opt.cli import main
+from relest_opt.graphs import index_from_spec
+from relest_opt.quality.diagnostics import triangles
+
+
+def _orthogonal(hodge):
+    parts = (hodge.gradient, hodge.curl, hodge.harmonic)
+    np.testing.assert_allclose(sum(parts), hodge.flow, atol=1e-12)
+    scale = hodge.energy(hodge.flow)
+    for a, b in ((0, 1), (0, 2), (1, 2)):
+        assert abs(np.sum(hodge.weights * parts[a] * parts[b])) < 1e-10 * scale
+
+
+def test_on_a_complete_graph_the_residual_is_all_curl():
+    """The clique complex of K_n has no holes: the harmonic part vanishes (HodgeRank)."""
+    problem = ro.Problem.simulate(nx.complete_graph(8), seed=0, outliers=0.2)
+    hodge = ro.hodge_decomposition(problem)
+    assert hodge.triangles == 56
+    _orthogonal(hodge)
+    assert hodge.energy(hodge.harmonic) < 1e-20 * hodge.energy(hodge.flow)
+    assert hodge.shares["curl"] > 0.01
+
+
+def test_on_a_ring_the_residual_is_the_mean_cycle_inconsistency():
+    n = 9
+    problem = ro.Problem.simulate(ro.topologies.ring(n), seed=1, outliers=0.2)
+    hodge = ro.hodge_decomposition(problem)
+    assert hodge.triangles == 0 and not hodge.curl.any()
+    index = problem.structure
+    forward = (index.edge_v - index.edge_u) % n == 1  # along the cycle 0 -> 1 -> ... -> 0
+    sign = np.where(forward, 1.0, -1.0)
+    mean_inconsistency = np.sum(sign * hodge.flow) / n
+    np.testing.assert_allclose(sign * hodge.harmonic, mean_inconsistency, atol=1e-12)
+    _orthogonal(hodge)
+
+
+def test_triangles_are_networkx_triangles():
+    graph = nx.random_geometric_graph(300, 0.12, seed=3)
+    graph = nx.convert_node_labels_to_integers(
+        graph.subgraph(max(nx.connected_components(graph), key=len))
+    )
+    problem = ro.Problem.simulate(graph, seed=0)
+    found = triangles(problem)
+    assert found.shape[0] == sum(nx.triangles(graph).values()) // 3
+    index = problem.structure
+    nodes = {frozenset(np.r_[index.edge_u[t], index.edge_v[t]]) for t in found}
+    assert all(len(tri) == 3 for tri in nodes)  # three edges spanning three nodes
+    _orthogonal(ro.hodge_decomposition(problem))
+
+
+def test_a_tree_is_a_pure_gradient():
+    problem = ro.Problem.simulate(nx.balanced_tree(2, 5), seed=0)
+    hodge = ro.hodge_decomposition(problem)
+    assert hodge.shares["gradient"] == pytest.approx(1.0, abs=1e-12)
+
+
+def test_the_suspects_are_the_planted_outliers():
+    problem = ro.Problem.simulate(index_from_spec("grid:20:20"), seed=3, outliers=0.1)
+    robust = ro.diagnose(problem).score(problem.outlier_mask)
+    assert robust.precision > 0.95 and robust.recall > 0.95, robust
+    smeared = ro.diagnose(problem, solver="sparse-direct").score(problem.outlier_mask)
+    assert smeared.precision < 0.5  # least squares spreads each outlier over its neighbours
+    with pytest.raises(ro.InvalidProblem, match="no planted outliers"):
+        ro.diagnose(ro.Problem.simulate(ro.topologies.ring(5), seed=0)).score(None)
+
+
+def test_cli_diagnose(tmp_path, capsys):
+    out = tmp_path / "residuals.csv"
+    args = ["diagnose", "--graph", "grid:12:12", "--outliers", "0.1", "--json"]
+    assert main([*args, "--output", str(out), "--top", "3"]) == 0
+    report = json.loads(capsys.readouterr().out)
+    assert report["precision"] > 0.9 and len(report["top"]) == 3
+    lines = out.read_text().splitlines()
+    assert lines[0] == "i,j,value,residual,standardized,suspect"
+    assert len(lines) == 1 + 2 * 264
+    assert main(["diagnose", "--graph", "ring:6", "--threshold", "-1"]) == 2
+    assert "threshold must be" in capsys.readouterr().err

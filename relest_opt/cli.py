@@ -120,8 +120,7 @@ def cmd_spectral(args: argparse.Namespace) -> int:
 
 
 def cmd_solve(args: argparse.Namespace) -> int:
-    if args.output and Path(args.output).is_dir():
-        raise InvalidProblem(f"--output {args.output} is a directory; give a file path")
+    _check_output(args)
     problem = _read_or_simulate(args)
     options = _options_by_solver(args.option, [args.solver])[args.solver]
     sol = solve(problem, args.solver, **options)
@@ -384,8 +383,7 @@ def cmd_uncertainty(args: argparse.Namespace) -> int:
 
     from relest_opt.quality.uncertainty import uncertainty
 
-    if args.output and Path(args.output).is_dir():
-        raise InvalidProblem(f"--output {args.output} is a directory; give a file path")
+    _check_output(args)
     problem = _read_or_simulate(args)
     result = uncertainty(problem, args.method, probes=args.probes, seed=args.seed)
     if args.output:
@@ -414,8 +412,15 @@ def cmd_uncertainty(args: argparse.Namespace) -> int:
 
 
 def cmd_robust(args: argparse.Namespace) -> int:
+    import subprocess
+
+    from relest_opt.bench.runner import THREAD_VARIABLES, thread_limits
     from relest_opt.reports import robust
 
+    if any(os.environ.get(name) != "1" for name in THREAD_VARIABLES):  # time on one thread:
+        env = {**os.environ, **thread_limits(1)}  # BLAS is loaded, so pin a fresh process
+        command = [sys.executable, "-m", "relest_opt", "robust", "--out", args.out]
+        return subprocess.run(command, env=env, check=False).returncode
     paths = robust.write(Path(args.out), log=_log)
     print("wrote " + ", ".join(str(p) for p in paths))
     return 0
@@ -424,8 +429,7 @@ def cmd_robust(args: argparse.Namespace) -> int:
 def cmd_diagnose(args: argparse.Namespace) -> int:
     from relest_opt.quality.diagnostics import diagnose
 
-    if args.output and Path(args.output).is_dir():
-        raise InvalidProblem(f"--output {args.output} is a directory; give a file path")
+    _check_output(args)
     if args.top < 0:
         raise InvalidProblem(f"--top must be >= 0, got {args.top}")
     problem = _read_or_simulate(args)
@@ -536,6 +540,12 @@ def _anchored(problem: Problem, args: argparse.Namespace) -> Problem:
         except ValueError:
             raise InvalidProblem(f"--anchor {entry}: {value!r} is not a number") from None
     return problem.with_anchors(known)
+
+
+def _check_output(args: argparse.Namespace) -> None:
+    """Refuse an ``--output`` that is a folder before any work."""
+    if args.output and Path(args.output).is_dir():
+        raise InvalidProblem(f"--output {args.output} is a directory; give a file path")
 
 
 def _read_or_simulate(args: argparse.Namespace) -> Problem:
@@ -828,22 +838,30 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="reports/performance", help="output folder")
     p.set_defaults(command=cmd_report)
 
-    p = sub.add_parser(
-        "quality",
-        help="estimation quality: scaling laws, uncertainty vs GTSAM, estimators vs truth",
-        description="Writes a report folder (about 3 minutes). The committed one is "
-        "regenerated with --out reports/quality.",
-    )
-    p.add_argument("--out", default="quality-report", help="output folder (default: %(default)s)")
-    p.set_defaults(command=cmd_quality)
-    p = sub.add_parser(
-        "robust",
-        help="robust estimation: error vs outlier fraction, timing vs GTSAM's GNC, detection",
-        description="Writes a report folder (a few minutes). The committed one is "
-        "regenerated with --out reports/robust.",
-    )
-    p.add_argument("--out", default="robust-report", help="output folder (default: %(default)s)")
-    p.set_defaults(command=cmd_robust)
+    for name, func, helptext, minutes in (
+        (
+            "quality",
+            cmd_quality,
+            "estimation quality: scaling laws, uncertainty vs GTSAM, estimators vs truth",
+            3,
+        ),
+        (
+            "robust",
+            cmd_robust,
+            "robust estimation: error vs outlier fraction, timing vs GTSAM's GNC, detection",
+            6,
+        ),
+    ):
+        p = sub.add_parser(
+            name,
+            help=helptext,
+            description=f"Writes a report folder (about {minutes} minutes). The committed one "
+            f"is regenerated with --out reports/{name}.",
+        )
+        p.add_argument(
+            "--out", default=f"{name}-report", help="output folder (default: %(default)s)"
+        )
+        p.set_defaults(command=func)
     p = sub.add_parser("estimators", help="distributed estimators: iterations, rates, messages")
     p.add_argument("--out", default="reports/estimators", help="output folder")
     p.set_defaults(command=cmd_estimators)

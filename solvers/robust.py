@@ -270,9 +270,7 @@ class RobustSigmaEta(Solver):
         history: list[float] = []
         t, rounds = 0, 0
         while True:
-            view = problem.reweighted(omega, floor=FLOOR).distributed
-            F = sp_eta(view.F0, eta)
-            u = (1.0 - eta) * view.u0
+            F, u = problem.reweighted(omega, floor=FLOOR).distributed.system(eta)  # eq. 10
             if problem.anchored:
                 F, u, x_start, _ = hold_anchors(problem, F, u, x, Plan(eta=eta))
                 x = x_start
@@ -300,12 +298,3 @@ class RobustSigmaEta(Solver):
             message="" if stationary else f"not stationary after max_iter={options['max_iter']}",
             info={"loss": loss.name, "scale": loss.scale, "reweightings": rounds, "eta": eta},
         )
-
-
-def sp_eta(F0: Any, eta: float) -> Any:
-    """``F_eta = eta I + (1 - eta) F0`` (eq. 10), in CSR."""
-    import scipy.sparse as sp
-
-    F = sp.csr_array((1.0 - eta) * F0 + eta * sp.eye_array(F0.shape[0], format="csr"))
-    F.sort_indices()
-    return F

@@ -85,3 +85,17 @@ def test_cli_diagnose(tmp_path, capsys):
     assert len(lines) == 1 + 2 * 264
     assert main(["diagnose", "--graph", "ring:6", "--threshold", "-1"]) == 2
     assert "threshold must be" in capsys.readouterr().err
+
+
+def test_the_robust_report_writes_its_tables_and_figures(tmp_path, monkeypatch):
+    from relest_opt.reports import robust
+
+    small = index_from_spec("grid:8:8")
+    monkeypatch.setattr(robust, "graphs", lambda: [("grid 8 x 8", small, None, 0.0577)])
+    monkeypatch.setattr(robust, "FRACTIONS", (0.0, 0.2))
+    monkeypatch.setattr(robust, "SEEDS", (0,))
+    paths = robust.write(tmp_path)
+    text = (tmp_path / "README.md").read_text()
+    assert "| grid 8 x 8 | `gnc tls` |" in text and "## Detection" in text
+    assert {p.name for p in paths} >= {"README.md", "error_vs_outliers.png", "detection.png"}
+    assert (tmp_path / "accuracy.csv").read_text().startswith("graph,seed,fraction")

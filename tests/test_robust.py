@@ -104,7 +104,7 @@ def test_irls_huber_is_cvxpy_huber_optimum(grids):
 def test_robust_solvers_against_the_truth(grids, clean_error):
     """Least squares on the corrupted data is >= 3x worse than on the clean data; every
     robust solver is >= 3x better than that at 20% and within 1.5x of clean least squares
-    at 5% (at 20% they reach 1.4-4.9x: docs/robust.md, 'The 20% case')."""
+    at 5% (at 20% they reach 1.4-10x: docs/design.md, 'The 20% case')."""
     ls = rms_error(grids[0.2], ro.solve(grids[0.2], "sparse-direct").x)
     assert ls >= 3 * clean_error
     runs = [

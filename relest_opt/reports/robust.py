@@ -264,6 +264,8 @@ def write(out: Path, log: Callable[[str], None] = lambda _: None) -> list[Path]:
     ]
     for graph in names:
         for label in labels:
+            if not any(r["graph"] == graph and r["estimator"] == label for r in rows):
+                continue  # not run there (SKIP)
             cells = [_mean_ratio(rows, graph, label, f) for f in FRACTIONS]
             bad = sum(
                 1
@@ -296,9 +298,13 @@ def write(out: Path, log: Callable[[str], None] = lambda _: None) -> list[Path]:
         "## Time per solve",
         "",
         "Median of 3 solves in one process at 20% outliers (seed 0), build and solve together, "
-        "scale estimation included; threads not pinned. GTSAM's and Ceres's problem "
-        "construction is a Python loop over the measurements (their Python APIs take one "
-        "factor at a time).",
+        "scale estimation included; BLAS and OpenMP pinned to one thread (GTSAM's TBB "
+        "threads are not). GTSAM's and Ceres's problem construction is a Python loop over "
+        "the measurements (their Python APIs take one factor at a time). The statuses are "
+        "the core's at each solver's defaults and `tol=1e-8`: Clarabel's default tolerances "
+        "stop at a relative gradient near 2e-6 (with `tol_gap_abs = tol_gap_rel = tol_feas "
+        "= 1e-12` it reaches 6e-11 and matches `irls` to 3.5e-9, `tests/test_robust.py`), "
+        "GTSAM's robust Gauss-Newton and Ceres stop near 2e-7 and 1e-8.",
         "",
         "| graph | estimator | seconds | status |",
         "|---|---|---|---|",
@@ -354,7 +360,8 @@ def _findings(rows: list[dict[str, Any]], names: list[str]) -> list[str]:
         "so no estimator can recover them. Beyond about 30% the default scale itself breaks "
         "down (more than half the "
         "opposite-direction pairs carry an outlier, `noise_scale`), and every estimator "
-        "drifts toward least squares.",
+        "drifts toward least squares. `gnc tls` and `gtsam-gnc tls` are the same algorithm "
+        "(their curves coincide; the estimates agree to 1e-8).",
     ]
 
 
@@ -379,14 +386,8 @@ def _accuracy_figure(rows: list[dict[str, Any]], names: list[str], labels: list[
         ax.set_xlabel("gross outliers (% of measurements)")
         ax.grid(True, which="both", alpha=0.3)
     np.atleast_1d(axes)[0].set_ylabel("RMS error / clean least squares")
-    handles, texts = np.atleast_1d(axes)[0].get_legend_handles_labels()
-    fig.legend(handles, texts, loc="lower center", ncol=4, frameon=False)
-    fig.suptitle("How much do gross outliers cost each estimator? (dashed: 1.5x)")
-    fig.tight_layout(rect=(0, 0.12, 1, 0.95))
-    path = out / "error_vs_outliers.png"
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    title = "How much do gross outliers cost each estimator? (dashed: 1.5x)"
+    return _finish(fig, np.atleast_1d(axes)[0], title, 4, out / "error_vs_outliers.png")
 
 
 def _detection_figure(found: list[dict[str, Any]], names: list[str], out: Path):
@@ -409,13 +410,18 @@ def _detection_figure(found: list[dict[str, Any]], names: list[str], out: Path):
         ax.set_xlabel("gross outliers (% of measurements)")
         ax.set_ylim(0, 1.05)
         ax.grid(True, alpha=0.3)
-    handles, texts = axes[0].get_legend_handles_labels()
-    fig.legend(handles, texts, loc="lower center", ncol=3, frameon=False)
-    fig.suptitle("Are the flagged measurements the planted outliers? (suspect: |r| > 3 sigma)")
+    title = "Are the flagged measurements the planted outliers? (suspect: |r| > 3 sigma)"
+    return _finish(fig, axes[0], title, 3, out / "detection.png")
+
+
+def _finish(fig: Any, ax: Any, title: str, columns: int, path: Path) -> Path:
+    """One legend below the panels (from ``ax``), the title, and the PNG written."""
+    handles, texts = ax.get_legend_handles_labels()
+    fig.legend(handles, texts, loc="lower center", ncol=columns, frameon=False)
+    fig.suptitle(title)
     fig.tight_layout(rect=(0, 0.14, 1, 0.95))
-    path = out / "detection.png"
     fig.savefig(path, dpi=110)
-    plt.close(fig)
+    pyplot().close(fig)
     return path
 
 

@@ -17,7 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from relest_opt import __version__
-from relest_opt.bench.compare import compare
+from relest_opt.bench.compare import AGREEMENT_RTOL, compare
 from relest_opt.core.environment import describe_machine, machine_info
 from relest_opt.core.errors import InvalidProblem, RelestError
 from relest_opt.core.options import options_for, parse_assignments
@@ -25,6 +25,7 @@ from relest_opt.core.problem import Problem
 from relest_opt.core.record import Record, json_default
 from relest_opt.core.registry import get_solver, is_available, registered_names, registry
 from relest_opt.core.solve import solve
+from relest_opt.core.solver import ACCURACY_TIERS
 from relest_opt.core.spectral import spectral_summary
 from relest_opt.core.tables import format_table
 from relest_opt.graphs import FAMILIES, from_spec, spec_usage
@@ -123,7 +124,8 @@ def cmd_solve(args: argparse.Namespace) -> int:
     _check_output(args)
     problem = _read_or_simulate(args)
     options = _options_by_solver(args.option, [args.solver])[args.solver]
-    sol = solve(problem, args.solver, **options)
+    tier = get_solver(args.solver).tier_options(args.accuracy)
+    sol = solve(problem, args.solver, **{**tier, **options})
     record = Record.from_solution(sol).describe(problem)
     code = 0 if sol.converged else 1  # the job is a converged estimate; say it failed
     if args.output:
@@ -167,7 +169,9 @@ def cmd_compare(args: argparse.Namespace) -> int:
     else:
         problems = [_problem(spec, args) for spec in args.graph or DEFAULT_GRAPHS]
     results = [
-        compare(problem, args.solver, reference=args.reference, options=options)
+        compare(
+            problem, args.solver, reference=args.reference, options=options, accuracy=args.accuracy
+        )
         for problem in problems
     ]
     machine = machine_info()
@@ -181,12 +185,16 @@ def cmd_compare(args: argparse.Namespace) -> int:
     headers += ["build s", "solve s", "note"]
     for result in results:
         print()
-        print(f"{_problem_line(result.problem)}; reference: {result.reference}")
+        print(
+            f"{_problem_line(result.problem)}; reference: {result.reference}; "
+            f"accuracy: {result.accuracy}"
+        )
         rows = [[getattr(r, c) for c in columns] for r in result.rows]
         print(format_table(headers, rows))
     print()
+    rtol = AGREEMENT_RTOL[args.accuracy]
     print(
-        "agree: max |difference| after removing each estimate's mean <= 1e-9 + 1e-6 x "
+        f"agree: max |difference| after removing each estimate's mean <= 1e-9 + {rtol:g} x "
         "spread of the reference; gauge offset: the constant removed."
     )
     return 0
@@ -755,6 +763,14 @@ def _parser() -> argparse.ArgumentParser:
             help="pose graphs: the translation coordinate to estimate (default x)",
         )
         _option_argument(p)
+        if name in ("solve", "compare"):
+            p.add_argument(
+                "--accuracy",
+                choices=ACCURACY_TIERS,
+                default="default",
+                help="accuracy tier: the backends' defaults, high (tight settings, "
+                "tol 1e-8) or low (tol 1e-4) (default: %(default)s)",
+            )
         p.add_argument("--seed", type=int, default=0, help="simulation seed (default 0)")
         p.add_argument(
             "--noise",

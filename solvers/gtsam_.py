@@ -264,7 +264,7 @@ class GtsamElimination(_Linear):
 class GtsamGNC(_Gtsam):
     name = "gtsam-gnc"
     summary = "GTSAM graduated non-convexity (GncLMOptimizer, TLS), robust to outliers"
-    tight_options: ClassVar[Mapping[str, Any]] = {"scale": 1e6}  # the kit's: TLS = l2 there
+    conformance_options: ClassVar[Mapping[str, Any]] = {"scale": 1e6}  # TLS = l2 there
     schema: ClassVar[Mapping[str, Any]] = {
         **loss_options("tls", ("tls",)),
         "relative_error_tol": options.Positive(1e-12, "the inner LM's stopping test"),

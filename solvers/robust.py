@@ -75,14 +75,14 @@ KIT_OPTIONS = {"scale": 1e6}  # the conformance kit's runs: every residual withi
 class _Reweighted(Solver):
     """The reweighted least-squares machinery shared by ``irls`` and ``gnc``.
 
-    The conformance kit runs these solvers (``tight_options``) at a scale beyond every
+    The conformance kit runs these solvers (``conformance_options``) at a scale beyond every
     residual, where each robust loss is least squares and the optimum the kit knows applies;
     their robust behaviour is tested against cvxpy's Huber and GTSAM's GNC
     (``tests/test_robust.py``)."""
 
     accepts_anchors = True
     gauge = "min-norm"
-    tight_options: ClassVar[Mapping[str, Any]] = KIT_OPTIONS
+    conformance_options: ClassVar[Mapping[str, Any]] = KIT_OPTIONS
 
     def validate(self, problem: Problem, options: dict[str, Any]) -> dict[str, Any]:
         inner = get_solver(options["inner"])
@@ -242,7 +242,7 @@ class RobustSigmaEta(Solver):
     summary = "distributed robust scheme: agents reweight their edges between Sigma_eta sweeps"
     gauge = "free"
     accepts_anchors = True
-    tight_options: ClassVar[Mapping[str, Any]] = KIT_OPTIONS  # as _Reweighted's
+    conformance_options: ClassVar[Mapping[str, Any]] = KIT_OPTIONS  # as _Reweighted's
     schema: ClassVar[Mapping[str, Any]] = {
         **loss_options("huber"),
         "eta": options.Number(

@@ -17,9 +17,12 @@ from relest_opt.core.problem import Problem
 from relest_opt.core.record import Record
 from relest_opt.core.registry import least_squares_solvers, registered_names, solver_info
 from relest_opt.core.solve import solve
-from relest_opt.core.solver import Solution
+from relest_opt.core.solver import Solution, Solver
 
 REFERENCES = ("pinv", "sparse-direct")
+# the agreement each tier asks for (relative to the reference's spread): at the low tier's
+# residual 1e-4 an estimate can be off by the condition number times that
+AGREEMENT_RTOL = {"default": 1e-6, "high": 1e-6, "low": 1e-2}
 OFFSET_NOTE = "offset: degree-weighted gauge of the distributed scheme (docs/design.md)"
 
 
@@ -30,11 +33,13 @@ class Comparison:
     reference: str
     problem: Record
     rows: list[Record] = field(default_factory=list)
+    accuracy: str = "default"
 
     def as_dict(self) -> dict[str, Any]:
         problem = {k: getattr(self.problem, k) for k in PROBLEM_FIELDS}
         return {
             "reference": self.reference,
+            "accuracy": self.accuracy,
             "problem": problem,
             "rows": [row.as_dict() for row in self.rows],
         }
@@ -49,6 +54,7 @@ def compare(
     *,
     reference: str | None = None,
     options: Mapping[str, Mapping[str, Any]] | None = None,
+    accuracy: str = "default",
 ) -> Comparison:
     """Solve ``problem`` with each solver and compare with the reference in a common gauge.
 
@@ -64,6 +70,10 @@ def compare(
         ``sparse-direct``). It must converge.
     options
         Per-solver options, ``{name: {option: value}}``.
+    accuracy
+        The accuracy tier every solver but the reference runs at (``default``: the backends'
+        own settings; ``high``; ``low``: see ``Solver.accuracy_tiers``); the options above
+        go over the tier's.
     """
     known = registered_names()
     names = least_squares_solvers() if solvers is None else list(solvers)
@@ -73,22 +83,26 @@ def compare(
             f"unknown solver(s) {', '.join(unknown)}; valid solvers: {', '.join(known)}"
         )
     options = options or {}
+    Solver.tier_options(accuracy)  # an unknown tier is refused before any work
     ref_name, ref = _reference(problem, reference, options)
-    result = Comparison(reference=ref_name, problem=Record(solver="").describe(problem))
+    result = Comparison(
+        reference=ref_name, problem=Record(solver="").describe(problem), accuracy=accuracy
+    )
     for name in names:
         info = solver_info(name)
         if not info.available:
             result.rows.append(Record(name, status="unavailable", note=info.reason or ""))
             continue
+        chosen = {**info.solver.tier_options(accuracy), **options.get(name, {})}
         try:
-            sol = ref if name == ref_name else solve(problem, name, **options.get(name, {}))
+            sol = ref if name == ref_name else solve(problem, name, **chosen)
         except InvalidProblem as exc:
             result.rows.append(Record(name, status="refused", note=str(exc)))
             continue
         except RelestError as exc:
             result.rows.append(Record(name, status="failed", note=str(exc)))
             continue
-        result.rows.append(_row(problem, ref_name, ref, sol))
+        result.rows.append(_row(problem, ref_name, ref, sol, AGREEMENT_RTOL[accuracy]))
     return result
 
 
@@ -109,8 +123,10 @@ def _reference(
     raise InvalidProblem("no reference solution could be computed: " + "; ".join(reasons))
 
 
-def _row(problem: Problem, ref_name: str, ref: Solution, sol: Solution) -> Record:
-    check = agreement(problem, ref, sol)
+def _row(
+    problem: Problem, ref_name: str, ref: Solution, sol: Solution, rtol: float = 1e-6
+) -> Record:
+    check = agreement(problem, ref, sol, rtol=rtol)
     record = Record.from_solution(sol).add_agreement(check, ref_name)
     record.note = sol.message
     if not record.note and check.predicted_offset is not None and check.offset_removed:

@@ -11,6 +11,9 @@ quick`` works from any directory)::
     threads = 1                 # BLAS/OpenMP threads per run (pinned, recorded)
     memory_limit_gib = 8        # address-space limit per run
     agreement_rtol = 1e-6       # relative tolerance of the gauge-aware agreement check
+    accuracy = ["default"]      # accuracy tiers: every solver entry runs at each (default,
+                                # high, low: Solver.accuracy_tiers); with several, labels
+                                # get "@tier"
 
     [[graphs]]
     family = "grid"             # the name reports use
@@ -26,7 +29,9 @@ quick`` works from any directory)::
     name = "osqp"               # a registered name, or "package.module:Class"
     label = "osqp-tight"        # optional; defaults to the name
     options = { max_iter = 100000 }  # optional; validated against the solver's schema
-    tight = true                # optional: start from the solver's tight_options (1e-8)
+    accuracy = "high"           # optional: this entry's tier only (its settings under
+                                # the entry's options)
+    tight = true                # optional, the same as accuracy = "high"
     max_n = 100000              # optional: not run on larger problems
 
 Everything is checked before the first run (:func:`load_definition`): unknown keys, solvers,
@@ -52,7 +57,7 @@ from relest_opt.bench.runner import EXIT_GRACE, Reference, Task, base_record
 from relest_opt.bench.store import ResultStore
 from relest_opt.core.errors import InvalidProblem, RelestError
 from relest_opt.core.record import Record
-from relest_opt.core.solver import Solver
+from relest_opt.core.solver import ACCURACY_TIERS, Solver
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -68,6 +73,7 @@ TOP_KEYS = {
     "memory_limit_gib",
     "threads",
     "agreement_rtol",
+    "accuracy",
     "graphs",
     "references",
     "solvers",
@@ -75,7 +81,7 @@ TOP_KEYS = {
 GRAPH_KEYS = {"family", "spec", "sizes"}
 PLACEHOLDERS = {"n", "side", "seed"}
 MAX_SIZE = 10**8  # nodes: beyond, no graph of a sweep fits this machine's memory
-SOLVER_KEYS = {"name", "label", "options", "tight", "max_n"}
+SOLVER_KEYS = {"name", "label", "options", "tight", "accuracy", "max_n"}
 REFERENCE_KEYS = {"solver", "options", "max_n"}
 
 
@@ -201,8 +207,21 @@ def parse_definition(data: Mapping[str, Any], source: str = "<definition>") -> D
         _reference(r, f"{where}: references[{i}]")
         for i, r in enumerate(data.get("references", [{"solver": "sparse-direct"}]))
     )
+    tiers = data.get("accuracy", ["default"])
+    if (
+        not isinstance(tiers, list)
+        or not tiers
+        or any(t not in ACCURACY_TIERS for t in tiers)
+        or len(set(tiers)) < len(tiers)
+    ):
+        raise InvalidDefinition(
+            f"{where}: accuracy must be a list of distinct tiers from "
+            f"{', '.join(ACCURACY_TIERS)}, got {tiers!r}"
+        )
     solvers = tuple(
-        _solver(s, f"{where}: solvers[{i}]") for i, s in enumerate(_list(data, "solvers", where))
+        entry
+        for i, s in enumerate(_list(data, "solvers", where))
+        for entry in _solver(s, f"{where}: solvers[{i}]", tiers)
     )
     labels = [s.label for s in solvers]
     duplicate = next((label for label in labels if labels.count(label) > 1), None)
@@ -384,17 +403,29 @@ def _check_spec(spec: str, where: str, build: bool = False) -> None:
         raise InvalidDefinition(f"{where}: {exc}") from None
 
 
-def _solver(data: Any, where: str) -> SolverEntry:
+def _solver(data: Any, where: str, tiers: Sequence[str] = ("default",)) -> list[SolverEntry]:
+    """The entry at each accuracy tier it runs at (its own ``accuracy``, else the sweep's)."""
     _known_keys(data, SOLVER_KEYS, where)
     name = _text(data, "name", where)
     options = data.get("options", {})
     tight = data.get("tight", False)
     if not isinstance(tight, bool):
         raise InvalidDefinition(f"{where}: tight must be true or false, got {tight!r}")
-    if tight:  # the solver's own settings for the core's tolerance, under the entry's options
-        options = {**_check_solver(name, {}, where), **options}
-    _check_solver(name, options, where)
-    return SolverEntry(name, str(data.get("label", name)), dict(options), _max_n(data, where))
+    own = data.get("accuracy", "high" if tight else None)
+    if own is not None and own not in ACCURACY_TIERS:
+        raise InvalidDefinition(
+            f"{where}: accuracy must be one of {', '.join(ACCURACY_TIERS)}, got {own!r}"
+        )
+    chosen = [own] if own is not None else list(tiers)
+    declared = _check_solver(name, {}, where)  # {tier: options}
+    label = str(data.get("label", name))
+    entries = []
+    for tier in chosen:
+        merged = {**declared[tier], **options}  # the entry's options over the tier's
+        _check_solver(name, merged, where)
+        suffix = f"@{tier}" if len(chosen) > 1 else ""
+        entries.append(SolverEntry(name, label + suffix, merged, _max_n(data, where)))
+    return entries
 
 
 def _reference(data: Any, where: str) -> Reference:
@@ -412,15 +443,15 @@ def _max_n(data: Mapping[str, Any], where: str) -> int | None:
     return max_n
 
 
-def _check_solver(name: str, options: Any, where: str) -> Mapping[str, Any]:
+def _check_solver(name: str, options: Any, where: str) -> Mapping[str, Mapping[str, Any]]:
     """The solver exists here and accepts the options (checked on a small problem); returns
-    its ``tight_options``. A ``module:Class`` solver is code from outside the package, so it
-    is imported and checked in a child process: a crash there refuses the entry and leaves
-    the bench standing."""
+    its options per accuracy tier (``Solver.tier_options``). A ``module:Class`` solver is
+    code from outside the package, so it is imported and checked in a child process: a crash
+    there refuses the entry and leaves the bench standing."""
     if not isinstance(options, Mapping):
         raise InvalidDefinition(f"{where}: options of {name!r} must be a table")
     if ":" not in name:
-        return _check_solver_here(name, options, where).tight_options
+        return _tiers(_check_solver_here(name, options, where))
     import subprocess
 
     from relest_opt.bench.runner import exit_reason
@@ -450,7 +481,7 @@ def _check_solver(name: str, options: Any, where: str) -> Mapping[str, Any]:
         )
     if "error" in answer:
         raise InvalidDefinition(str(answer["error"]))
-    return answer["tight_options"]
+    return answer["tiers"]
 
 
 CHECK_TIMEOUT = 120.0
@@ -465,10 +496,14 @@ def check_solver_child() -> None:
     request = json.loads(sys.stdin.read())
     try:
         impl = _check_solver_here(request["name"], request["options"], request["where"])
-        answer: dict[str, Any] = {"tight_options": dict(impl.tight_options)}
+        answer: dict[str, Any] = {"tiers": _tiers(impl)}
     except InvalidDefinition as exc:
         answer = {"error": str(exc)}
     print(json.dumps(answer, default=str))
+
+
+def _tiers(impl: Solver) -> dict[str, dict[str, Any]]:
+    return {tier: impl.tier_options(tier) for tier in ACCURACY_TIERS}
 
 
 def _check_solver_here(name: str, options: Mapping[str, Any], where: str) -> Solver:

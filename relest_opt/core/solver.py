@@ -25,6 +25,8 @@ from relest_opt.core.options import Number, Option, Schema
 from relest_opt.core.problem import Problem
 
 DEFAULT_RESIDUAL_TOL = 1e-8
+ACCURACY_TIERS = ("default", "high", "low")
+LOW_RESIDUAL_TOL = 1e-4  # the "low" tier's core tolerance (qpbenchmark's low accuracy: 1e-3)
 
 
 def tolerance(default: float = DEFAULT_RESIDUAL_TOL) -> Number:
@@ -147,6 +149,15 @@ class Solver(abc.ABC):
         Settings at which the solver meets the core's residual tolerance (1e-8) where its
         backend's defaults stop short (OSQP's ``eps_abs = 1e-3``, for one): what the
         conformance kit and the benchmarks' high-accuracy runs use.
+    accuracy_tiers
+        ``{"high": options, "low": options}``: the solver's settings per accuracy tier
+        (:meth:`tier_options`; ``relest-opt compare --accuracy``, a sweep's ``accuracy``).
+        Undeclared, ``"high"`` is ``tight_options`` and ``"low"`` the backend's defaults
+        judged at the core tolerance ``LOW_RESIDUAL_TOL``; ``"default"`` is always the
+        backend's defaults at ``tol = 1e-8``.
+    conformance_options
+        The settings the conformance kit runs with (None: ``tight_options``); a robust
+        solver gives a scale beyond every residual, where its loss is least squares.
     expected_failures
         ``{conformance check: why}`` for checks the solver is known to fail by design (an
         ergodic average that cannot reach 1e-8); the kit reports them as expected.
@@ -168,6 +179,8 @@ class Solver(abc.ABC):
     schema: ClassVar[Mapping[str, Option]] = {}
     defaults: ClassVar[Mapping[str, Any]] = {}
     tight_options: ClassVar[Mapping[str, Any]] = {}
+    accuracy_tiers: ClassVar[Mapping[str, Mapping[str, Any]]] = {}
+    conformance_options: ClassVar[Mapping[str, Any] | None] = None
     expected_failures: ClassVar[Mapping[str, str]] = {}
     accepts_anchors: ClassVar[bool] = False
     build_reads_values: ClassVar[bool] = True
@@ -189,6 +202,24 @@ class Solver(abc.ABC):
     def option_schema(cls) -> Schema:
         """The declared options, as merged and checked by the core."""
         return Schema(getattr(cls, "name", cls.__name__), cls.schema)
+
+    @classmethod
+    def tier_options(cls, tier: str) -> dict[str, Any]:
+        """The options of accuracy tier ``tier`` (``default``, ``high``, ``low``; see
+        ``accuracy_tiers``), to be put under the caller's own."""
+        if tier not in ACCURACY_TIERS:
+            from relest_opt.core.errors import InvalidOption
+
+            raise InvalidOption(
+                f"accuracy tier must be one of {', '.join(ACCURACY_TIERS)}, got {tier!r}"
+            )
+        if tier == "default":
+            return {}
+        if tier in cls.accuracy_tiers:
+            return dict(cls.accuracy_tiers[tier])
+        if tier == "high":
+            return dict(cls.tight_options)
+        return {"tol": LOW_RESIDUAL_TOL} if "tol" in cls.schema else {}
 
     @classmethod
     def unavailable_reason(cls) -> str | None:

@@ -20,10 +20,11 @@ Checks
   solver's schema each value its declaration says must be refused (a non-positive ``tol``, a
   wrong-length ``x0``, an unknown choice, ...) are refused with the project's error.
 
-Runs use the solver's ``tight_options`` (settings at which its backend reaches the core's
-tolerance) unless ``options`` are given. Checks the solver lists in ``expected_failures``
-still run; their failure is reported as expected (with the solver's reason) and does not fail
-the battery, but an expected failure that passes does, so the list stays true.
+Runs use the solver's ``conformance_options``, else its ``tight_options`` (settings at which
+its backend reaches the core's tolerance), unless ``options`` are given. Checks the solver
+lists in ``expected_failures`` still run; their failure is reported as expected (with the
+solver's reason) and does not fail the battery, but an expected failure that passes does, so
+the list stays true.
 """
 
 from __future__ import annotations
@@ -104,7 +105,8 @@ def check_solver(
         return the report.
     """
     impl = instantiate(solver)
-    opts = dict(impl.tight_options if options is None else options)
+    kit = impl.tight_options if impl.conformance_options is None else impl.conformance_options
+    opts = dict(kit if options is None else options)
     checks = _Checks(impl, opts)
     results = [
         replace(checks.run(name, check), expected_failure=impl.expected_failures.get(name, ""))

@@ -275,7 +275,8 @@ def write(out: Path, log: Callable[[str], None] = lambda _: None) -> list[Path]:
             lines.append(
                 f"| {graph} | `{label}` | " + " | ".join(f"{c:.2f}" for c in cells) + f" | {bad} |"
             )
-    lines += ["", *_findings(rows, names), *(f"Not run: {why}" for why in SKIP.values()), ""]
+    lines += ["", *_findings(rows, names), ""]
+    lines += [line for why in SKIP.values() for line in (f"Not run: {why}", "")]
     lines += [
         "## The 20% case: local optimum or global?",
         "",

@@ -422,7 +422,8 @@ def cmd_uncertainty(args: argparse.Namespace) -> int:
 def cmd_robust(args: argparse.Namespace) -> int:
     import subprocess
 
-    from relest_opt.bench.runner import THREAD_VARIABLES, thread_limits
+    from relest_opt.bench.runner import thread_limits
+    from relest_opt.core.environment import THREAD_VARIABLES
     from relest_opt.reports import robust
 
     if any(os.environ.get(name) != "1" for name in THREAD_VARIABLES):  # time on one thread:

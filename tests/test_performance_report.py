@@ -5,6 +5,7 @@ import pytest
 from relest_opt.bench import executors
 from relest_opt.bench.store import ResultStore
 from relest_opt.bench.sweep import parse_definition, run_sweep
+from relest_opt.core.environment import results_checksum
 from relest_opt.core.errors import RelestError
 from relest_opt.reports.performance import _sgm, write
 
@@ -51,6 +52,13 @@ def test_report_states_success_accuracy_iterations_machine_and_speed(tmp_path):
     assert "| `sparse-direct` | 6 | 6 | 100% |" in text
     assert "inaccurate" in text and "- a finding." in text and "seeds: 0, 1" in text
     assert all(p.exists() and p.stat().st_size > 1000 for p in paths[1:])
+    # provenance: every record carries the machine, threads, load and commit; the report
+    # states them and the checksum of exactly these records
+    records = store.records()
+    assert all(r.machine["cpu_model"] and r.machine["memory_gib"] > 0 for r in records)
+    assert all(r.threads == 1 and r.machine["threads"]["OMP_NUM_THREADS"] == "1" for r in records)
+    assert f"checksum {results_checksum(records)}" in text
+    assert "BLAS/OpenMP threads per run: 1" in text and "- code: commit" in text
 
 
 def test_an_empty_store_is_refused(tmp_path):
@@ -62,3 +70,9 @@ def test_shifted_geometric_mean():
     assert _sgm([1.0, 1.0]) == pytest.approx(1.0)
     assert _sgm([0.0, 0.0]) == pytest.approx(0.0)
     assert _sgm([0.09, 0.99]) == pytest.approx((0.1 * 1.0) ** 0.5 - 0.01)
+
+
+def test_the_results_checksum_ignores_order_and_sees_every_change():
+    rows = [{"solver": "a", "time": 1.0}, {"solver": "b", "time": 2.0}]
+    assert results_checksum(rows) == results_checksum(rows[::-1])
+    assert results_checksum(rows) != results_checksum([rows[0], {"solver": "b", "time": 2.5}])

@@ -39,7 +39,7 @@ from typing import Any
 
 import numpy as np
 
-from relest_opt.core.environment import machine_info
+from relest_opt.core.environment import THREAD_VARIABLES, machine_info
 from relest_opt.core.record import Record, agreement_fields, json_default, solution_fields
 
 
@@ -100,14 +100,6 @@ class Task:
 
 
 EXIT_GRACE = 2.0  # seconds a child that closed its channel gets to exit before it is killed
-THREAD_VARIABLES = (
-    "OMP_NUM_THREADS",
-    "OPENBLAS_NUM_THREADS",
-    "MKL_NUM_THREADS",
-    "BLIS_NUM_THREADS",
-    "VECLIB_MAXIMUM_THREADS",
-    "NUMEXPR_NUM_THREADS",
-)
 
 
 def thread_limits(threads: int) -> dict[str, str]:

@@ -9,7 +9,7 @@ from collections.abc import Iterable, Sequence
 from pathlib import Path
 from typing import Any
 
-from relest_opt.core.environment import describe_machine
+from relest_opt.core.environment import describe_machine, results_checksum
 from relest_opt.core.record import Record
 
 
@@ -32,13 +32,36 @@ def write_readme(out: Path, lines: list[str], figures: Sequence[Path]) -> list[P
     return [readme, *figures]
 
 
+VOLATILE = ("load_average", "commit")  # per run, reported apart by provenance()
+
+
 def describe_machines(records: Iterable[Record]) -> str:
-    """Each distinct machine the records ran on, one description each, ``; ``-separated."""
+    """Each distinct machine the records ran on, one description each, ``; ``-separated
+    (the load average and commit are reported apart, by :func:`provenance`)."""
     seen: dict[str, None] = {}
     for record in records:
         if record.machine:
-            seen[f"`{record.host}`: {describe_machine(record.machine)}"] = None
+            steady = {
+                k: v for k, v in record.machine.items() if k not in ("load_average", "commit")
+            }
+            seen[f"`{record.host}`: {describe_machine(steady)}"] = None
     return "; ".join(seen) or "not recorded"
+
+
+def provenance(records: Sequence[Record]) -> list[str]:
+    """Lines stating where the records came from: threads, load, commits and the checksum of
+    the results (``core.environment.results_checksum``)."""
+    threads = sorted({r.threads for r in records if r.threads is not None})
+    loads = [r.load_average[0] for r in records if r.load_average]
+    commits = sorted({str(r.machine.get("commit")) for r in records if r.machine} - {"None"})
+    load = f"{min(loads):.2f}-{max(loads):.2f}" if loads else "not recorded"
+    return [
+        f"- BLAS/OpenMP threads per run: {', '.join(map(str, threads)) or 'not recorded'}; "
+        f"1-minute load average at the runs' starts: {load}",
+        f"- code: commit {', '.join(commits) or 'not recorded (records from before it was kept)'}",
+        f"- results: {len(records)} records, checksum {results_checksum(records)} "
+        "(`core.environment.results_checksum` of the records this report was made from)",
+    ]
 
 
 def file_name(text: str) -> str:

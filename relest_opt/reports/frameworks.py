@@ -19,6 +19,7 @@ from relest_opt.reports.common import (
     describe_machines,
     family_tables,
     file_name,
+    provenance,
     time_figure,
     write_readme,
 )
@@ -49,6 +50,7 @@ def write(out: Path, records: Sequence[Record], command: str) -> list[Path]:
         "and the estimate agrees with the reference in a common gauge.",
         "",
         f"- machines: {describe_machines(records)}",
+        *provenance(records),
         f"- backends: {', '.join(versions)}",
         f"- seeds: {', '.join(sorted({str(r.seed) for r in records}))}",
         "",

@@ -21,7 +21,14 @@ from typing import Any
 from relest_opt.bench.store import ResultStore
 from relest_opt.core.errors import RelestError
 from relest_opt.core.record import Record
-from relest_opt.reports.common import file_name, pyplot, time_figure, write_readme
+from relest_opt.reports.common import (
+    describe_machines,
+    file_name,
+    provenance,
+    pyplot,
+    time_figure,
+    write_readme,
+)
 
 SHIFT = 0.01
 DISTRIBUTED = ("sigma0", "sigma-eta")
@@ -68,12 +75,6 @@ def _empty(store: ResultStore, sweep: str | None) -> Exception:
 
 # ---------------------------------------------------------------------- sections
 def _header(store: ResultStore, records: Sequence[Record], sweep: str | None) -> list[str]:
-    machines = {}
-    for r in records:
-        info = r.machine or {}
-        if info:
-            key = (r.host, info.get("platform"), info.get("cpus"))
-            machines[key] = info
     sweeps = sorted({r.sweep for r in records})
     seeds = sorted({r.seed for r in records})
     command = f"relest-opt report --store {store.path}" + (f" --sweep {sweep}" if sweep else "")
@@ -87,11 +88,8 @@ def _header(store: ResultStore, records: Sequence[Record], sweep: str | None) ->
         "## Machines and versions",
         "",
     ]
-    for (host, platform, cpus), info in machines.items():
-        versions = ", ".join(f"{k} {v}" for k, v in info.get("versions", {}).items())
-        lines.append(
-            f"- `{host}`: {platform}, {cpus} CPUs, Python {info.get('python')}; {versions}"
-        )
+    lines.append(f"- machines: {describe_machines(records)}")
+    lines += provenance(records)
     backends = sorted({f"{r.backend} {r.backend_version}" for r in records if r.backend})
     lines += ["", "Backends: " + ", ".join(backends) + ".", ""]
     return lines

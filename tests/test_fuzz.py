@@ -118,9 +118,11 @@ def test_no_wrong_answer_is_called_converged_and_every_refusal_is_ours(data):
 
 
 def _options(solver):
-    """The solver's tight settings, and at most 20,000 iterations (gossip's default 10^7 ticks
-    take minutes on a problem whose tolerance is out of reach)."""
-    options = dict(solver.tight_options)
+    """The solver's tight settings (the conformance kit's, for the robust solvers: a scale
+    beyond every residual, where their optimum is x*), and at most 20,000 iterations
+    (gossip's default 10^7 ticks take minutes on a problem whose tolerance is out of reach)."""
+    kit = solver.conformance_options
+    options = dict(solver.tight_options if kit is None else kit)
     default = solver.defaults.get("max_iter")
     if isinstance(default, int) and default > 20_000:
         options["max_iter"] = 20_000

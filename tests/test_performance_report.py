@@ -76,3 +76,29 @@ def test_the_results_checksum_ignores_order_and_sees_every_change():
     rows = [{"solver": "a", "time": 1.0}, {"solver": "b", "time": 2.0}]
     assert results_checksum(rows) == results_checksum(rows[::-1])
     assert results_checksum(rows) != results_checksum([rows[0], {"solver": "b", "time": 2.5}])
+
+
+def test_profiles_by_hand():
+    """Two solvers on three problems: A 1 s, 2 s, fails; B 4 s, 1 s, 3 s (n=10, 20 edges)."""
+    from relest_opt.core.record import Record
+    from relest_opt.reports.profiles import profiles, ranked
+
+    def run(label, graph, seconds):
+        return Record(
+            solver=label, graph=graph, seed=0, n=10, edges=20, success=seconds is not None,
+            build_time=0.0 if seconds else None, solve_time=seconds,
+        )  # fmt: skip
+
+    records = [
+        run("A", "g1", 1.0), run("A", "g2", 2.0), run("A", "g3", None),
+        run("B", "g1", 4.0), run("B", "g2", 1.0), run("B", "g3", 3.0),
+    ]  # fmt: skip
+    result = profiles(records)
+    assert result.problems == 3
+    assert [result.performance("A", t) for t in (1, 2, 4)] == pytest.approx([1 / 3, 2 / 3, 2 / 3])
+    assert [result.performance("B", t) for t in (1, 3.9, 4)] == pytest.approx([2 / 3, 2 / 3, 1])
+    # data profile: microseconds per nonzero, nnz = 10 + 2 * 20 = 50: A at 2e4 and 4e4
+    assert result.data("A", 2e4) == pytest.approx(1 / 3)
+    assert result.data("A", 1e6) == pytest.approx(2 / 3)
+    assert result.data("B", 8e4) == pytest.approx(1.0)
+    assert ranked(result) == ["B", "A"]

@@ -14,8 +14,10 @@ error ``e = x - x*`` taken modulo the gauge in the ``D`` inner product satisfies
     ||D^1/2 e|| / ||D^1/2 x*|| <= (l_max / l_1) (rho + rounding),
     rho = ||D^-1/2 g|| / ||D^-1/2 x~||,
 
-where ``rounding`` bounds the float64 error of computing ``g`` itself
-(``c eps ||D^-1/2 (2 |L| |x| + |x~|)|| / ||D^-1/2 x~||``, ``c`` the largest row count plus 2).
+where ``rounding`` bounds the float64 error of computing ``g`` itself and of forming ``x~``
+from the measurements (``c eps ||D^-1/2 (2 |L| |x| + |C^T| |W y|)|| / ||D^-1/2 x~||``, ``c``
+the largest row count plus 3; ``|C^T| |W y|`` sums each node's ``|w_k y_k|``, which
+cancellation can leave far above ``|x~|``).
 ``l_max <= 2``. ``l_1`` comes from the cheapest source that suffices: Chung's bound
 ``l_1 >= w_min / (diam vol)`` (diameter bounded by one breadth-first search), then the
 spectral summary (dense up to 1000 nodes, shift-invert or Lanczos above; computed up to
@@ -47,6 +49,12 @@ UNKNOWN = (
     "error bound not computed: Chung's bound does not suffice and l_1 is unknown (n = {n}: "
     f"computed up to {SPECTRAL_MAX_NODES} nodes, {GEOMETRIC_MAX_NODES} on geometric graphs); "
     "call ro.spectral_summary(problem) first to certify it"
+)
+
+
+CANCELLED = (
+    "the measurements cancel to x~ = 0 in float64, but not exactly: the least-squares "
+    "estimate need not be 0"
 )
 
 
@@ -98,15 +106,16 @@ def error_bound(
     g = problem.gradient(x) if gradient is None else gradient
     degrees, scale = _scales(problem)
     with np.errstate(over="ignore"):
-        size = 2.0 * (degrees * np.abs(x) + problem.adjacency @ np.abs(x)) + np.abs(
-            problem.normal.xt
-        )
+        size = 2.0 * (degrees * np.abs(x) + problem.adjacency @ np.abs(x)) + _xt_size(problem)
     xt = problem.normal.xt
     if problem.anchored:  # the free nodes' equations (docs/design.md, "Anchors")
         free = problem.free_index
         g, size, xt, scale = g[free], size[free], problem.reduced.xt, scale[free]
     denominator = safe_norm(xt * scale)
     if denominator == 0.0:
+        data = _xt_size(problem)[free] if problem.anchored else _xt_size(problem)
+        if np.any(data > 0):  # the measurements cancel to 0 in float64: x* need not be 0
+            return ErrorBound(math.inf, math.inf, math.inf, CANCELLED)
         return ErrorBound(None, None, None, "x~ = 0: the estimate is 0, no relative error")
     rho = safe_norm(g * scale) / denominator
     rounding = _row_count(problem) * EPS * safe_norm(size * scale) / denominator
@@ -176,6 +185,21 @@ def _scales(problem: Problem) -> tuple[np.ndarray, np.ndarray]:
         return degrees, 1.0 / np.sqrt(degrees)
 
     return problem.derived(("certify", "scales"), compute, keep=True)
+
+
+def _xt_size(problem: Problem) -> np.ndarray:
+    """``sum_k |w_k y_k|`` over each node's measurements: the scale of the rounding in forming
+    ``x~`` itself, which cancellation can leave far larger than ``|x~|`` (measurements of
+    1e-150 that cancel to 1e-165 are 20% off in float64 before any solver starts)."""
+
+    def compute() -> np.ndarray:
+        flow = np.abs(problem.weights * problem.values)
+        if flow.ndim > 1:
+            flow = flow.max(axis=1)
+        n = problem.n
+        return np.bincount(problem.dst, flow, n) + np.bincount(problem.src, flow, n)
+
+    return problem.derived(("certify", "xt-size"), compute, keep=True)
 
 
 def _row_count(problem: Problem) -> float:

@@ -28,7 +28,8 @@ Status. The core judges a robust run by the stationarity of its cost, not by the
 least-squares residual: the relative gradient :func:`stationarity`, which is the residual of
 the reweighted normal equations ``2 L_omega x = x~_omega`` with ``omega = psi(r) / r``
 frozen at ``x`` (an iteratively reweighted least-squares fixed point), must be within the
-solver's ``tol``. For l2 it is the least-squares residual. :func:`optimality` says which
+solver's ``tol``, and the error bound of that frozen problem (:func:`frozen`) must certify
+``x`` as its solution. For l2 both are the least-squares checks. :func:`optimality` says which
 criterion that point meets: the global optimum for a convex loss, a local minimum for TLS
 when no residual sits at the threshold, a first-order stationary point otherwise.
 """
@@ -251,6 +252,34 @@ def stationarity(problem: Any, x: np.ndarray, loss: Loss) -> float:
     return safe_norm(g) / (scale if scale > 0 else 1.0)
 
 
+def frozen(problem: Any, x: np.ndarray, loss: Loss) -> Any | None:
+    """The least-squares problem with the weights frozen at ``x`` (``w_k omega_k(x)``, the
+    measurements of weight 0 left out), whose solution ``x`` is when it is a stationary point:
+    what the core certifies a robust run against. None when the kept measurements leave the
+    graph in pieces (their relative offsets are then not determined by them)."""
+    omega = loss.weight(problem.residuals(x))
+    kept = omega > 0
+    if not kept.all() and _components(problem, kept) > 1:
+        return None
+    if kept.all():
+        return problem.reweighted(omega)
+    from relest_opt.core.problem import Problem
+
+    anchors = (
+        None
+        if not problem.anchored
+        else dict(zip(problem.anchor_index.tolist(), problem.anchor_values, strict=True))
+    )
+    return Problem.from_arrays(  # the graph of the kept pairs (the error bound's diameter)
+        problem.src[kept],
+        problem.dst[kept],
+        problem.values[kept],
+        (problem.weights * omega)[kept],
+        n=problem.n,
+        anchors=anchors,
+    )
+
+
 def optimality(problem: Any, x: np.ndarray, loss: Loss) -> str:
     """Which optimality criterion a stationary ``x`` of the robust cost meets (module text)."""
     if loss.name in CONVEX:
@@ -282,12 +311,16 @@ def _quadratic_components(problem: Any, x: np.ndarray, loss: Loss) -> int:
     the gauge, so the optimum may be a set."""
     if loss.name == "l2":
         return 1
+    return _components(problem, np.abs(problem.residuals(x)) < loss.scale)
+
+
+def _components(problem: Any, kept: np.ndarray) -> int:
+    """Connected components of the graph of the measurements ``kept``."""
     import scipy.sparse as sp
     from scipy.sparse.csgraph import connected_components
 
-    inside = np.abs(problem.residuals(x)) < loss.scale
     n = problem.n
     graph = sp.coo_array(
-        (np.ones(int(inside.sum())), (problem.src[inside], problem.dst[inside])), shape=(n, n)
+        (np.ones(int(kept.sum())), (problem.src[kept], problem.dst[kept])), shape=(n, n)
     )
     return int(connected_components(graph, directed=False)[0])

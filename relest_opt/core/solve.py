@@ -16,12 +16,19 @@ from typing import Any
 
 import numpy as np
 
-from relest_opt.core.certify import ERROR_BOUND_LIMIT, ErrorBound, error_bound, weight_spread
+from relest_opt.core.certify import (
+    CANCELLED,
+    ERROR_BOUND_LIMIT,
+    ErrorBound,
+    error_bound,
+    weight_spread,
+)
 from relest_opt.core.errors import InvalidProblem, RelestError, SolverFailed
 from relest_opt.core.problem import Problem
 from relest_opt.core.registry import instantiate
 from relest_opt.core.robust import (
     active_loss,
+    frozen,
     is_robust,
     optimality,
     resolve_scale,
@@ -167,10 +174,11 @@ def judge(
             f"{message + '; ' if message else ''}the solver reported success but the "
             f"{what} {residual:.2e} exceeds {tol:.1e}"
         )
-    elif loss is not None:  # stationary: say which optimum (no error bound for robust costs)
-        status = Status.CONVERGED
-        info["optimality"] = optimality(problem, x, loss)
-        message = "; ".join(part for part in (message, info["optimality"]) if part)
+    elif loss is not None:  # stationary: certified as a fixed point, and which optimum
+        status, message, bound = _certified_robust(problem, x, loss, residual, tol, message)
+        if status is Status.CONVERGED:
+            info["optimality"] = optimality(problem, x, loss)
+            message = "; ".join(part for part in (message, info["optimality"]) if part)
     else:
         bound = error_bound(problem, x, gradient)
         status, message = _certified(problem, bound, residual, tol, message)
@@ -218,7 +226,9 @@ def _certified(
         return Status.CONVERGED, message
     low, high = weight_spread(problem)
     spread = f" (edge weights {low:.1e}..{high:.1e}, spread {high / low:.1e})"
-    if bound.beyond_precision:
+    if bound.source == CANCELLED:
+        why = f"{CANCELLED}; no float64 answer can be certified (rescale the measurements)"
+    elif bound.beyond_precision:
         why = (
             f"the problem is beyond double precision: the normalized Laplacian's condition "
             f"number is at least {bound.condition:.1e}, so float64 round-off alone allows a "
@@ -233,6 +243,25 @@ def _certified(
             "solve with a smaller tol"
         )
     return Status.INACCURATE, f"{message + '; ' if message else ''}{why}"
+
+
+def _certified_robust(
+    problem: Problem, x: np.ndarray, loss: Any, residual: float, tol: float, message: str
+) -> tuple[Status, str, ErrorBound | None]:
+    """A stationary robust run is certified as the solution of the least-squares problem with
+    its weights frozen at ``x`` (``core.robust.frozen``), by that problem's error bound: the
+    reweighted fixed point is then right to a relative ``ERROR_BOUND_LIMIT``. Where the kept
+    measurements leave the graph in pieces, the status rests on the stationarity."""
+    fixed = frozen(problem, x, loss)
+    if fixed is None:
+        note = (
+            "the measurements the loss keeps leave the graph in pieces (their offsets are "
+            "free): no error bound, the status rests on the stationarity"
+        )
+        return Status.CONVERGED, "; ".join(p for p in (message, note) if p), None
+    bound = error_bound(fixed, x)
+    status, message = _certified(fixed, bound, residual, tol, message)
+    return status, message, bound
 
 
 def checked_options(

@@ -21,6 +21,7 @@ from typing import Any
 from relest_opt.bench.store import ResultStore
 from relest_opt.core.errors import RelestError
 from relest_opt.core.record import Record
+from relest_opt.reports import profiles
 from relest_opt.reports.common import (
     describe_machines,
     file_name,
@@ -52,6 +53,9 @@ def write(out: Path, store: ResultStore, *, sweep: str | None = None) -> list[Pa
         for family in families
     ]
     figures.append(_split_figure(records, out))
+    measured = profiles.profiles(records)
+    figures += profiles.figures(measured, out, pyplot())
+    profiles.write_csv(measured, out / "profiles.csv")
     lines = _header(store, records, sweep)
     if unreadable:
         lines += [
@@ -60,6 +64,7 @@ def write(out: Path, store: ResultStore, *, sweep: str | None = None) -> list[Pa
             "",
         ]
     lines += _summary(records)
+    lines += profiles.table(measured)
     for family in families:
         lines += _family_table(records, family)
     lines += _accuracy(records)

@@ -25,11 +25,14 @@ class GraphIndex:
     """The nodes of a graph in index order and its edges as ``(u, v)`` index arrays.
 
     Build it with :meth:`from_networkx`, which refuses graphs the problem is not defined on.
+    ``weights``, when given (a weighted family, or a networkx graph with a ``"weight"`` on
+    every edge), are the edges' measurement weights for :meth:`Problem.simulate`.
     """
 
     nodes: tuple[Hashable, ...]
     edge_u: np.ndarray
     edge_v: np.ndarray
+    weights: np.ndarray | None = None  # edge weights (inverse variances) of a weighted family
 
     @property
     def n(self) -> int:
@@ -88,17 +91,27 @@ class GraphIndex:
             index = {label: i for i, label in enumerate(nodes)}
             pairs = np.array([(index[a], index[b]) for a, b in edges], dtype=np.int64)
             pairs = pairs.reshape(-1, 2)
-        result = cls(nodes=nodes, edge_u=pairs[:, 0].copy(), edge_v=pairs[:, 1].copy())
+        weights = None
+        if edges and all("weight" in data for _, _, data in graph.edges(data=True)):
+            weights = _edge_weights([data["weight"] for _, _, data in graph.edges(data=True)])
+        result = cls(
+            nodes=nodes, edge_u=pairs[:, 0].copy(), edge_v=pairs[:, 1].copy(), weights=weights
+        )
         result._check_simple_connected()
         return result
 
     @classmethod
     def from_edges(
-        cls, n: int, u: np.ndarray, v: np.ndarray, nodes: Sequence[Hashable] | None = None
+        cls,
+        n: int,
+        u: np.ndarray,
+        v: np.ndarray,
+        nodes: Sequence[Hashable] | None = None,
+        weights: np.ndarray | None = None,
     ) -> GraphIndex:
         """Nodes ``0..n-1`` (labelled ``nodes`` when given) and undirected edges
-        ``(u[k], v[k])``, with the checks of :meth:`from_networkx` plus no repeated edge; no
-        networkx object is built."""
+        ``(u[k], v[k])`` (of weight ``weights[k]`` when given), with the checks of
+        :meth:`from_networkx` plus no repeated edge; no networkx object is built."""
         u, v = _integers("u", u), _integers("v", v)
         if u.shape != v.shape:
             raise InvalidProblem(f"edge arrays differ in length ({u.size} vs {v.size})")
@@ -110,7 +123,11 @@ class GraphIndex:
         labels = tuple(range(n)) if nodes is None else tuple(nodes)
         if len(labels) != n:
             raise InvalidProblem(f"{len(labels)} node labels given for {n} nodes")
-        result = cls(nodes=labels, edge_u=u, edge_v=v)
+        if weights is not None:
+            weights = _edge_weights(weights)
+            if weights.shape != u.shape:
+                raise InvalidProblem(f"{weights.size} edge weights given for {u.size} edges")
+        result = cls(nodes=labels, edge_u=u, edge_v=v, weights=weights)
         result._check_simple_connected()
         return result
 
@@ -161,6 +178,17 @@ class GraphIndex:
                 f"{sorted(sizes.tolist(), reverse=True)[:5]}); states are only defined up to "
                 "one constant per component, so estimate each connected component separately"
             )
+
+
+def _edge_weights(raw: object) -> np.ndarray:
+    """Edge weights: finite numbers > 0."""
+    try:
+        weights = np.asarray(raw, dtype=float).ravel()
+    except (TypeError, ValueError):
+        raise InvalidProblem("edge weights must be numbers") from None
+    if not np.all(np.isfinite(weights) & (weights > 0)):
+        raise InvalidProblem("edge weights must be finite numbers > 0 (inverse variances)")
+    return weights
 
 
 def _integers(name: str, raw: object) -> np.ndarray:

@@ -230,7 +230,10 @@ class Problem:
             :attr:`outlier_mask` says which they are.
 
         Each edge ``{i, j}`` gets ``x~_ij = x_j - x_i + e_ij`` and ``x~_ji = x_i - x_j + e_ji``
-        with independent noise draws, and unit weights.
+        with independent noise draws, and unit weights; on a weighted graph (a weighted
+        family such as ``wgrid``, or a ``"weight"`` on every edge) both take the edge's weight
+        ``w`` and their noise draws are divided by ``sqrt(w)`` (weights are inverse
+        variances).
         """
         index = graph if isinstance(graph, GraphIndex) else GraphIndex.from_networkx(graph)
         model = parse_noise(noise)
@@ -248,6 +251,10 @@ class Problem:
         noise = model.sample(rng, src.size * (truth.size // index.n)).reshape(
             (src.size, *truth.shape[1:])
         )
+        weights = np.ones(src.size)
+        if index.weights is not None:  # a weighted graph: inverse variances per edge
+            weights = np.concatenate([index.weights, index.weights])
+            noise = _per_row(1.0 / np.sqrt(weights), noise)
         values = truth[dst] - truth[src] + noise
         origin = {"source": "simulate", "seed": seed, "noise": repr(model)}
         mask = _outliers(outliers, outlier_scale, seed, values, truth[dst] - truth[src])
@@ -260,7 +267,7 @@ class Problem:
             src,
             dst,
             values,
-            np.ones(src.size),
+            weights,
             graph=None if isinstance(graph, GraphIndex) else graph,
             true_states=truth,
             origin=origin,

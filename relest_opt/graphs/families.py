@@ -20,6 +20,8 @@ import numpy as np
 import scipy.sparse.linalg as spla
 
 from relest_opt.core.errors import InvalidProblem
+from relest_opt.core.graph import GraphIndex
+from relest_opt.graphs import arrays
 from relest_opt.graphs.arrays import check_count, expander_index, rgg_index
 
 MAX_TRIES = 1000
@@ -191,13 +193,59 @@ def expander(n: int, d: int, seed: int | None = 0) -> nx.Graph:
     return graph
 
 
-def rgg(n: int, seed: int | None = 0) -> nx.Graph:
+def rgg(n: int, deg: float | None = None, seed: int | None = 0) -> nx.Graph:
     """:func:`~relest_opt.graphs.arrays.rgg_index` as a networkx graph."""
-    index = rgg_index(n, seed)
+    return as_networkx(rgg_index(n, deg, seed))
+
+
+def as_networkx(index: GraphIndex) -> nx.Graph:
+    """A :class:`GraphIndex` as a networkx graph on ``0..n-1`` (``"weight"`` on every edge of
+    a weighted one)."""
     graph = nx.Graph()
-    graph.add_nodes_from(range(n))
-    graph.add_edges_from(zip(index.edge_u.tolist(), index.edge_v.tolist(), strict=True))
+    graph.add_nodes_from(range(index.n))
+    pairs = zip(index.edge_u.tolist(), index.edge_v.tolist(), strict=True)
+    if index.weights is None:
+        graph.add_edges_from(pairs)
+    else:
+        graph.add_weighted_edges_from(
+            (u, v, w) for (u, v), w in zip(pairs, index.weights.tolist(), strict=True)
+        )
     return graph
+
+
+def grid3(a: int, b: int, c: int) -> nx.Graph:
+    """:func:`~relest_opt.graphs.arrays.grid3_index` as a networkx graph."""
+    return as_networkx(arrays.grid3_index(a, b, c))
+
+
+def wgrid(rows: int, cols: int, spread: float = 1e4, seed: int | None = 0) -> nx.Graph:
+    """:func:`~relest_opt.graphs.arrays.wgrid_index` as a networkx graph."""
+    return as_networkx(arrays.wgrid_index(rows, cols, spread, seed))
+
+
+def aniso(rows: int, cols: int, ratio: float = 1e3) -> nx.Graph:
+    """:func:`~relest_opt.graphs.arrays.aniso_index` as a networkx graph."""
+    return as_networkx(arrays.aniso_index(rows, cols, ratio))
+
+
+def ribbon(rows: int, cols: int) -> nx.Graph:
+    """:func:`~relest_opt.graphs.arrays.ribbon_index` as a networkx graph."""
+    return as_networkx(arrays.ribbon_index(rows, cols))
+
+
+def ba(n: int, m: int, seed: int | None = 0) -> nx.Graph:
+    """:func:`~relest_opt.graphs.arrays.ba_index` as a networkx graph."""
+    return as_networkx(arrays.ba_index(n, m, seed))
+
+
+def delaunay(n: int, seed: int | None = 0) -> nx.Graph:
+    """:func:`~relest_opt.graphs.arrays.delaunay_index` as a networkx graph."""
+    return as_networkx(arrays.delaunay_index(n, seed))
+
+
+def chimera(n: int, seed: int | None = 0) -> nx.Graph:
+    """:func:`~relest_opt.graphs.arrays.chimera_index` as a networkx graph."""
+    return as_networkx(arrays.chimera_index(n, seed))
 
 
 def nontrivial_adjacency_radius(graph: nx.Graph) -> float:

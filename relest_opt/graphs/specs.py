@@ -5,7 +5,9 @@ A spec names a family and its arguments, ``family:arg:arg:key=value``: ``ring:36
 are positional in the order of the family's function; lists are written ``1,2``.
 :func:`from_spec` builds the networkx graph, :func:`index_from_spec` the index arrays
 (skipping networkx for the families that have an array builder: ``ring``, ``grid``,
-``expander``), and both read the spec with the same :func:`parse_spec`.
+``expander``, ``rgg`` and the hard families ``grid3``, ``wgrid``, ``aniso``, ``ribbon``,
+``ba``, ``delaunay``, ``chimera``, all of which build at 10^6 nodes in seconds), and both read
+the spec with the same :func:`parse_spec`.
 
 Examples
 --------
@@ -54,6 +56,13 @@ FAMILIES: dict[str, Family] = {
     "geometric": Family(families.geometric),
     "rgg": Family(families.rgg, arrays.rgg_index),
     "expander": Family(families.expander, arrays.expander_index),
+    "grid3": Family(families.grid3, arrays.grid3_index),
+    "wgrid": Family(families.wgrid, arrays.wgrid_index),
+    "aniso": Family(families.aniso, arrays.aniso_index),
+    "ribbon": Family(families.ribbon, arrays.ribbon_index),
+    "ba": Family(families.ba, arrays.ba_index),
+    "delaunay": Family(families.delaunay, arrays.delaunay_index),
+    "chimera": Family(families.chimera, arrays.chimera_index),
     "ramanujan": Family(families.ramanujan),
     "cayley-cyclic": Family(families.cayley_cyclic),
     "cayley-dihedral": Family(families.cayley_dihedral),

@@ -348,7 +348,39 @@ def cmd_bench(args: argparse.Namespace) -> int:
             "this command again once it is done to pick up any it did not finish",
             file=sys.stderr,
         )
+    if args.compare:
+        return _gate(definition.name, store, args)
     return 0
+
+
+def _gate(sweep: str, store: Any, args: argparse.Namespace) -> int:
+    """``bench --compare BASELINE``: this sweep's runs against the baseline's (bench/gate.py)."""
+    from relest_opt.bench import gate
+    from relest_opt.bench.store import ResultStore
+
+    if not Path(args.compare).is_file():
+        raise InvalidProblem(f"--compare {args.compare}: no such results store")
+    baseline = ResultStore(args.compare).records(sweep)
+    if not baseline:
+        raise InvalidProblem(f"--compare {args.compare} holds no runs of sweep {sweep!r}")
+    result = gate.compare(
+        store.records(sweep), baseline, slower=args.slower, absolute=args.absolute
+    )
+    paired = sum(p.verdict != "new" for p in result.pairings)
+    print(
+        f"gate: {paired} runs paired with {args.compare} (times normalised by the median "
+        f"ratio {result.scale:.3g}{', not' if args.absolute else ''}); "
+        f"{len(result.regressions)} regression(s) beyond {args.slower:g}x or in accuracy"
+    )
+    if result.regressions:
+        rows = [
+            [p.label, p.graph, p.verdict, p.baseline_status, p.status, p.baseline_time, p.time,
+             p.ratio]
+            for p in result.regressions
+        ]  # fmt: skip
+        headers = ["solver", "graph", "verdict", "was", "now", "was s", "now s", "ratio"]
+        print(format_table(headers, rows))
+    return 0 if result.passed else 1
 
 
 def cmd_report(args: argparse.Namespace) -> int:
@@ -833,6 +865,23 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--scheduler", help="Dask scheduler address for --executor dask")
     p.add_argument("--jobs", type=int, default=1, help="local runs at a time (default 1)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument(
+        "--compare",
+        metavar="BASELINE",
+        help="regression gate: then compare with this store's runs of the sweep; exit 1 if "
+        "a run got slower (relative to the sweep) or less accurate",
+    )
+    p.add_argument(
+        "--slower",
+        type=float,
+        default=1.5,
+        help="--compare: the slowdown a run may show (default %(default)s)",
+    )
+    p.add_argument(
+        "--absolute",
+        action="store_true",
+        help="--compare: raw time ratios, not normalised by the sweep's median",
+    )
     p.add_argument(
         "--dry-run", action="store_true", help="check the definition, print the plan, run nothing"
     )

@@ -17,7 +17,8 @@ quick`` works from any directory)::
 
     [[graphs]]
     family = "grid"             # the name reports use
-    spec = "grid:{side}:{side}" # a graph spec; {n}, {side} = round(sqrt(n)), {seed};
+    spec = "grid:{side}:{side}" # a graph spec; {n}, {side} = round(sqrt(n)), {cube} =
+                                # round(n^(1/3)), {tenth} = n // 10, {seed};
                                 # or "dataset:NAME[:key=value]", a shipped data set
     sizes = [100, 1000, 10000]
 
@@ -79,7 +80,7 @@ TOP_KEYS = {
     "solvers",
 }
 GRAPH_KEYS = {"family", "spec", "sizes"}
-PLACEHOLDERS = {"n", "side", "seed"}
+PLACEHOLDERS = {"n", "side", "cube", "tenth", "seed"}
 MAX_SIZE = 10**8  # nodes: beyond, no graph of a sweep fits this machine's memory
 SOLVER_KEYS = {"name", "label", "options", "tight", "accuracy", "max_n"}
 REFERENCE_KEYS = {"solver", "options", "max_n"}
@@ -96,8 +97,8 @@ class GraphFamily:
     sizes: tuple[int, ...]
 
     def render(self, size: int, seed: int) -> str:
-        side = round(math.sqrt(size))
-        return self.spec.format(n=size, side=side, seed=seed)
+        side, cube = round(math.sqrt(size)), round(size ** (1 / 3))
+        return self.spec.format(n=size, side=side, cube=cube, tenth=size // 10, seed=seed)
 
 
 @dataclass(frozen=True)

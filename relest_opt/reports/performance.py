@@ -67,6 +67,7 @@ def write(out: Path, store: ResultStore, *, sweep: str | None = None) -> list[Pa
     lines += profiles.table(measured)
     for family in families:
         lines += _family_table(records, family)
+    lines += _per_nonzero(records)
     lines += _accuracy(records)
     lines += _iterations(records)
     lines += _speed(store.measurements())
@@ -215,6 +216,47 @@ def _iterations(records: Sequence[Record]) -> list[str]:
         lines.append(
             f"| `{r.label}` | {r.graph} | {r.n} | {r.status} | {r.iterations} | "
             f"{r.residual:.1e} | {r.solve_time:.3g} |"
+        )
+    return [*lines, ""]
+
+
+# Gao, Kyng and Spielman (2023), ApproxChol, build + solve to 1e-8 per nonzero of L, their
+# worst case over each family (their machine, Julia): our families named as theirs
+SDDM2023 = {"grid": "1.46", "wgrid": "2.33", "aniso": "1.5-1.7", "chimera": "3.95-4.39"}
+
+
+def _per_nonzero(records: Sequence[Record]) -> list[str]:
+    """Microseconds per nonzero of L at each family's largest size, with ``auto``'s ratio to
+    the fastest and SDDM2023's ApproxChol figure where the family is one of theirs."""
+    lines = [
+        "## Microseconds per nonzero of L",
+        "",
+        "Build + solve time per nonzero of L (`n + 2 edges`) of every successful run at each "
+        "family's largest size; `auto / fastest`: auto's time over the fastest successful "
+        "solver's. SDDM2023: Gao, Kyng and Spielman's ApproxChol (build + solve to 1e-8, their "
+        "worst case over the family, their machine and Julia), for the families they test.",
+        "",
+        "| family | n | fastest | us/nnz | auto | auto us/nnz | auto / fastest | "
+        "SDDM2023 ApproxChol us/nnz |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for family in dict.fromkeys(r.family for r in records):
+        runs = [r for r in records if r.family == family]
+        largest = max(r.n or 0 for r in runs)
+        wins = [r for r in runs if r.n == largest and r.success]
+        if not wins:
+            lines.append(f"| {family} | {largest} | none succeeded | | | | | |")
+            continue
+        cost = {r.label: _charged_time(r) for r in wins}
+        nonzeros = largest + 2 * (wins[0].edges or 0)
+        fastest = min(cost, key=cost.get)
+        auto = next((label for label in cost if label.split("@")[0] == "auto"), None)
+        ratio = f"{cost[auto] / cost[fastest]:.2f}" if auto else "-"
+        auto_cost = f"{1e6 * cost[auto] / nonzeros:.2f}" if auto else "-"
+        lines.append(
+            f"| {family} | {largest} | `{fastest}` | {1e6 * cost[fastest] / nonzeros:.2f} | "
+            f"{'`' + auto + '`' if auto else '-'} | {auto_cost} | {ratio} | "
+            f"{SDDM2023.get(family, '-')} |"
         )
     return [*lines, ""]
 

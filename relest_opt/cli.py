@@ -391,6 +391,10 @@ def cmd_report(args: argparse.Namespace) -> int:
     if store is None:
         raise RelestError(f"no results store at {args.store}; run relest-opt bench first")
     paths = performance.write(Path(args.out), store, sweep=args.sweep)
+    if args.html:
+        from relest_opt.reports.html import write_html
+
+        paths.append(write_html(store.records(args.sweep), Path(args.out) / "report.html"))
     print("wrote " + ", ".join(str(p) for p in paths))
     return 0
 
@@ -902,6 +906,11 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--store", default="results.sqlite", help="SQLite results store")
     p.add_argument("--sweep", help="only this sweep's runs (default: all)")
     p.add_argument("--out", default="reports/performance", help="output folder")
+    p.add_argument(
+        "--html",
+        action="store_true",
+        help="also write report.html: one self-contained interactive file (plotly, inline)",
+    )
     p.set_defaults(command=cmd_report)
 
     for name, func, helptext, minutes in (

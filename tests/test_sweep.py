@@ -7,6 +7,7 @@ import subprocess
 import sys
 import textwrap
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -182,20 +183,46 @@ def _count(path):
         return 0
 
 
-def test_the_same_sweep_runs_on_a_dask_cluster_of_worker_processes(tmp_path):
+def test_the_same_sweep_runs_on_a_real_dask_scheduler_and_workers(tmp_path):
+    """``dask scheduler`` and ``dask worker`` started as their own processes on 127.0.0.1,
+    as on a cluster; the bench reaches them by address only."""
+    import shutil
+    import socket
+
     distributed = pytest.importorskip("distributed")
-    with (
-        distributed.LocalCluster(
-            n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None
-        ) as cluster,
-        distributed.Client(cluster) as client,
-    ):
-        worker_pids = set(client.run(os.getpid).values())
+    dask = str(Path(sys.executable).with_name("dask"))  # the venv's, beside this python
+    dask = dask if os.path.exists(dask) else shutil.which("dask")
+    with socket.socket() as probe:  # a free port
+        probe.bind(("127.0.0.1", 0))
+        port = probe.getsockname()[1]
+    address = f"tcp://127.0.0.1:{port}"
+    commands = [
+        [dask, "scheduler", "--host", "127.0.0.1", "--port", str(port), "--no-dashboard"],
+        [dask, "worker", address, "--nworkers", "2", "--nthreads", "1", "--no-dashboard"],
+    ]
+    processes = [
+        subprocess.Popen(
+            command, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True
+        )
+        for command in commands
+    ]
+    try:
+        with distributed.Client(address, timeout=60) as client:
+            client.wait_for_workers(2, timeout=60)
+            worker_pids = set(client.run(os.getpid).values())
         definition = _definition(["sparse-direct", "cg"], sizes=(30, 40))
         store = ResultStore(tmp_path / "r.sqlite")
-        execute = executors.dask(cluster.scheduler_address)
+        execute = executors.dask(address)
         records = run_sweep(definition, store, execute)
         execute.close()
+    finally:
+        for process in processes:
+            os.killpg(process.pid, signal.SIGTERM)
+        for process in processes:
+            try:
+                process.wait(timeout=20)
+            except subprocess.TimeoutExpired:
+                os.killpg(process.pid, signal.SIGKILL)
     assert len(records) == 4 and all(r.success for r in records)
     assert {r.runner_pid for r in records} <= worker_pids
     assert os.getpid() not in {r.runner_pid for r in records}

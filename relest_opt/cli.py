@@ -317,20 +317,29 @@ def cmd_bench(args: argparse.Namespace) -> int:
         execute = executors.local(args.jobs)
     store = ResultStore(args.store)
     total = len(definition.tasks())
-    todo = len(pending(definition, store, retry=args.retry))
+    waiting = pending(definition, store, retry=args.retry)
+    todo = len(waiting)
     print(
         f"sweep {definition.name} ({definition.source}): {total} runs, {total - todo} already "
         f"in {store.path}, {todo} to do",
         file=sys.stderr,
     )
-    failures = 0
-    with tqdm(total=todo, unit="run", file=sys.stderr, disable=args.quiet) as bar:
+    failures, finished = 0, 0
+    # the bar counts work, not runs: runs go smallest first, and a run costs about a process
+    # start plus time in proportion to its size, so an ETA from run counts comes out low
+    work = {task.key: _run_work(task.size) for task in waiting}
+    bar_options = {"unit": "work", "file": sys.stderr, "disable": args.quiet}
+    with tqdm(total=round(sum(work.values()), 1), **bar_options) as bar:
 
         def progress(record: Record) -> None:
-            nonlocal failures
+            nonlocal failures, finished
             failures += not record.success
-            bar.set_postfix_str(f"{record.label} {record.family} n={record.n}: {record.status}")
-            bar.update()
+            finished += 1
+            bar.set_postfix_str(
+                f"{finished}/{todo} runs; {record.label} {record.family} n={record.n}: "
+                f"{record.status}"
+            )
+            bar.update(round(work.get(record.key, 1.0), 1))
 
         left: list = []
         try:
@@ -351,6 +360,12 @@ def cmd_bench(args: argparse.Namespace) -> int:
     if args.compare:
         return _gate(definition.name, store, args)
     return 0
+
+
+def _run_work(size: int) -> float:
+    """A run's expected cost in units of one process start: the start, plus its size (a run
+    on 2 x 10^4 nodes costs about one more start on the machines measured)."""
+    return 1.0 + size / 2e4
 
 
 def _gate(sweep: str, store: Any, args: argparse.Namespace) -> int:

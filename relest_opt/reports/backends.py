@@ -1,4 +1,5 @@
-"""``reports/backends/``: build and solve time of every solver against graph size.
+"""``reports/backends/``: build and solve time of the centralized solvers against graph size
+(the report lists the registered solvers it leaves out, and where those are measured).
 
 The runs come from the sweep definition ``backends`` (``benchmarks/sweeps/backends.toml``),
 run by the one sweep engine (:mod:`relest_opt.bench.sweep`): each in a fresh process with a
@@ -71,4 +72,45 @@ def _markdown(runs: Sequence[Record], settings: Mapping[str, Any], command: str)
         "",
     ]
     lines += family_tables(runs)
+    lines += _not_covered(runs)
     return "\n".join(lines)
+
+
+def _not_covered(runs: Sequence[Record]) -> list[str]:
+    """The registered solvers this report has no runs of, and where they are measured."""
+    from relest_opt.bench.sweep import read_definition
+    from relest_opt.core.registry import registered_names, solver_info
+    from relest_opt.core.robust import is_robust
+    from relest_opt.kit import ConsensusScheme
+
+    covered = {r.solver for r in runs}
+    quick = {entry["name"] for entry in read_definition("quick")[0]["solvers"]}
+    rows = []
+    for name in registered_names():
+        if name in covered:
+            continue
+        solver = solver_info(name).solver
+        if solver is None:
+            why = "cannot load here"
+        elif is_robust(solver, solver.defaults):
+            why = "a robust estimator (another optimum): `reports/robust/`"
+        elif solver.backend in ("gtsam", "pyceres", "g2opy"):
+            why = "a field framework: `reports/frameworks/`"
+        elif issubclass(solver, ConsensusScheme) or name.startswith(("gossip", "lossy")):
+            why = "a distributed scheme (iterations, rates, messages): `reports/estimators/`"
+        elif name in quick:
+            why = "in the default sweep: `reports/performance/`"
+        else:
+            why = "not in `benchmarks/sweeps/backends.toml`"
+        rows.append(f"| `{name}` | {why} |")
+    if not rows:
+        return []
+    return [
+        "",
+        f"## Registered solvers not in this report ({len(rows)} of {len(registered_names())})",
+        "",
+        "| solver | where it is measured |",
+        "|---|---|",
+        *rows,
+        "",
+    ]

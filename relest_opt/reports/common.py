@@ -107,35 +107,54 @@ def _cell(runs: Sequence[Record], memory: bool) -> str:
 
 
 MARKERS = "osD^vP*Xh<>p"
+PANEL = 8  # series per panel at most
 LINESTYLES = ("-", "--", "-.", ":")
 
 
 def time_figure(records: Sequence[Record], family: str, path: Path, title: str) -> Path:
     """Build + solve time against n for the successful runs of one family: one series per
-    label, each with its own colour, marker and line style, the legend beside the axes."""
+    label, in panels of at most ``PANEL`` series (the fastest at the largest size first),
+    each series its own colour, marker and line style, shared axes."""
     plt = pyplot()
-    fig, ax = plt.subplots(figsize=(9, 5.5))
     wins = [r for r in records if r.family == family and r.success]
-    colours = plt.get_cmap("tab20").colors
-    for k, label in enumerate(dict.fromkeys(r.label for r in wins)):
+    series: dict[str, tuple[list[int], list[float]]] = {}
+    for label in dict.fromkeys(r.label for r in wins):
         by_n: dict[int, list[float]] = {}
         for r in wins:
             if r.label == label:
                 by_n.setdefault(int(r.n), []).append(r.build_time + r.solve_time)
         ns = sorted(by_n)
-        ax.loglog(
-            ns,
-            [statistics.median(by_n[n]) for n in ns],
-            label=label,
-            color=colours[k % len(colours)],
-            marker=MARKERS[k % len(MARKERS)],
-            linestyle=LINESTYLES[k % len(LINESTYLES)],
-        )
-    ax.set_xlabel("n (nodes)")
-    ax.set_ylabel("build + solve time (s), successful runs")
-    ax.set_title(title)
-    ax.grid(True, which="both", alpha=0.3)
-    ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0))
+        series[label] = (ns, [statistics.median(by_n[n]) for n in ns])
+    order = sorted(series, key=lambda label: (-series[label][0][-1], series[label][1][-1]))
+    panels = [order[i : i + PANEL] for i in range(0, len(order), PANEL)] or [[]]
+    columns = min(2, len(panels))
+    rows = -(-len(panels) // columns)
+    fig, axes = plt.subplots(
+        rows, columns, figsize=(6.2 * columns, 4.4 * rows), sharex=True, sharey=True,
+        squeeze=False,
+    )  # fmt: skip
+    colours = plt.get_cmap("tab10").colors
+    for ax in axes.ravel()[len(panels) :]:
+        ax.set_visible(False)
+    for k, (ax, labels) in enumerate(zip(axes.ravel(), panels, strict=False)):
+        for j, label in enumerate(labels):
+            ns, times = series[label]
+            ax.loglog(
+                ns,
+                times,
+                label=label,
+                color=colours[j % len(colours)],
+                marker=MARKERS[j % len(MARKERS)],
+                linestyle=LINESTYLES[j % len(LINESTYLES)],
+            )
+        first, last = k * PANEL + 1, k * PANEL + len(labels)
+        ranks = f"{first}-{last}" if last > first else f"{first}"
+        ax.set_title(f"{title} (fastest at the largest n first: {ranks})", fontsize=10)
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(fontsize=7, loc="upper left")
+        ax.set_xlabel("n (nodes)")
+    for row in axes:
+        row[0].set_ylabel("build + solve (s), successful runs")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)

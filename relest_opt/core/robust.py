@@ -90,8 +90,8 @@ class Loss:
         a = np.abs(r)
         if self.name == "l2":
             return np.ones_like(r)
-        if self.name == "huber":
-            with np.errstate(divide="ignore"):
+        if self.name == "huber":  # both branches are evaluated: c / a may overflow unused
+            with np.errstate(divide="ignore", over="ignore", invalid="ignore"):
                 return np.where(a <= c, 1.0, c / np.where(a > 0, a, 1.0))
         if self.name == "cauchy":
             return 1.0 / (1.0 + (r / c) ** 2)

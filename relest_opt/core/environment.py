@@ -67,8 +67,9 @@ def machine_info() -> dict[str, object]:
     }
 
 
-def describe_machine(info: Mapping[str, object]) -> str:
-    """One line for terminal output and reports."""
+def describe_machine(info: Mapping[str, object], *, load: bool = True) -> str:
+    """One line for terminal output and reports (``load=False``: without the load average,
+    for a report that must come out the same twice)."""
     versions = info["versions"]
     assert isinstance(versions, dict)
     packages = ", ".join(f"{k} {v}" for k, v in versions.items() if v != "not installed")
@@ -79,8 +80,8 @@ def describe_machine(info: Mapping[str, object]) -> str:
     if isinstance(threads, dict):
         values = sorted(set(threads.values()))
         pinned = f", BLAS/OpenMP threads {'/'.join(values) if values else 'not pinned'}"
-    load = info.get("load_average")
-    load_text = f", load {load[0]:.2f}" if isinstance(load, list) and load else ""
+    average = info.get("load_average") if load else None
+    load_text = f", load {average[0]:.2f}" if isinstance(average, list) and average else ""
     commit = f"; commit {info['commit']}" if info.get("commit") else ""
     return (
         f"{info['platform']}, {cpu}{info['cpus']} CPUs{memory}{pinned}{load_text}, Python "

@@ -369,7 +369,7 @@ def _document(sections: list[Section], draws: int) -> str:
         "Cenedese, *On the Distributed Estimation from Relative Measurements: a Graph-Based "
         "Convergence Analysis*.",
         "",
-        f"- machine: {describe_machine(machine_info())}",
+        f"- machine: {describe_machine(machine_info(), load=False)}",  # the same twice
         f"- seed {SEED}; {draws} draws per random family; every number from "
         "relest_opt's public functions",
         "",

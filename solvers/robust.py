@@ -44,9 +44,9 @@ import numpy as np
 
 from relest_opt import InvalidOption, Outcome, Problem, Solver, Trace, options
 from relest_opt.core.registry import get_solver
-from relest_opt.core.robust import Loss, loss_options, stationarity
+from relest_opt.core.robust import ROBUST_TOL, Loss, loss_options, stationarity
 from relest_opt.core.solve import checked_options
-from relest_opt.kit import TOL_OPTION, Plan, fused_step, hold_anchors
+from relest_opt.kit import Plan, fused_step, hold_anchors
 
 FLOOR = 1e-12  # zero weights raised to this share of the largest (module text)
 INNER = (
@@ -175,7 +175,7 @@ class IRLS(_Reweighted):
         **loss_options("huber"),
         **INNER_OPTIONS,
         "max_iter": options.Count(1000, "reweighted solves at most", low=1),
-        "tol": TOL_OPTION,
+        "tol": ROBUST_TOL,
     }
 
     def run(self, problem: Problem, model: Any, options: Mapping[str, Any]) -> Outcome:
@@ -196,7 +196,7 @@ class GNC(_Reweighted):
         **INNER_OPTIONS,
         "mu_step": options.Number(1.4, "graduation factor per step", low=1.0, low_open=True),
         "max_iter": options.Count(1000, "reweighted solves at most", low=1),
-        "tol": TOL_OPTION,
+        "tol": ROBUST_TOL,
     }
 
     def run(self, problem: Problem, model: Any, options: Mapping[str, Any]) -> Outcome:
@@ -256,7 +256,7 @@ class RobustSigmaEta(Solver):
         "sweeps": options.Count(20, "Sigma_eta steps between reweightings", low=1),
         "max_iter": options.Count(200_000, "Sigma_eta steps at most", low=1),
         "x0": options.Vector(None, "start x(0), one value per node (default zeros)"),
-        "tol": TOL_OPTION,
+        "tol": ROBUST_TOL,
     }
 
     def build(self, problem: Problem, options: Mapping[str, Any]) -> Any:

@@ -44,7 +44,7 @@ import numpy as np
 
 from relest_opt.core.errors import InvalidProblem
 from relest_opt.core.linalg import GroundedFactorization, safe_norm
-from relest_opt.core.options import Choice, Option, Positive
+from relest_opt.core.options import Choice, Number, Option, Positive
 
 LOSSES = ("l2", "huber", "cauchy", "tukey", "tls")
 CONVEX = ("l2", "huber")
@@ -195,6 +195,17 @@ class LossChoice(Choice):
     """The ``loss`` option of a solver that minimises a robust cost: what tells the core to
     judge the run by :func:`stationarity` (another solver's ``loss``, e.g. the lossy
     schemes' packet loss, is not this)."""
+
+
+ROBUST_TOL = Number(
+    1e-8,
+    "relative gradient of the robust cost (the reweighted normal equations' residual) the run "
+    "must reach",
+    low=0.0,
+    high=1.0,
+    low_open=True,
+    high_open=True,
+)
 
 
 def loss_options(default: str = "huber", choices: tuple[str, ...] = LOSSES) -> dict[str, Option]:

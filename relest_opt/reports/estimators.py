@@ -370,14 +370,27 @@ def _rate_figure(results: Sequence[Result], out: Path) -> Path:
     return path
 
 
+CLIP = 1e2  # relative errors above are drawn at the top edge, marked x where they cross
+LINESTYLES = ("-", "--", "-.", ":")
+
+
 def _message_figures(curves: Mapping[str, Mapping[str, Any]], out: Path) -> list[Path]:
     plt = pyplot()
     paths = []
     for label, lines in curves.items():
         fig, ax = plt.subplots(figsize=(8, 5))
-        for run, (messages, errors, _) in lines.items():
+        colours = plt.get_cmap("tab10").colors
+        for k, (run, (messages, errors, _)) in enumerate(lines.items()):
             keep = (messages > 0) & (errors > 0)
-            ax.loglog(messages[keep], errors[keep], label=run, lw=1)
+            x, y = messages[keep], errors[keep]
+            over = y > CLIP  # a diverging run is clipped at CLIP and marked, so the others
+            name = f"{run} (diverged: clipped)" if over.any() else run  # keep their scale
+            style = {"color": colours[k % len(colours)], "lw": 1, "ls": LINESTYLES[k % 4]}
+            ax.loglog(x, np.minimum(y, CLIP), label=name, **style)
+            if over.any():
+                first = int(np.argmax(over))
+                ax.plot(x[first], CLIP, marker="x", ms=9, mew=2, color=style["color"])
+        ax.set_ylim(top=CLIP * 2)
         ax.set_xlabel("messages sent")
         ax.set_ylabel("relative error (common gauge)")
         ax.set_title(f"{label}: error against messages")

@@ -29,6 +29,7 @@ from relest_opt.core.solver import ACCURACY_TIERS
 from relest_opt.core.spectral import spectral_summary
 from relest_opt.core.tables import format_table
 from relest_opt.graphs import FAMILIES, from_spec, spec_usage
+from relest_opt.parallel.mpi import SCHEMES as MPI_SCHEMES
 
 DEFAULT_GRAPHS = (
     "ring:36",
@@ -486,6 +487,47 @@ def cmd_robust(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_mpi(args: argparse.Namespace) -> int:
+    """``mpiexec -n P relest-opt mpi ...``: the scheme over MPI ranks (parallel/mpi.py)."""
+    try:
+        from mpi4py import MPI
+    except ImportError:
+        raise RelestError(
+            "relest-opt mpi needs mpi4py and an MPI: pip install -e '.[mpi]', then "
+            "mpiexec -n 2 relest-opt mpi ..."
+        ) from None
+    from relest_opt.core.environment import THREAD_VARIABLES
+    from relest_opt.graphs import index_from_spec
+    from relest_opt.parallel import mpi
+
+    comm = MPI.COMM_WORLD
+    _check_output(args)
+    if comm.Get_rank() == 0 and any(os.environ.get(v) != "1" for v in THREAD_VARIABLES[:2]):
+        print(
+            "warning: BLAS/OpenMP threads are not pinned; run with OMP_NUM_THREADS=1 "
+            "OPENBLAS_NUM_THREADS=1 mpiexec ... (unpinned, 2 ranks on 2 cores measured 8x "
+            "slower per iteration)",
+            file=sys.stderr,
+        )
+    problem = Problem.simulate(index_from_spec(args.graph), seed=args.seed, noise=args.noise)
+    options = _options_by_solver(args.option, [args.solver])[args.solver]
+    solution, costs = mpi.run(comm, problem, args.solver, options)
+    if solution is None:  # the other ranks: rank 0 reports
+        return 0
+    record = Record.from_solution(solution).describe(problem)
+    record.graph = args.graph
+    if args.output:
+        _write_estimate(Path(args.output), problem, solution.x)
+    code = 0 if solution.converged else 1
+    if args.json:
+        _print_json({**record.as_dict(), "mpi": costs})
+        return code
+    print(_problem_line(record))
+    rows = [[k, getattr(record, k)] for k in SOLVE_FIELDS] + [[k, v] for k, v in costs.items()]
+    print(format_table(["field", "value"], rows))
+    return code
+
+
 def cmd_diagnose(args: argparse.Namespace) -> int:
     from relest_opt.quality.diagnostics import diagnose
 
@@ -843,6 +885,22 @@ def _parser() -> argparse.ArgumentParser:
         )
         p.add_argument("--json", action="store_true", help="print JSON")
         p.set_defaults(command=func)
+
+    p = sub.add_parser(
+        "mpi",
+        help="a distributed scheme as MPI processes: mpiexec -n P relest-opt mpi ...",
+        description="Run under mpiexec; every rank simulates the problem of --graph and "
+        "--seed (as Problem.simulate(index_from_spec(SPEC), seed=S)), keeps its block of "
+        "nodes and exchanges halo states with its neighbouring ranks; rank 0 reports.",
+    )
+    p.add_argument("--graph", required=True, help=graph_help)
+    p.add_argument("--solver", required=True, help=f"one of {', '.join(MPI_SCHEMES)}")
+    p.add_argument("--seed", type=int, default=0, help="simulation seed (default 0)")
+    p.add_argument("--noise", default="uniform", help="noise model (default uniform)")
+    p.add_argument("--output", metavar="FILE", help="write node,estimate rows (CSV)")
+    _option_argument(p)
+    p.add_argument("--json", action="store_true", help="print JSON")
+    p.set_defaults(command=cmd_mpi)
 
     p = sub.add_parser(
         "scaling",

@@ -20,6 +20,7 @@ ALLOWED = {
     "bench": {"core", "graphs", "datasets", "bench"},
     "datasets": {"core", "graphs", "datasets"},
     "quality": {"core", "graphs", "quality"},
+    "parallel": {"core", "graphs", "kit", "parallel"},
     "reports": {"core", "graphs", "datasets", "bench", "kit", "quality", "reports"},
 }
 BACKENDS = ("cvxpy", "casadi", "pyamg", "clarabel", "osqp", "scs", "matplotlib")

@@ -1,0 +1,234 @@
+"""``mpiexec -n P relest-opt mpi``: a distributed scheme run as P processes that exchange only
+their agents' states with the neighbouring processes (mpi4py; ``pip install -e '.[mpi]'``).
+
+Every rank simulates the same problem from the spec and seed (``Problem.simulate(
+index_from_spec(SPEC), seed=S)``, as in one process) and builds the scheme's model with the
+in-process solver's own ``build`` (the same ``eta``, the same ``F`` and ``u``: eqs. 7-10), then
+keeps only its part: the nodes of a contiguous block of indices (``--partition contiguous``),
+their rows of ``F`` and ``u``, and the *halo*, the neighbours' states those rows read. Each
+step is one halo exchange (point-to-point ``Isend``/``Irecv`` with each neighbouring rank of
+the states it needs) plus the local ``F x + u`` and the scheme's elementwise update, so the
+iterates are those of the in-process solver up to the order of floating-point additions.
+Every ``check_every`` steps the ranks compute their rows of the gradient ``2 L x - x~`` and
+one ``allreduce`` gives the relative residual of the stopping test (counted apart from the
+agents' messages). Rank 0 gathers the estimate and the core judges it like any solver's.
+
+Costs per run: messages and bytes per iteration per rank (the agents' exchanges), the
+reductions, wall time per iteration, the partition's edge cut and load imbalance.
+Schemes: those whose update is elementwise and that report their state (``sigma0``,
+``sigma-eta``, ``over-relaxation``, ``heavy-ball``, ``chebyshev``); others are refused.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import scipy.sparse as sp
+
+from relest_opt.core.errors import InvalidOption, InvalidProblem
+from relest_opt.core.iteration import Run
+from relest_opt.core.problem import Problem
+from relest_opt.core.solve import checked_options, judge
+from relest_opt.core.solver import Solution, Trace
+
+SCHEMES = ("sigma0", "sigma-eta", "over-relaxation", "heavy-ball", "chebyshev")
+
+
+@dataclass
+class Part:
+    """One rank's share: its nodes ``lo..hi-1``, rows and halo."""
+
+    lo: int
+    hi: int
+    F: sp.csr_array  # rows of F, columns local: owned 0..k-1, then the halo
+    u: np.ndarray
+    L: sp.csr_array  # rows of L, same columns (the gradient at checks)
+    xt: np.ndarray
+    halo: np.ndarray  # global indices of the halo, in local order
+    sends: dict[int, np.ndarray]  # rank -> local indices of owned states it needs
+    receives: dict[int, slice]  # rank -> slice of the halo buffer it fills
+
+    @property
+    def size(self) -> int:
+        return self.hi - self.lo
+
+
+def blocks(n: int, ranks: int) -> np.ndarray:
+    """Boundaries of ``ranks`` contiguous blocks of ``n`` nodes (sizes differ by at most 1)."""
+    return np.array([(n * r) // ranks for r in range(ranks + 1)], dtype=np.int64)
+
+
+def _columns(rows: sp.csr_array, lo: int, hi: int) -> np.ndarray:
+    cols = rows.indices
+    return np.unique(cols[(cols < lo) | (cols >= hi)])
+
+
+def partition(F: sp.csr_array, u: np.ndarray, L: Any, xt: np.ndarray, rank: int, size: int) -> Part:
+    """Rank ``rank``'s :class:`Part` of the scheme ``x <- F x + u`` (every rank computes its
+    own from the global arrays it built)."""
+    bounds = blocks(F.shape[0], size)
+    lo, hi = int(bounds[rank]), int(bounds[rank + 1])
+    F, L = sp.csr_array(F), sp.csr_array(L)
+    mine_F, mine_L = F[lo:hi], L[lo:hi]
+    halo = np.union1d(_columns(mine_F, lo, hi), _columns(mine_L, lo, hi))
+    owner = np.searchsorted(bounds, halo, side="right") - 1
+
+    def local(rows: sp.csr_array) -> sp.csr_array:
+        cols = rows.indices.astype(np.int64)
+        inside = (cols >= lo) & (cols < hi)
+        mapped = np.where(inside, cols - lo, 0)
+        mapped[~inside] = (hi - lo) + np.searchsorted(halo, cols[~inside])
+        out = sp.csr_array((rows.data, mapped, rows.indptr), shape=(hi - lo, hi - lo + halo.size))
+        out.sort_indices()
+        return out
+
+    receives = {}
+    for q in np.unique(owner).tolist():
+        where = np.flatnonzero(owner == q)
+        receives[q] = slice(int(where[0]), int(where[-1]) + 1)  # halo sorted: contiguous
+    sends = {}
+    for q in range(size):
+        if q == rank:
+            continue
+        qlo, qhi = int(bounds[q]), int(bounds[q + 1])
+        theirs = np.union1d(_columns(F[qlo:qhi], qlo, qhi), _columns(L[qlo:qhi], qlo, qhi))
+        needed = theirs[(theirs >= lo) & (theirs < hi)]
+        if needed.size:
+            sends[q] = needed - lo
+    return Part(lo, hi, local(mine_F), u[lo:hi].copy(), local(mine_L), xt[lo:hi].copy(),
+                halo, sends, receives)  # fmt: skip
+
+
+@dataclass
+class Costs:
+    messages: int = 0
+    bytes: int = 0
+    reductions: int = 0
+
+
+def _exchange(comm: Any, part: Part, x: np.ndarray, ext: np.ndarray, costs: Costs) -> None:
+    """Fill the halo part of ``ext`` (``ext[:k] = x``) from the neighbouring ranks."""
+    from mpi4py import MPI
+
+    k = part.size
+    ext[:k] = x
+    requests, buffers = [], []
+    halo = ext[k:]
+    for q, where in part.receives.items():
+        requests.append(comm.Irecv(halo[where], source=q, tag=7))
+    for q, index in part.sends.items():
+        buffer = np.ascontiguousarray(x[index])
+        buffers.append(buffer)
+        requests.append(comm.Isend(buffer, dest=q, tag=7))
+        costs.messages += 1
+        costs.bytes += buffer.nbytes
+    MPI.Request.Waitall(requests)
+
+
+def run(
+    comm: Any, problem: Problem, solver: str, options: Mapping[str, Any]
+) -> tuple[Solution | None, dict[str, Any]]:
+    """Run ``solver`` over the ranks of ``comm``; rank 0 gets the core's Solution and the
+    costs, the others ``(None, costs)``."""
+    from mpi4py import MPI
+
+    if solver not in SCHEMES:
+        raise InvalidOption(
+            f"relest-opt mpi runs {', '.join(SCHEMES)}; {solver!r} is not (yet) a "
+            "message-passing program here"
+        )
+    if problem.anchored:
+        raise InvalidProblem("relest-opt mpi does not take anchored problems yet")
+    rank, size = comm.Get_rank(), comm.Get_size()
+    started = time.perf_counter()
+    impl, merged = checked_options(problem, solver, options)
+    model = impl.build(problem, merged)
+    plan = model.plan
+    if plan.output is not None:
+        raise InvalidOption(f"{solver!r} reports a transformed state; not over MPI yet")
+    part = partition(model.F, model.u, problem.normal.L, problem.normal.xt, rank, size)
+    built = time.perf_counter() - started
+    from relest_opt.kit.consensus import check_interval
+
+    every = check_interval(merged["check_every"], problem.n)
+    tol, budget = merged["tol"], merged["max_iter"]
+    k = part.size
+    x = np.array(model.x0[part.lo : part.hi], dtype=float)
+    prev = x.copy() if plan.update is not None else None
+    ext = np.empty(k + part.halo.size)
+    y, out = np.empty(k), np.empty(k)
+    costs = Costs()
+    scale = problem.residual_scale
+    residuals: list[float] = []
+    t, converged, diverged = 0, False, False
+    comm.Barrier()
+    loop = time.perf_counter()
+    while True:
+        if t % every == 0 or t == budget:
+            _exchange(comm, part, x, ext, costs)
+            g = 2.0 * (part.L @ ext) - part.xt
+            local = float(g @ g) if np.all(np.isfinite(g)) else float("inf")
+            total = comm.allreduce(local, op=MPI.SUM)
+            costs.reductions += 1
+            residual = float(np.sqrt(total)) / scale
+            residuals.append(residual)
+            if not np.isfinite(residual):
+                diverged = True
+                break
+            if residual <= tol:
+                converged = True
+                break
+            if t >= budget:
+                break
+        else:
+            _exchange(comm, part, x, ext, costs)
+        y[:] = part.F @ ext
+        y += part.u
+        if plan.update is None:
+            x, y = y, x
+        else:
+            plan.update(t, x, y, prev, out)
+            prev, x, out = x, out, prev
+        t += 1
+    elapsed = time.perf_counter() - loop
+    counts = comm.gather(k, root=0)
+    pieces = comm.gather(x, root=0)
+    info = {
+        "ranks": size,
+        "partition": "contiguous",
+        "messages_per_iteration": costs.messages / max(t, 1),
+        "bytes_per_iteration": costs.bytes / max(t, 1),
+        "reductions": costs.reductions,
+        "seconds_per_iteration": elapsed / max(t, 1),
+        "halo": int(part.halo.size),
+    }
+    gathered = comm.gather(info, root=0)
+    if rank != 0:
+        return None, info
+    sizes = np.array(counts)
+    bounds = blocks(problem.n, size)
+    index = problem.structure
+    owner_u = np.searchsorted(bounds, index.edge_u, side="right")
+    owner_v = np.searchsorted(bounds, index.edge_v, side="right")
+    costs_all = {
+        "ranks": size,
+        "partition": "contiguous",
+        "iterations": t,
+        "messages_per_iteration_per_rank": [g["messages_per_iteration"] for g in gathered],
+        "bytes_per_iteration_per_rank": [g["bytes_per_iteration"] for g in gathered],
+        "reductions": costs.reductions,
+        "seconds_per_iteration": max(g["seconds_per_iteration"] for g in gathered),
+        "halo_per_rank": [g["halo"] for g in gathered],
+        "load_imbalance": float(sizes.max() / sizes.mean()),
+        "edge_cut": int(np.sum(owner_u != owner_v)),
+    }
+    trace = Trace(cost=np.full(len(residuals), np.nan), residual=np.asarray(residuals), every=every)
+    outcome = Run(
+        x=np.concatenate(pieces), iterations=t, converged=converged, diverged=diverged, trace=trace
+    ).outcome(info={**plan.info, "eta": plan.eta, "check_every": every, "mpi": costs_all})
+    solution = judge(problem, impl, merged, outcome, built, elapsed)
+    return solution, costs_all

@@ -1,0 +1,53 @@
+"""``mpiexec -n 2 relest-opt mpi`` (issue 16): the schemes as two message-passing processes
+reach the in-process iterates and the centralized optimum."""
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import relest_opt as ro
+from relest_opt.graphs import index_from_spec
+
+pytest.importorskip("mpi4py", reason="the mpi extra (mpi4py, mpich) is not installed")
+BIN = Path(sys.executable).parent
+MPIEXEC = str(BIN / "mpiexec") if (BIN / "mpiexec").exists() else shutil.which("mpiexec")
+pytestmark = pytest.mark.skipif(MPIEXEC is None, reason="no mpiexec (the mpi extra brings one)")
+SPEC = "grid:20:20"
+
+
+def _mpi(tmp_path, solver, *extra):
+    out = tmp_path / f"{solver}.csv"
+    command = [MPIEXEC, "-n", "2", str(BIN / "relest-opt"), "mpi", "--graph", SPEC, "--seed",
+               "3", "--solver", solver, "--output", str(out), "--json", *extra]  # fmt: skip
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"}  # no spinning
+    done = subprocess.run(command, capture_output=True, text=True, timeout=300, env=env)
+    return done, out
+
+
+@pytest.mark.parametrize("solver", ["sigma-eta", "heavy-ball", "chebyshev"])
+def test_two_processes_reach_the_in_process_iterates_and_the_optimum(tmp_path, solver):
+    done, out = _mpi(tmp_path, solver)
+    assert done.returncode == 0, done.stderr
+    report = json.loads(done.stdout)
+    problem = ro.Problem.simulate(index_from_spec(SPEC), seed=3)
+    x = np.loadtxt(out, delimiter=",", skiprows=1)[:, 1]
+    here = ro.solve(problem, solver)
+    assert report["status"] == "converged" and report["iterations"] == here.iterations
+    assert np.max(np.abs(x - here.x)) < 1e-12  # the same iterates, additions reordered
+    assert ro.agreement(problem, ro.solve(problem, "sparse-direct"), x).agree
+    costs = report["mpi"]
+    assert costs["ranks"] == 2 and costs["edge_cut"] == 20  # the middle row of the grid
+    assert costs["messages_per_iteration_per_rank"][0] == pytest.approx(1.0, abs=0.01)
+    assert costs["bytes_per_iteration_per_rank"][0] == pytest.approx(20 * 8, rel=0.01)
+
+
+def test_a_scheme_that_is_not_a_message_passing_program_is_refused(tmp_path):
+    done, out = _mpi(tmp_path, "cg")
+    assert done.returncode == 2 and "relest-opt mpi runs sigma0, sigma-eta" in done.stderr
+    assert not out.exists()

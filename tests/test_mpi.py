@@ -30,7 +30,7 @@ def _mpi(tmp_path, solver, *extra):
     return done, out
 
 
-@pytest.mark.parametrize("solver", ["sigma-eta", "heavy-ball", "chebyshev"])
+@pytest.mark.parametrize("solver", ["sigma-eta", "heavy-ball", "chebyshev", "cg"])
 def test_two_processes_reach_the_in_process_iterates_and_the_optimum(tmp_path, solver):
     done, out = _mpi(tmp_path, solver)
     assert done.returncode == 0, done.stderr
@@ -44,10 +44,11 @@ def test_two_processes_reach_the_in_process_iterates_and_the_optimum(tmp_path, s
     costs = report["mpi"]
     assert costs["ranks"] == 2 and costs["edge_cut"] == 20  # the middle row of the grid
     assert costs["messages_per_iteration_per_rank"][0] == pytest.approx(1.0, abs=0.01)
+    assert costs["reductions"] >= (3 if solver == "cg" else 1) * report["iterations"] // 25
     assert costs["bytes_per_iteration_per_rank"][0] == pytest.approx(20 * 8, rel=0.01)
 
 
 def test_a_scheme_that_is_not_a_message_passing_program_is_refused(tmp_path):
-    done, out = _mpi(tmp_path, "cg")
+    done, out = _mpi(tmp_path, "lsqr")
     assert done.returncode == 2 and "relest-opt mpi runs sigma0, sigma-eta" in done.stderr
     assert not out.exists()

@@ -16,7 +16,11 @@ agents' messages). Rank 0 gathers the estimate and the core judges it like any s
 Costs per run: messages and bytes per iteration per rank (the agents' exchanges), the
 reductions, wall time per iteration, the partition's edge cut and load imbalance.
 Schemes: those whose update is elementwise and that report their state (``sigma0``,
-``sigma-eta``, ``over-relaxation``, ``heavy-ball``, ``chebyshev``); others are refused.
+``sigma-eta``, ``over-relaxation``, ``heavy-ball``, ``chebyshev``), and ``cg``, the
+distributed exact reference: Jacobi-preconditioned conjugate gradients on ``L x = x~ / 2``
+(eq. 4) from 0, each iteration one halo exchange for ``L p`` and three allreduce dot products,
+stopped when ``||r|| / ||b|| <= tol`` (the core's relative residual), shifted to mean 0 like
+the in-process ``cg``. Others are refused.
 """
 
 from __future__ import annotations
@@ -35,7 +39,7 @@ from relest_opt.core.problem import Problem
 from relest_opt.core.solve import checked_options, judge
 from relest_opt.core.solver import Solution, Trace
 
-SCHEMES = ("sigma0", "sigma-eta", "over-relaxation", "heavy-ball", "chebyshev")
+SCHEMES = ("sigma0", "sigma-eta", "over-relaxation", "heavy-ball", "chebyshev", "cg")
 
 
 @dataclass
@@ -146,6 +150,8 @@ def run(
     rank, size = comm.Get_rank(), comm.Get_size()
     started = time.perf_counter()
     impl, merged = checked_options(problem, solver, options)
+    if solver == "cg":
+        return _cg(comm, problem, impl, merged, started)
     model = impl.build(problem, merged)
     plan = model.plan
     if plan.output is not None:
@@ -195,8 +201,6 @@ def run(
             prev, x, out = x, out, prev
         t += 1
     elapsed = time.perf_counter() - loop
-    counts = comm.gather(k, root=0)
-    pieces = comm.gather(x, root=0)
     info = {
         "ranks": size,
         "partition": "contiguous",
@@ -206,6 +210,16 @@ def run(
         "seconds_per_iteration": elapsed / max(t, 1),
         "halo": int(part.halo.size),
     }
+    return _finish(comm, problem, impl, merged, x, t, costs, info, residuals, every,
+                   converged, diverged, built, elapsed, plan.info | {"eta": plan.eta})  # fmt: skip
+
+
+def _finish(comm, problem, impl, merged, x, t, costs, info, residuals, every, converged,
+            diverged, built, elapsed, extra, centre=False):  # fmt: skip
+    """Gather the estimate on rank 0, add the costs, and let the core judge it."""
+    rank, size = comm.Get_rank(), comm.Get_size()
+    counts = comm.gather(x.size, root=0)
+    pieces = comm.gather(x, root=0)
     gathered = comm.gather(info, root=0)
     if rank != 0:
         return None, info
@@ -227,8 +241,73 @@ def run(
         "edge_cut": int(np.sum(owner_u != owner_v)),
     }
     trace = Trace(cost=np.full(len(residuals), np.nan), residual=np.asarray(residuals), every=every)
+    estimate = np.concatenate(pieces)
+    if centre:
+        estimate = estimate - estimate.mean()
     outcome = Run(
-        x=np.concatenate(pieces), iterations=t, converged=converged, diverged=diverged, trace=trace
-    ).outcome(info={**plan.info, "eta": plan.eta, "check_every": every, "mpi": costs_all})
+        x=estimate, iterations=t, converged=converged, diverged=diverged, trace=trace
+    ).outcome(info={**extra, "check_every": every, "mpi": costs_all})
     solution = judge(problem, impl, merged, outcome, built, elapsed)
     return solution, costs_all
+
+
+def _cg(comm: Any, problem: Problem, impl: Any, merged: Mapping[str, Any], started: float):
+    """Jacobi-preconditioned CG on ``L x = x~ / 2`` over the ranks (module text)."""
+    from mpi4py import MPI
+
+    rank, size = comm.Get_rank(), comm.Get_size()
+    L = sp.csr_array(problem.normal.L)
+    b_global = 0.5 * problem.normal.xt
+    b_global = b_global - b_global.mean()  # as the in-process cg: L x = b needs 1^T b = 0
+    part = partition(L, b_global, L, problem.normal.xt, rank, size)
+    built = time.perf_counter() - started
+    k = part.size
+    b = part.u  # this rank's rows of b
+    inverse = 1.0 / L.diagonal()[part.lo : part.hi] if merged["preconditioner"] == "jacobi" else 1
+    costs = Costs()
+
+    def dot(a: np.ndarray, c: np.ndarray) -> float:
+        costs.reductions += 1
+        return comm.allreduce(float(a @ c), op=MPI.SUM)
+
+    ext = np.empty(k + part.halo.size)
+    x, r = np.zeros(k), b.copy()
+    z = inverse * r
+    p = z.copy()
+    rz = dot(r, z)
+    norm_b = np.sqrt(dot(b, b))
+    tol, budget = merged["tol"], merged["max_iter"]
+    residuals, t, converged = [], 0, False
+    comm.Barrier()
+    loop = time.perf_counter()
+    while True:
+        residual = np.sqrt(dot(r, r)) / norm_b if norm_b > 0 else 0.0
+        residuals.append(float(residual))
+        if residual <= tol:
+            converged = True
+            break
+        if t >= budget or not np.isfinite(residual):
+            break
+        _exchange(comm, part, p, ext, costs)
+        q = part.F @ ext  # rows of L p
+        alpha = rz / dot(p, q)
+        x += alpha * p
+        r -= alpha * q
+        z = inverse * r
+        rz, previous = dot(r, z), rz
+        p = z + (rz / previous) * p
+        t += 1
+    elapsed = time.perf_counter() - loop
+    info = {
+        "ranks": size,
+        "partition": "contiguous",
+        "messages_per_iteration": costs.messages / max(t, 1),
+        "bytes_per_iteration": costs.bytes / max(t, 1),
+        "reductions": costs.reductions,
+        "seconds_per_iteration": elapsed / max(t, 1),
+        "halo": int(part.halo.size),
+    }
+    diverged = not np.isfinite(residuals[-1])
+    return _finish(comm, problem, impl, merged, x, t, costs, info, residuals, 1, converged,
+                   diverged, built, elapsed, {"preconditioner": merged["preconditioner"]},
+                   centre=True)  # fmt: skip

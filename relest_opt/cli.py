@@ -511,7 +511,7 @@ def cmd_mpi(args: argparse.Namespace) -> int:
         )
     problem = Problem.simulate(index_from_spec(args.graph), seed=args.seed, noise=args.noise)
     options = _options_by_solver(args.option, [args.solver])[args.solver]
-    solution, costs = mpi.run(comm, problem, args.solver, options)
+    solution, costs = mpi.run(comm, problem, args.solver, options, args.partition)
     if solution is None:  # the other ranks: rank 0 reports
         return 0
     record = Record.from_solution(solution).describe(problem)
@@ -898,6 +898,12 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0, help="simulation seed (default 0)")
     p.add_argument("--noise", default="uniform", help="noise model (default uniform)")
     p.add_argument("--output", metavar="FILE", help="write node,estimate rows (CSV)")
+    p.add_argument(
+        "--partition",
+        choices=("contiguous", "metis"),
+        default="contiguous",
+        help="blocks of node indices, or METIS through pymetis (default %(default)s)",
+    )
     _option_argument(p)
     p.add_argument("--json", action="store_true", help="print JSON")
     p.set_defaults(command=cmd_mpi)

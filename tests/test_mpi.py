@@ -21,9 +21,9 @@ pytestmark = pytest.mark.skipif(MPIEXEC is None, reason="no mpiexec (the mpi ext
 SPEC = "grid:20:20"
 
 
-def _mpi(tmp_path, solver, *extra):
-    out = tmp_path / f"{solver}.csv"
-    command = [MPIEXEC, "-n", "2", str(BIN / "relest-opt"), "mpi", "--graph", SPEC, "--seed",
+def _mpi(tmp_path, solver, *extra, spec=SPEC):
+    out = tmp_path / f"{solver}{len(extra)}.csv"
+    command = [MPIEXEC, "-n", "2", str(BIN / "relest-opt"), "mpi", "--graph", spec, "--seed",
                "3", "--solver", solver, "--output", str(out), "--json", *extra]  # fmt: skip
     env = {**os.environ, "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"}  # no spinning
     done = subprocess.run(command, capture_output=True, text=True, timeout=300, env=env)
@@ -52,3 +52,17 @@ def test_a_scheme_that_is_not_a_message_passing_program_is_refused(tmp_path):
     done, out = _mpi(tmp_path, "lsqr")
     assert done.returncode == 2 and "relest-opt mpi runs sigma0, sigma-eta" in done.stderr
     assert not out.exists()
+
+
+def test_a_metis_partition_cuts_fewer_edges_and_changes_no_iterate(tmp_path):
+    pytest.importorskip("pymetis", reason="pymetis (the mpi extra) is not installed")
+    spec = "rgg:600:8:seed=1"  # random numbering: contiguous blocks cut a lot
+    plain, out = _mpi(tmp_path, "heavy-ball", spec=spec)
+    metis, out_metis = _mpi(tmp_path, "heavy-ball", "--partition", "metis", spec=spec)
+    assert plain.returncode == 0 and metis.returncode == 0, metis.stderr
+    a, b = json.loads(plain.stdout), json.loads(metis.stdout)
+    assert b["mpi"]["partition"] == "metis" and a["iterations"] == b["iterations"]
+    assert b["mpi"]["edge_cut"] < a["mpi"]["edge_cut"] / 5
+    xa = np.loadtxt(out, delimiter=",", skiprows=1)[:, 1]
+    xb = np.loadtxt(out_metis, delimiter=",", skiprows=1)[:, 1]
+    assert np.max(np.abs(xa - xb)) < 1e-12  # the same iterates, in the problem's node order

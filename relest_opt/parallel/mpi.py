@@ -4,7 +4,8 @@ their agents' states with the neighbouring processes (mpi4py; ``pip install -e '
 Every rank simulates the same problem from the spec and seed (``Problem.simulate(
 index_from_spec(SPEC), seed=S)``, as in one process) and builds the scheme's model with the
 in-process solver's own ``build`` (the same ``eta``, the same ``F`` and ``u``: eqs. 7-10), then
-keeps only its part: the nodes of a contiguous block of indices (``--partition contiguous``),
+keeps only its part: the nodes of a contiguous block of indices (``--partition contiguous``)
+or of a METIS part (``--partition metis``, pymetis; the nodes renumbered part by part),
 their rows of ``F`` and ``u``, and the *halo*, the neighbours' states those rows read. Each
 step is one halo exchange (point-to-point ``Isend``/``Irecv`` with each neighbouring rank of
 the states it needs) plus the local ``F x + u`` and the scheme's elementwise update, so the
@@ -71,10 +72,13 @@ def _columns(rows: sp.csr_array, lo: int, hi: int) -> np.ndarray:
     return np.unique(cols[(cols < lo) | (cols >= hi)])
 
 
-def partition(F: sp.csr_array, u: np.ndarray, L: Any, xt: np.ndarray, rank: int, size: int) -> Part:
-    """Rank ``rank``'s :class:`Part` of the scheme ``x <- F x + u`` (every rank computes its
-    own from the global arrays it built)."""
-    bounds = blocks(F.shape[0], size)
+def partition(
+    F: sp.csr_array, u: np.ndarray, L: Any, xt: np.ndarray, rank: int, bounds: np.ndarray
+) -> Part:
+    """Rank ``rank``'s :class:`Part` of the scheme ``x <- F x + u``, its nodes
+    ``bounds[rank]..bounds[rank + 1] - 1`` (every rank computes its own from the global
+    arrays it built, in the layout's order)."""
+    size = bounds.size - 1
     lo, hi = int(bounds[rank]), int(bounds[rank + 1])
     F, L = sp.csr_array(F), sp.csr_array(L)
     mine_F, mine_L = F[lo:hi], L[lo:hi]
@@ -107,6 +111,52 @@ def partition(F: sp.csr_array, u: np.ndarray, L: Any, xt: np.ndarray, rank: int,
                 halo, sends, receives)  # fmt: skip
 
 
+@dataclass(frozen=True)
+class Layout:
+    """Which rank owns which node: nodes ``order[bounds[r]:bounds[r + 1]]`` are rank ``r``'s
+    (in that order, the rank's local order)."""
+
+    method: str
+    order: np.ndarray
+    bounds: np.ndarray
+
+    def permute(self, matrix: Any) -> sp.csr_array:
+        M = sp.csr_array(matrix)
+        return M if self.method == "contiguous" else sp.csr_array(M[self.order][:, self.order])
+
+    def owners(self, n: int) -> np.ndarray:
+        owner = np.empty(n, dtype=np.int64)
+        owner[self.order] = np.searchsorted(self.bounds, np.arange(n), side="right") - 1
+        return owner
+
+
+def layout(comm: Any, problem: Problem, method: str) -> Layout:
+    """``contiguous`` blocks of node indices, or a ``metis`` partition (pymetis, computed on
+    rank 0 and broadcast: every rank holds the same one), which cuts fewer edges on graphs
+    whose numbering does not follow their geometry."""
+    n, size = problem.n, comm.Get_size()
+    if method == "contiguous":
+        return Layout(method, np.arange(n), blocks(n, size))
+    if method != "metis":
+        raise InvalidOption(f"--partition must be contiguous or metis, got {method!r}")
+    membership = None
+    if comm.Get_rank() == 0:
+        try:
+            import pymetis
+        except ImportError:
+            membership = "pymetis is not installed: pip install -e '.[mpi]'"
+        else:
+            A = problem.structure.adjacency
+            graph = pymetis.CSRAdjacency(adj_starts=A.indptr, adjacent=A.indices)
+            membership = np.asarray(pymetis.part_graph(size, graph)[1], dtype=np.int64)
+    membership = comm.bcast(membership, root=0)
+    if isinstance(membership, str):
+        raise InvalidOption(membership)
+    order = np.argsort(membership, kind="stable")
+    counts = np.bincount(membership, minlength=size)
+    return Layout(method, order, np.concatenate([[0], np.cumsum(counts)]).astype(np.int64))
+
+
 @dataclass
 class Costs:
     messages: int = 0
@@ -134,7 +184,11 @@ def _exchange(comm: Any, part: Part, x: np.ndarray, ext: np.ndarray, costs: Cost
 
 
 def run(
-    comm: Any, problem: Problem, solver: str, options: Mapping[str, Any]
+    comm: Any,
+    problem: Problem,
+    solver: str,
+    options: Mapping[str, Any],
+    partition_method: str = "contiguous",
 ) -> tuple[Solution | None, dict[str, Any]]:
     """Run ``solver`` over the ranks of ``comm``; rank 0 gets the core's Solution and the
     costs, the others ``(None, costs)``."""
@@ -150,20 +204,25 @@ def run(
     rank, size = comm.Get_rank(), comm.Get_size()
     started = time.perf_counter()
     impl, merged = checked_options(problem, solver, options)
+    plan_of = layout(comm, problem, partition_method)
     if solver == "cg":
-        return _cg(comm, problem, impl, merged, started)
+        return _cg(comm, problem, impl, merged, started, plan_of)
     model = impl.build(problem, merged)
     plan = model.plan
     if plan.output is not None:
         raise InvalidOption(f"{solver!r} reports a transformed state; not over MPI yet")
-    part = partition(model.F, model.u, problem.normal.L, problem.normal.xt, rank, size)
+    order = plan_of.order
+    part = partition(
+        plan_of.permute(model.F), model.u[order], plan_of.permute(problem.normal.L),
+        problem.normal.xt[order], rank, plan_of.bounds,
+    )  # fmt: skip
     built = time.perf_counter() - started
     from relest_opt.kit.consensus import check_interval
 
     every = check_interval(merged["check_every"], problem.n)
     tol, budget = merged["tol"], merged["max_iter"]
     k = part.size
-    x = np.array(model.x0[part.lo : part.hi], dtype=float)
+    x = np.array(model.x0[order][part.lo : part.hi], dtype=float)
     prev = x.copy() if plan.update is not None else None
     ext = np.empty(k + part.halo.size)
     y, out = np.empty(k), np.empty(k)
@@ -211,11 +270,12 @@ def run(
         "halo": int(part.halo.size),
     }
     return _finish(comm, problem, impl, merged, x, t, costs, info, residuals, every,
-                   converged, diverged, built, elapsed, plan.info | {"eta": plan.eta})  # fmt: skip
+                   converged, diverged, built, elapsed, plan.info | {"eta": plan.eta},
+                   plan_of)  # fmt: skip
 
 
 def _finish(comm, problem, impl, merged, x, t, costs, info, residuals, every, converged,
-            diverged, built, elapsed, extra, centre=False):  # fmt: skip
+            diverged, built, elapsed, extra, plan_of, centre=False):  # fmt: skip
     """Gather the estimate on rank 0, add the costs, and let the core judge it."""
     rank, size = comm.Get_rank(), comm.Get_size()
     counts = comm.gather(x.size, root=0)
@@ -224,13 +284,12 @@ def _finish(comm, problem, impl, merged, x, t, costs, info, residuals, every, co
     if rank != 0:
         return None, info
     sizes = np.array(counts)
-    bounds = blocks(problem.n, size)
     index = problem.structure
-    owner_u = np.searchsorted(bounds, index.edge_u, side="right")
-    owner_v = np.searchsorted(bounds, index.edge_v, side="right")
+    owner = plan_of.owners(problem.n)
+    owner_u, owner_v = owner[index.edge_u], owner[index.edge_v]
     costs_all = {
         "ranks": size,
-        "partition": "contiguous",
+        "partition": plan_of.method,
         "iterations": t,
         "messages_per_iteration_per_rank": [g["messages_per_iteration"] for g in gathered],
         "bytes_per_iteration_per_rank": [g["bytes_per_iteration"] for g in gathered],
@@ -241,7 +300,8 @@ def _finish(comm, problem, impl, merged, x, t, costs, info, residuals, every, co
         "edge_cut": int(np.sum(owner_u != owner_v)),
     }
     trace = Trace(cost=np.full(len(residuals), np.nan), residual=np.asarray(residuals), every=every)
-    estimate = np.concatenate(pieces)
+    estimate = np.empty(problem.n)
+    estimate[plan_of.order] = np.concatenate(pieces)  # back to the problem's node order
     if centre:
         estimate = estimate - estimate.mean()
     outcome = Run(
@@ -251,7 +311,14 @@ def _finish(comm, problem, impl, merged, x, t, costs, info, residuals, every, co
     return solution, costs_all
 
 
-def _cg(comm: Any, problem: Problem, impl: Any, merged: Mapping[str, Any], started: float):
+def _cg(
+    comm: Any,
+    problem: Problem,
+    impl: Any,
+    merged: Mapping[str, Any],
+    started: float,
+    plan_of: Layout,
+):
     """Jacobi-preconditioned CG on ``L x = x~ / 2`` over the ranks (module text)."""
     from mpi4py import MPI
 
@@ -259,11 +326,13 @@ def _cg(comm: Any, problem: Problem, impl: Any, merged: Mapping[str, Any], start
     L = sp.csr_array(problem.normal.L)
     b_global = 0.5 * problem.normal.xt
     b_global = b_global - b_global.mean()  # as the in-process cg: L x = b needs 1^T b = 0
-    part = partition(L, b_global, L, problem.normal.xt, rank, size)
+    order = plan_of.order
+    Lp = plan_of.permute(L)
+    part = partition(Lp, b_global[order], Lp, problem.normal.xt[order], rank, plan_of.bounds)
     built = time.perf_counter() - started
     k = part.size
     b = part.u  # this rank's rows of b
-    inverse = 1.0 / L.diagonal()[part.lo : part.hi] if merged["preconditioner"] == "jacobi" else 1
+    inverse = 1.0 / Lp.diagonal()[part.lo : part.hi] if merged["preconditioner"] == "jacobi" else 1
     costs = Costs()
 
     def dot(a: np.ndarray, c: np.ndarray) -> float:
@@ -310,4 +379,4 @@ def _cg(comm: Any, problem: Problem, impl: Any, merged: Mapping[str, Any], start
     diverged = not np.isfinite(residuals[-1])
     return _finish(comm, problem, impl, merged, x, t, costs, info, residuals, 1, converged,
                    diverged, built, elapsed, {"preconditioner": merged["preconditioner"]},
-                   centre=True)  # fmt: skip
+                   plan_of, centre=True)  # fmt: skip

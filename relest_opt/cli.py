@@ -528,6 +528,14 @@ def cmd_mpi(args: argparse.Namespace) -> int:
     return code
 
 
+def cmd_mpi_report(args: argparse.Namespace) -> int:
+    from relest_opt.reports import mpi as mpi_report
+
+    paths = mpi_report.write(Path(args.out), log=_log)
+    print("wrote " + ", ".join(str(p) for p in paths))
+    return 0
+
+
 def cmd_diagnose(args: argparse.Namespace) -> int:
     from relest_opt.quality.diagnostics import diagnose
 
@@ -1004,6 +1012,12 @@ def _parser() -> argparse.ArgumentParser:
             cmd_robust,
             "robust estimation: error vs outlier fraction, timing vs GTSAM's GNC, detection",
             6,
+        ),
+        (
+            "mpi-report",
+            cmd_mpi_report,
+            "MPI: cost per step on 1 and 2 ranks, ping-pong, a model for clusters",
+            1,
         ),
     ):
         p = sub.add_parser(

@@ -66,3 +66,14 @@ def test_a_metis_partition_cuts_fewer_edges_and_changes_no_iterate(tmp_path):
     xa = np.loadtxt(out, delimiter=",", skiprows=1)[:, 1]
     xb = np.loadtxt(out_metis, delimiter=",", skiprows=1)[:, 1]
     assert np.max(np.abs(xa - xb)) < 1e-12  # the same iterates, in the problem's node order
+
+
+def test_the_mpi_report_measures_and_models_a_step(tmp_path, monkeypatch):
+    from relest_opt.reports import mpi as report
+
+    monkeypatch.setattr(report, "SIDES", (20, 40))
+    monkeypatch.setattr(report, "STEPS", 50)
+    paths = report.write(tmp_path)
+    text = paths[0].read_text()
+    assert "| 1600 | 2 |" in text and "## Extrapolated to clusters" in text
+    assert "latency" in text and (tmp_path / "time_per_step.png").stat().st_size > 10_000

@@ -433,9 +433,7 @@ def cmd_speed(args: argparse.Namespace) -> int:
 def cmd_quality(args: argparse.Namespace) -> int:
     from relest_opt.reports import quality
 
-    paths = quality.write(Path(args.out), log=_log)
-    print("wrote " + ", ".join(str(p) for p in paths))
-    return 0
+    return _wrote(quality.write(Path(args.out), log=_log))
 
 
 def cmd_uncertainty(args: argparse.Namespace) -> int:
@@ -482,9 +480,7 @@ def cmd_robust(args: argparse.Namespace) -> int:
         env = {**os.environ, **thread_limits(1)}  # BLAS is loaded, so pin a fresh process
         command = [sys.executable, "-m", "relest_opt", "robust", "--out", args.out]
         return subprocess.run(command, env=env, check=False).returncode
-    paths = robust.write(Path(args.out), log=_log)
-    print("wrote " + ", ".join(str(p) for p in paths))
-    return 0
+    return _wrote(robust.write(Path(args.out), log=_log))
 
 
 def cmd_mpi(args: argparse.Namespace) -> int:
@@ -528,12 +524,16 @@ def cmd_mpi(args: argparse.Namespace) -> int:
     return code
 
 
+def _wrote(paths: Sequence[Path]) -> int:
+    """Say what a report command wrote."""
+    print("wrote " + ", ".join(str(p) for p in paths))
+    return 0
+
+
 def cmd_mpi_report(args: argparse.Namespace) -> int:
     from relest_opt.reports import mpi as mpi_report
 
-    paths = mpi_report.write(Path(args.out), log=_log)
-    print("wrote " + ", ".join(str(p) for p in paths))
-    return 0
+    return _wrote(mpi_report.write(Path(args.out), log=_log))
 
 
 def cmd_diagnose(args: argparse.Namespace) -> int:
@@ -593,9 +593,7 @@ def cmd_diagnose(args: argparse.Namespace) -> int:
 def cmd_estimators(args: argparse.Namespace) -> int:
     from relest_opt.reports import estimators
 
-    paths = estimators.write(Path(args.out), log=_log)
-    print("wrote " + ", ".join(str(p) for p in paths))
-    return 0
+    return _wrote(estimators.write(Path(args.out), log=_log))
 
 
 def cmd_reproduce(args: argparse.Namespace) -> int:

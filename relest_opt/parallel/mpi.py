@@ -201,7 +201,7 @@ def run(
         )
     if problem.anchored:
         raise InvalidProblem("relest-opt mpi does not take anchored problems yet")
-    rank, size = comm.Get_rank(), comm.Get_size()
+    rank = comm.Get_rank()
     started = time.perf_counter()
     impl, merged = checked_options(problem, solver, options)
     plan_of = layout(comm, problem, partition_method)
@@ -260,24 +260,24 @@ def run(
             prev, x, out = x, out, prev
         t += 1
     elapsed = time.perf_counter() - loop
+    return _finish(comm, problem, impl, merged, x, t, costs, part, residuals, every,
+                   converged, diverged, built, elapsed, plan.info | {"eta": plan.eta},
+                   plan_of)  # fmt: skip
+
+
+def _finish(comm, problem, impl, merged, x, t, costs, part, residuals, every, converged,
+            diverged, built, elapsed, extra, plan_of, centre=False):  # fmt: skip
+    """Gather the estimate on rank 0, add the costs, and let the core judge it."""
+    rank, size = comm.Get_rank(), comm.Get_size()
     info = {
         "ranks": size,
-        "partition": "contiguous",
+        "partition": plan_of.method,
         "messages_per_iteration": costs.messages / max(t, 1),
         "bytes_per_iteration": costs.bytes / max(t, 1),
         "reductions": costs.reductions,
         "seconds_per_iteration": elapsed / max(t, 1),
         "halo": int(part.halo.size),
     }
-    return _finish(comm, problem, impl, merged, x, t, costs, info, residuals, every,
-                   converged, diverged, built, elapsed, plan.info | {"eta": plan.eta},
-                   plan_of)  # fmt: skip
-
-
-def _finish(comm, problem, impl, merged, x, t, costs, info, residuals, every, converged,
-            diverged, built, elapsed, extra, plan_of, centre=False):  # fmt: skip
-    """Gather the estimate on rank 0, add the costs, and let the core judge it."""
-    rank, size = comm.Get_rank(), comm.Get_size()
     counts = comm.gather(x.size, root=0)
     pieces = comm.gather(x, root=0)
     gathered = comm.gather(info, root=0)
@@ -322,7 +322,7 @@ def _cg(
     """Jacobi-preconditioned CG on ``L x = x~ / 2`` over the ranks (module text)."""
     from mpi4py import MPI
 
-    rank, size = comm.Get_rank(), comm.Get_size()
+    rank = comm.Get_rank()
     L = sp.csr_array(problem.normal.L)
     b_global = 0.5 * problem.normal.xt
     b_global = b_global - b_global.mean()  # as the in-process cg: L x = b needs 1^T b = 0
@@ -367,16 +367,7 @@ def _cg(
         p = z + (rz / previous) * p
         t += 1
     elapsed = time.perf_counter() - loop
-    info = {
-        "ranks": size,
-        "partition": "contiguous",
-        "messages_per_iteration": costs.messages / max(t, 1),
-        "bytes_per_iteration": costs.bytes / max(t, 1),
-        "reductions": costs.reductions,
-        "seconds_per_iteration": elapsed / max(t, 1),
-        "halo": int(part.halo.size),
-    }
     diverged = not np.isfinite(residuals[-1])
-    return _finish(comm, problem, impl, merged, x, t, costs, info, residuals, 1, converged,
+    return _finish(comm, problem, impl, merged, x, t, costs, part, residuals, 1, converged,
                    diverged, built, elapsed, {"preconditioner": merged["preconditioner"]},
                    plan_of, centre=True)  # fmt: skip

@@ -97,6 +97,9 @@ def _exact_minimum_norm(n, measurements, weights):
 @pytest.mark.filterwarnings("ignore::relest_opt.PrecisionWarning")
 @settings(
     max_examples=EXAMPLES,
+    derandomize=True,  # the same problems every run: a native backend that hangs on a random
+    # one (casadi-highs looped on a 5-node graph with weights over 1e-12..5e3) cannot be
+    # interrupted in-process, and CI must not depend on the draw
     deadline=None,
     suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much],
 )

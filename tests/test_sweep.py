@@ -14,7 +14,7 @@ import pytest
 
 import relest_opt as ro
 from relest_opt.bench import executors
-from relest_opt.bench.runner import Reference, Task, run_isolated
+from relest_opt.bench.runner import Reference, Task, WorkerPool, run_isolated
 from relest_opt.bench.store import InvalidStore, ResultStore
 from relest_opt.bench.sweep import InvalidDefinition, load_definition, parse_definition, run_sweep
 from relest_opt.core.record import Record
@@ -50,6 +50,20 @@ class Hogs(_Base):
     def run(self, problem, model, options):
         return Outcome(x=np.ones(2**31), claimed_converged=True, backend_status="ok")
 
+class Leaky(_Base):
+    name = "leaky"
+    def run(self, problem, model, options):  # a global set here must not reach the next run
+        ro._runs_here = getattr(ro, "_runs_here", 0) + 1
+        x = ro.solve(problem, "sparse-direct").x
+        status = f"runs={ro._runs_here} pid={os.getpid()} omp={os.environ['OMP_NUM_THREADS']}"
+        return Outcome(x=x, claimed_converged=True, backend_status=status)
+
+class KillsWorker(_Base):
+    name = "kills-worker"
+    def run(self, problem, model, options):
+        os.kill(os.getppid(), 9)
+        time.sleep(60)
+
 class Slow(_Base):
     name = "slow"
     def run(self, problem, model, options):
@@ -71,7 +85,7 @@ def _install_module(tmp_path, monkeypatch, name, source):
 CHECKED = (Reference("sparse-direct"),)
 
 
-def _one_run(solver, label, references=CHECKED):
+def _one_run(solver, label, references=CHECKED, pool=None, threads=1):
     """One isolated run of ``solver`` on ring:10."""
     task = Task(
         sweep="t",
@@ -83,8 +97,9 @@ def _one_run(solver, label, references=CHECKED):
         solver=solver,
         options={},
         references=references,
+        threads=threads,
     )
-    return run_isolated(task)
+    return run_isolated(task, pool)
 
 
 @pytest.fixture
@@ -121,6 +136,26 @@ def test_every_run_is_checked_and_each_crash_is_recorded_with_its_reason(bad_sol
     assert by["Hangs"].status == "timeout"
     assert by["Hogs"].status == "out of memory"
     assert not any(by[k].success for k in ("Raises", "Segfaults", "Hangs", "Hogs"))
+
+
+def test_warm_workers_fork_every_run_afresh_with_its_own_thread_pinning(bad_solvers):
+    with WorkerPool() as pool:
+        records = [_one_run(f"{bad_solvers}:Leaky", "l", pool=pool, threads=t) for t in (1, 1, 2)]
+        assert len(pool._all) == 2  # one worker per thread setting, reused by later runs
+    assert all(r.success for r in records), [r.note for r in records]
+    notes = [dict(part.split("=") for part in r.backend_status.split()) for r in records]
+    assert [n["runs"] for n in notes] == ["1", "1", "1"]  # no state survives a run
+    assert len({n["pid"] for n in notes}) == 3 and os.getpid() not in {int(n["pid"]) for n in notes}
+    assert [n["omp"] for n in notes] == ["1", "1", "2"]
+
+
+def test_a_run_whose_worker_dies_is_recorded_and_the_pool_goes_on(bad_solvers):
+    with WorkerPool() as pool:
+        dead = _one_run(f"{bad_solvers}:KillsWorker", "k", pool=pool)
+        after = _one_run("sparse-direct", "s", pool=pool)
+        assert len(pool._all) == 1  # the dead worker is gone, a fresh one ran the next run
+    assert dead.status == "crashed" and "worker process died" in dead.note
+    assert after.success
 
 
 def test_a_converged_claim_is_not_success_without_agreement(tmp_path):
@@ -367,11 +402,7 @@ def _runner_children(marker: str) -> list[int]:
                     zombie = handle.read().split(") ", 1)[1].startswith("Z")
             except OSError:
                 continue
-            if (
-                "relest_opt.bench.runner import main" in command
-                and marker in command
-                and not zombie
-            ):
+            if "relest_opt.bench.runner import" in command and marker in command and not zombie:
                 pids.append(int(entry))
     return pids
 

@@ -19,6 +19,7 @@ subprocesses, not ``multiprocessing``, so runs can start from daemonic Dask work
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import os
@@ -31,7 +32,9 @@ import statistics
 import subprocess
 import sys
 import tempfile
+import threading
 import time
+import traceback
 from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -129,37 +132,34 @@ def base_record(task: Task) -> Record:
     )
 
 
-def run_isolated(task: Task) -> Record:
-    """Run ``task`` in a fresh process and return its record (never raises for the run)."""
+def run_isolated(task: Task, pool: WorkerPool | None = None) -> Record:
+    """Run ``task`` in a fresh process and return its record (never raises for the run).
+
+    With a ``pool`` the process is forked from one of its warm workers (imports paid once per
+    worker, not per run); without, it is a new interpreter. Either way the run is its own
+    process, in its own session, with its own limits: what happens to it never reaches the
+    caller or the next run.
+    """
     record = base_record(task)
     started = time.monotonic()
     read_fd, write_fd = os.pipe()
+    token = secrets.token_hex(16)
+    request = json.dumps({"task": task.to_json(), "token": token}).encode()
     with tempfile.TemporaryFile() as err:
-        process = subprocess.Popen(
-            [sys.executable, "-c", CHILD, str(write_fd), str(os.getpid())],
-            stdin=subprocess.PIPE,
-            stdout=subprocess.DEVNULL,
-            stderr=err,
-            pass_fds=(write_fd,),
-            start_new_session=True,
-            env={**os.environ, **thread_limits(task.threads)},
-        )
-        os.close(write_fd)
+        try:
+            if pool is None:
+                process: Started = _Spawned(task, request, write_fd, err)
+            else:
+                process = pool.start(task.threads, request, write_fd, err)
+        finally:
+            os.close(write_fd)
         messages: list[dict[str, Any]] = []
         foreign = 0
         try:
-            assert process.stdin is not None
-            token = secrets.token_hex(16)
-            process.stdin.write(json.dumps({"task": task.to_json(), "token": token}).encode())
-            process.stdin.close()
             messages, foreign = _read_messages(read_fd, process, started + task.time_limit, token)
         finally:
             os.close(read_fd)
-            try:  # a child that closed its channel is exiting: let it, so its reason is true
-                process.wait(timeout=EXIT_GRACE)
-            except subprocess.TimeoutExpired:
-                os.killpg(process.pid, signal.SIGKILL)
-                process.wait()
+            process.finish(EXIT_GRACE)  # a child that closed its channel is exiting: let it
         checked = False
         for message in messages:
             note = message.pop("check_note", None)
@@ -183,8 +183,183 @@ def run_isolated(task: Task) -> Record:
     return record
 
 
+class Started:
+    """A run's process as the caller sees it: ``poll()`` (its exit code, or None while it
+    runs) and ``finish(grace)`` (wait up to ``grace`` seconds, then kill its whole session)."""
+
+    returncode: int | None = None
+
+    def poll(self) -> int | None:  # pragma: no cover - interface
+        raise NotImplementedError
+
+    def finish(self, grace: float) -> None:  # pragma: no cover - interface
+        raise NotImplementedError
+
+
+class _Spawned(Started):
+    """A run in a new interpreter (``python -c CHILD``)."""
+
+    def __init__(self, task: Task, request: bytes, write_fd: int, err: Any) -> None:
+        self.process = subprocess.Popen(
+            [sys.executable, "-c", CHILD, str(write_fd), str(os.getpid())],
+            stdin=subprocess.PIPE,
+            stdout=subprocess.DEVNULL,
+            stderr=err,
+            pass_fds=(write_fd,),
+            start_new_session=True,
+            env={**os.environ, **thread_limits(task.threads)},
+        )
+        assert self.process.stdin is not None
+        try:
+            self.process.stdin.write(request)
+            self.process.stdin.close()
+        except BrokenPipeError:  # it died before reading its task: its exit says why
+            pass
+
+    def poll(self) -> int | None:
+        self.returncode = self.process.poll()
+        return self.returncode
+
+    def finish(self, grace: float) -> None:
+        try:
+            self.process.wait(timeout=grace)
+        except subprocess.TimeoutExpired:
+            os.killpg(self.process.pid, signal.SIGKILL)
+            self.process.wait()
+        self.returncode = self.process.returncode
+
+
+# ---------------------------------------------------------------------- warm workers
+class WorkerPool:
+    """Warm worker processes that fork one child per run: a run then costs a ``fork`` (~10 ms)
+    instead of an interpreter start and the imports (~0.6 s), and is still its own process,
+    limited in time and memory, recorded on crash.
+
+    One worker per thread setting in use (BLAS and OpenMP read their thread counts when they
+    load, so a worker is started with the run's pinning) and per run in flight. A worker
+    imports relest-opt, numpy, scipy and networkx, never a solver's backend (an OpenMP runtime
+    loaded before ``fork`` is not fork-safe): each child imports its solver itself. A worker
+    whose caller dies sees its socket close and kills its child's session; a child dies with
+    its worker (``PR_SET_PDEATHSIG``). Thread-safe; ``close()`` ends the workers.
+    """
+
+    def __init__(self) -> None:
+        self._idle: dict[int, list[_Worker]] = {}
+        self._lock = threading.Lock()
+        self._all: list[_Worker] = []
+
+    def start(self, threads: int, request: bytes, write_fd: int, err: Any) -> Started:
+        with self._lock:
+            idle = self._idle.setdefault(threads, [])
+            worker = idle.pop() if idle else None
+        if worker is None:
+            worker = _Worker(threads)
+            with self._lock:
+                self._all.append(worker)
+        return _Forked(self, worker, request, write_fd, err)
+
+    def release(self, worker: _Worker) -> None:
+        with self._lock:
+            if worker.alive:
+                self._idle.setdefault(worker.threads, []).append(worker)
+            elif worker in self._all:
+                self._all.remove(worker)
+
+    def close(self) -> None:
+        with self._lock:
+            workers, self._all, self._idle = self._all, [], {}
+        for worker in workers:
+            worker.close()
+
+    def __enter__(self) -> WorkerPool:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+class _Worker:
+    """One warm worker: ``python -c SERVE`` holding the other end of a packet socket."""
+
+    def __init__(self, threads: int) -> None:
+        self.threads = threads
+        ours, theirs = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
+        self.process = subprocess.Popen(
+            [sys.executable, "-c", SERVE, str(theirs.fileno()), str(os.getpid())],
+            stdin=subprocess.DEVNULL,
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+            pass_fds=(theirs.fileno(),),
+            start_new_session=True,
+            env={**os.environ, **thread_limits(threads)},
+        )
+        theirs.close()
+        self.sock = ours
+        self.alive = True
+
+    def receive(self, timeout: float | None) -> dict[str, Any] | None:
+        """The worker's next message; None on timeout; marks the worker dead on EOF."""
+        ready, _, _ = select.select([self.sock], [], [], timeout)
+        if not ready:
+            return None
+        data = self.sock.recv(4096)
+        if not data:
+            self.alive = False
+            return {"gone": True}
+        return json.loads(data)
+
+    def close(self) -> None:
+        self.alive = False
+        self.sock.close()  # the worker sees EOF, kills any child and exits
+        try:
+            self.process.wait(timeout=5)
+        except subprocess.TimeoutExpired:
+            os.killpg(self.process.pid, signal.SIGKILL)
+            self.process.wait()
+
+
+class _Forked(Started):
+    """A run forked by a warm worker: the worker reports its pid and, later, its exit code."""
+
+    def __init__(
+        self, pool: WorkerPool, worker: _Worker, request: bytes, write_fd: int, err: Any
+    ) -> None:
+        self.pool, self.worker, self.pid = pool, worker, None
+        try:
+            socket.send_fds(worker.sock, [request], [write_fd, err.fileno()])
+            reply = worker.receive(None)
+        except OSError:
+            worker.alive = False
+            reply = {"gone": True}
+        if reply is None or "pid" not in reply:  # the worker died: so did the run
+            worker.alive = False
+            self.returncode = WORKER_GONE
+        else:
+            self.pid = reply["pid"]
+
+    def poll(self) -> int | None:
+        if self.returncode is None:
+            self._take(self.worker.receive(0))
+        return self.returncode
+
+    def _take(self, reply: dict[str, Any] | None) -> None:
+        if reply is not None:
+            self.returncode = WORKER_GONE if reply.get("gone") else int(reply["exit"])
+
+    def finish(self, grace: float) -> None:
+        if self.returncode is None:
+            self._take(self.worker.receive(grace))
+        if self.returncode is None:
+            os.killpg(self.pid, signal.SIGKILL)  # its own session: the solver's children too
+            self._take(self.worker.receive(None))
+        self.pool.release(self.worker)
+
+
+WORKER_GONE = -(2**16)  # the exit code of a run whose worker died under it
+
+
 def _read_messages(
-    fd: int, process: subprocess.Popen, deadline: float, token: str
+    fd: int, process: Started, deadline: float, token: str
 ) -> tuple[list[dict[str, Any]], int]:
     """The child's messages until it closes the pipe, dies, or the deadline passes, and how
     many other lines came: only lines that carry this run's secret token count, so code in
@@ -219,14 +394,14 @@ def _read_messages(
     return messages, foreign
 
 
-def _failure(task: Task, process: subprocess.Popen, started: float, err: Any) -> tuple[str, str]:
+def _failure(task: Task, process: Started, started: float, err: Any) -> tuple[str, str]:
     code = process.returncode
     if code == -signal.SIGKILL and time.monotonic() - started >= task.time_limit - 0.5:
         return "timeout", f"exceeded the time limit of {task.time_limit:g} s"
     return "crashed", f"{exit_reason(code)}{_stderr_tail(err)}"
 
 
-def _no_check(task: Task, process: subprocess.Popen, started: float, err: Any) -> str:
+def _no_check(task: Task, process: Started, started: float, err: Any) -> str:
     if time.monotonic() - started >= task.time_limit - 0.5:
         return f"reference not done within the time limit of {task.time_limit:g} s: unchecked"
     return f"reference run died ({exit_reason(process.returncode)}): unchecked"
@@ -240,6 +415,8 @@ def _stderr_tail(err: Any) -> str:
 
 def exit_reason(code: int | None) -> str:
     """Why a child process ended, in words (signals by name)."""
+    if code == WORKER_GONE:
+        return "its worker process died"
     if code is not None and code < 0:
         name = signal.Signals(-code).name
         hint = (
@@ -402,6 +579,7 @@ def _rss_mib() -> float:
 # is imported, so a stray ``socket.py`` where bench runs is never executed (``-m`` would put
 # it first); PYTHONPATH and installed packages are found as usual.
 CHILD = "import sys; sys.path.pop(0); from relest_opt.bench.runner import main; main(sys.argv[1:])"
+SERVE = CHILD.replace("import main; main(", "import serve; serve(")
 PR_SET_PDEATHSIG = 1
 
 
@@ -420,11 +598,15 @@ def _die_with(parent: int) -> None:
 
 
 def main(argv: Sequence[str]) -> None:
+    """The entry of a spawned run: ``CHILD RESULT_FD PARENT_PID``, its task on stdin."""
     if len(argv) > 1:
         _die_with(int(argv[1]))
-    out = os.fdopen(int(argv[0]), "w")
+    _serve_one(int(argv[0]), sys.stdin.buffer.read())
 
-    request = json.loads(sys.stdin.read())
+
+def _serve_one(fd: int, request_bytes: bytes) -> None:
+    out = os.fdopen(fd, "w")
+    request = json.loads(request_bytes)
     token = request.pop("token")  # kept here, out of the solver's reach
 
     def send(message: Mapping[str, Any]) -> None:
@@ -433,6 +615,81 @@ def main(argv: Sequence[str]) -> None:
 
     _child(Task.from_json(request["task"]), send)
     out.close()
+
+
+def serve(argv: Sequence[str]) -> None:
+    """The entry of a warm worker (:class:`WorkerPool`): ``SERVE SOCKET_FD PARENT_PID``.
+
+    Imports what every run needs, then forks one child per request (a task and two file
+    descriptors, the result channel and the run's stderr), reports the child's pid, waits for
+    it and reports its exit code. If the socket closes (the caller died or closed the pool),
+    it kills the child's session and exits.
+    """
+    sock = socket.socket(fileno=int(argv[0]))
+    import networkx  # noqa: F401  - every run builds a problem with these
+    import scipy.sparse.linalg  # noqa: F401
+
+    import relest_opt  # noqa: F401
+
+    wake_r, wake_w = os.pipe()
+    os.set_blocking(wake_w, False)
+    signal.set_wakeup_fd(wake_w)
+    signal.signal(signal.SIGCHLD, lambda *_: None)  # wakes the select below when a child ends
+    while True:
+        try:
+            data, fds, _, _ = socket.recv_fds(sock, 1 << 22, 2)
+        except OSError:
+            return
+        if not data or len(fds) != 2:
+            return
+        pid = os.fork()
+        if pid == 0:
+            signal.set_wakeup_fd(-1)
+            os.close(wake_r)
+            os.close(wake_w)
+            _forked(sock, data, *fds)
+        for fd in fds:
+            os.close(fd)
+        sock.send(json.dumps({"pid": pid}).encode())
+        while True:
+            done, status = os.waitpid(pid, os.WNOHANG)
+            if done:
+                break
+            ready, _, _ = select.select([sock, wake_r], [], [])
+            if wake_r in ready:
+                os.read(wake_r, 4096)
+            if sock in ready:  # the caller asks nothing during a run: this is EOF
+                with contextlib.suppress(OSError):
+                    os.killpg(pid, signal.SIGKILL)
+                os.waitpid(pid, 0)
+                return
+        sock.send(json.dumps({"exit": os.waitstatus_to_exitcode(status)}).encode())
+
+
+def _forked(sock: socket.socket, request: bytes, result_fd: int, err_fd: int) -> None:
+    """A run in a child forked by a worker: its own session and stdio; never returns."""
+    code = 1
+    try:
+        os.setsid()
+        signal.signal(signal.SIGCHLD, signal.SIG_DFL)
+        worker = os.getppid()
+        sock.close()
+        _die_with(worker)
+        null = os.open(os.devnull, os.O_RDWR)
+        os.dup2(null, 0)
+        os.dup2(null, 1)
+        os.dup2(err_fd, 2)
+        os.close(err_fd)
+        sys.argv = ["-c", str(result_fd), str(worker)]  # as a spawned run's
+        _serve_one(result_fd, request)
+        code = 0
+    except BaseException:
+        traceback.print_exc()
+    finally:
+        with contextlib.suppress(BaseException):
+            sys.stdout.flush()
+            sys.stderr.flush()
+        os._exit(code)
 
 
 if __name__ == "__main__":

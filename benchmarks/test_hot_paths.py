@@ -104,3 +104,22 @@ def test_100_bare_csr_matvecs(benchmark, problem):
         return y
 
     benchmark(bare)
+
+
+@pytest.mark.benchmark(group="accelerated-set-up")
+@pytest.mark.parametrize("part", ["spectral_bounds", "heavy-ball iterations"])
+def test_accelerated_set_up_against_its_iterations(benchmark, problem, part):
+    """Issue 17: the set-up (Lanczos bounds) should cost at most the iterations it designs."""
+    if part == "spectral_bounds":
+
+        def run():
+            problem.forget_derived()
+            return ro.spectral_bounds(problem)
+
+    else:
+        ro.spectral_bounds(problem)
+
+        def run():
+            return ro.solve(problem, "heavy-ball")
+
+    benchmark.pedantic(run, rounds=3)

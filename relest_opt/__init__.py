@@ -37,7 +37,13 @@ from relest_opt.core.problem import Problem
 from relest_opt.core.registry import available_solvers, get_solver, refresh_registry, registry
 from relest_opt.core.solve import solve
 from relest_opt.core.solver import DEFAULT_RESIDUAL_TOL, Outcome, Solution, Solver, Status, Trace
-from relest_opt.core.spectral import SpectralSummary, ring_closed_form, spectral_summary
+from relest_opt.core.spectral import (
+    SpectralBounds,
+    SpectralSummary,
+    ring_closed_form,
+    spectral_bounds,
+    spectral_summary,
+)
 from relest_opt.quality.diagnostics import Diagnosis, Hodge, diagnose, hodge_decomposition
 from relest_opt.quality.uncertainty import (
     Uncertainty,
@@ -76,6 +82,7 @@ __all__ = [
     "Solver",
     "SolverFailed",
     "SolverUnavailable",
+    "SpectralBounds",
     "SpectralSummary",
     "Status",
     "Trace",
@@ -97,6 +104,7 @@ __all__ = [
     "registry",
     "ring_closed_form",
     "solve",
+    "spectral_bounds",
     "spectral_summary",
     "topologies",
     "uncertainty",

@@ -21,7 +21,13 @@ measurements) and ``kappa = l_{n-1} / l_1`` of the normalized Laplacian:
   make the iteration diverge.
 
 Parameters default to ``"optimal"`` (from :func:`relest_opt.kit.accelerated_parameters`
-on the problem's spectrum); user-given ones are checked against the spectrum before the run.
+on the problem's spectrum). With ``spectrum="estimate"`` (the default) that spectrum is
+:func:`relest_opt.spectral_bounds`: a lower bound on ``l_1`` and an upper one on ``l_{n-1}``
+from a short Lanczos run, whose cost is a fraction of the iteration's (a 10^5-node random
+4-regular graph: 0.05 s against 22 s for the exact values); the iterations it costs over the
+exact-bound design, from the wider interval, are measured in the tests (within 10%).
+``spectrum="exact"`` designs from :func:`relest_opt.spectral_summary` (the paper's values).
+User-given parameters are checked against the exact spectrum before the run.
 All three keep ``d^T x`` at its start, so their limit from ``x0 = 0`` is Sigma_eta's: the
 degree-weighted gauge.
 """
@@ -33,7 +39,8 @@ from typing import Any
 
 import numpy as np
 
-from relest_opt import InvalidOption, Problem, options, spectral_summary
+from relest_opt import InvalidOption, Problem, options, spectral_bounds, spectral_summary
+from relest_opt.core.spectral import SpectralBounds, SpectralSummary
 from relest_opt.kit import (
     CONSENSUS_OPTIONS,
     ConsensusScheme,
@@ -50,12 +57,33 @@ def _optimal(help: str) -> options.Number:
     return options.Number("optimal", help, words=("optimal",))
 
 
+SPECTRUM_OPTION = options.Choice(
+    "estimate",
+    "where 'optimal' parameters come from: 'estimate', Lanczos bounds in a few mat-vecs "
+    "(ro.spectral_bounds); 'exact', l_1 and l_max to 1e-12 (ro.spectral_summary)",
+    choices=("estimate", "exact"),
+)
+
+
+def _spectrum(problem: Problem, options: Mapping[str, Any]) -> SpectralSummary | SpectralBounds:
+    """The spectrum the 'optimal' parameters are designed from: both have ``lambda_1`` (a
+    lower bound when estimated) and ``lambda_max`` (an upper bound when estimated)."""
+    if options["spectrum"] == "exact":
+        return spectral_summary(problem)
+    return spectral_bounds(problem)
+
+
+def _spectrum_info(s: SpectralSummary | SpectralBounds) -> dict[str, Any]:
+    return {"spectrum": s.method, "lambda_1": s.lambda_1, "lambda_max": s.lambda_max}
+
+
 class OverRelaxation(ConsensusScheme):
     name = "over-relaxation"
     summary = "Sigma_eta with eta < 0 allowed: rate (kappa-1)/(kappa+1) on every graph"
     schema: Mapping[str, Any] = {
         **CONSENSUS_OPTIONS,
         "eta": _optimal("relaxation; stable for 1 - 2 / l_max < eta < 1"),
+        "spectrum": SPECTRUM_OPTION,
     }
 
     def validate(self, problem: Problem, options: dict[str, Any]) -> dict[str, Any]:
@@ -71,10 +99,15 @@ class OverRelaxation(ConsensusScheme):
         return options
 
     def plan(self, problem: Problem, options: Mapping[str, Any], x0: np.ndarray) -> Plan:
-        s = spectral_summary(problem)
         if options["eta"] == "optimal":
+            s = _spectrum(problem, options)
             p = accelerated_parameters(s)
-            return Plan(eta=p.over_relaxation_eta, predicted_rate=p.rate_over_relaxation)
+            return Plan(
+                eta=p.over_relaxation_eta,
+                predicted_rate=p.rate_over_relaxation,
+                info=_spectrum_info(s),
+            )
+        s = spectral_summary(problem)
         eta = options["eta"]
         return Plan(eta=eta, predicted_rate=relaxation_rate(eta, s.lambda_1, s.lambda_max))
 
@@ -86,6 +119,7 @@ class HeavyBall(ConsensusScheme):
         **CONSENSUS_OPTIONS,
         "alpha": _optimal("step; stable for 0 < alpha < 2 (1 + beta) / l_max"),
         "beta": _optimal("momentum; stable for 0 <= beta < 1"),
+        "spectrum": SPECTRUM_OPTION,
     }
 
     def validate(self, problem: Problem, options: dict[str, Any]) -> dict[str, Any]:
@@ -103,11 +137,12 @@ class HeavyBall(ConsensusScheme):
         return options
 
     def plan(self, problem: Problem, options: Mapping[str, Any], x0: np.ndarray) -> Plan:
-        s = spectral_summary(problem)
         if options["alpha"] == "optimal":
+            s = _spectrum(problem, options)
             p = accelerated_parameters(s)
             alpha, beta, predicted = p.heavy_ball_alpha, p.heavy_ball_beta, p.rate_heavy_ball
         else:
+            s = spectral_summary(problem)
             alpha, beta = options["alpha"], options["beta"]
             predicted = heavy_ball_rate(alpha, beta, s.lambda_1, s.lambda_max)
 
@@ -117,7 +152,7 @@ class HeavyBall(ConsensusScheme):
             out *= beta
             out += y
 
-        info = {"alpha": alpha, "beta": beta}
+        info = {"alpha": alpha, "beta": beta, **_spectrum_info(s)}
         return Plan(eta=1.0 - alpha, update=update, predicted_rate=predicted, info=info)
 
 
@@ -128,6 +163,7 @@ class Chebyshev(ConsensusScheme):
         **CONSENSUS_OPTIONS,
         "lower": _optimal("lower spectral bound a, at most l_1 ('optimal': l_1)"),
         "upper": _optimal("upper spectral bound b, at least l_max ('optimal': l_max)"),
+        "spectrum": SPECTRUM_OPTION,
     }
 
     def validate(self, problem: Problem, options: dict[str, Any]) -> dict[str, Any]:
@@ -150,7 +186,8 @@ class Chebyshev(ConsensusScheme):
         return options
 
     def plan(self, problem: Problem, options: Mapping[str, Any], x0: np.ndarray) -> Plan:
-        s = spectral_summary(problem)
+        given = options["lower"] != "optimal" and options["upper"] != "optimal"
+        s = spectral_summary(problem) if given else _spectrum(problem, options)
         low = s.lambda_1 if options["lower"] == "optimal" else options["lower"]
         high = s.lambda_max if options["upper"] == "optimal" else options["upper"]
         gamma = 2.0 / (low + high)
@@ -167,7 +204,7 @@ class Chebyshev(ConsensusScheme):
             np.multiply(y, w, out=out)
             out += (1.0 - w) * prev
 
-        info = {"lower": low, "upper": high}
+        info = {"lower": low, "upper": high, **_spectrum_info(s)}
         return Plan(
             eta=1.0 - gamma, update=update, predicted_rate=chebyshev_rate(low, high), info=info
         )

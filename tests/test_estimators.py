@@ -187,3 +187,42 @@ def test_an_unstable_run_that_cannot_be_checked_in_advance_reports_divergence(c3
     assert ro.solve(prob, "heavy-ball", **options).converged
     sol = ro.solve(prob, "lossy-heavy-ball", loss=0.5, **options)
     assert sol.status is ro.Status.DIVERGED and "diverged" in sol.message
+
+
+HARD_SMALL = [
+    "grid:40:40",
+    "expander:3000:4:seed=1",
+    "wgrid:40:40:spread=100:seed=1",
+    "ba:3000:2:seed=1",
+    "chimera:3000:seed=1",
+]
+
+
+@pytest.fixture(scope="module", params=HARD_SMALL)
+def hard(request):
+    return ro.Problem.simulate(ro.graphs.index_from_spec(request.param), seed=0)
+
+
+def test_lanczos_bounds_hold_the_spectrum_closely(hard):
+    bounds, exact = ro.spectral_bounds(hard), ro.spectral_summary(hard)
+    assert bounds.steps > 0 and "lanczos" in bounds.method
+    assert exact.lambda_max <= bounds.lambda_max <= 1.02 * exact.lambda_max  # the safe side
+    assert 0.75 * exact.lambda_1 <= bounds.lambda_1 <= 1.05 * exact.lambda_1
+    assert bounds.steps < hard.n / 2  # a few mat-vecs, not an eigensolve
+
+
+def test_estimated_bounds_cost_at_most_a_tenth_more_iterations(hard):
+    for name in ("heavy-ball", "chebyshev"):
+        estimated = ro.solve(hard, name, max_iter=50_000)
+        exact = ro.solve(hard, name, spectrum="exact", max_iter=50_000)
+        assert estimated.converged and exact.converged
+        assert estimated.iterations <= 1.1 * exact.iterations, name
+        assert "lanczos" in estimated.info["spectrum"] and exact.info["spectrum"] != "lanczos"
+        assert estimated.info["lambda_1"] == ro.spectral_bounds(hard).lambda_1
+
+
+def test_the_exact_spectrum_gives_the_papers_parameters():
+    prob = ro.Problem.simulate(ro.graphs.index_from_spec("grid:40:40"), seed=0)
+    p = accelerated_parameters(ro.spectral_summary(prob))
+    sol = ro.solve(prob, "heavy-ball", spectrum="exact")
+    assert sol.info["alpha"] == p.heavy_ball_alpha and sol.info["beta"] == p.heavy_ball_beta

@@ -21,7 +21,7 @@ import math
 from dataclasses import asdict, dataclass
 from typing import Any
 
-from relest_opt.core.spectral import SpectralSummary
+from relest_opt.core.spectral import SpectralBounds, SpectralSummary
 
 
 @dataclass(frozen=True)
@@ -43,8 +43,9 @@ class AcceleratedParameters:
         return asdict(self)
 
 
-def accelerated_parameters(summary: SpectralSummary) -> AcceleratedParameters:
-    """Optimal parameters and rates from ``l_1`` and ``l_{n-1}`` (module docstring)."""
+def accelerated_parameters(summary: SpectralSummary | SpectralBounds) -> AcceleratedParameters:
+    """Optimal parameters and rates from ``l_1`` and ``l_{n-1}`` (module docstring), or from
+    bounds on them (:func:`relest_opt.spectral_bounds`): then optimal for the wider interval."""
     low, high = summary.lambda_1, summary.lambda_max
     kappa = high / low
     root = math.sqrt(kappa)

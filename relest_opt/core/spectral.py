@@ -350,13 +350,18 @@ class SpectralBounds:
     residual_max: float
     steps: int
     method: str
+    converged: bool = True
 
     def as_dict(self) -> dict[str, Any]:
         return asdict(self)
 
 
 def spectral_bounds(
-    problem: Problem, *, rtol: float = BOUNDS_RTOL, seed: int = BOUNDS_SEED
+    problem: Problem,
+    *,
+    rtol: float = BOUNDS_RTOL,
+    seed: int = BOUNDS_SEED,
+    max_steps: int | None = None,
 ) -> SpectralBounds:
     """Bounds on ``l_1`` and ``l_{n-1}`` of the normalized Laplacian at the cost of a few
     mat-vecs: what the accelerated schemes need to set their parameters (eq. 12's spectrum).
@@ -366,12 +371,17 @@ def spectral_bounds(
     values ``theta`` have residual norms ``r <= rtol theta`` (Paige's estimate
     ``beta_k |s_k|``, checked every 10 steps). Since ``[theta - r, theta + r]`` holds an
     eigenvalue and the extreme Ritz values converge to the extreme eigenvalues first,
-    ``lambda_1 = theta_1 - r_1`` and ``lambda_max = min(2, theta_max + r_max)`` (2 exactly on
-    bipartite graphs, eq. 12). Up to ``DENSE_MAX_NODES`` nodes the exact values are used.
+    ``lambda_max = min(2, theta_max + r_max)`` (2 exactly on bipartite graphs, eq. 12), and
+    ``lambda_1 = theta_1 - min(r_1, r_1^2 / (theta_2 - theta_1))`` (Kato-Temple with the next
+    Ritz value as the gap: an estimate, possibly a few percent above ``l_1``). Up to
+    ``DENSE_MAX_NODES`` nodes the exact values are used. ``max_steps`` stops earlier, with
+    ``converged=False`` (then ``theta_1 >= l_1`` is all that is known: a probe, see ``auto``).
+    Works on ``problem.normal.L`` (``D^-1/2 L D^-1/2`` is ``Lsym``): no other view is built.
 
-    Measured (one thread): a 10^5-node random 4-regular graph, 20 steps in 0.05 s (exact
-    Lanczos/ARPACK: 22 s), bounds [0.92 l_1, 1.006 l_max]; a 316 x 316 grid, 790 steps in
-    0.7 s (exact: 1.6 s), [0.82 l_1, 2]. Not a certificate: the error bound of the core never
+    Measured (one thread): a 10^5-node random 4-regular graph, 15 steps in 0.03 s (exact
+    values: 22 s), bounds [1.015 l_1, 1.007 l_max]; a 316 x 316 grid, 785 steps in 0.8 s
+    (exact: 1.6 s), [0.98 l_1, 2] (``docs/design.md``, "Cheap spectral set-up"). Not a
+    certificate: the error bound of the core never
     uses these values. Kept on the problem (``problem.derived``).
 
     Examples
@@ -386,12 +396,40 @@ def spectral_bounds(
     if not 0.0 < rtol < 1.0:
         raise InvalidProblem(f"spectral_bounds: rtol must be in (0, 1), got {rtol!r}")
     return problem.derived(
-        ("spectral_bounds", rtol, seed),
-        lambda: _bounds(problem, rtol, seed),
+        ("spectral_bounds", rtol, seed, max_steps),
+        lambda: _bounds(problem, rtol, seed, max_steps),
     )
 
 
-def _bounds(problem: Problem, rtol: float, seed: int) -> SpectralBounds:
+BOUNDS_REFINED_RTOL = 0.05  # ... and below this, unless refining costs more than it saves
+_DESIGN_DIGITS = math.log(2.0 / 1e-10)  # the schemes' default tol, for the cost estimate
+
+
+BOUNDS_SETTLED = 1e-3  # theta_1 moved less than this (relative) over the last check: settled
+BOUNDS_SETTLED_MARGIN = 0.02
+
+
+def _correction(r1: float, gap: float, t1: float = 0.0, settled: bool = False) -> float:
+    """How far below ``theta_1`` the estimate of ``l_1`` goes: Kato-Temple with the next Ritz
+    value as the gap, ``l_1 >= t1 - r1^2 / (t2 - t1)`` when ``t2`` bounds ``l_2`` from below
+    (``t2 >= l_2`` by interlacing makes it an estimate); on a cluster of small eigenvalues
+    (chimeras: the gap is tiny) a Ritz value that has settled gets a 2% margin instead."""
+    correction = min(r1, r1 * r1 / gap) if gap > 0.0 else r1
+    return min(correction, BOUNDS_SETTLED_MARGIN * t1) if settled else correction
+
+
+def _enough(t1: float, r1: float, gap: float, tm: float, steps: int, settled: bool) -> bool:
+    """Stop refining ``l_1`` once its correction is within ``BOUNDS_REFINED_RTOL``, or once the
+    run it designs (``sqrt(kappa) / 2 ln(2 / tol)`` steps of an accelerated scheme) is no
+    longer than three times the steps taken: a wider interval then costs less than refining
+    (the expander's case: 15 steps for a 50-step run)."""
+    correction = _correction(r1, gap, t1, settled)
+    if correction <= BOUNDS_REFINED_RTOL * t1:
+        return True
+    return 0.5 * math.sqrt(tm / (t1 - correction)) * _DESIGN_DIGITS <= 3 * steps
+
+
+def _bounds(problem: Problem, rtol: float, seed: int, max_steps: int | None) -> SpectralBounds:
     if problem.n <= DENSE_MAX_NODES:
         s = spectral_summary(problem)
         return SpectralBounds(
@@ -399,46 +437,48 @@ def _bounds(problem: Problem, rtol: float, seed: int) -> SpectralBounds:
         )
     from scipy.linalg import eigh_tridiagonal
 
-    adjacency = sp.csr_array(problem.adjacency)
-    n = adjacency.shape[0]
-    root = np.sqrt(np.asarray(adjacency.sum(axis=1)).ravel())
-    scale = 1.0 / root
-    rows = np.repeat(np.arange(n), np.diff(adjacency.indptr))
-    # S = D^-1/2 A D^-1/2 = I - Lsym: its eigenvalues are 1 - l_i; one mat-vec per step
-    data = adjacency.data * scale[rows] * scale[adjacency.indices]
-    S = sp.csr_array((data, adjacency.indices, adjacency.indptr), shape=(n, n))
-    v0 = root / np.linalg.norm(root)  # S v0 = v0: the kernel of Lsym
+    L = sp.csr_array(problem.normal.L)
+    n = L.shape[0]
+    degrees = L.diagonal()
+    scale = 1.0 / np.sqrt(degrees)
+    rows = np.repeat(np.arange(n), np.diff(L.indptr))
+    # M = D^-1/2 L D^-1/2 = Lsym (eq. 12): one mat-vec per step
+    M = sp.csr_array((L.data * scale[rows] * scale[L.indices], L.indices, L.indptr), shape=(n, n))
+    v0 = np.sqrt(degrees) / np.linalg.norm(np.sqrt(degrees))  # M v0 = 0
     q = np.random.default_rng(seed).standard_normal(n)
     q -= v0 * (v0 @ q)
     q /= np.linalg.norm(q)
     previous = np.zeros(n)
     alphas: list[float] = []
     betas: list[float] = []
-    beta = 0.0
-    k = 0
+    beta, k, t1_before = 0.0, 0, math.inf
     while True:
         k += 1
-        w = S @ q
+        w = M @ q
         w -= (v0 @ w) * v0  # round-off would bring the kernel (eigenvalue 0) back
         alpha = float(q @ w)
         w -= alpha * q
         w -= beta * previous
         alphas.append(alpha)
         beta = float(np.linalg.norm(w))
-        last = beta <= 1e-14 or k >= n - 1
+        last = beta <= 1e-14 or k >= n - 1 or k == max_steps
         if last or k % BOUNDS_CHECK_EVERY == 0:
-            d, e = 1.0 - np.array(alphas), -np.array(betas)  # T of Lsym = I - T of S
+            d, e = np.array(alphas), np.array(betas)
             low, s1 = eigh_tridiagonal(d, e, select="i", select_range=(0, min(1, k - 1)))
             (tm,), sm = eigh_tridiagonal(d, e, select="i", select_range=(k - 1, k - 1))
             t1, r1, rm = low[0], beta * abs(s1[-1, 0]), beta * abs(sm[-1, 0])
-            if last or (r1 <= rtol * t1 and rm <= rtol * tm):
+            gap = low[1] - t1 if len(low) > 1 else 0.0
+            settled = t1_before - t1 <= BOUNDS_SETTLED * t1
+            t1_before = t1
+            if last or (
+                r1 <= rtol * t1 and rm <= rtol * tm and _enough(t1, r1, gap, tm, k, settled)
+            ):
                 break
         betas.append(beta)
         previous, q = q, w / beta
-    # Kato-Temple with the next Ritz value as the gap: l_1 >= t1 - r1^2 / (t2 - t1) when t2
-    # bounds l_2 from below; t2 >= l_2 (interlacing) makes it an estimate, not a bound
-    gap = low[1] - t1 if len(low) > 1 else 0.0
-    lower = t1 - min(r1, r1 * r1 / gap) if gap > 0.0 else t1 - r1
+    lower = t1 - _correction(r1, gap, t1, settled)
     lower = lower if lower > 0.5 * t1 else 0.5 * t1  # the latter only if it never converged
-    upper = 2.0 if problem.is_bipartite else min(2.0, tm + rm)
-    return SpectralBounds(lower, upper, t1, tm, r1, rm, k, f"lanczos ({k} steps)")
+    bipartite = problem.__dict__.get("is_bipartite", False)  # used if known, not computed
+    upper = 2.0 if bipartite else min(2.0, tm + rm)
+    converged = beta <= 1e-14 or (r1 <= rtol * t1 and rm <= rtol * tm)
+    return SpectralBounds(lower, upper, t1, tm, r1, rm, k, f"lanczos ({k} steps)", converged)

@@ -20,6 +20,7 @@ definite system is solved instead and the anchors keep their values.
 from __future__ import annotations
 
 import abc
+import math
 from collections.abc import Mapping
 from typing import Any, ClassVar
 
@@ -33,9 +34,28 @@ from relest_opt.core.solver import TOL_OPTION, Outcome, Solver
 
 LAPLACIAN_OPTIONS: Mapping[str, Option] = {
     "tol": TOL_OPTION,
-    "max_iter": options.Count(2000, "iterations per backend call", low=1),
+    "max_iter": options.Count(
+        "auto",
+        "iterations per backend call ('auto': max(2000, 20 sqrt(n)), enough for Jacobi CG on "
+        "2-D meshes, whose iterations grow like sqrt(n))",
+        low=1,
+        words=("auto",),
+    ),
     "refinements": options.Count(3, "extra backend calls when the true residual misses tol"),
 }
+
+
+AUTO_MAX_ITER_FLOOR = 2000
+AUTO_MAX_ITER_PER_ROOT_N = 20
+
+
+def iteration_cap(max_iter: int | str, n: int) -> int:
+    """``max_iter`` itself, or for ``"auto"`` ``max(2000, 20 sqrt(n))``: a fixed cap of 2000 is
+    below what large-diameter graphs need (a 10^6-node random geometric graph: 2575 Jacobi-CG
+    iterations), and a capped ``not_converged`` after minutes helps nobody."""
+    if max_iter == "auto":
+        return max(AUTO_MAX_ITER_FLOOR, math.ceil(AUTO_MAX_ITER_PER_ROOT_N * math.sqrt(n)))
+    return int(max_iter)
 
 
 class LaplacianIteration(Solver):
@@ -85,7 +105,7 @@ class LaplacianIteration(Solver):
                 backend_status="zero right-hand side",
             )
         scale = safe_norm(b)
-        tol, max_iter = options["tol"], options["max_iter"]
+        tol, max_iter = options["tol"], iteration_cap(options["max_iter"], L.shape[0])
         x, total, claimed = None, 0, False
         target, residual = tol, float("inf")
         for _ in range(options["refinements"] + 1):

@@ -39,6 +39,7 @@ from relest_opt.core.iteration import Run
 from relest_opt.core.problem import Problem
 from relest_opt.core.solve import checked_options, judge
 from relest_opt.core.solver import Solution, Trace
+from relest_opt.kit.laplacian import iteration_cap
 
 SCHEMES = ("sigma0", "sigma-eta", "over-relaxation", "heavy-ball", "chebyshev", "cg")
 
@@ -345,7 +346,7 @@ def _cg(
     p = z.copy()
     rz = dot(r, z)
     norm_b = np.sqrt(dot(b, b))
-    tol, budget = merged["tol"], merged["max_iter"]
+    tol, budget = merged["tol"], iteration_cap(merged["max_iter"], problem.n)
     residuals, t, converged = [], 0, False
     comm.Barrier()
     loop = time.perf_counter()

@@ -1,16 +1,24 @@
 """``auto``: the fastest exact method for the problem at hand, chosen from its size and shape.
 
-Measured on this project's grids and random 4-regular graphs (2-core machine, residual 1e-8;
-``reports/performance/``): up to about 2000 nodes a sparse factorization is exact and takes
-milliseconds; beyond, factorization fill grows quickly (a random 4-regular graph of 10^4
-nodes: 2.9 s against 0.02 s for approximate-Cholesky CG), and approximate Cholesky is the
-fastest family on grids and other geometric graphs: ``approx-chol-cg`` below 2 x 10^5 nodes
-and ``apxchol-pcg`` (compiled PCG loop) above. Expander-like graphs (diameter at most
-``4 log2 n``, by a double BFS sweep) are well conditioned and plain Jacobi ``cg`` beats
-them all (10^5-node random 4-regular graph: 0.076 s against 0.49 s for approx-chol-cg). When a
-package is missing the next candidate (``amg-cg``, then ``cg``) is used. ``info["chosen"]``
-names the solver that ran; its options are the chosen solver's defaults, with ``tol`` passed
-through.
+The rule, from the hard-families sweep (``reports/hard/``) and the side-by-side measurements of
+``docs/design.md`` ("How auto chooses"; one thread, relative residual 1e-8, 10^5 nodes):
+
+- up to 2000 nodes, ``sparse-direct``: exact, milliseconds;
+- otherwise the growth dimension ``d`` of breadth-first balls
+  (:func:`relest_opt.core.graph.growth_dimension`, 3 balls of 1024 nodes: 1-4 ms whatever the
+  size) sorts the graph:
+  - ``d >= 3.6`` (balls grow exponentially: expanders, power-law, small-world graphs):
+    Jacobi ``cg``, which needs a few dozen iterations there (Barabasi-Albert: 0.065 s against
+    0.25 s for approximate-Cholesky CG). If it has not converged after 200 iterations the
+    guess was wrong and ``approx-chol-cg`` solves the problem (``info["fallback"]``);
+  - ``d <= 1.3`` (paths, rings, ribbons: separators of a few nodes): ``sparse-direct``, whose
+    fill stays linear (ribbon 10 x 10^4: 0.22 s against 0.28 s);
+  - else (planar and 3-D meshes, high-contrast and anisotropic weights, geometric graphs):
+    ``approx-chol-cg`` (grid: 0.27 s, against 0.30 for apxchol-pcg and 1.2 for cg).
+
+When a package is missing the next candidate is used (``apxchol-pcg``, ``amg-cg``, ``cg``).
+``info["chosen"]`` names the solver that ran and ``info["growth_dimension"]`` the signal; the
+chosen solver runs at its defaults, with ``tol`` passed through.
 """
 
 from __future__ import annotations
@@ -19,51 +27,79 @@ from collections.abc import Mapping
 from typing import Any
 
 from relest_opt import Outcome, Problem, Solver, get_solver
+from relest_opt.core.graph import growth_dimension
 from relest_opt.core.registry import is_available
-from relest_opt.core.spectral import is_expander_like
 from relest_opt.kit import TOL_OPTION
 
 DIRECT_MAX_NODES = 2000
-COMPILED_MIN_NODES = 200_000
+EXPANDING_DIMENSION = 3.6
+THIN_DIMENSION = 1.3
+EXPANDING_CG_BUDGET = 200  # Jacobi-CG iterations before an expanding guess is given up
+
+MESH = ["approx-chol-cg", "apxchol-pcg", "amg-cg", "cg"]
 
 
-def candidates(n: int, expander_like: bool = False) -> list[str]:
-    """Solver names in order of preference for a problem of ``n`` nodes."""
+def candidates(n: int, dimension: float | None = None) -> list[str]:
+    """Solver names in order of preference for ``n`` nodes of growth dimension ``dimension``."""
     if n <= DIRECT_MAX_NODES:
-        return ["sparse-direct", "approx-chol-cg", "cg"]
-    if expander_like:
-        return ["cg", "approx-chol-cg", "apxchol-pcg"]
-    if n < COMPILED_MIN_NODES:
-        return ["approx-chol-cg", "apxchol-pcg", "amg-cg", "cg"]
-    return ["apxchol-pcg", "approx-chol-cg", "amg-cg", "cg"]
+        return ["sparse-direct", *MESH]
+    if dimension is not None and dimension >= EXPANDING_DIMENSION:
+        return ["cg", *MESH[:-1]]
+    if dimension is not None and dimension <= THIN_DIMENSION:
+        return ["sparse-direct", *MESH]
+    return MESH
 
 
 class Auto(Solver):
     name = "auto"
-    summary = "picks the fastest exact method for the problem's size (see its docstring)"
+    summary = "picks the fastest exact method for the problem's size and shape (its docstring)"
     backend = "relest-opt"
     schema: Mapping[str, Any] = {
         "tol": TOL_OPTION,
     }
 
     def build(self, problem: Problem, options: Mapping[str, Any]) -> Any:
-        expander = problem.n > DIRECT_MAX_NODES and is_expander_like(problem.structure.adjacency)
-        name = next(c for c in candidates(problem.n, expander) if is_available(c))
+        dimension = None
+        if problem.n > DIRECT_MAX_NODES:
+            dimension = growth_dimension(problem.normal.L)
+        order = [c for c in candidates(problem.n, dimension) if is_available(c)]
+        name = order[0]
+        budget = {}
+        if name == "cg" and dimension is not None and dimension >= EXPANDING_DIMENSION:
+            budget = {"max_iter": EXPANDING_CG_BUDGET, "refinements": 0}
+        fallback = next((c for c in order[1:] if c != "cg"), None) if budget else None
+        return (
+            self._configure(problem, name, options, budget),
+            fallback,
+            {"chosen": name, "growth_dimension": dimension},
+        )
+
+    @staticmethod
+    def _configure(
+        problem: Problem, name: str, options: Mapping[str, Any], extra: Mapping[str, Any]
+    ) -> tuple[Any, Mapping[str, Any], Any]:
         chosen = get_solver(name)()
         given = {"tol": options["tol"]} if "tol" in chosen.schema else {}
-        chosen_options = chosen.validate(problem, chosen.option_schema().merge(given, problem))
-        return name, chosen, chosen_options, chosen.build(problem, chosen_options)
+        merged = chosen.option_schema().merge({**given, **extra}, problem)
+        chosen_options = chosen.validate(problem, merged)
+        return chosen, chosen_options, chosen.build(problem, chosen_options)
 
     def run(self, problem: Problem, model: Any, options: Mapping[str, Any]) -> Outcome:
-        name, chosen, chosen_options, inner = model
+        (chosen, chosen_options, inner), fallback, info = model
         outcome = chosen.run(problem, inner, chosen_options)
-        info = {**outcome.info, "chosen": name}
+        status = f"{info['chosen']}: {outcome.backend_status}"
+        if fallback is not None and not outcome.claimed_converged:
+            first = f"{info['chosen']} stopped after {outcome.iterations} iterations"
+            chosen, chosen_options, inner = self._configure(problem, fallback, options, {})
+            outcome = chosen.run(problem, inner, chosen_options)
+            info = {**info, "chosen": fallback, "fallback": first}
+            status = f"{fallback} (after {first}): {outcome.backend_status}"
         return Outcome(
             x=outcome.x,
             claimed_converged=outcome.claimed_converged,
-            backend_status=f"{name}: {outcome.backend_status}",
+            backend_status=status,
             iterations=outcome.iterations,
             trace=outcome.trace,
             message=outcome.message,
-            info=info,
+            info={**outcome.info, **info},
         )

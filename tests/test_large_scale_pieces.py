@@ -3,6 +3,7 @@
 import networkx as nx
 import numpy as np
 import pytest
+from relest_opt.core.graph import growth_dimension
 from relest_opt.solvers.auto import candidates
 
 import relest_opt as ro
@@ -75,17 +76,42 @@ def test_an_iteration_limit_is_reported_not_converged():
     assert sol.status is ro.Status.NOT_CONVERGED and sol.iterations == 3
 
 
-def test_auto_picks_by_size_and_says_which():
+def test_auto_picks_by_size_and_shape_and_says_which():
     assert candidates(100)[0] == "sparse-direct"
-    assert candidates(10**4)[0] == "approx-chol-cg"
-    assert candidates(10**6)[0] == "apxchol-pcg"
-    assert candidates(10**6, expander_like=True)[0] == "cg"
-    expander = ro.Problem.simulate(edges.index_from_spec("expander:5000:4"), seed=0)
-    assert ro.solve(expander, "auto").info["chosen"] == "cg"
+    assert candidates(10**6, 2.0)[0] == "approx-chol-cg"
+    assert candidates(10**6, 7.0)[0] == "cg" and candidates(10**6, 1.0)[0] == "sparse-direct"
+    chosen = {}
+    for spec in ("expander:5000:4", "ba:5000:2", "grid:60:60", "grid3:16:16:16", "ribbon:5:1000"):
+        sol = ro.solve(ro.Problem.simulate(edges.index_from_spec(spec), seed=0), "auto")
+        assert sol.converged, spec
+        chosen[spec.split(":")[0]] = sol.info["chosen"]
+    assert chosen == {
+        "expander": "cg",
+        "ba": "cg",
+        "grid": "approx-chol-cg",
+        "grid3": "approx-chol-cg",
+        "ribbon": "sparse-direct",
+    }
     small = ro.solve(ro.Problem.simulate(ro.topologies.ring(20), seed=0), "auto")
-    big = ro.solve(ro.Problem.simulate(edges.index_from_spec("grid:60:60"), seed=0), "auto")
-    assert small.info["chosen"] == "sparse-direct" and big.info["chosen"] == "approx-chol-cg"
-    assert small.converged and big.converged
+    assert small.info["chosen"] == "sparse-direct" and small.converged
+
+
+def test_growth_dimension_sorts_paths_meshes_and_expanders():
+    dims = {
+        spec: growth_dimension(ro.Problem.simulate(edges.index_from_spec(spec), seed=0).normal.L)
+        for spec in ("ring:5000", "grid:100:100", "grid3:30:30:30", "regular:20000:3:seed=1")
+    }
+    assert 0.9 <= dims["ring:5000"] <= 1.1 and 1.5 <= dims["grid:100:100"] <= 2.3
+    assert 2.5 <= dims["grid3:30:30:30"] <= 3.2 and dims["regular:20000:3:seed=1"] >= 4.0
+
+
+def test_auto_gives_up_a_wrong_expander_guess(monkeypatch):
+    import relest_opt.solvers.auto as auto
+
+    monkeypatch.setattr(auto, "growth_dimension", lambda L: 9.0)  # a grid taken for an expander
+    sol = ro.solve(ro.Problem.simulate(edges.index_from_spec("grid:80:80"), seed=0), "auto")
+    assert sol.converged and sol.info["chosen"] == "approx-chol-cg"
+    assert "cg stopped after 200 iterations" in sol.info["fallback"]
 
 
 @pytest.mark.parametrize("scheme", ["sigma0", "sigma-eta"])

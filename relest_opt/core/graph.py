@@ -8,6 +8,7 @@ assembly exist in this one place.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Hashable, Sequence
 from dataclasses import dataclass
 from functools import cached_property
@@ -246,3 +247,49 @@ def is_bipartite(adjacency: sp.csr_array) -> bool:
     cover = sp.block_array([[None, adjacency], [adjacency, None]], format="csr")
     count, _ = connected_components(cover, directed=False)
     return bool(count == 2)
+
+
+GROWTH_BALL = 1024  # nodes a probe's breadth-first ball grows to
+GROWTH_SEEDS = 3
+GROWTH_MAX_RADIUS = 256  # levels at most (a ring grows by 2 nodes a level)
+
+
+def growth_dimension(
+    csr: sp.csr_array, *, ball: int = GROWTH_BALL, seeds: int = GROWTH_SEEDS, seed: int = 0
+) -> float:
+    """How fast breadth-first balls grow: ``log2(|B(R)| / |B(R/2)|)`` at the radius ``R`` where
+    the ball first holds ``ball`` nodes (or at radius 256), the median over ``seeds`` random
+    centres.
+
+    Measured: 1.0 on rings and ribbons, 1.7-2.0 on planar meshes (boundaries lower it), 2.6-2.8
+    on 3-D grids, 4.3 on a random 3-regular graph, 4.8 on a 4-regular one, 7.6 on
+    Barabasi-Albert graphs: balls grow exponentially on expanders, power-law and small-world
+    graphs. A
+    probe of ``seeds x ball`` nodes, whatever the graph's size (1-4 ms at 10^5), where a diameter
+    costs a full breadth-first search (0.5 s at 10^6 nodes). ``csr`` is any matrix with the
+    graph's pattern (the Laplacian will do: the diagonal is ignored).
+    """
+    n = csr.shape[0]
+    indptr, indices = csr.indptr, csr.indices
+    rng = np.random.default_rng(seed)
+    dims = []
+    for centre in rng.choice(n, size=min(seeds, n), replace=False):
+        seen = np.zeros(n, dtype=bool)
+        seen[centre] = True
+        frontier = np.array([centre])
+        sizes = [1]
+        while sizes[-1] < ball and frontier.size and len(sizes) <= GROWTH_MAX_RADIUS:
+            starts, stops = indptr[frontier], indptr[frontier + 1]
+            counts = stops - starts
+            offsets = np.repeat(stops - np.cumsum(counts), counts) + np.arange(counts.sum())
+            near = indices[offsets]
+            frontier = np.unique(near[~seen[near]])
+            seen[frontier] = True
+            sizes.append(sizes[-1] + frontier.size)
+        radius = len(sizes) - 1
+        if radius < 2:
+            dims.append(math.inf)  # the ball was reached within one or two hops
+            continue
+        half = radius // 2
+        dims.append(math.log(sizes[radius] / sizes[half]) / math.log(radius / half))
+    return float(np.median(dims))

@@ -3,12 +3,11 @@
 import networkx as nx
 import numpy as np
 import pytest
-from relest_opt.core.graph import growth_dimension
 from relest_opt.solvers.auto import candidates
 
 import relest_opt as ro
 from relest_opt import graphs as edges
-from relest_opt.core.graph import GraphIndex
+from relest_opt.core.graph import GraphIndex, growth_dimension
 
 
 def _edge_set(index):

@@ -13,6 +13,7 @@ import json
 import os
 import sys
 from collections.abc import Sequence
+from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
@@ -92,6 +93,46 @@ def cmd_solvers(args: argparse.Namespace) -> int:
         )
     )
     return 0
+
+
+def cmd_check(args: argparse.Namespace) -> int:
+    """The conformance battery on each named solver; exit 1 when any check failed."""
+    from relest_opt.bench.runner import resolve_solver
+    from relest_opt.kit import check_solver
+
+    try:  # every name resolved before the first check runs
+        solvers = [get_solver(n) if ":" not in n else resolve_solver(n) for n in args.names]
+    except (ImportError, AttributeError) as exc:
+        raise RelestError(f"cannot import the solver to check: {exc}") from None
+    options = _options_by_solver(args.option, args.names)
+    reports = []
+    for name, solver in zip(args.names, solvers, strict=True):
+        given = options[name] or None  # none given: the solver's conformance options
+        if not args.json:
+            print(f"checking {name} ...", file=sys.stderr, flush=True)
+        reports.append(check_solver(solver, given, raise_on_failure=False))
+    failed = [r for r in reports if not r.passed]
+    if args.json:
+        _print_json(
+            {
+                "passed": not failed,
+                "reports": [
+                    {
+                        "solver": r.solver,
+                        "passed": r.passed,
+                        "results": [asdict(c) for c in r.results],
+                    }
+                    for r in reports
+                ],
+            }
+        )
+    else:
+        for report in reports:
+            print(report)
+            names = ", ".join(r.name for r in report.failures)
+            verdict = f"FAILED: {names}" if not report.passed else "all checks passed"
+            print(f"{report.solver}: {verdict}\n")
+    return 1 if failed else 0
 
 
 def _print_schema(name: str, as_json: bool) -> int:
@@ -779,6 +820,23 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--options", metavar="NAME", help="list one solver's options instead")
     p.add_argument("--json", action="store_true", help="print JSON")
     p.set_defaults(command=cmd_solvers)
+
+    p = sub.add_parser(
+        "check",
+        help="run the conformance kit on solvers; exit 1 if a check fails",
+        description="The battery every built-in solver passes (agreement with the optimum on "
+        "regular, non-regular, weighted, one-way and labelled problems, option checks, "
+        "determinism, ...), at the solver's conformance options unless -o gives others.",
+    )
+    p.add_argument(
+        "names",
+        nargs="+",
+        metavar="SOLVER",
+        help="registered names, or package.module:Class for a class not yet registered",
+    )
+    _option_argument(p)
+    p.add_argument("--json", action="store_true", help="print JSON")
+    p.set_defaults(command=cmd_check)
 
     p = sub.add_parser("datasets", help="the data sets shipped with installed packages")
     p.add_argument("--json", action="store_true", help="print JSON")

@@ -114,3 +114,47 @@ def test_the_kit_rejects_wrong_solvers(solver, expected):
         check_solver(solver)
     for name in expected:
         assert name in str(info.value)
+
+
+pytest_plugins = ["pytester"]
+
+
+def test_relest_opt_check_runs_the_kit_and_exits_by_its_verdict(capsys, monkeypatch, tmp_path):
+    from relest_opt.cli import main
+
+    assert main(["check", "pinv"]) == 0
+    assert "pinv: all checks passed" in capsys.readouterr().out
+    (tmp_path / "wrong_plugin.py").write_text("from tests.test_conformance import Zeros, Shifted\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    assert main(["check", "wrong_plugin:Zeros", "wrong_plugin:Shifted"]) == 1
+    out = capsys.readouterr().out
+    assert "zeros: FAILED: agrees-regular" in out and "shifted: FAILED: gauge" in out
+    assert main(["check", "pinv", "no-such-solver"]) == 2  # refused before any check runs
+    assert "unknown solver" in capsys.readouterr().err
+
+
+def test_a_plugins_own_suite_uses_the_conformance_fixture(pytester):
+    pytester.makepyfile(
+        """
+        import numpy as np
+        from relest_opt import Outcome, Solver
+
+        class Zeros(Solver):
+            name = "zeros"
+            backend = "numpy"
+            def build(self, problem, options):
+                return None
+            def run(self, problem, model, options):
+                return Outcome(x=np.zeros(problem.n), claimed_converged=True,
+                               backend_status="optimal")
+
+        def test_pinv(conformance):
+            assert conformance("pinv").passed
+
+        def test_zeros(conformance):
+            conformance(Zeros)
+        """
+    )
+    result = pytester.runpytest_subprocess("-p", "no:cacheprovider")
+    result.assert_outcomes(passed=1, failed=1)
+    result.stdout.fnmatch_lines(["*zeros failed agrees-regular*"])

@@ -806,6 +806,12 @@ def _option_argument(parser: argparse.ArgumentParser) -> None:
     )
 
 
+# Where commands write unless told: never the committed reports/ (regenerating those takes an
+# explicit --out reports/NAME), and ignored by git, so trying a command leaves a clone clean.
+OUTPUT = "relest-output"
+STORE = f"{OUTPUT}/results.sqlite"
+
+
 def _parser() -> argparse.ArgumentParser:
     families = "\n".join(f"  {spec_usage(name)}" for name in FAMILIES)
     graph_help = "graph spec, e.g. ring:36, er:36:0.2:seed=3 (families: relest-opt spectral -h)"
@@ -848,8 +854,13 @@ def _parser() -> argparse.ArgumentParser:
         epilog=f"graph families:\n{families}",
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    p.add_argument("--graph", required=True, help=graph_help)
-    p.add_argument("--method", default="auto", choices=["auto", "dense", "sparse"])
+    p.add_argument("--graph", required=True, help="graph spec, e.g. ring:36 (families below)")
+    p.add_argument(
+        "--method",
+        default="auto",
+        choices=["auto", "dense", "sparse"],
+        help="eigensolver: dense eigvalsh, sparse Lanczos, or auto (dense up to 1000 nodes)",
+    )
     p.add_argument("--json", action="store_true", help="print JSON")
     p.set_defaults(command=cmd_spectral)
 
@@ -869,7 +880,12 @@ def _parser() -> argparse.ArgumentParser:
         )
         if name == "uncertainty":
             source.add_argument("--graph", help=f"{graph_help}; simulated measurements")
-            p.add_argument("--method", choices=("exact", "estimate"), default="exact")
+            p.add_argument(
+                "--method",
+                choices=("exact", "estimate"),
+                default="exact",
+                help="exact: selected inversion; estimate: randomized, with standard errors",
+            )
             p.add_argument("--probes", type=int, default=200, help="estimate: random probes")
             p.add_argument("--output", metavar="FILE", help="write node,variance[,error] (CSV)")
         elif name == "diagnose":
@@ -974,7 +990,7 @@ def _parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser(
         "scaling",
-        help="build/solve time against size: the backends sweep, then reports/backends",
+        help="build/solve time against size: the backends sweep, then its report",
     )
     p.add_argument("--family", help="comma-separated subset of grid, regular (default both)")
     p.add_argument("--sizes", help="comma-separated sizes (default: backends.toml's)")
@@ -985,19 +1001,15 @@ def _parser() -> argparse.ArgumentParser:
         "--memory-gib", type=float, default=8.0, help="address-space limit per run (default 8)"
     )
     p.add_argument("--seed", type=int, default=0, help="problem seed (default 0)")
-    p.add_argument(
-        "--store", default="scaling.sqlite", help="results store (default scaling.sqlite)"
-    )
-    p.add_argument("--out", default="reports/backends", help="output folder")
+    p.add_argument("--store", default=f"{OUTPUT}/scaling.sqlite", help="results store")
+    p.add_argument("--out", default=f"{OUTPUT}/backends", help="output folder")
     p.set_defaults(command=cmd_scaling)
 
     p = sub.add_parser(
         "frameworks", help="GTSAM, Ceres and g2o beside relest-opt: the sweep, then its report"
     )
-    p.add_argument(
-        "--store", default="frameworks.sqlite", help="results store (default frameworks.sqlite)"
-    )
-    p.add_argument("--out", default="reports/frameworks", help="output folder")
+    p.add_argument("--store", default=f"{OUTPUT}/frameworks.sqlite", help="results store")
+    p.add_argument("--out", default=f"{OUTPUT}/frameworks", help="output folder")
     p.set_defaults(command=cmd_frameworks)
 
     p = sub.add_parser("bench", help="run a sweep definition into a results store")
@@ -1007,8 +1019,13 @@ def _parser() -> argparse.ArgumentParser:
         default="quick",
         help="a sweep .toml, or a shipped name (quick, full, backends); default quick",
     )
-    p.add_argument("--store", default="results.sqlite", help="SQLite results store")
-    p.add_argument("--executor", choices=("local", "dask"), default="local")
+    p.add_argument("--store", default=STORE, help="SQLite results store")
+    p.add_argument(
+        "--executor",
+        choices=("local", "dask"),
+        default="local",
+        help="where runs execute: forked from warm local workers, or on a Dask cluster",
+    )
     p.add_argument("--scheduler", help="Dask scheduler address for --executor dask")
     p.add_argument("--jobs", type=int, default=1, help="local runs at a time (default 1)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -1039,16 +1056,16 @@ def _parser() -> argparse.ArgumentParser:
     )
     p.set_defaults(command=cmd_bench)
     p = sub.add_parser("speed", help="speed ratios at 10^6 nodes, side by side, into a store")
-    p.add_argument("--store", default="results.sqlite", help="SQLite results store")
+    p.add_argument("--store", default=STORE, help="SQLite results store")
     p.add_argument("--grid-side", type=int, default=1000, help="grid side (default 1000)")
     p.add_argument("--expander-n", type=int, default=10**6, help="random 4-regular graph size")
     p.add_argument("--steps", type=int, default=10**4, help="distributed steps for the memory run")
     p.set_defaults(command=cmd_speed)
 
     p = sub.add_parser("report", help="performance report (Markdown, PNG) from a results store")
-    p.add_argument("--store", default="results.sqlite", help="SQLite results store")
+    p.add_argument("--store", default=STORE, help="SQLite results store")
     p.add_argument("--sweep", help="only this sweep's runs (default: all)")
-    p.add_argument("--out", default="reports/performance", help="output folder")
+    p.add_argument("--out", default=f"{OUTPUT}/performance", help="output folder")
     p.add_argument(
         "--html",
         action="store_true",
@@ -1056,8 +1073,9 @@ def _parser() -> argparse.ArgumentParser:
     )
     p.set_defaults(command=cmd_report)
 
-    for name, func, helptext, minutes in (
+    for name, folder, func, helptext, minutes in (
         (
+            "quality",
             "quality",
             cmd_quality,
             "estimation quality: scaling laws, uncertainty vs GTSAM, estimators vs truth",
@@ -1065,12 +1083,14 @@ def _parser() -> argparse.ArgumentParser:
         ),
         (
             "robust",
+            "robust",
             cmd_robust,
             "robust estimation: error vs outlier fraction, timing vs GTSAM's GNC, detection",
             6,
         ),
         (
             "mpi-report",
+            "mpi",
             cmd_mpi_report,
             "MPI: cost per step on 1 and 2 ranks, ping-pong, a model for clusters",
             1,
@@ -1080,23 +1100,72 @@ def _parser() -> argparse.ArgumentParser:
             name,
             help=helptext,
             description=f"Writes a report folder (about {minutes} minutes). The committed one "
-            f"is regenerated with --out reports/{name}.",
+            f"is regenerated with --out reports/{folder}.",
         )
-        p.add_argument(
-            "--out", default=f"{name}-report", help="output folder (default: %(default)s)"
-        )
+        p.add_argument("--out", default=f"{OUTPUT}/{folder}", help="output folder")
         p.set_defaults(command=func)
     p = sub.add_parser("estimators", help="distributed estimators: iterations, rates, messages")
-    p.add_argument("--out", default="reports/estimators", help="output folder")
+    p.add_argument("--out", default=f"{OUTPUT}/estimators", help="output folder")
     p.set_defaults(command=cmd_estimators)
 
     p = sub.add_parser("reproduce", help="the paper's Tables I-II and Figures 1-4")
-    p.add_argument("--out", default="reports/paper", help="output folder")
+    p.add_argument("--out", default=f"{OUTPUT}/paper", help="output folder")
     p.add_argument(
         "--draws", type=_at_least_one, default=200, help="seeds per random family (default 200)"
     )
     p.set_defaults(command=cmd_reproduce)
+    for name, command in sub.choices.items():
+        command.formatter_class = _HelpFormatter
+        example = "\n".join(f"  {line}" for line in EXAMPLES[name])
+        command.epilog = "\n\n".join(
+            part for part in (command.epilog, f"example:\n{example}") if part
+        )
     return parser
+
+
+class _HelpFormatter(argparse.RawDescriptionHelpFormatter):
+    """Shows every option's default (unless its help says it already); epilogs as written."""
+
+    def _get_help_string(self, action: argparse.Action) -> str:
+        text = action.help or ""
+        quiet = action.default in (None, False, [], argparse.SUPPRESS) or action.nargs == 0
+        if quiet or "default" in text:
+            return text
+        return f"{text} (default: %(default)s)"
+
+    def _split_lines(self, text: str, width: int) -> list[str]:
+        import textwrap
+
+        return textwrap.wrap(" ".join(text.split()), width, break_on_hyphens=False)
+
+
+EXAMPLES: dict[str, tuple[str, ...]] = {
+    "solvers": ("relest-opt solvers --options sigma-eta",),
+    "check": ("relest-opt check pinv", "relest-opt check my_package.solver:Minres"),
+    "datasets": ("relest-opt datasets",),
+    "spectral": ("relest-opt spectral --graph circulant:36:1,2",),
+    "solve": (
+        "relest-opt solve --graph grid:30:30 --solver sigma-eta -o max_iter=5000",
+        "relest-opt solve --measurements meas.csv --solver auto --output est.csv",
+    ),
+    "compare": ("relest-opt compare --graph ring:36 --accuracy high",),
+    "uncertainty": ("relest-opt uncertainty --graph grid:30:30",),
+    "diagnose": ("relest-opt diagnose --graph grid:30:30 --outliers 0.2",),
+    "mpi": ("mpiexec -n 2 relest-opt mpi --graph grid:300:300 --solver heavy-ball",),
+    "scaling": ("relest-opt scaling --family grid --sizes 100,1000 --solver cg",),
+    "frameworks": ("relest-opt frameworks --out reports/frameworks",),
+    "bench": (
+        "relest-opt bench quick --dry-run",
+        "relest-opt bench my-sweep.toml --store runs.sqlite --compare baseline.sqlite",
+    ),
+    "speed": ("relest-opt speed --grid-side 100 --expander-n 10000",),
+    "report": (f"relest-opt report --store {STORE} --html",),
+    "quality": ("relest-opt quality",),
+    "robust": ("relest-opt robust",),
+    "mpi-report": ("relest-opt mpi-report",),
+    "estimators": ("relest-opt estimators",),
+    "reproduce": ("relest-opt reproduce --draws 20",),
+}
 
 
 if __name__ == "__main__":

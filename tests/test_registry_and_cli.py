@@ -1,8 +1,10 @@
 """The entry-point registry and the command line."""
 
+import argparse
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
@@ -130,3 +132,27 @@ def test_python_entry_points_refuse_bad_seeds_and_index_arrays():
     for bad in (["a", "b"], [0.5, 1.0], [float("nan"), 1.0], [1j, 2j]):
         with pytest.raises(ro.InvalidProblem, match="integer node indices"):
             ro.graphs.GraphIndex.from_edges(3, bad, [1, 2])
+
+
+def test_no_command_writes_into_the_committed_reports_by_default():
+    from relest_opt.cli import OUTPUT, _parser
+
+    sub = next(a for a in _parser()._actions if isinstance(a, argparse._SubParsersAction))
+    for name, command in sub.choices.items():
+        for action in command._actions:
+            if action.dest in ("out", "store"):
+                assert str(action.default).startswith(f"{OUTPUT}/"), (name, action.default)
+    assert f"/{OUTPUT}/" in (Path(__file__).parents[1] / ".gitignore").read_text().split()
+
+
+def test_every_command_help_shows_its_defaults_and_an_example(capsys):
+    from relest_opt.cli import _parser
+
+    sub = next(a for a in _parser()._actions if isinstance(a, argparse._SubParsersAction))
+    for name, command in sub.choices.items():
+        text = command.format_help()
+        assert f"example:\n  relest-opt {name}" in text or "mpiexec" in text, name
+        text = " ".join(text.split())
+        for action in command._actions:
+            if action.default not in (None, False, [], argparse.SUPPRESS) and action.nargs != 0:
+                assert "default" in (action.help or "") or f"(default: {action.default}" in text

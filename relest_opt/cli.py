@@ -210,12 +210,34 @@ def cmd_compare(args: argparse.Namespace) -> int:
         problems = [_dataset(args)]
     else:
         problems = [_problem(spec, args) for spec in args.graph or DEFAULT_GRAPHS]
-    results = [
-        compare(
-            problem, args.solver, reference=args.reference, options=options, accuracy=args.accuracy
+    from relest_opt.core.registry import least_squares_solvers
+
+    total = len(args.solver or least_squares_solvers()) * len(problems)
+    done = 0
+
+    def progress(row: Record) -> None:
+        nonlocal done
+        done += 1
+        seconds = (row.build_time or 0.0) + (row.solve_time or 0.0)
+        print(
+            f"[{done}/{total}] {row.solver}: {row.status} ({seconds:.2g} s)",
+            file=sys.stderr,
+            flush=True,
         )
-        for problem in problems
-    ]
+
+    results = []
+    for problem in problems:
+        print(f"{_problem_line(Record(solver='').describe(problem))} ...", file=sys.stderr)
+        results.append(
+            compare(
+                problem,
+                args.solver,
+                reference=args.reference,
+                options=options,
+                accuracy=args.accuracy,
+                progress=progress,
+            )
+        )
     machine = machine_info()
     if args.json:
         _print_json({"machine": machine, "comparisons": [r.as_dict() for r in results]})

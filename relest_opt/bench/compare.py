@@ -7,7 +7,7 @@ reason instead of stopping the comparison. Each row is a :class:`~relest_opt.cor
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -55,6 +55,7 @@ def compare(
     reference: str | None = None,
     options: Mapping[str, Mapping[str, Any]] | None = None,
     accuracy: str = "default",
+    progress: Callable[[Record], None] | None = None,
 ) -> Comparison:
     """Solve ``problem`` with each solver and compare with the reference in a common gauge.
 
@@ -74,6 +75,12 @@ def compare(
         The accuracy tier every solver but the reference runs at (``default``: the backends'
         own settings; ``high``; ``low``: see ``Solver.accuracy_tiers``); the options above
         go over the tier's.
+    progress
+        Called with each row as it is made (the command line prints a line per solver).
+
+    A solver that fails where its class says it must (``Solver.expected_failures``, e.g.
+    ``gossip-edge``'s ergodic average, which cannot reach a residual of 1e-8 at its default
+    budget) gets the declared reason in its note.
     """
     known = registered_names()
     names = least_squares_solvers() if solvers is None else list(solvers)
@@ -89,21 +96,36 @@ def compare(
         reference=ref_name, problem=Record(solver="").describe(problem), accuracy=accuracy
     )
     for name in names:
-        info = solver_info(name)
-        if not info.available:
-            result.rows.append(Record(name, status="unavailable", note=info.reason or ""))
-            continue
-        chosen = {**info.solver.tier_options(accuracy), **options.get(name, {})}
-        try:
-            sol = ref if name == ref_name else solve(problem, name, **chosen)
-        except InvalidProblem as exc:
-            result.rows.append(Record(name, status="refused", note=str(exc)))
-            continue
-        except RelestError as exc:
-            result.rows.append(Record(name, status="failed", note=str(exc)))
-            continue
-        result.rows.append(_row(problem, ref_name, ref, sol, AGREEMENT_RTOL[accuracy]))
+        row = _one(problem, name, ref_name, ref, options.get(name, {}), accuracy)
+        result.rows.append(row)
+        if progress is not None:
+            progress(row)
     return result
+
+
+def _one(
+    problem: Problem,
+    name: str,
+    ref_name: str,
+    ref: Solution,
+    options: Mapping[str, Any],
+    accuracy: str,
+) -> Record:
+    info = solver_info(name)
+    if not info.available:
+        return Record(name, status="unavailable", note=info.reason or "")
+    chosen = {**info.solver.tier_options(accuracy), **options}
+    try:
+        sol = ref if name == ref_name else solve(problem, name, **chosen)
+    except InvalidProblem as exc:
+        return Record(name, status="refused", note=str(exc))
+    except RelestError as exc:
+        return Record(name, status="failed", note=str(exc))
+    row = _row(problem, ref_name, ref, sol, AGREEMENT_RTOL[accuracy])
+    expected = info.solver.expected_failures.get("agrees-regular")
+    if expected and not (sol.converged and row.agree):
+        row.note = "; ".join(part for part in (row.note, f"expected: {expected}") if part)
+    return row
 
 
 def _reference(

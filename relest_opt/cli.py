@@ -482,14 +482,25 @@ def cmd_speed(args: argparse.Namespace) -> int:
     from relest_opt.bench.speed import measure_speed
     from relest_opt.bench.store import ResultStore
 
+    if args.threads < 1:
+        raise RelestError(f"--threads must be >= 1, got {args.threads}")
+    command = ["speed", "--store", args.store, "--grid-side", str(args.grid_side)]
+    command += ["--expander-n", str(args.expander_n), "--steps", str(args.steps)]
+    pinned = _pinned(args.threads, [*command, "--threads", str(args.threads)])
+    if pinned is not None:
+        return pinned
     store = ResultStore(args.store)
-    measure_speed(
+    results = measure_speed(
         store,
         grid_side=args.grid_side,
         expander_n=args.expander_n,
         steps=args.steps,
         log=lambda text: print(text, file=sys.stderr, flush=True),
     )
+    for result in results:
+        print(f"\n{result['title']} ({result['machine']})")
+        print(format_table(result["columns"], result["rows"]))
+    print(f"\nstored in {store.path}; relest-opt report --store {store.path} writes the report")
     return 0
 
 
@@ -533,17 +544,27 @@ def cmd_uncertainty(args: argparse.Namespace) -> int:
 
 
 def cmd_robust(args: argparse.Namespace) -> int:
+    from relest_opt.reports import robust
+
+    pinned = _pinned(1, ["robust", "--out", args.out])
+    if pinned is not None:
+        return pinned
+    return _wrote(robust.write(Path(args.out), log=_log))
+
+
+def _pinned(threads: int, command: list[str]) -> int | None:
+    """Run ``relest-opt COMMAND`` again in a fresh process with BLAS/OpenMP pinned to
+    ``threads`` (they read their thread counts when they load, which has happened here) and
+    return its exit code; None when this process is pinned so already."""
     import subprocess
 
     from relest_opt.bench.runner import thread_limits
     from relest_opt.core.environment import THREAD_VARIABLES
-    from relest_opt.reports import robust
 
-    if any(os.environ.get(name) != "1" for name in THREAD_VARIABLES):  # time on one thread:
-        env = {**os.environ, **thread_limits(1)}  # BLAS is loaded, so pin a fresh process
-        command = [sys.executable, "-m", "relest_opt", "robust", "--out", args.out]
-        return subprocess.run(command, env=env, check=False).returncode
-    return _wrote(robust.write(Path(args.out), log=_log))
+    if all(os.environ.get(name) == str(threads) for name in THREAD_VARIABLES):
+        return None
+    env = {**os.environ, **thread_limits(threads)}
+    return subprocess.run([sys.executable, "-m", "relest_opt", *command], env=env).returncode
 
 
 def cmd_mpi(args: argparse.Namespace) -> int:
@@ -1082,6 +1103,9 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--grid-side", type=int, default=1000, help="grid side (default 1000)")
     p.add_argument("--expander-n", type=int, default=10**6, help="random 4-regular graph size")
     p.add_argument("--steps", type=int, default=10**4, help="distributed steps for the memory run")
+    p.add_argument(
+        "--threads", type=int, default=1, help="BLAS/OpenMP threads the timings are pinned to"
+    )
     p.set_defaults(command=cmd_speed)
 
     p = sub.add_parser("report", help="performance report (Markdown, PNG) from a results store")

@@ -156,3 +156,20 @@ def test_every_command_help_shows_its_defaults_and_an_example(capsys):
         for action in command._actions:
             if action.default not in (None, False, [], argparse.SUPPRESS) and action.nargs != 0:
                 assert "default" in (action.help or "") or f"(default: {action.default}" in text
+
+
+def test_speed_prints_its_tables_and_a_speed_only_store_makes_a_report(
+    tmp_path, monkeypatch, capsys
+):
+    from relest_opt.core.environment import THREAD_VARIABLES
+
+    for name in THREAD_VARIABLES:  # as if pinned: the command then runs in this process
+        monkeypatch.setenv(name, "1")
+    store = tmp_path / "speed.sqlite"
+    argv = ["speed", "--store", str(store), "--grid-side", "20", "--expander-n", "400"]
+    assert main([*argv, "--steps", "50"]) == 0
+    out = capsys.readouterr().out
+    assert "Exact solvers against direct package calls" in out and "50 distributed steps" in out
+    assert main(["report", "--store", str(store), "--out", str(tmp_path / "r")]) == 0
+    text = (tmp_path / "r" / "README.md").read_text()
+    assert "## Speed at 400 nodes, measured side by side" in text

@@ -94,11 +94,12 @@ def measure_speed(
             machine,
         ),
     ]
-    for result in results:
-        store.add_measurement(result)
-    log(f"{graphs[1]}: {steps} Sigma_0 steps in an isolated process (memory)")
     results.append(_memory(graphs[1], steps, machine))
-    store.add_measurement(results[-1])
+    log(f"{graphs[1]}: {steps} Sigma_0 steps in an isolated process (memory)")
+    nodes = max(row[1] for row in build_rows)
+    for result in results:
+        result["nodes"] = nodes  # what the report's heading states
+        store.add_measurement(result)
     return results
 
 
@@ -217,18 +218,18 @@ def _memory(spec: str, steps: int, machine: str) -> dict[str, Any]:
         memory_limit_gib=16,
     )
     r = run_isolated(task)
-    state_mib = r["n"] * 8 / 2**20 if r["n"] else None
+    state_mib = r.n * 8 / 2**20 if r.n else None
     row = [
         spec,
-        r["iterations"],
-        r["solve_time"],
-        r["problem_rss_mib"],
-        r["peak_rss_mib"],
+        r.iterations,
+        r.solve_time,
+        r.problem_rss_mib,
+        r.peak_rss_mib,
         state_mib,
         (steps * state_mib) if state_mib else None,
     ]
     return _measurement(
-        f"{steps} distributed steps at 10^6 nodes: memory",
+        f"{steps} distributed steps on {spec}: memory",
         "Sigma_0 run in its own process (record_states off). Peak RSS of that process after "
         "building the problem and after the run, against the memory that storing every state "
         "would need.",

@@ -45,21 +45,32 @@ class AMGCG(LaplacianIteration):
         np.random.seed(options["seed"])
         try:
             if options["method"] == "ruge_stuben":
-                return pyamg.ruge_stuben_solver(L)
-            return pyamg.smoothed_aggregation_solver(L, symmetry="symmetric")
+                return pyamg.ruge_stuben_solver(L), options["method"]
+            return pyamg.smoothed_aggregation_solver(L, symmetry="symmetric"), options["method"]
         finally:
             np.random.set_state(state)
 
     def iterate(
         self, model: Any, b: np.ndarray, x0: np.ndarray | None, rtol: float, max_iter: int
-    ) -> tuple[np.ndarray, int, bool]:
+    ) -> tuple[np.ndarray, int, bool, str]:
+        hierarchy, method = model
         residuals: list[float] = []
-        with warnings.catch_warnings():
-            # pyamg's CG warns of an "indefinite preconditioner" when round-off on the singular
-            # L makes a curvature slightly negative near convergence; the residual, checked
-            # after this call, is what decides.
-            warnings.filterwarnings("ignore", "Indefinite preconditioner", UserWarning)
-            x = model.solve(b, x0=x0, tol=rtol, maxiter=max_iter, accel="cg", residuals=residuals)
+        with warnings.catch_warnings(record=True) as caught:
+            # pyamg's CG stops with a warning when a curvature comes out negative ("indefinite
+            # preconditioner" or "matrix": round-off on the singular L near convergence, or a
+            # hierarchy that is not positive definite on high-contrast weights). The residual,
+            # checked after this call, decides; the warning is the reason given when it fails.
+            warnings.simplefilter("always")
+            x = hierarchy.solve(
+                b, x0=x0, tol=rtol, maxiter=max_iter, accel="cg", residuals=residuals
+            )
         used = max(len(residuals) - 1, 0)
         scale = safe_norm(b) or 1.0
-        return x, used, bool(residuals) and residuals[-1] <= rtol * scale
+        converged = bool(residuals) and residuals[-1] <= rtol * scale
+        aborted = [str(w.message).strip() for w in caught if "Indefinite" in str(w.message)]
+        reason = ""
+        if aborted and not converged:
+            reason = f"pyamg: {aborted[0]} after {used} iterations"
+            if method != "ruge_stuben":
+                reason += " (method='ruge_stuben' may converge)"
+        return x, used, converged, reason

@@ -133,3 +133,11 @@ def test_check_every_is_validated():
     prob = ro.Problem.simulate(ro.topologies.ring(7), seed=0)
     with pytest.raises(ro.InvalidOption, match="check_every"):
         ro.solve(prob, "sigma0", check_every=0)
+
+
+def test_amg_cg_says_why_pyamg_stopped_early():
+    prob = ro.Problem.simulate(edges.index_from_spec("wgrid:100:100:spread=10000:seed=0"), seed=0)
+    sol = ro.solve(prob, "amg-cg")
+    assert not sol.converged and sol.iterations < 2000  # it stopped long before the cap
+    assert sol.backend_status.startswith("pyamg: Indefinite") and "ruge_stuben" in sol.message
+    assert ro.solve(prob, "amg-cg", method="ruge_stuben").residual <= 1e-8

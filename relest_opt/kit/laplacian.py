@@ -77,7 +77,8 @@ class LaplacianIteration(Solver):
         self, model: Any, b: np.ndarray, x0: np.ndarray | None, rtol: float, max_iter: int
     ) -> tuple[np.ndarray, int, bool]:
         """One backend call on ``L x = b`` from ``x0`` (None: zeros) to relative residual
-        ``rtol``: ``(x, iterations, the backend says it converged)``."""
+        ``rtol``: ``(x, iterations, the backend says it converged)``, optionally with a fourth
+        item, the backend's own reason for stopping early (shown as the backend status)."""
 
     def build(self, problem: Problem, options: Mapping[str, Any]) -> Any:
         return self.prepare(problem, options)
@@ -108,8 +109,10 @@ class LaplacianIteration(Solver):
         tol, max_iter = options["tol"], iteration_cap(options["max_iter"], L.shape[0])
         x, total, claimed = None, 0, False
         target, residual = tol, float("inf")
+        reason = ""
         for _ in range(options["refinements"] + 1):
-            x, used, claimed = self.iterate(model, b, x, target, max_iter)
+            x, used, claimed, *why = self.iterate(model, b, x, target, max_iter)
+            reason = why[0] if why else ""
             total += used
             residual = safe_norm(L @ x - b) / scale
             if not claimed or residual <= tol or not np.isfinite(residual):
@@ -121,7 +124,12 @@ class LaplacianIteration(Solver):
             x=x,
             claimed_converged=claimed,
             iterations=total,
-            backend_status="converged" if met else ("stopped" if claimed else "iteration limit"),
-            message="" if met else f"residual {residual:.2e} after {total} iterations",
+            backend_status="converged"
+            if met
+            else (reason or ("stopped" if claimed else "iteration limit")),
+            message=""
+            if met
+            else f"residual {residual:.2e} after {total} iterations"
+            + (f"; {reason}" if reason else ""),
             info={"true_residual": residual},
         )

@@ -192,11 +192,20 @@ class CasadiQpoases(_Casadi):
             return super().run(problem, model, options)
 
 
+HIGHS_TIME_LIMIT = 300.0  # seconds
+
+
 class CasadiHighs(_Casadi):
     name = "casadi-highs"
     summary = "CasADi conic with HiGHS"
     plugin = "highs"
-    quiet: ClassVar[Mapping[str, Any]] = {"highs": {"output_flag": False}, "print_time": False}
+    # HiGHS's QP solver can cycle without end on ill-conditioned tiny problems (seen: 5 nodes,
+    # weights over 1e-12..5e3, 15 min at 100% CPU, uninterruptible native code): a time limit
+    # by default makes that a "Time limit reached" not_converged (backend_options overrides).
+    quiet: ClassVar[Mapping[str, Any]] = {
+        "highs": {"output_flag": False, "time_limit": HIGHS_TIME_LIMIT},
+        "print_time": False,
+    }
     tight_options: ClassVar[Mapping[str, Any]] = {
         "backend_options": {"highs": {"qp_regularization_value": 0.0}}
     }

@@ -141,3 +141,12 @@ def test_amg_cg_says_why_pyamg_stopped_early():
     assert not sol.converged and sol.iterations < 2000  # it stopped long before the cap
     assert sol.backend_status.startswith("pyamg: Indefinite") and "ruge_stuben" in sol.message
     assert ro.solve(prob, "amg-cg", method="ruge_stuben").residual <= 1e-8
+
+
+def test_casadi_highs_has_a_time_limit_by_default():
+    from relest_opt.solvers.casadi_ import HIGHS_TIME_LIMIT, CasadiHighs
+
+    assert CasadiHighs.quiet["highs"]["time_limit"] == HIGHS_TIME_LIMIT  # HiGHS can cycle
+    prob = ro.Problem.simulate(ro.topologies.grid(20, 20), seed=0)
+    sol = ro.solve(prob, "casadi-highs", backend_options={"highs": {"time_limit": 1e-6}})
+    assert sol.status is ro.Status.NOT_CONVERGED and "Time limit" in sol.backend_status

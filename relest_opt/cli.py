@@ -738,6 +738,8 @@ def _check_output(args: argparse.Namespace) -> None:
     """Refuse an ``--output`` that is a folder before any work."""
     if args.output and Path(args.output).is_dir():
         raise InvalidProblem(f"--output {args.output} is a directory; give a file path")
+    if args.output and any(p.exists() and not p.is_dir() for p in Path(args.output).parents):
+        raise InvalidProblem(f"--output {args.output}: a folder on its path is a file")
 
 
 def _read_or_simulate(args: argparse.Namespace) -> Problem:
@@ -787,6 +789,7 @@ def _write_estimate(path: Path, problem: Problem, x: Any) -> None:
 
 def _write_rows(path: Path, header: Sequence[str], rows: Any) -> None:
     """A CSV file written whole or not at all (a partial file, then renamed)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
     partial = path.with_name(f".{path.name}.partial")
     with partial.open("w", newline="") as handle:
         writer = csv.writer(handle)

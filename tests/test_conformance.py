@@ -1,5 +1,7 @@
 """The conformance kit passes every registered solver and rejects wrong ones."""
 
+import inspect
+import textwrap
 from typing import ClassVar
 
 import numpy as np
@@ -134,26 +136,19 @@ def test_relest_opt_check_runs_the_kit_and_exits_by_its_verdict(capsys, monkeypa
 
 
 def test_a_plugins_own_suite_uses_the_conformance_fixture(pytester):
+    zeros = inspect.getsource(Zeros)  # the wrong solver above, as a plug-in's own module has it
     pytester.makepyfile(
-        """
-        import numpy as np
-        from relest_opt import Outcome, Solver
+        "import numpy as np\nfrom relest_opt import Outcome, Solver\n\n"
+        + zeros
+        + textwrap.dedent(
+            """
+            def test_pinv(conformance):
+                assert conformance("pinv").passed
 
-        class Zeros(Solver):
-            name = "zeros"
-            backend = "numpy"
-            def build(self, problem, options):
-                return None
-            def run(self, problem, model, options):
-                return Outcome(x=np.zeros(problem.n), claimed_converged=True,
-                               backend_status="optimal")
-
-        def test_pinv(conformance):
-            assert conformance("pinv").passed
-
-        def test_zeros(conformance):
-            conformance(Zeros)
-        """
+            def test_zeros(conformance):
+                conformance(Zeros)
+            """
+        )
     )
     result = pytester.runpytest_subprocess("-p", "no:cacheprovider")
     result.assert_outcomes(passed=1, failed=1)

@@ -11,16 +11,16 @@ import relest_opt as ro
 from relest_opt.core.registry import refresh_registry
 from relest_opt.kit import check_solver
 
-README = Path(__file__).resolve().parents[1] / "README.md"
+GUIDE = Path(__file__).resolve().parents[1] / "docs" / "writing-a-solver.md"
 
 
-def _readme_plugin() -> str:
-    """The plug-in example of the README, so that the README stays true."""
-    section = README.read_text().split("## Plug-ins", 1)[1]
+def _guide_plugin() -> str:
+    """The first solver of docs/writing-a-solver.md, so that the guide stays true."""
+    section = GUIDE.read_text().split("## The smallest solver", 1)[1]
     return section.split("```python", 1)[1].split("```", 1)[0]
 
 
-PLUGIN = _readme_plugin()
+PLUGIN = _guide_plugin()
 BROKEN = "broken-plugin = relest_demo_missing_module:Nothing\n"
 
 

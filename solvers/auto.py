@@ -58,16 +58,24 @@ class Auto(Solver):
         "tol": TOL_OPTION,
     }
 
+    def validate(self, problem: Problem, options: dict[str, Any]) -> dict[str, Any]:
+        # which candidates can run here is looked up now, as any solver's own import is: it
+        # loads their modules and packages, a first-call cost that is not the method's
+        dimension_free = candidates(problem.n, 2.0 if problem.n > DIRECT_MAX_NODES else None)
+        for group in {tuple(dimension_free), tuple(candidates(problem.n, 9.0))}:
+            next((c for c in group if is_available(c)), None)
+        return options
+
     def build(self, problem: Problem, options: Mapping[str, Any]) -> Any:
         dimension = None
         if problem.n > DIRECT_MAX_NODES:
             dimension = growth_dimension(problem.normal.L)
-        order = [c for c in candidates(problem.n, dimension) if is_available(c)]
-        name = order[0]
+        order = candidates(problem.n, dimension)
+        name = next(c for c in order if is_available(c))
         budget = {}
         if name == "cg" and dimension is not None and dimension >= EXPANDING_DIMENSION:
             budget = {"max_iter": EXPANDING_CG_BUDGET, "refinements": 0}
-        fallback = next((c for c in order[1:] if c != "cg"), None) if budget else None
+        fallback = [c for c in order[order.index(name) + 1 :] if c != "cg"] if budget else []
         return (
             self._configure(problem, name, options, budget),
             fallback,
@@ -88,12 +96,13 @@ class Auto(Solver):
         (chosen, chosen_options, inner), fallback, info = model
         outcome = chosen.run(problem, inner, chosen_options)
         status = f"{info['chosen']}: {outcome.backend_status}"
-        if fallback is not None and not outcome.claimed_converged:
+        spare = next((c for c in fallback if is_available(c)), None)
+        if spare is not None and not outcome.claimed_converged:
             first = f"{info['chosen']} stopped after {outcome.iterations} iterations"
-            chosen, chosen_options, inner = self._configure(problem, fallback, options, {})
+            chosen, chosen_options, inner = self._configure(problem, spare, options, {})
             outcome = chosen.run(problem, inner, chosen_options)
-            info = {**info, "chosen": fallback, "fallback": first}
-            status = f"{fallback} (after {first}): {outcome.backend_status}"
+            info = {**info, "chosen": spare, "fallback": first}
+            status = f"{spare} (after {first}): {outcome.backend_status}"
         return Outcome(
             x=outcome.x,
             claimed_converged=outcome.claimed_converged,

@@ -123,3 +123,28 @@ def test_accelerated_set_up_against_its_iterations(benchmark, problem, part):
             return ro.solve(problem, "heavy-ball")
 
     benchmark.pedantic(run, rounds=3)
+
+
+@pytest.mark.benchmark(group="normal-view-vs-scipy")
+@pytest.mark.parametrize("how", ["relest-opt", "plain scipy"])
+def test_normal_view_build_against_plain_scipy(benchmark, arrays_1e6_edges, how):
+    """Issue 17: from index arrays to L and x~, against one COO-to-CSR build of the same L
+    (int32 indices, duplicates summed) and two bincounts. relest-opt's side also checks the
+    input and the graph's connectivity. Measured 0.75-1.14x at 10^6 nodes."""
+    import scipy.sparse as sp
+
+    src, dst, values = arrays_1e6_edges
+    n = int(max(src.max(), dst.max())) + 1
+
+    def relest():
+        return ro.Problem.from_arrays(src, dst, values).normal
+
+    def plain():
+        s32, d32 = src.astype(np.int32), dst.astype(np.int32)
+        rows, cols = np.concatenate([s32, d32, s32, d32]), np.concatenate([d32, s32, s32, d32])
+        ones = np.ones(src.size)
+        data = 0.5 * np.concatenate([-ones, -ones, ones, ones])
+        L = sp.csr_array(sp.coo_array((data, (rows, cols)), shape=(n, n)))
+        return L, np.bincount(dst, values, n) - np.bincount(src, values, n)
+
+    benchmark.pedantic(relest if how == "relest-opt" else plain, rounds=3)

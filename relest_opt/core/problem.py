@@ -167,7 +167,7 @@ class Problem:
     ) -> None:
         self._index = index
         self.graph = graph
-        self.src = _frozen(src.astype(np.int64))
+        self.src = _frozen(src.astype(np.int64))  # copies: the caller's arrays stay theirs
         self.dst = _frozen(dst.astype(np.int64))
         self.values = _frozen(values.astype(float))
         self.weights = _frozen(weights.astype(float))
@@ -381,7 +381,9 @@ class Problem:
             ("weight", self.weights, SAFE_LOW, SAFE_HIGH),
             (
                 "|value|",
-                np.abs(self.values).reshape(self.values.shape[0], -1).max(axis=1),
+                np.abs(self.values)
+                if self.values.ndim == 1
+                else np.abs(self.values).reshape(self.values.shape[0], -1).max(axis=1),
                 0.0,
                 SAFE_HIGH,
             ),

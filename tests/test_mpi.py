@@ -77,3 +77,18 @@ def test_the_mpi_report_measures_and_models_a_step(tmp_path, monkeypatch):
     text = paths[0].read_text()
     assert "| 1600 | 2 |" in text and "## Extrapolated to clusters" in text
     assert "latency" in text and (tmp_path / "time_per_step.png").stat().st_size > 10_000
+
+
+def test_minimum_norm_consensus_over_two_processes_reports_x_star_itself(tmp_path):
+    done, out = _mpi(tmp_path, "min-norm-consensus")
+    assert done.returncode == 0, done.stderr
+    report = json.loads(done.stdout)
+    problem = ro.Problem.simulate(index_from_spec(SPEC), seed=3)
+    here = ro.solve(problem, "min-norm-consensus")
+    x = np.loadtxt(out, delimiter=",", skiprows=1)[:, 1]
+    assert report["status"] == "converged" and report["iterations"] == here.iterations
+    assert np.max(np.abs(x - here.x)) < 1e-12  # the same iterates, additions reordered
+    x_star = ro.solve(problem, "sparse-direct").x
+    assert np.max(np.abs(x - x_star)) < 1e-6  # x* itself: no gauge constant to remove
+    # two exchanges a step: the states x and their running averages z
+    assert 1.99 <= report["mpi"]["messages_per_iteration_per_rank"][0] <= 2.1

@@ -17,7 +17,9 @@ agents' messages). Rank 0 gathers the estimate and the core judges it like any s
 Costs per run: messages and bytes per iteration per rank (the agents' exchanges), the
 reductions, wall time per iteration, the partition's edge cut and load imbalance.
 Schemes: those whose update is elementwise and that report their state (``sigma0``,
-``sigma-eta``, ``over-relaxation``, ``heavy-ball``, ``chebyshev``), and ``cg``, the
+``sigma-eta``, ``over-relaxation``, ``heavy-ball``, ``chebyshev``); ``min-norm-consensus``,
+whose agents also run average consensus on their states (a second halo exchange per step, of
+``z``, with the rows of the Metropolis weights ``W``) and report ``x - z``; and ``cg``, the
 distributed exact reference: Jacobi-preconditioned conjugate gradients on ``L x = x~ / 2``
 (eq. 4) from 0, each iteration one halo exchange for ``L p`` and three allreduce dot products,
 stopped when ``||r|| / ||b|| <= tol`` (the core's relative residual), shifted to mean 0 like
@@ -41,7 +43,15 @@ from relest_opt.core.solve import checked_options, judge
 from relest_opt.core.solver import Solution, Trace
 from relest_opt.kit.laplacian import iteration_cap
 
-SCHEMES = ("sigma0", "sigma-eta", "over-relaxation", "heavy-ball", "chebyshev", "cg")
+SCHEMES = (
+    "sigma0",
+    "sigma-eta",
+    "over-relaxation",
+    "heavy-ball",
+    "chebyshev",
+    "min-norm-consensus",
+    "cg",
+)
 
 
 @dataclass
@@ -210,13 +220,18 @@ def run(
         return _cg(comm, problem, impl, merged, started, plan_of)
     model = impl.build(problem, merged)
     plan = model.plan
-    if plan.output is not None:
-        raise InvalidOption(f"{solver!r} reports a transformed state; not over MPI yet")
     order = plan_of.order
     part = partition(
         plan_of.permute(model.F), model.u[order], plan_of.permute(problem.normal.L),
         problem.normal.xt[order], rank, plan_of.bounds,
     )  # fmt: skip
+    consensus = None  # min-norm-consensus: the agents' rows of W, in the same local columns
+    if solver == "min-norm-consensus":
+        from relest_opt.solvers.min_norm import metropolis_weights
+
+        W = plan_of.permute(metropolis_weights(problem))
+        consensus = partition(W, model.u[order], plan_of.permute(problem.normal.L),
+                              problem.normal.xt[order], rank, plan_of.bounds).F  # fmt: skip
     built = time.perf_counter() - started
     from relest_opt.kit.consensus import check_interval
 
@@ -224,7 +239,8 @@ def run(
     tol, budget = merged["tol"], merged["max_iter"]
     k = part.size
     x = np.array(model.x0[order][part.lo : part.hi], dtype=float)
-    prev = x.copy() if plan.update is not None else None
+    prev = x.copy() if plan.update is not None and consensus is None else None
+    z = x.copy() if consensus is not None else None  # z(0) = x(0): the running average
     ext = np.empty(k + part.halo.size)
     y, out = np.empty(k), np.empty(k)
     costs = Costs()
@@ -233,10 +249,14 @@ def run(
     t, converged, diverged = 0, False, False
     comm.Barrier()
     loop = time.perf_counter()
+    zext = np.empty(k + part.halo.size) if z is not None else None
     while True:
+        _exchange(comm, part, x, ext, costs)
+        if z is not None:  # min-norm-consensus: the neighbours' running averages too
+            _exchange(comm, part, z, zext, costs)
         if t % every == 0 or t == budget:
-            _exchange(comm, part, x, ext, costs)
-            g = 2.0 * (part.L @ ext) - part.xt
+            state = ext if z is None else ext - zext  # what the agents report: x, or x - z
+            g = 2.0 * (part.L @ state) - part.xt
             local = float(g @ g) if np.all(np.isfinite(g)) else float("inf")
             total = comm.allreduce(local, op=MPI.SUM)
             costs.reductions += 1
@@ -250,17 +270,19 @@ def run(
                 break
             if t >= budget:
                 break
-        else:
-            _exchange(comm, part, x, ext, costs)
         y[:] = part.F @ ext
         y += part.u
-        if plan.update is None:
+        if z is not None:  # z <- W z + (x(t+1) - x(t)), with W's rows in the same columns
+            z = consensus @ zext + (y - x)
+            x, y = y, x
+        elif plan.update is None:
             x, y = y, x
         else:
             plan.update(t, x, y, prev, out)
             prev, x, out = x, out, prev
         t += 1
     elapsed = time.perf_counter() - loop
+    x = x if z is None else x - z
     return _finish(comm, problem, impl, merged, x, t, costs, part, residuals, every,
                    converged, diverged, built, elapsed, plan.info | {"eta": plan.eta},
                    plan_of)  # fmt: skip

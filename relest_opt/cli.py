@@ -590,6 +590,7 @@ def cmd_mpi(args: argparse.Namespace) -> int:
             file=sys.stderr,
         )
     problem = Problem.simulate(index_from_spec(args.graph), seed=args.seed, noise=args.noise)
+    problem = _anchored(problem, args)
     options = _options_by_solver(args.option, [args.solver])[args.solver]
     solution, costs = mpi.run(comm, problem, args.solver, options, args.partition)
     if solution is None:  # the other ranks: rank 0 reports
@@ -1024,6 +1025,12 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0, help="simulation seed (default 0)")
     p.add_argument("--noise", default="uniform", help="noise model (default uniform)")
     p.add_argument("--output", metavar="FILE", help="write node,estimate rows (CSV)")
+    p.add_argument(
+        "--anchor",
+        action="append",
+        metavar="LABEL[=VALUE]",
+        help="a known node (repeatable; sigma0, sigma-eta); without =VALUE its true state",
+    )
     p.add_argument(
         "--partition",
         choices=("contiguous", "metis"),

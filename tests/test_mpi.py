@@ -92,3 +92,19 @@ def test_minimum_norm_consensus_over_two_processes_reports_x_star_itself(tmp_pat
     assert np.max(np.abs(x - x_star)) < 1e-6  # x* itself: no gauge constant to remove
     # two exchanges a step: the states x and their running averages z
     assert 1.99 <= report["mpi"]["messages_per_iteration_per_rank"][0] <= 2.1
+
+
+def test_known_nodes_hold_their_values_over_two_processes(tmp_path):
+    anchors = ["--anchor", "0", "--anchor", "399"]  # one in each rank's block, true states
+    done, out = _mpi(tmp_path, "sigma-eta", *anchors, "-o", "max_iter=50000")
+    assert done.returncode == 0, done.stderr
+    report = json.loads(done.stdout)
+    simulated = ro.Problem.simulate(index_from_spec(SPEC), seed=3)
+    problem = simulated.with_anchors({0: simulated.true_states[0], 399: simulated.true_states[399]})
+    here = ro.solve(problem, "sigma-eta", max_iter=50_000)
+    x = np.loadtxt(out, delimiter=",", skiprows=1)[:, 1]
+    assert report["status"] == "converged" and report["iterations"] == here.iterations
+    assert np.max(np.abs(x - here.x)) < 1e-12 and x[0] == simulated.true_states[0]
+    assert np.max(np.abs(x - ro.solve(problem, "sparse-direct").x)) < 1e-6  # no gauge: anchored
+    refused, _ = _mpi(tmp_path, "heavy-ball", *anchors)
+    assert refused.returncode == 2 and "sigma0 and sigma-eta do" in refused.stderr

@@ -23,7 +23,9 @@ whose agents also run average consensus on their states (a second halo exchange 
 distributed exact reference: Jacobi-preconditioned conjugate gradients on ``L x = x~ / 2``
 (eq. 4) from 0, each iteration one halo exchange for ``L p`` and three allreduce dot products,
 stopped when ``||r|| / ||b|| <= tol`` (the core's relative residual), shifted to mean 0 like
-the in-process ``cg``. Others are refused.
+the in-process ``cg``. Others are refused. Known nodes (``problem.anchored``): ``sigma0`` and
+``sigma-eta``, whose anchored agents hold their values (``kit.consensus.hold_anchors``); the
+residual is then taken over the free agents' rows, as the core does.
 """
 
 from __future__ import annotations
@@ -52,6 +54,7 @@ SCHEMES = (
     "min-norm-consensus",
     "cg",
 )
+ANCHORED_SCHEMES = ("sigma0", "sigma-eta")  # known nodes: kit.consensus.hold_anchors
 
 
 @dataclass
@@ -210,8 +213,11 @@ def run(
             f"relest-opt mpi runs {', '.join(SCHEMES)}; {solver!r} is not (yet) a "
             "message-passing program here"
         )
-    if problem.anchored:
-        raise InvalidProblem("relest-opt mpi does not take anchored problems yet")
+    if problem.anchored and solver not in ANCHORED_SCHEMES:
+        raise InvalidProblem(
+            f"relest-opt mpi: {solver} does not take known nodes over MPI; "
+            f"{' and '.join(ANCHORED_SCHEMES)} do (the anchored agents hold their values)"
+        )
     rank = comm.Get_rank()
     started = time.perf_counter()
     impl, merged = checked_options(problem, solver, options)
@@ -245,6 +251,10 @@ def run(
     y, out = np.empty(k), np.empty(k)
     costs = Costs()
     scale = problem.residual_scale
+    # the equations are the free agents' rows (an anchor's own row is not one)
+    free = np.ones(k, dtype=bool)
+    if problem.anchored:
+        free[np.isin(order[part.lo : part.hi], problem.anchor_index)] = False
     residuals: list[float] = []
     t, converged, diverged = 0, False, False
     comm.Barrier()
@@ -256,7 +266,7 @@ def run(
             _exchange(comm, part, z, zext, costs)
         if t % every == 0 or t == budget:
             state = ext if z is None else ext - zext  # what the agents report: x, or x - z
-            g = 2.0 * (part.L @ state) - part.xt
+            g = (2.0 * (part.L @ state) - part.xt)[free]
             local = float(g @ g) if np.all(np.isfinite(g)) else float("inf")
             total = comm.allreduce(local, op=MPI.SUM)
             costs.reductions += 1

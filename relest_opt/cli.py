@@ -486,12 +486,18 @@ def cmd_speed(args: argparse.Namespace) -> int:
         raise RelestError(f"--threads must be >= 1, got {args.threads}")
     command = ["speed", "--store", args.store, "--grid-side", str(args.grid_side)]
     command += ["--expander-n", str(args.expander_n), "--steps", str(args.steps)]
+    from relest_opt.graphs.specs import parse_spec
+
+    for spec in args.graph or []:
+        parse_spec(spec)  # a bad spec is refused before any measurement
+        command += ["--graph", spec]
     pinned = _pinned(args.threads, [*command, "--threads", str(args.threads)])
     if pinned is not None:
         return pinned
     store = ResultStore(args.store)
     results = measure_speed(
         store,
+        graphs=args.graph,
         grid_side=args.grid_side,
         expander_n=args.expander_n,
         steps=args.steps,
@@ -1116,6 +1122,12 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--threads", type=int, default=1, help="BLAS/OpenMP threads the timings are pinned to"
     )
+    p.add_argument(
+        "--graph",
+        action="append",
+        metavar="SPEC",
+        help="measure these graphs instead of the grid and the expander (repeatable)",
+    )
     p.set_defaults(command=cmd_speed)
 
     p = sub.add_parser("report", help="performance report (Markdown, PNG) from a results store")
@@ -1214,7 +1226,10 @@ EXAMPLES: dict[str, tuple[str, ...]] = {
         "relest-opt bench quick --dry-run",
         "relest-opt bench my-sweep.toml --store runs.sqlite --compare baseline.sqlite",
     ),
-    "speed": ("relest-opt speed --grid-side 100 --expander-n 10000",),
+    "speed": (
+        "relest-opt speed --grid-side 100 --expander-n 10000",
+        "relest-opt speed --graph ba:100000:2 --graph delaunay:100000 --store hard.sqlite",
+    ),
     "report": (f"relest-opt report --store {STORE} --html",),
     "quality": ("relest-opt quality",),
     "robust": ("relest-opt robust",),

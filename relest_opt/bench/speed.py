@@ -6,19 +6,25 @@ measured next to its baseline, interleaved, in the same process, and reported as
 ``relest-opt report``:
 
 1. the suite's exact Laplacian solvers against direct calls of the packages they wrap (pyamg,
-   approx-chol, apxchol), to relative residual 1e-8, on a 1000 x 1000 grid and a random
-   4-regular graph of 10^6 nodes;
+   approx-chol, apxchol) and of scipy, to relative residual 1e-8, on a 1000 x 1000 grid and
+   a random 4-regular graph of 10^6 nodes;
 2. building the Problem and all its views against one solve by the fastest solver;
 3. one distributed step (Sigma_0, Sigma_eta) against one bare scipy CSR mat-vec ``F @ x`` of
    the same matrix;
-4. peak memory of 10^4 Sigma_0 steps on the 10^6-node graph (an isolated run).
+4. the accelerated schemes' spectral set-up against their iterations;
+5. peak memory of 10^4 Sigma_0 steps on the 10^6-node graph (an isolated run).
+
+``--graph SPEC`` (repeatable) measures other graphs instead (the hard families of
+``reports/hard/`` at 10^5); the direct calls then include scipy's Jacobi-CG and, on graphs
+of growth dimension up to 2.5 (``relest_opt.core.graph.growth_dimension``), SuperLU on the
+grounded Laplacian.
 """
 
 from __future__ import annotations
 
 import statistics
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
@@ -28,11 +34,13 @@ import scipy.sparse.linalg as spla
 from relest_opt.bench.runner import Task, run_isolated
 from relest_opt.bench.store import ResultStore
 from relest_opt.core.environment import describe_machine, machine_info
+from relest_opt.core.graph import growth_dimension
 from relest_opt.core.problem import Problem
 from relest_opt.core.solve import solve
 from relest_opt.graphs import index_from_spec
 
 SUITE = ("auto", "apxchol-pcg", "approx-chol-cg", "amg-cg", "cg")
+PLANAR_DIMENSION = 2.5  # the direct SuperLU peer runs on graphs that grow no faster
 TOL = 1e-8
 STEPS = 100
 
@@ -40,16 +48,18 @@ STEPS = 100
 def measure_speed(
     store: ResultStore,
     *,
+    graphs: Sequence[str] | None = None,
     grid_side: int = 1000,
     expander_n: int = 10**6,
     steps: int = 10**4,
     repeats: int = 3,
     log: Callable[[str], None] = lambda _: None,
 ) -> list[dict[str, Any]]:
-    """Run the four measurements and add each to ``store`` as it finishes."""
-    graphs = [f"grid:{grid_side}:{grid_side}", f"expander:{expander_n}:4:seed=0"]
+    """Run the measurements and add each to ``store``; ``graphs`` (specs) replace the default
+    grid and random 4-regular graph (the memory run uses the last)."""
+    graphs = list(graphs or [f"grid:{grid_side}:{grid_side}", f"expander:{expander_n}:4:seed=0"])
     machine = describe_machine(machine_info())
-    exact_rows, build_rows, step_rows = [], [], []
+    exact_rows, build_rows, step_rows, setup_rows = [], [], [], []
     for spec in graphs:
         log(f"{spec}: building the problem")
         index = index_from_spec(spec)
@@ -63,6 +73,8 @@ def measure_speed(
         build_rows.append([spec, problem.n, build, fastest[1], fastest[4], build / fastest[4]])
         log(f"{spec}: distributed steps")
         step_rows += _steps(problem, spec, repeats)
+        log(f"{spec}: accelerated schemes' set-up")
+        setup_rows += _setup(problem, spec)
     results = [
         _measurement(
             "Exact solvers against direct package calls",
@@ -93,9 +105,17 @@ def measure_speed(
             step_rows,
             machine,
         ),
+        _measurement(
+            "Accelerated schemes: spectral set-up against iterations",
+            "Build seconds (the Lanczos bounds of ro.spectral_bounds, spectrum='estimate') "
+            "against solve seconds of one run at the defaults; `share` = build / solve.",
+            ["graph", "scheme", "status", "iterations", "set-up (s)", "iterations (s)", "share"],
+            setup_rows,
+            machine,
+        ),
     ]
-    results.append(_memory(graphs[1], steps, machine))
-    log(f"{graphs[1]}: {steps} Sigma_0 steps in an isolated process (memory)")
+    log(f"{graphs[-1]}: {steps} Sigma_0 steps in an isolated process (memory)")
+    results.append(_memory(graphs[-1], steps, machine))
     nodes = max(row[1] for row in build_rows)
     for result in results:
         result["nodes"] = nodes  # what the report's heading states
@@ -122,6 +142,9 @@ def _exact(problem: Problem, spec: str, repeats: int) -> list[list[Any]]:
     b = b - b.mean()
     direct = {"pyamg (direct)": _pyamg, "approx-chol (direct)": _approx_chol}
     direct["apxchol (direct)"] = _apxchol
+    direct["scipy Jacobi-CG (direct)"] = _jacobi_cg
+    if growth_dimension(L) <= PLANAR_DIMENSION:  # SuperLU's fill explodes on the others
+        direct["scipy SuperLU, grounded (direct)"] = _superlu
     timings: dict[str, list[tuple[float, float, float]]] = {}
     for _ in range(repeats):
         for name in SUITE:  # interleaved with the direct calls, so drift hits both
@@ -161,6 +184,36 @@ def _approx_chol(L: sp.csr_array, b: np.ndarray) -> tuple[float, float, np.ndarr
     t1 = time.perf_counter()
     x, _ = spla.cg(L, b, rtol=TOL, M=factor, maxiter=2000)
     return t1 - t0, time.perf_counter() - t1, x
+
+
+def _jacobi_cg(L: sp.csr_array, b: np.ndarray) -> tuple[float, float, np.ndarray]:
+    t0 = time.perf_counter()
+    M = sp.diags_array(1.0 / L.diagonal())
+    t1 = time.perf_counter()
+    cap = max(2000, int(20 * np.sqrt(L.shape[0])))
+    x, _ = spla.cg(L, b, rtol=TOL, M=M, maxiter=cap)
+    return t1 - t0, time.perf_counter() - t1, x
+
+
+def _superlu(L: sp.csr_array, b: np.ndarray) -> tuple[float, float, np.ndarray]:
+    t0 = time.perf_counter()
+    grounded = sp.csc_array(L[1:, 1:])  # node 0 fixed at 0: the grounded, definite system
+    lu = spla.splu(grounded)
+    t1 = time.perf_counter()
+    x = np.concatenate([[0.0], lu.solve(b[1:])])
+    return t1 - t0, time.perf_counter() - t1, x - x.mean()
+
+
+def _setup(problem: Problem, spec: str) -> list[list[Any]]:
+    rows = []
+    for scheme in ("heavy-ball", "chebyshev"):
+        problem.forget_derived()  # the bounds are computed anew, inside the build
+        sol = solve(problem, scheme)
+        share = sol.build_time / sol.solve_time if sol.solve_time else None
+        rows.append(
+            [spec, scheme, str(sol.status), sol.iterations, sol.build_time, sol.solve_time, share]
+        )
+    return rows
 
 
 def _apxchol(L: sp.csr_array, b: np.ndarray) -> tuple[float, float, np.ndarray]:
@@ -253,9 +306,12 @@ def _exact_findings(rows: list[list[Any]]) -> list[str]:
         subset = [r for r in rows if r[0] == spec]
         suite = min((r for r in subset if r[1].startswith("relest-opt")), key=lambda r: r[4])
         direct = min((r for r in subset if "(direct)" in r[1]), key=lambda r: r[4])
+        auto = next((r for r in subset if r[1].startswith("relest-opt auto")), None)
+        said = f"; `{auto[1]}` {auto[4]:.3g} s: {auto[4] / direct[4]:.3f}" if auto else ""
         lines.append(
             f"- {spec}: fastest suite solver `{suite[1]}` {suite[4]:.3g} s against the fastest "
-            f"direct call `{direct[1]}` {direct[4]:.3g} s: ratio {suite[4] / direct[4]:.3f}."
+            f"direct call `{direct[1]}` {direct[4]:.3g} s: ratio {suite[4] / direct[4]:.3f}"
+            f"{said}."
         )
     return lines
 

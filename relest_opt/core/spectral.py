@@ -374,7 +374,7 @@ def spectral_bounds(
     ``lambda_max = min(2, theta_max + r_max)`` (2 exactly on bipartite graphs, eq. 12), and
     ``lambda_1 = theta_1 - min(r_1, r_1^2 / (theta_2 - theta_1))`` (Kato-Temple with the next
     Ritz value as the gap: an estimate, possibly a few percent above ``l_1``). Up to
-    ``DENSE_MAX_NODES`` nodes the exact values are used. ``max_steps`` stops earlier, with
+    300 nodes the exact (dense) values are used. ``max_steps`` stops earlier, with
     ``converged=False`` (then ``theta_1 >= l_1`` is all that is known: a probe, see ``auto``).
     Works on ``problem.normal.L`` (``D^-1/2 L D^-1/2`` is ``Lsym``): no other view is built.
 
@@ -429,8 +429,11 @@ def _enough(t1: float, r1: float, gap: float, tm: float, steps: int, settled: bo
     return 0.5 * math.sqrt(tm / (t1 - correction)) * _DESIGN_DIGITS <= 3 * steps
 
 
+BOUNDS_DENSE_MAX_NODES = 300  # dense eigvalsh below: ~10 ms (at 1000 nodes it takes 0.2 s)
+
+
 def _bounds(problem: Problem, rtol: float, seed: int, max_steps: int | None) -> SpectralBounds:
-    if problem.n <= DENSE_MAX_NODES:
+    if problem.n <= BOUNDS_DENSE_MAX_NODES:
         s = spectral_summary(problem)
         return SpectralBounds(
             s.lambda_1, s.lambda_max, s.lambda_1, s.lambda_max, 0.0, 0.0, 0, "exact (dense)"

@@ -40,6 +40,7 @@ from relest_opt.core.solve import solve
 from relest_opt.graphs import index_from_spec
 
 SUITE = ("auto", "apxchol-pcg", "approx-chol-cg", "amg-cg", "cg")
+DIRECT_SLACK = 2.0
 PLANAR_DIMENSION = 2.5  # the direct SuperLU peer runs on graphs that grow no faster
 TOL = 1e-8
 STEPS = 100
@@ -68,9 +69,11 @@ def measure_speed(
         log(f"{spec}: exact solvers and direct package calls")
         rows = _exact(problem, spec, repeats)
         exact_rows += rows
-        fastest = min((r for r in rows if r[1].startswith("relest-opt")), key=lambda r: r[4])
         build = statistics.median(build_times)
-        build_rows.append([spec, problem.n, build, fastest[1], fastest[4], build / fastest[4]])
+        suite = [r for r in rows if r[1].startswith("relest-opt")]
+        if suite:  # none converged (a chimera at 10^5): no solve to set the build against
+            fastest = min(suite, key=lambda r: r[4])
+            build_rows.append([spec, problem.n, build, fastest[1], fastest[4], build / fastest[4]])
         log(f"{spec}: distributed steps")
         step_rows += _steps(problem, spec, repeats)
         log(f"{spec}: accelerated schemes' set-up")
@@ -162,8 +165,10 @@ def _exact(problem: Problem, spec: str, repeats: int) -> list[list[Any]]:
         solve_time = statistics.median(r[1] for r in runs)
         total = statistics.median(r[0] + r[1] for r in runs)
         rows.append([spec, label, build, solve_time, total, max(r[2] for r in runs)])
-    best_direct = min(r[4] for r in rows if "(direct)" in r[1] and r[5] <= TOL)
-    return [[*row, row[4] / best_direct] for row in rows]
+    # a direct call counts when it reached the tolerance (CG's recurrence may drift to 2x)
+    reached = [r[4] for r in rows if "(direct)" in r[1] and r[5] <= DIRECT_SLACK * TOL]
+    best_direct = min(reached) if reached else None
+    return [[*row, row[4] / best_direct if best_direct else None] for row in rows]
 
 
 def _pyamg(L: sp.csr_array, b: np.ndarray) -> tuple[float, float, np.ndarray]:
@@ -304,8 +309,16 @@ def _exact_findings(rows: list[list[Any]]) -> list[str]:
     lines = []
     for spec in dict.fromkeys(r[0] for r in rows):
         subset = [r for r in rows if r[0] == spec]
-        suite = min((r for r in subset if r[1].startswith("relest-opt")), key=lambda r: r[4])
-        direct = min((r for r in subset if "(direct)" in r[1]), key=lambda r: r[4])
+        ours = [r for r in subset if r[1].startswith("relest-opt")]
+        if not ours:
+            lines.append(f"- {spec}: no suite solver reached the residual {TOL:g}.")
+            continue
+        suite = min(ours, key=lambda r: r[4])
+        peers = [r for r in subset if "(direct)" in r[1] and r[5] <= DIRECT_SLACK * TOL]
+        if not peers:
+            lines.append(f"- {spec}: no direct package call reached the residual {TOL:g}.")
+            continue
+        direct = min(peers, key=lambda r: r[4])
         auto = next((r for r in subset if r[1].startswith("relest-opt auto")), None)
         said = f"; `{auto[1]}` {auto[4]:.3g} s: {auto[4] / direct[4]:.3f}" if auto else ""
         lines.append(

@@ -245,7 +245,9 @@ def laplacian(adjacency: sp.csr_array) -> sp.csr_array:
     degrees = np.bincount(rows, weights=A.data, minlength=n)
     # where row i's diagonal goes: after its entries with a column below i
     before = np.bincount(rows[A.indices < rows], minlength=n)
-    indptr = A.indptr + np.arange(n + 1, dtype=A.indptr.dtype)
+    wide = A.nnz + n >= np.iinfo(np.int32).max  # the diagonal must not overflow 32-bit indptr
+    dtype = np.int64 if wide else A.indptr.dtype
+    indptr = A.indptr.astype(dtype) + np.arange(n + 1, dtype=dtype)
     diagonal = indptr[:-1] + before
     keep = np.ones(A.nnz + n, dtype=bool)
     keep[diagonal] = False

@@ -45,6 +45,16 @@ CONSENSUS_OPTIONS: Mapping[str, Option] = {
         words=("auto",),
     ),
 }
+# The built-in synchronous schemes (solvers/distributed.py, accelerated.py, min_norm.py): what
+# the estimators report measures and what `relest-opt mpi` runs as message-passing programs.
+SYNCHRONOUS_SCHEMES = (
+    "sigma0",
+    "sigma-eta",
+    "over-relaxation",
+    "heavy-ball",
+    "chebyshev",
+    "min-norm-consensus",
+)
 AUTO_CHECK_EVERY_FROM = 50_000
 AUTO_CHECK_EVERY = 25  # at and above that size: a check costs ~11 vector passes
 

@@ -43,17 +43,10 @@ from relest_opt.core.iteration import Run
 from relest_opt.core.problem import Problem
 from relest_opt.core.solve import checked_options, judge
 from relest_opt.core.solver import Solution, Trace
+from relest_opt.kit.consensus import SYNCHRONOUS_SCHEMES
 from relest_opt.kit.laplacian import iteration_cap
 
-SCHEMES = (
-    "sigma0",
-    "sigma-eta",
-    "over-relaxation",
-    "heavy-ball",
-    "chebyshev",
-    "min-norm-consensus",
-    "cg",
-)
+SCHEMES = (*SYNCHRONOUS_SCHEMES, "cg")
 ANCHORED_SCHEMES = ("sigma0", "sigma-eta")  # known nodes: kit.consensus.hold_anchors
 
 

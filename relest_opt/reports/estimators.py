@@ -22,19 +22,12 @@ import numpy as np
 
 import relest_opt as ro
 from relest_opt.core.environment import describe_machine, machine_info
+from relest_opt.kit.consensus import SYNCHRONOUS_SCHEMES
 from relest_opt.reports.common import file_name, pyplot, write_readme
 from relest_opt.reports.paper import FIXED, RANDOM
 
 TARGET = 1e-8
 WINDOW = (1e-4, 1e-12)
-SYNCHRONOUS = (
-    "sigma0",
-    "sigma-eta",
-    "over-relaxation",
-    "heavy-ball",
-    "chebyshev",
-    "min-norm-consensus",
-)
 MAX_STEPS = 200_000
 MAX_STATES = 2000
 NON_CONVERGENT_STEPS = 5000
@@ -111,7 +104,7 @@ def iteration_table(log: Callable[[str], None]) -> list[Result]:
         log(f"estimators: {label}")
         problem = ro.Problem.simulate(graph, seed=0)
         x_star = ro.solve(problem, "sparse-direct").x
-        for name in SYNCHRONOUS:
+        for name in SYNCHRONOUS_SCHEMES:
             sol, errors, steps = run_synchronous(problem, name, x_star)
             reached = np.flatnonzero(errors <= TARGET)
             results.append(
@@ -209,7 +202,7 @@ def weighted_case(seed: int = 0) -> tuple[list[list[Any]], dict[str, float]]:
     x_w = ro.solve(weighted, "sparse-direct").x
     x_u = ro.solve(plain, "sparse-direct").x
     rows = []
-    for name in (*SYNCHRONOUS, "gossip", "lossy-sigma-eta"):
+    for name in (*SYNCHRONOUS_SCHEMES, "gossip", "lossy-sigma-eta"):
         extra: dict[str, Any] = {"loss": 0.5} if name.startswith("lossy") else {}
         sol = ro.solve(
             weighted, name, tol=1e-10, max_iter=10**6 if name == "gossip" else 50_000, **extra
@@ -350,7 +343,7 @@ def _loss_findings(curves: Mapping[str, Mapping[str, Any]]) -> list[str]:
 def _rate_figure(results: Sequence[Result], out: Path) -> Path:
     plt = pyplot()
     fig, ax = plt.subplots(figsize=(6, 6))
-    for name in SYNCHRONOUS:
+    for name in SYNCHRONOUS_SCHEMES:
         pts = [
             (r.predicted_rate, r.measured_rate)
             for r in results

@@ -70,7 +70,8 @@ def _spectrum(problem: Problem, options: Mapping[str, Any]) -> SpectralSummary |
     lower bound when estimated) and ``lambda_max`` (an upper bound when estimated)."""
     if options["spectrum"] == "exact":
         return spectral_summary(problem)
-    return spectral_bounds(problem)
+    # never more mat-vecs than the run it designs may take (a ribbon's l_1 would need 13 630)
+    return spectral_bounds(problem, max_steps=options["max_iter"])
 
 
 def _spectrum_info(s: SpectralSummary | SpectralBounds) -> dict[str, Any]:

@@ -465,7 +465,8 @@ def _bounds(problem: Problem, rtol: float, seed: int, max_steps: int | None) -> 
         alphas.append(alpha)
         beta = float(np.linalg.norm(w))
         last = beta <= 1e-14 or k >= n - 1 or k == max_steps
-        if last or k % BOUNDS_CHECK_EVERY == 0:
+        # checks every 5 steps, then every k/16: a check costs O(k), so the run stays O(k)
+        if last or k % max(BOUNDS_CHECK_EVERY, k // 16 // BOUNDS_CHECK_EVERY * 5) == 0:
             d, e = np.array(alphas), np.array(betas)
             low, s1 = eigh_tridiagonal(d, e, select="i", select_range=(0, min(1, k - 1)))
             (tm,), sm = eigh_tridiagonal(d, e, select="i", select_range=(k - 1, k - 1))

@@ -83,8 +83,10 @@ def measure_speed(
             "Exact solvers against direct package calls",
             "Build + solve seconds to relative residual 1e-8 (median of "
             f"{repeats}, interleaved); `ratio` = time / fastest direct package call on the "
-            "same graph. Suite runs get the Problem's views ready-made, as direct calls get L.",
-            ["graph", "method", "build (s)", "solve (s)", "total (s)", "residual", "ratio"],
+            "same graph; `core`: the core's status of the suite's runs (`inaccurate`: the "
+            "residual was reached but the error bound does not certify 1e-2). Suite runs get "
+            "the Problem's views ready-made, as direct calls get L.",
+            ["graph", "method", "build (s)", "solve (s)", "total (s)", "residual", "ratio", "core"],
             exact_rows,
             machine,
             _exact_findings(exact_rows),
@@ -153,22 +155,27 @@ def _exact(problem: Problem, spec: str, repeats: int) -> list[list[Any]]:
         for name in SUITE:  # interleaved with the direct calls, so drift hits both
             sol = solve(problem, name, tol=TOL)
             label = f"relest-opt {name}" + (f" ({sol.info['chosen']})" if name == "auto" else "")
-            if sol.converged:
-                timings.setdefault(label, []).append((sol.build_time, sol.solve_time, sol.residual))
+            # timed on the peers' terms (the residual reached); the core's verdict is shown
+            # beside it: on high-contrast weights it may be `inaccurate` at 1e-8 (its error
+            # bound does not certify), which no direct call checks
+            if sol.residual <= DIRECT_SLACK * TOL:
+                run = (sol.build_time, sol.solve_time, sol.residual, str(sol.status))
+                timings.setdefault(label, []).append(run)
         for label, call in direct.items():
             built, solved, x = call(L, b)
             residual = float(np.linalg.norm(L @ x - b) / np.linalg.norm(b))
-            timings.setdefault(label, []).append((built, solved, residual))
+            timings.setdefault(label, []).append((built, solved, residual, "-"))
     rows = []
     for label, runs in timings.items():
         build = statistics.median(r[0] for r in runs)
         solve_time = statistics.median(r[1] for r in runs)
         total = statistics.median(r[0] + r[1] for r in runs)
-        rows.append([spec, label, build, solve_time, total, max(r[2] for r in runs)])
+        verdict = ", ".join(sorted({r[3] for r in runs}))
+        rows.append([spec, label, build, solve_time, total, max(r[2] for r in runs), verdict])
     # a direct call counts when it reached the tolerance (CG's recurrence may drift to 2x)
     reached = [r[4] for r in rows if "(direct)" in r[1] and r[5] <= DIRECT_SLACK * TOL]
     best_direct = min(reached) if reached else None
-    return [[*row, row[4] / best_direct if best_direct else None] for row in rows]
+    return [[*row[:6], row[4] / best_direct if best_direct else None, row[6]] for row in rows]
 
 
 def _pyamg(L: sp.csr_array, b: np.ndarray) -> tuple[float, float, np.ndarray]:

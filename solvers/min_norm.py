@@ -24,20 +24,7 @@ import scipy.sparse.linalg as spla
 
 from relest_opt import Problem, spectral_summary
 from relest_opt.kit import ConsensusScheme, Plan
-
-
-def metropolis_weights(problem: Problem) -> sp.csr_array:
-    """``W`` with ``W_ij = 1 / (1 + max(d_i, d_j))`` on edges and the rest on the diagonal."""
-    index = problem.structure
-    degree = np.asarray(index.adjacency.sum(axis=1)).ravel()
-    u, v = index.edge_u, index.edge_v
-    w = 1.0 / (1.0 + np.maximum(degree[u], degree[v]))
-    off = sp.coo_array(
-        (np.concatenate([w, w]), (np.concatenate([u, v]), np.concatenate([v, u]))),
-        shape=(problem.n, problem.n),
-    ).tocsr()
-    diagonal = 1.0 - np.asarray(off.sum(axis=1)).ravel()
-    return sp.csr_array(off + sp.diags_array(diagonal))
+from relest_opt.kit.consensus import metropolis_weights
 
 
 class MinNormConsensus(ConsensusScheme):

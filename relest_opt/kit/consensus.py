@@ -250,3 +250,17 @@ def fused_step(F: sp.csr_array, u: np.ndarray) -> Callable[[np.ndarray, np.ndarr
         csr_matvec(n, n, indptr, indices, data, x, out)
 
     return fused
+
+
+def metropolis_weights(problem: Problem) -> sp.csr_array:
+    """``W`` with ``W_ij = 1 / (1 + max(d_i, d_j))`` on edges and the rest on the diagonal."""
+    index = problem.structure
+    degree = np.asarray(index.adjacency.sum(axis=1)).ravel()
+    u, v = index.edge_u, index.edge_v
+    w = 1.0 / (1.0 + np.maximum(degree[u], degree[v]))
+    off = sp.coo_array(
+        (np.concatenate([w, w]), (np.concatenate([u, v]), np.concatenate([v, u]))),
+        shape=(problem.n, problem.n),
+    ).tocsr()
+    diagonal = 1.0 - np.asarray(off.sum(axis=1)).ravel()
+    return sp.csr_array(off + sp.diags_array(diagonal))

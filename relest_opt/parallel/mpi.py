@@ -43,7 +43,7 @@ from relest_opt.core.iteration import Run
 from relest_opt.core.problem import Problem
 from relest_opt.core.solve import checked_options, judge
 from relest_opt.core.solver import Solution, Trace
-from relest_opt.kit.consensus import SYNCHRONOUS_SCHEMES
+from relest_opt.kit.consensus import SYNCHRONOUS_SCHEMES, metropolis_weights
 from relest_opt.kit.laplacian import iteration_cap
 
 SCHEMES = (*SYNCHRONOUS_SCHEMES, "cg")
@@ -226,8 +226,6 @@ def run(
     )  # fmt: skip
     consensus = None  # min-norm-consensus: the agents' rows of W, in the same local columns
     if solver == "min-norm-consensus":
-        from relest_opt.solvers.min_norm import metropolis_weights
-
         W = plan_of.permute(metropolis_weights(problem))
         consensus = partition(W, model.u[order], plan_of.permute(problem.normal.L),
                               problem.normal.xt[order], rank, plan_of.bounds).F  # fmt: skip

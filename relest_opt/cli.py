@@ -848,6 +848,16 @@ OPTION_HELP = (
 )
 
 
+def _anchor_argument(parser: argparse.ArgumentParser, which: str = "") -> None:
+    """``--anchor LABEL[=VALUE]``, read by :func:`_anchored`."""
+    parser.add_argument(
+        "--anchor",
+        action="append",
+        metavar="LABEL[=VALUE]",
+        help=f"a known node, repeatable{which}; without =VALUE a simulated node's true state",
+    )
+
+
 def _option_argument(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "-o",
@@ -925,12 +935,7 @@ def _parser() -> argparse.ArgumentParser:
     ):
         p = sub.add_parser(name, help=helptext)
         source = p.add_mutually_exclusive_group(required=name != "compare")
-        p.add_argument(
-            "--anchor",
-            action="append",
-            metavar="LABEL[=VALUE]",
-            help="a known node (repeatable); without =VALUE a simulated node's true state",
-        )
+        _anchor_argument(p)
         if name == "uncertainty":
             source.add_argument("--graph", help=f"{graph_help}; simulated measurements")
             p.add_argument(
@@ -1031,12 +1036,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0, help="simulation seed (default 0)")
     p.add_argument("--noise", default="uniform", help="noise model (default uniform)")
     p.add_argument("--output", metavar="FILE", help="write node,estimate rows (CSV)")
-    p.add_argument(
-        "--anchor",
-        action="append",
-        metavar="LABEL[=VALUE]",
-        help="a known node (repeatable; sigma0, sigma-eta); without =VALUE its true state",
-    )
+    _anchor_argument(p, " (sigma0 and sigma-eta only)")
     p.add_argument(
         "--partition",
         choices=("contiguous", "metis"),

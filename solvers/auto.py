@@ -61,9 +61,9 @@ class Auto(Solver):
     def validate(self, problem: Problem, options: dict[str, Any]) -> dict[str, Any]:
         # which candidates can run here is looked up now, as any solver's own import is: it
         # loads their modules and packages, a first-call cost that is not the method's
-        dimension_free = candidates(problem.n, 2.0 if problem.n > DIRECT_MAX_NODES else None)
-        for group in {tuple(dimension_free), tuple(candidates(problem.n, 9.0))}:
-            next((c for c in group if is_available(c)), None)
+        shapes = (None,) if problem.n <= DIRECT_MAX_NODES else (1.0, 2.0, 9.0)  # thin ... expanding
+        for dimension in shapes:
+            next((c for c in candidates(problem.n, dimension) if is_available(c)), None)
         return options
 
     def build(self, problem: Problem, options: Mapping[str, Any]) -> Any:

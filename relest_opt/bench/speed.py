@@ -35,6 +35,7 @@ from relest_opt.bench.runner import Task, run_isolated
 from relest_opt.bench.store import ResultStore
 from relest_opt.core.environment import describe_machine, machine_info
 from relest_opt.core.graph import growth_dimension
+from relest_opt.core.iteration import iteration_cap
 from relest_opt.core.problem import Problem
 from relest_opt.core.solve import solve
 from relest_opt.graphs import index_from_spec
@@ -202,8 +203,7 @@ def _jacobi_cg(L: sp.csr_array, b: np.ndarray) -> tuple[float, float, np.ndarray
     t0 = time.perf_counter()
     M = sp.diags_array(1.0 / L.diagonal())
     t1 = time.perf_counter()
-    cap = max(2000, int(20 * np.sqrt(L.shape[0])))
-    x, _ = spla.cg(L, b, rtol=TOL, M=M, maxiter=cap)
+    x, _ = spla.cg(L, b, rtol=TOL, M=M, maxiter=iteration_cap("auto", L.shape[0]))
     return t1 - t0, time.perf_counter() - t1, x
 
 

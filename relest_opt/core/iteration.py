@@ -135,3 +135,16 @@ def iterate(
 def loop_options(options: Mapping[str, Any]) -> dict[str, Any]:
     """The loop's own options (``max_iter``, ``tol``, ``record_states``) from a solver's."""
     return {name: options[name] for name in LOOP_OPTIONS}
+
+
+AUTO_MAX_ITER_FLOOR = 2000
+AUTO_MAX_ITER_PER_ROOT_N = 20
+
+
+def iteration_cap(max_iter: int | str, n: int) -> int:
+    """``max_iter`` itself, or for ``"auto"`` ``max(2000, 20 sqrt(n))``: a fixed cap of 2000 is
+    below what large-diameter graphs need (a 10^6-node random geometric graph: 2575 Jacobi-CG
+    iterations), and a capped ``not_converged`` after minutes helps nobody."""
+    if max_iter == "auto":
+        return max(AUTO_MAX_ITER_FLOOR, math.ceil(AUTO_MAX_ITER_PER_ROOT_N * math.sqrt(n)))
+    return int(max_iter)

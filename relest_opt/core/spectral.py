@@ -130,7 +130,7 @@ def _summary(
     if use_dense:
         lam1, lam_max, how = *_dense_extremes(adjacency), "dense"
     else:
-        geometric = phi > GEOMETRIC_DIAMETER * math.log2(n)  # see is_expander_like
+        geometric = phi > GEOMETRIC_DIAMETER * math.log2(n)  # not an expander: Lanczos stalls
         lam1, lam_max, how = _sparse_extremes(adjacency, bipartite, geometric)
     sigma = 0.5 * (lam1 + lam_max)
     eta_star = 1.0 - 1.0 / sigma if sigma > 1.0 else 0.0
@@ -313,13 +313,6 @@ def _diameter_exact(adjacency: sp.csr_array, chunk: int = 256) -> int:
         dist = shortest_path(adjacency, unweighted=True, directed=False, indices=sources)
         longest = max(longest, int(dist.max()))
     return longest
-
-
-def is_expander_like(adjacency: sp.csr_array) -> bool:
-    """Diameter (double-sweep bound) at most ``GEOMETRIC_DIAMETER log2 n``: an expander-like
-    graph, well conditioned, as opposed to a geometric one (grids, rings, meshes)."""
-    n = adjacency.shape[0]
-    return _diameter_lower_bound(adjacency) <= GEOMETRIC_DIAMETER * math.log2(n)
 
 
 def _diameter_lower_bound(adjacency: sp.csr_array) -> int:

@@ -20,13 +20,13 @@ definite system is solved instead and the anchors keep their values.
 from __future__ import annotations
 
 import abc
-import math
 from collections.abc import Mapping
 from typing import Any, ClassVar
 
 import numpy as np
 
 from relest_opt.core import options
+from relest_opt.core.iteration import iteration_cap
 from relest_opt.core.linalg import safe_norm
 from relest_opt.core.options import Option
 from relest_opt.core.problem import Problem
@@ -43,19 +43,6 @@ LAPLACIAN_OPTIONS: Mapping[str, Option] = {
     ),
     "refinements": options.Count(3, "extra backend calls when the true residual misses tol"),
 }
-
-
-AUTO_MAX_ITER_FLOOR = 2000
-AUTO_MAX_ITER_PER_ROOT_N = 20
-
-
-def iteration_cap(max_iter: int | str, n: int) -> int:
-    """``max_iter`` itself, or for ``"auto"`` ``max(2000, 20 sqrt(n))``: a fixed cap of 2000 is
-    below what large-diameter graphs need (a 10^6-node random geometric graph: 2575 Jacobi-CG
-    iterations), and a capped ``not_converged`` after minutes helps nobody."""
-    if max_iter == "auto":
-        return max(AUTO_MAX_ITER_FLOOR, math.ceil(AUTO_MAX_ITER_PER_ROOT_N * math.sqrt(n)))
-    return int(max_iter)
 
 
 class LaplacianIteration(Solver):

@@ -39,12 +39,11 @@ import numpy as np
 import scipy.sparse as sp
 
 from relest_opt.core.errors import InvalidOption, InvalidProblem
-from relest_opt.core.iteration import Run
+from relest_opt.core.iteration import Run, iteration_cap
 from relest_opt.core.problem import Problem
 from relest_opt.core.solve import checked_options, judge
 from relest_opt.core.solver import Solution, Trace
 from relest_opt.kit.consensus import SYNCHRONOUS_SCHEMES, metropolis_weights
-from relest_opt.kit.laplacian import iteration_cap
 
 SCHEMES = (*SYNCHRONOUS_SCHEMES, "cg")
 ANCHORED_SCHEMES = ("sigma0", "sigma-eta")  # known nodes: kit.consensus.hold_anchors

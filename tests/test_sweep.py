@@ -277,6 +277,8 @@ def test_the_same_sweep_runs_on_a_real_dask_scheduler_and_workers(tmp_path):
         ({"references": [{"solver": "nope"}]}, "nope"),
         ({"seeds": [-1]}, "seeds"),
         ({"speed": 3}, "speed"),
+        ({"solvers": [{"name": "cg", "max_n": {"rings": 100}}]}, "rings"),
+        ({"solvers": [{"name": "cg", "max_n": {"ring": 1}}]}, "max_n"),
     ],
 )
 def test_a_bad_definition_is_refused_naming_the_entry(change, named):
@@ -288,6 +290,22 @@ def test_a_bad_definition_is_refused_naming_the_entry(change, named):
     }
     with pytest.raises(InvalidDefinition, match=named):
         parse_definition(data)
+
+
+def test_max_n_per_family_limits_only_that_family():
+    data = {
+        "name": "t",
+        "graphs": [
+            {"family": "ring", "spec": "ring:{n}", "sizes": [10, 20]},
+            {"family": "path", "spec": "path:{n}", "sizes": [10, 20]},
+        ],
+        "solvers": [{"name": "cg", "max_n": {"ring": 10}}, {"name": "pinv", "max_n": 10}],
+    }
+    runs = {(t.solver, t.family, t.size) for t in parse_definition(data).tasks()}
+    assert runs == {
+        ("cg", "ring", 10), ("cg", "path", 10), ("cg", "path", 20),
+        ("pinv", "ring", 10), ("pinv", "path", 10),
+    }  # fmt: skip
 
 
 def test_the_cli_refuses_a_bad_definition_before_creating_the_store(tmp_path):

@@ -33,7 +33,8 @@ quick`` works from any directory)::
     accuracy = "high"           # optional: this entry's tier only (its settings under
                                 # the entry's options)
     tight = true                # optional, the same as accuracy = "high"
-    max_n = 100000              # optional: not run on larger problems
+    max_n = 100000              # optional: not run on larger problems; or per family,
+                                # max_n = { expander = 10000 } (families not named: no limit)
 
 Everything is checked before the first run (:func:`load_definition`): unknown keys, solvers,
 graph families and options are refused naming the entry. Runs go smallest size first; a
@@ -106,7 +107,12 @@ class SolverEntry:
     name: str
     label: str
     options: Mapping[str, Any] = field(default_factory=dict)
-    max_n: int | None = None
+    max_n: int | Mapping[str, int] | None = None  # one limit, or one per graph family
+
+    def runs_on(self, family: str, size: int) -> bool:
+        """Whether the entry is given this family's problems of this size."""
+        limit = self.max_n.get(family) if isinstance(self.max_n, Mapping) else self.max_n
+        return limit is None or size <= limit
 
 
 @dataclass(frozen=True)
@@ -148,7 +154,7 @@ class Definition:
             for size in graph.sizes
             for seed in self.seeds
             for entry in self.solvers
-            if entry.max_n is None or size <= entry.max_n
+            if entry.runs_on(graph.family, size)
         ]
         return sorted(tasks, key=lambda t: t.size)
 
@@ -228,6 +234,14 @@ def parse_definition(data: Mapping[str, Any], source: str = "<definition>") -> D
     duplicate = next((label for label in labels if labels.count(label) > 1), None)
     if duplicate:
         raise InvalidDefinition(f"{where}: two solvers share the label {duplicate!r}")
+    families = {g.family for g in graphs}
+    for entry in solvers:
+        unknown = sorted(set(entry.max_n) - families) if isinstance(entry.max_n, dict) else []
+        if unknown:
+            raise InvalidDefinition(
+                f"{where}: solver {entry.label!r}: max_n names no graph family of this "
+                f"sweep: {', '.join(unknown)} (families: {', '.join(sorted(families))})"
+            )
     seeds = data.get("seeds", [0])
     if not isinstance(seeds, list) or not seeds or not all(_is_int(s, 0) for s in seeds):
         raise InvalidDefinition(f"{where}: seeds must be a list of integers >= 0, got {seeds!r}")
@@ -425,7 +439,7 @@ def _solver(data: Any, where: str, tiers: Sequence[str] = ("default",)) -> list[
         merged = {**declared[tier], **options}  # the entry's options over the tier's
         _check_solver(name, merged, where)
         suffix = f"@{tier}" if len(chosen) > 1 else ""
-        entries.append(SolverEntry(name, label + suffix, merged, _max_n(data, where)))
+        entries.append(SolverEntry(name, label + suffix, merged, _max_n(data, where, True)))
     return entries
 
 
@@ -437,10 +451,20 @@ def _reference(data: Any, where: str) -> Reference:
     return Reference(name, dict(options), _max_n(data, where))
 
 
-def _max_n(data: Mapping[str, Any], where: str) -> int | None:
+def _max_n(
+    data: Mapping[str, Any], where: str, per_family: bool = False
+) -> int | dict[str, int] | None:
     max_n = data.get("max_n")
+    if per_family and isinstance(max_n, Mapping):
+        if not max_n or not all(_is_int(v, 2) for v in max_n.values()):
+            raise InvalidDefinition(
+                f"{where}: max_n per family must map family names to integers >= 2, "
+                f"got {dict(max_n)!r}"
+            )
+        return dict(max_n)
     if max_n is not None and not _is_int(max_n, 2):
-        raise InvalidDefinition(f"{where}: max_n must be an integer >= 2, got {max_n!r}")
+        also = " (or a table of them per graph family)" if per_family else ""
+        raise InvalidDefinition(f"{where}: max_n must be an integer >= 2{also}, got {max_n!r}")
     return max_n
 
 

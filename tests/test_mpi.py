@@ -108,3 +108,39 @@ def test_known_nodes_hold_their_values_over_two_processes(tmp_path):
     assert np.max(np.abs(x - ro.solve(problem, "sparse-direct").x)) < 1e-6  # no gauge: anchored
     refused, _ = _mpi(tmp_path, "heavy-ball", *anchors)
     assert refused.returncode == 2 and "sigma0 and sigma-eta do" in refused.stderr
+
+
+BUILT_ONLY_ON_RANK_0 = """
+import json, sys
+from mpi4py import MPI
+import relest_opt as ro
+from relest_opt.graphs import index_from_spec
+from relest_opt.parallel import mpi
+comm = MPI.COMM_WORLD
+problem = ro.Problem.simulate(index_from_spec("grid:30:30"), seed=1)
+solution, _ = mpi.run(comm, problem, sys.argv[1], {}, sys.argv[2])
+views = sorted(set(problem.__dict__) & {"normal", "adjacency", "distributed", "quadratic"})
+found = comm.gather(views, root=0)
+if comm.rank == 0:
+    print(json.dumps({"views": found, "status": solution.status}))
+"""
+
+
+@pytest.mark.parametrize(
+    ("solver", "method"), [("heavy-ball", "contiguous"), ("min-norm-consensus", "metis")]
+)
+def test_a_rank_builds_only_its_rows_and_rank_0_the_views_of_the_core_check(
+    tmp_path, solver, method
+):
+    if method == "metis":
+        pytest.importorskip("pymetis", reason="pymetis (the mpi extra) is not installed")
+    script = tmp_path / "views.py"
+    script.write_text(BUILT_ONLY_ON_RANK_0)
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"}
+    done = subprocess.run([MPIEXEC, "-n", "2", sys.executable, str(script), solver, method],
+                          capture_output=True, text=True, timeout=300, env=env)  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    report = json.loads(done.stdout)
+    assert report["status"] == "converged"
+    assert report["views"][1] == []  # rank 1: its rows from the pairs, no n x n matrix
+    assert "normal" in report["views"][0]  # rank 0: the core's check of the gathered estimate

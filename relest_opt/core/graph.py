@@ -230,11 +230,13 @@ def symmetric_adjacency(n: int, u: np.ndarray, v: np.ndarray, weight: np.ndarray
     return sp.csr_array(sp.coo_array((vals, (rows, cols)), shape=(n, n)))
 
 
-def laplacian(adjacency: sp.csr_array) -> sp.csr_array:
+def laplacian(adjacency: sp.csr_array, first: int = 0) -> sp.csr_array:
     """``L = D - A`` with ``D = diag(A 1)``, for an ``A`` without diagonal entries.
 
     Assembled row by row in one pass (each row's diagonal entry inserted at its sorted place),
-    not as the sparse difference ``D - A`` (which sorts and merges a second matrix).
+    not as the sparse difference ``D - A`` (which sorts and merges a second matrix). ``A``
+    may be a block of rows ``first..first + k - 1`` of a larger adjacency (one MPI rank's):
+    row ``i``'s diagonal is then at column ``first + i``.
     """
     A = sp.csr_array(adjacency)
     if not A.has_sorted_indices:
@@ -243,8 +245,8 @@ def laplacian(adjacency: sp.csr_array) -> sp.csr_array:
     counts = np.diff(A.indptr)
     rows = np.repeat(np.arange(n), counts)
     degrees = np.bincount(rows, weights=A.data, minlength=n)
-    # where row i's diagonal goes: after its entries with a column below i
-    before = np.bincount(rows[A.indices < rows], minlength=n)
+    # where row i's diagonal goes: after its entries with a column below first + i
+    before = np.bincount(rows[A.indices < rows + first], minlength=n)
     wide = A.nnz + n >= np.iinfo(np.int32).max  # the diagonal must not overflow 32-bit indptr
     dtype = np.int64 if wide else A.indptr.dtype
     indptr = A.indptr.astype(dtype) + np.arange(n + 1, dtype=dtype)
@@ -254,7 +256,8 @@ def laplacian(adjacency: sp.csr_array) -> sp.csr_array:
     indices = np.empty(A.nnz + n, dtype=A.indices.dtype)
     data = np.empty(A.nnz + n)
     indices[keep], data[keep] = A.indices, -A.data
-    indices[diagonal], data[diagonal] = np.arange(n, dtype=A.indices.dtype), degrees
+    indices[diagonal] = np.arange(first, first + n, dtype=A.indices.dtype)
+    data[diagonal] = degrees
     L = sp.csr_array((data, indices, indptr), shape=A.shape)
     L.has_sorted_indices = True
     return L

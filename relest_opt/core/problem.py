@@ -175,6 +175,7 @@ class Problem:
         self.origin: dict[str, Any] = dict(origin or {})
         self._derived: dict[Hashable, Any] = {}
         self._kept: dict[Hashable, Any] = {}
+        self._providers: dict[str, Callable[[tuple, Callable[[], Any]], Any]] = {}
         self._check_representable()
         self._warn_precision()
         self.anchor_index, self.anchor_values = _anchor_arrays(index, anchors)
@@ -470,8 +471,17 @@ class Problem:
         :meth:`forget_derived` (the core's own checks, which are never timed)."""
         store = self._kept if keep else self._derived
         if key not in store:
-            store[key] = compute()
+            name = key[0] if isinstance(key, tuple) and key else None
+            provider = self._providers.get(name) if name is not None else None
+            store[key] = compute() if provider is None else provider(key, compute)
         return store[key]
+
+    def provide(self, name: str, provider: Callable[[tuple, Callable[[], Any]], Any]) -> None:
+        """Compute the derived quantities whose key starts with ``name`` (e.g.
+        ``"spectral_bounds"``) as ``provider(key, compute)`` instead of ``compute()``: an MPI
+        run, whose ranks each hold part of the problem, computes the spectrum the schemes'
+        parameters come from over its ranks (``relest_opt.parallel.mpi``)."""
+        self._providers[name] = provider
 
     def known(self, match: Callable[[Hashable], bool]) -> Any | None:
         """The first quantity :meth:`derived` holds now whose key ``match`` accepts."""

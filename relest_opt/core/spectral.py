@@ -431,8 +431,6 @@ def _bounds(problem: Problem, rtol: float, seed: int, max_steps: int | None) -> 
         return SpectralBounds(
             s.lambda_1, s.lambda_max, s.lambda_1, s.lambda_max, 0.0, 0.0, 0, "exact (dense)"
         )
-    from scipy.linalg import eigh_tridiagonal
-
     L = sp.csr_array(problem.normal.L)
     n = L.shape[0]
     degrees = L.diagonal()
@@ -440,23 +438,44 @@ def _bounds(problem: Problem, rtol: float, seed: int, max_steps: int | None) -> 
     rows = np.repeat(np.arange(n), np.diff(L.indptr))
     # M = D^-1/2 L D^-1/2 = Lsym (eq. 12): one mat-vec per step
     M = sp.csr_array((L.data * scale[rows] * scale[L.indices], L.indices, L.indptr), shape=(n, n))
-    v0 = np.sqrt(degrees) / np.linalg.norm(np.sqrt(degrees))  # M v0 = 0
-    q = np.random.default_rng(seed).standard_normal(n)
-    q -= v0 * (v0 @ q)
-    q /= np.linalg.norm(q)
-    previous = np.zeros(n)
+    start = np.random.default_rng(seed).standard_normal(n)
+    bipartite = problem.__dict__.get("is_bipartite", False)  # used if known, not computed
+    return lanczos_bounds(M.dot, np.dot, degrees, start, n, bipartite, rtol, max_steps)
+
+
+def lanczos_bounds(
+    matvec: Callable[[np.ndarray], np.ndarray],
+    dot: Callable[[np.ndarray, np.ndarray], float],
+    degrees: np.ndarray,
+    start: np.ndarray,
+    n: int,
+    bipartite: bool,
+    rtol: float = BOUNDS_RTOL,
+    max_steps: int | None = None,
+) -> SpectralBounds:
+    """The Lanczos run of :func:`spectral_bounds` on ``Lsym``, given its mat-vec, the inner
+    product and the degrees and start vector of the same rows: one process holds every row,
+    or each MPI rank its own (``relest_opt.parallel.mpi``: ``matvec`` does the halo exchange,
+    ``dot`` an allreduce), and every rank then takes the same steps and the same bounds."""
+    from scipy.linalg import eigh_tridiagonal
+
+    root = np.sqrt(degrees)
+    v0 = root / math.sqrt(dot(root, root))  # M v0 = 0
+    q = start - v0 * dot(v0, start)
+    q /= math.sqrt(dot(q, q))
+    previous = np.zeros_like(q)
     alphas: list[float] = []
     betas: list[float] = []
     beta, k, t1_before = 0.0, 0, math.inf
     while True:
         k += 1
-        w = M @ q
-        w -= (v0 @ w) * v0  # round-off would bring the kernel (eigenvalue 0) back
-        alpha = float(q @ w)
+        w = matvec(q)
+        w -= dot(v0, w) * v0  # round-off would bring the kernel (eigenvalue 0) back
+        alpha = float(dot(q, w))
         w -= alpha * q
         w -= beta * previous
         alphas.append(alpha)
-        beta = float(np.linalg.norm(w))
+        beta = math.sqrt(dot(w, w))
         last = beta <= 1e-14 or k >= n - 1 or k == max_steps
         # checks every 5 steps, then every k/16: a check costs O(k), so the run stays O(k)
         if last or k % max(BOUNDS_CHECK_EVERY, k // 16 // BOUNDS_CHECK_EVERY * 5) == 0:
@@ -475,7 +494,6 @@ def _bounds(problem: Problem, rtol: float, seed: int, max_steps: int | None) -> 
         previous, q = q, w / beta
     lower = t1 - _correction(r1, gap, t1, settled)
     lower = lower if lower > 0.5 * t1 else 0.5 * t1  # the latter only if it never converged
-    bipartite = problem.__dict__.get("is_bipartite", False)  # used if known, not computed
     upper = 2.0 if bipartite else min(2.0, tm + rm)
     converged = beta <= 1e-14 or (r1 <= rtol * t1 and rm <= rtol * tm)
     return SpectralBounds(lower, upper, t1, tm, r1, rm, k, f"lanczos ({k} steps)", converged)

@@ -252,15 +252,29 @@ def fused_step(F: sp.csr_array, u: np.ndarray) -> Callable[[np.ndarray, np.ndarr
     return fused
 
 
-def metropolis_weights(problem: Problem) -> sp.csr_array:
-    """``W`` with ``W_ij = 1 / (1 + max(d_i, d_j))`` on edges and the rest on the diagonal."""
+def metropolis_weights(
+    problem: Problem, block: tuple[int, int] | None = None, order: np.ndarray | None = None
+) -> sp.csr_array:
+    """``W`` with ``W_ij = 1 / (1 + max(d_i, d_j))`` on edges and the rest on the diagonal.
+
+    ``block=(lo, hi)``: only rows ``lo..hi-1``, of the nodes renumbered so that node
+    ``order[p]`` is ``p`` (an MPI rank's rows, its columns in that numbering), with the same
+    arithmetic as the whole matrix's rows."""
     index = problem.structure
-    degree = np.asarray(index.adjacency.sum(axis=1)).ravel()
+    n = problem.n
+    degree = np.bincount(index.edge_u, minlength=n) + np.bincount(index.edge_v, minlength=n)
     u, v = index.edge_u, index.edge_v
     w = 1.0 / (1.0 + np.maximum(degree[u], degree[v]))
+    lo, hi = (0, n) if block is None else block
+    if order is not None:
+        position = np.empty(n, dtype=np.int64)
+        position[order] = np.arange(n)
+        u, v = position[u], position[v]
+    rows, cols = np.concatenate([u, v]), np.concatenate([v, u])
+    mine = np.flatnonzero((rows >= lo) & (rows < hi))
     off = sp.coo_array(
-        (np.concatenate([w, w]), (np.concatenate([u, v]), np.concatenate([v, u]))),
-        shape=(problem.n, problem.n),
+        (np.concatenate([w, w])[mine], (rows[mine] - lo, cols[mine])), shape=(hi - lo, n)
     ).tocsr()
     diagonal = 1.0 - np.asarray(off.sum(axis=1)).ravel()
-    return sp.csr_array(off + sp.diags_array(diagonal))
+    on = sp.csr_array((diagonal, np.arange(lo, hi), np.arange(hi - lo + 1)), shape=(hi - lo, n))
+    return sp.csr_array(off + on)

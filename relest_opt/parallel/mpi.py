@@ -1,12 +1,19 @@
 """``mpiexec -n P relest-opt mpi``: a distributed scheme run as P processes that exchange only
 their agents' states with the neighbouring processes (mpi4py; ``pip install -e '.[mpi]'``).
 
-Every rank simulates the same problem from the spec and seed (``Problem.simulate(
-index_from_spec(SPEC), seed=S)``, as in one process) and builds the scheme's model with the
-in-process solver's own ``build`` (the same ``eta``, the same ``F`` and ``u``: eqs. 7-10), then
-keeps only its part: the nodes of a contiguous block of indices (``--partition contiguous``)
-or of a METIS part (``--partition metis``, pymetis; the nodes renumbered part by part),
-their rows of ``F`` and ``u``, and the *halo*, the neighbours' states those rows read. Each
+Every rank simulates the same measurements from the spec and seed (``Problem.simulate(
+index_from_spec(SPEC), seed=S)``, as in one process: index arrays and one value per measured
+pair, no matrix) and builds only its part: the nodes of a contiguous block of indices
+(``--partition contiguous``) or of a METIS part (``--partition metis``, pymetis, on rank 0;
+the nodes renumbered part by part), their rows of ``A``, ``L``, ``x~`` (eq. 4), ``F`` and ``u``
+(eqs. 7-10) assembled from the pairs that touch them (:func:`rows_of`: the whole problem's
+arithmetic, row by row), and the *halo*, the neighbours' states those rows read. The scheme's
+parameters are the in-process solver's own (its ``plan``); the spectrum they come from is
+computed over the ranks: :func:`relest_opt.core.spectral.lanczos_bounds` with the halo
+mat-vec and allreduce dot products (``spectrum="estimate"``, the accelerated schemes'
+default), or, for the exact values (``sigma-eta``'s optimal ``eta``, ``spectrum="exact"``), by
+rank 0 on the whole problem and broadcast. Rank 0 alone also builds the whole problem's views
+after the run, for the core's check of the gathered estimate. Each
 step is one halo exchange (point-to-point ``Isend``/``Irecv`` with each neighbouring rank of
 the states it needs) plus the local ``F x + u`` and the scheme's elementwise update, so the
 iterates are those of the in-process solver up to the order of floating-point additions.
@@ -31,7 +38,7 @@ residual is then taken over the free agents' rows, as the core does.
 from __future__ import annotations
 
 import time
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any
 
@@ -39,33 +46,17 @@ import numpy as np
 import scipy.sparse as sp
 
 from relest_opt.core.errors import InvalidOption, InvalidProblem
+from relest_opt.core.graph import laplacian
 from relest_opt.core.iteration import Run, iteration_cap
+from relest_opt.core.linalg import safe_norm
 from relest_opt.core.problem import Problem
 from relest_opt.core.solve import checked_options, judge
 from relest_opt.core.solver import Solution, Trace
-from relest_opt.kit.consensus import SYNCHRONOUS_SCHEMES, metropolis_weights
+from relest_opt.core.spectral import BOUNDS_DENSE_MAX_NODES, lanczos_bounds, spectral_summary
+from relest_opt.kit.consensus import SYNCHRONOUS_SCHEMES, Plan, metropolis_weights
 
 SCHEMES = (*SYNCHRONOUS_SCHEMES, "cg")
 ANCHORED_SCHEMES = ("sigma0", "sigma-eta")  # known nodes: kit.consensus.hold_anchors
-
-
-@dataclass
-class Part:
-    """One rank's share: its nodes ``lo..hi-1``, rows and halo."""
-
-    lo: int
-    hi: int
-    F: sp.csr_array  # rows of F, columns local: owned 0..k-1, then the halo
-    u: np.ndarray
-    L: sp.csr_array  # rows of L, same columns (the gradient at checks)
-    xt: np.ndarray
-    halo: np.ndarray  # global indices of the halo, in local order
-    sends: dict[int, np.ndarray]  # rank -> local indices of owned states it needs
-    receives: dict[int, slice]  # rank -> slice of the halo buffer it fills
-
-    @property
-    def size(self) -> int:
-        return self.hi - self.lo
 
 
 def blocks(n: int, ranks: int) -> np.ndarray:
@@ -73,62 +64,21 @@ def blocks(n: int, ranks: int) -> np.ndarray:
     return np.array([(n * r) // ranks for r in range(ranks + 1)], dtype=np.int64)
 
 
-def _columns(rows: sp.csr_array, lo: int, hi: int) -> np.ndarray:
-    cols = rows.indices
-    return np.unique(cols[(cols < lo) | (cols >= hi)])
-
-
-def partition(
-    F: sp.csr_array, u: np.ndarray, L: Any, xt: np.ndarray, rank: int, bounds: np.ndarray
-) -> Part:
-    """Rank ``rank``'s :class:`Part` of the scheme ``x <- F x + u``, its nodes
-    ``bounds[rank]..bounds[rank + 1] - 1`` (every rank computes its own from the global
-    arrays it built, in the layout's order)."""
-    size = bounds.size - 1
-    lo, hi = int(bounds[rank]), int(bounds[rank + 1])
-    F, L = sp.csr_array(F), sp.csr_array(L)
-    mine_F, mine_L = F[lo:hi], L[lo:hi]
-    halo = np.union1d(_columns(mine_F, lo, hi), _columns(mine_L, lo, hi))
-    owner = np.searchsorted(bounds, halo, side="right") - 1
-
-    def local(rows: sp.csr_array) -> sp.csr_array:
-        cols = rows.indices.astype(np.int64)
-        inside = (cols >= lo) & (cols < hi)
-        mapped = np.where(inside, cols - lo, 0)
-        mapped[~inside] = (hi - lo) + np.searchsorted(halo, cols[~inside])
-        out = sp.csr_array((rows.data, mapped, rows.indptr), shape=(hi - lo, hi - lo + halo.size))
-        out.sort_indices()
-        return out
-
-    receives = {}
-    for q in np.unique(owner).tolist():
-        where = np.flatnonzero(owner == q)
-        receives[q] = slice(int(where[0]), int(where[-1]) + 1)  # halo sorted: contiguous
-    sends = {}
-    for q in range(size):
-        if q == rank:
-            continue
-        qlo, qhi = int(bounds[q]), int(bounds[q + 1])
-        theirs = np.union1d(_columns(F[qlo:qhi], qlo, qhi), _columns(L[qlo:qhi], qlo, qhi))
-        needed = theirs[(theirs >= lo) & (theirs < hi)]
-        if needed.size:
-            sends[q] = needed - lo
-    return Part(lo, hi, local(mine_F), u[lo:hi].copy(), local(mine_L), xt[lo:hi].copy(),
-                halo, sends, receives)  # fmt: skip
-
-
 @dataclass(frozen=True)
 class Layout:
     """Which rank owns which node: nodes ``order[bounds[r]:bounds[r + 1]]`` are rank ``r``'s
-    (in that order, the rank's local order)."""
+    (in that order, the rank's local order); a node's *position* is its place in ``order``."""
 
     method: str
     order: np.ndarray
     bounds: np.ndarray
 
-    def permute(self, matrix: Any) -> sp.csr_array:
-        M = sp.csr_array(matrix)
-        return M if self.method == "contiguous" else sp.csr_array(M[self.order][:, self.order])
+    def positions(self, nodes: np.ndarray) -> np.ndarray:
+        if self.method == "contiguous":
+            return nodes
+        position = np.empty(self.order.size, dtype=np.int64)
+        position[self.order] = np.arange(self.order.size)
+        return position[nodes]
 
     def owners(self, n: int) -> np.ndarray:
         owner = np.empty(n, dtype=np.int64)
@@ -164,13 +114,125 @@ def layout(comm: Any, problem: Problem, method: str) -> Layout:
 
 
 @dataclass
+class Rows:
+    """A rank's rows ``lo..hi-1`` (positions) of ``A``, ``L = D - A``, ``x~`` and ``D``;
+    columns are positions."""
+
+    lo: int
+    hi: int
+    A: sp.csr_array
+    L: sp.csr_array
+    xt: np.ndarray
+    degrees: np.ndarray
+
+    @property
+    def size(self) -> int:
+        return self.hi - self.lo
+
+    def identity(self) -> sp.csr_array:
+        k = self.size
+        cols = np.arange(self.lo, self.hi, dtype=self.A.indices.dtype)
+        return sp.csr_array((np.ones(k), cols, np.arange(k + 1)), shape=self.A.shape)
+
+    def system(self, eta: float) -> tuple[sp.csr_array, np.ndarray]:
+        """These rows of ``(F_eta, u_eta)`` of eq. (10), computed as ``Distributed.system``."""
+        inverse = 1.0 / self.degrees
+        F0 = sp.csr_array(sp.diags_array(inverse) @ self.A)
+        u0 = 0.5 * (inverse * self.xt)
+        if eta == 0.0:
+            return F0, u0
+        F = sp.csr_array(eta * self.identity() + (1.0 - eta) * F0)
+        F.sort_indices()
+        return F, (1.0 - eta) * u0
+
+
+def rows_of(problem: Problem, plan_of: Layout, rank: int) -> Rows:
+    """Rank ``rank``'s :class:`Rows`, from the measured pairs that touch its nodes only: no
+    n x n matrix is formed.
+
+    The whole problem's arithmetic (``Problem.adjacency``, ``normal``), entry by entry and in
+    the same order (each row's entries from the pairs leaving its node, then those entering
+    it; ``x~`` summed over the pairs in their order), so a rank's rows are the whole
+    matrices' rows bit for bit."""
+    lo, hi = int(plan_of.bounds[rank]), int(plan_of.bounds[rank + 1])
+    k = hi - lo
+    src, dst = plan_of.positions(problem.src), plan_of.positions(problem.dst)
+    leaving = np.flatnonzero((src >= lo) & (src < hi))
+    entering = np.flatnonzero((dst >= lo) & (dst < hi))
+    half = 0.5 * problem.weights
+    index = np.int32 if problem.n < 2**31 - 1 else np.int64
+    rows = np.concatenate([src[leaving] - lo, dst[entering] - lo]).astype(index)
+    cols = np.concatenate([dst[leaving], src[entering]]).astype(index)
+    vals = np.concatenate([half[leaving], half[entering]])
+    A = sp.csr_array(sp.coo_array((vals, (rows, cols)), shape=(k, problem.n)))
+    A.sort_indices()
+    flow = problem.weights * problem.values
+    xt = np.bincount(dst[entering] - lo, flow[entering], k) - np.bincount(
+        src[leaving] - lo, flow[leaving], k
+    )
+    # D as laplacian() sums it, so F0 = D^-1 A takes the whole problem's degrees bit for bit
+    degrees = np.bincount(np.repeat(np.arange(k), np.diff(A.indptr)), weights=A.data, minlength=k)
+    return Rows(lo, hi, A, laplacian(A, first=lo), xt, degrees)
+
+
+@dataclass
+class Halo:
+    """What a rank exchanges: the positions its rows read outside its block (``halo``, in
+    local order after its own ``k`` states), from whom (``receives``) and what it sends."""
+
+    lo: int
+    hi: int
+    halo: np.ndarray
+    sends: dict[int, np.ndarray]  # rank -> local indices of owned states it needs
+    receives: dict[int, slice]  # rank -> slice of the halo buffer it fills
+
+    @property
+    def size(self) -> int:
+        return self.hi - self.lo
+
+    def local(self, matrix: sp.csr_array) -> sp.csr_array:
+        """Rows with position columns -> the same rows in local columns (own, then halo)."""
+        k, lo, hi = self.size, self.lo, self.hi
+        c = matrix.indices.astype(np.int64)
+        inside = (c >= lo) & (c < hi)
+        mapped = np.where(inside, c - lo, 0)
+        mapped[~inside] = k + np.searchsorted(self.halo, c[~inside])
+        out = sp.csr_array(
+            (matrix.data.copy(), mapped, matrix.indptr.copy()), shape=(k, k + self.halo.size)
+        )
+        out.sort_indices()  # in place: on copies, the rows given stay as they are
+        return out
+
+
+def halo_of(rows: Rows, bounds: np.ndarray) -> Halo:
+    """The rank's :class:`Halo`. Every matrix a scheme uses (``L``, ``F_eta``, ``W``) has the
+    pattern of ``A`` plus the diagonal, which is symmetric: rank ``q`` needs my node ``j``
+    exactly when my row ``j`` reads a column of ``q``, so the sends follow from my own rows
+    and no rank needs another's."""
+    lo, hi, k = rows.lo, rows.hi, rows.size
+    cols = rows.A.indices.astype(np.int64)
+    which = np.repeat(np.arange(k), np.diff(rows.A.indptr))
+    outside = (cols < lo) | (cols >= hi)
+    halo = np.unique(cols[outside])
+    owner = np.searchsorted(bounds, halo, side="right") - 1
+    receives = {}
+    for q in np.unique(owner).tolist():
+        where = np.flatnonzero(owner == q)
+        receives[q] = slice(int(where[0]), int(where[-1]) + 1)  # halo sorted: contiguous
+    reader = np.searchsorted(bounds, cols[outside], side="right") - 1
+    pairs = np.unique(reader * k + which[outside])  # (rank q, my row j), sorted by q then j
+    sends = {int(q): pairs[pairs // k == q] % k for q in np.unique(pairs // k)}
+    return Halo(lo, hi, halo, sends, receives)
+
+
+@dataclass
 class Costs:
     messages: int = 0
     bytes: int = 0
     reductions: int = 0
 
 
-def _exchange(comm: Any, part: Part, x: np.ndarray, ext: np.ndarray, costs: Costs) -> None:
+def _exchange(comm: Any, part: Halo, x: np.ndarray, ext: np.ndarray, costs: Costs) -> None:
     """Fill the halo part of ``ext`` (``ext[:k] = x``) from the neighbouring ranks."""
     from mpi4py import MPI
 
@@ -187,6 +249,66 @@ def _exchange(comm: Any, part: Part, x: np.ndarray, ext: np.ndarray, costs: Cost
         costs.messages += 1
         costs.bytes += buffer.nbytes
     MPI.Request.Waitall(requests)
+
+
+def _spectrum_over_ranks(
+    comm: Any, problem: Problem, plan_of: Layout, rows: Rows, part: Halo
+) -> None:
+    """Let the schemes' ``plan`` get its spectrum over the ranks (``Problem.provide``):
+    ``spectral_bounds`` by :func:`lanczos_bounds` on these rows of ``Lsym = D^-1/2 L D^-1/2``
+    (halo mat-vec, allreduce dots, the same seeded start); ``spectral_summary`` (exact) by
+    rank 0 on the whole problem, broadcast."""
+    from mpi4py import MPI
+
+    costs = Costs()  # set-up messages: not the scheme's
+    mine = plan_of.order[rows.lo : rows.hi]
+
+    def bounds(key: tuple, compute: Callable[[], Any]) -> Any:
+        _, rtol, seed, max_steps = key
+        if problem.n <= BOUNDS_DENSE_MAX_NODES:
+            return compute()  # the exact values: through spectral_summary below
+        scale = 1.0 / np.sqrt(rows.degrees)
+        ext = np.empty(rows.size + part.halo.size)
+        _exchange(comm, part, scale, ext, costs)
+        L = part.local(rows.L)
+        which = np.repeat(np.arange(rows.size), np.diff(L.indptr))
+        M = sp.csr_array((L.data * ext[which] * ext[L.indices], L.indices, L.indptr), L.shape)
+        work = np.empty_like(ext)
+
+        def matvec(q: np.ndarray) -> np.ndarray:
+            _exchange(comm, part, q, work, costs)
+            return M @ work
+
+        def dot(a: np.ndarray, b: np.ndarray) -> float:
+            return comm.allreduce(float(a @ b), op=MPI.SUM)
+
+        start = np.random.default_rng(seed).standard_normal(problem.n)[mine]
+        bipartite = problem.__dict__.get("is_bipartite", False)
+        return lanczos_bounds(
+            matvec, dot, rows.degrees, start, problem.n, bipartite, rtol, max_steps
+        )
+
+    def summary(key: tuple, compute: Callable[[], Any]) -> Any:
+        return comm.bcast(compute() if comm.Get_rank() == 0 else None, root=0)
+
+    problem.provide("spectral_bounds", bounds)
+    problem.provide("spectral_summary", summary)
+
+
+def _residual_scale(
+    comm: Any, problem: Problem, plan_of: Layout, rows: Rows, free: np.ndarray
+) -> float:
+    """``Problem.residual_scale`` over the ranks: ``||x~||``, or on an anchored problem the
+    norm of the reduced right-hand side ``x~_F - 2 L_FA a`` over the free rows."""
+    from mpi4py import MPI
+
+    xt = rows.xt
+    if problem.anchored:
+        at = plan_of.positions(problem.anchor_index)
+        xt = xt - 2.0 * (rows.L[:, at] @ problem.anchor_values)
+    local = safe_norm(xt[free])
+    norm = float(np.sqrt(comm.allreduce(local * local, op=MPI.SUM)))
+    return norm if norm > 0 else 1.0
 
 
 def run(
@@ -210,41 +332,56 @@ def run(
             f"relest-opt mpi: {solver} does not take known nodes over MPI; "
             f"{' and '.join(ANCHORED_SCHEMES)} do (the anchored agents hold their values)"
         )
+    if problem.dim != 1:
+        raise InvalidProblem(
+            f"relest-opt mpi runs scalar states; this problem has {problem.dim} coordinates "
+            "per node (solve it in one process, or one coordinate at a time)"
+        )
     rank = comm.Get_rank()
     started = time.perf_counter()
     impl, merged = checked_options(problem, solver, options)
     plan_of = layout(comm, problem, partition_method)
+    rows = rows_of(problem, plan_of, rank)
+    part = halo_of(rows, plan_of.bounds)
     if solver == "cg":
-        return _cg(comm, problem, impl, merged, started, plan_of)
-    model = impl.build(problem, merged)
-    plan = model.plan
-    order = plan_of.order
-    part = partition(
-        plan_of.permute(model.F), model.u[order], plan_of.permute(problem.normal.L),
-        problem.normal.xt[order], rank, plan_of.bounds,
-    )  # fmt: skip
+        return _cg(comm, problem, impl, merged, started, plan_of, rows, part)
+    _spectrum_over_ranks(comm, problem, plan_of, rows, part)
+    x0 = np.zeros(problem.n) if merged["x0"] is None else np.array(merged["x0"], dtype=float)
+    if solver == "min-norm-consensus":  # its plan's eta (solvers/min_norm.py); its W below
+        plan = Plan(eta=spectral_summary(problem).eta_star)
+    else:
+        plan = impl.plan(problem, merged, x0)  # the in-process solver's own parameters
+    F, u = rows.system(plan.eta)
+    mine = plan_of.order[rows.lo : rows.hi]  # the rank's nodes, in local order
+    free = np.ones(rows.size, dtype=bool)  # the equations: the free agents' rows
+    x = x0[mine]
+    if problem.anchored:  # kit.consensus.hold_anchors, on these rows
+        held = np.isin(mine, problem.anchor_index)
+        free[held] = False
+        keep = sp.diags_array(1.0 - held)
+        F = sp.csr_array(keep @ F + sp.diags_array(held * 1.0) @ rows.identity())
+        F.sort_indices()
+        u = np.where(held, 0.0, u)
+        known = dict(zip(problem.anchor_index.tolist(), problem.anchor_values, strict=True))
+        x[held] = [known[i] for i in mine[held].tolist()]
+    F = part.local(F)
+    L = part.local(rows.L)
     consensus = None  # min-norm-consensus: the agents' rows of W, in the same local columns
     if solver == "min-norm-consensus":
-        W = plan_of.permute(metropolis_weights(problem))
-        consensus = partition(W, model.u[order], plan_of.permute(problem.normal.L),
-                              problem.normal.xt[order], rank, plan_of.bounds).F  # fmt: skip
+        W = metropolis_weights(problem, block=(rows.lo, rows.hi), order=plan_of.order)
+        consensus = part.local(W)
+    scale = _residual_scale(comm, problem, plan_of, rows, free)
     built = time.perf_counter() - started
     from relest_opt.kit.consensus import check_interval
 
     every = check_interval(merged["check_every"], problem.n)
     tol, budget = merged["tol"], merged["max_iter"]
     k = part.size
-    x = np.array(model.x0[order][part.lo : part.hi], dtype=float)
     prev = x.copy() if plan.update is not None and consensus is None else None
     z = x.copy() if consensus is not None else None  # z(0) = x(0): the running average
     ext = np.empty(k + part.halo.size)
     y, out = np.empty(k), np.empty(k)
     costs = Costs()
-    scale = problem.residual_scale
-    # the equations are the free agents' rows (an anchor's own row is not one)
-    free = np.ones(k, dtype=bool)
-    if problem.anchored:
-        free[np.isin(order[part.lo : part.hi], problem.anchor_index)] = False
     residuals: list[float] = []
     t, converged, diverged = 0, False, False
     comm.Barrier()
@@ -256,7 +393,7 @@ def run(
             _exchange(comm, part, z, zext, costs)
         if t % every == 0 or t == budget:
             state = ext if z is None else ext - zext  # what the agents report: x, or x - z
-            g = (2.0 * (part.L @ state) - part.xt)[free]
+            g = (2.0 * (L @ state) - rows.xt)[free]
             local = float(g @ g) if np.all(np.isfinite(g)) else float("inf")
             total = comm.allreduce(local, op=MPI.SUM)
             costs.reductions += 1
@@ -270,8 +407,8 @@ def run(
                 break
             if t >= budget:
                 break
-        y[:] = part.F @ ext
-        y += part.u
+        y[:] = F @ ext
+        y += u
         if z is not None:  # z <- W z + (x(t+1) - x(t)), with W's rows in the same columns
             z = consensus @ zext + (y - x)
             x, y = y, x
@@ -341,21 +478,19 @@ def _cg(
     merged: Mapping[str, Any],
     started: float,
     plan_of: Layout,
+    rows: Rows,
+    part: Halo,
 ):
     """Jacobi-preconditioned CG on ``L x = x~ / 2`` over the ranks (module text)."""
     from mpi4py import MPI
 
-    rank = comm.Get_rank()
-    L = sp.csr_array(problem.normal.L)
-    b_global = 0.5 * problem.normal.xt
-    b_global = b_global - b_global.mean()  # as the in-process cg: L x = b needs 1^T b = 0
-    order = plan_of.order
-    Lp = plan_of.permute(L)
-    part = partition(Lp, b_global[order], Lp, problem.normal.xt[order], rank, plan_of.bounds)
+    b = 0.5 * rows.xt  # this rank's rows of b
+    # as the in-process cg: L x = b needs 1^T b = 0 (the mean of b over every rank)
+    b = b - comm.allreduce(float(b.sum()), op=MPI.SUM) / problem.n
+    L = part.local(rows.L)
     built = time.perf_counter() - started
     k = part.size
-    b = part.u  # this rank's rows of b
-    inverse = 1.0 / Lp.diagonal()[part.lo : part.hi] if merged["preconditioner"] == "jacobi" else 1
+    inverse = 1.0 / rows.degrees if merged["preconditioner"] == "jacobi" else 1
     costs = Costs()
 
     def dot(a: np.ndarray, c: np.ndarray) -> float:
@@ -381,7 +516,7 @@ def _cg(
         if t >= budget or not np.isfinite(residual):
             break
         _exchange(comm, part, p, ext, costs)
-        q = part.F @ ext  # rows of L p
+        q = L @ ext  # rows of L p
         alpha = rz / dot(p, q)
         x += alpha * p
         r -= alpha * q

@@ -595,14 +595,17 @@ def cmd_mpi(args: argparse.Namespace) -> int:
             "slower per iteration)",
             file=sys.stderr,
         )
-    problem = Problem.simulate(index_from_spec(args.graph), seed=args.seed, noise=args.noise)
-    problem = _anchored(problem, args)
+    if args.graph:
+        problem = Problem.simulate(index_from_spec(args.graph), seed=args.seed, noise=args.noise)
+        problem = _anchored(problem, args)
+    else:  # every rank reads the file (or the data set): index arrays and values, no matrix
+        problem = _read(args.measurements, args) if args.measurements else _dataset(args)
     options = _options_by_solver(args.option, [args.solver])[args.solver]
     solution, costs = mpi.run(comm, problem, args.solver, options, args.partition)
     if solution is None:  # the other ranks: rank 0 reports
         return 0
     record = Record.from_solution(solution).describe(problem)
-    record.graph = args.graph
+    record.graph = args.graph or args.measurements or args.dataset
     if args.output:
         _write_estimate(Path(args.output), problem, solution.x)
     code = 0 if solution.converged else 1
@@ -848,6 +851,29 @@ OPTION_HELP = (
 )
 
 
+def _file_sources(p: argparse.ArgumentParser, source: Any) -> None:
+    """``--measurements FILE`` and ``--dataset NAME`` (in the ``source`` group beside
+    ``--graph``), and how to read a file."""
+    source.add_argument(
+        "--measurements",
+        metavar="FILE",
+        help="your measurements: CSV with header i,j,value[,weight], or a 2-D pose graph "
+        "(.g2o: VERTEX_SE2/EDGE_SE2, .graph: TORO VERTEX2/EDGE2)",
+    )
+    source.add_argument(
+        "--dataset", metavar="NAME", help="a shipped data set (relest-opt datasets)"
+    )
+    p.add_argument(
+        "--format", choices=("csv", "g2o", "toro"), help="file format (default: guessed)"
+    )
+    p.add_argument(
+        "--coordinate",
+        choices=("x", "y"),
+        default="x",
+        help="pose graphs: the translation coordinate to estimate (default x)",
+    )
+
+
 def _anchor_argument(parser: argparse.ArgumentParser, which: str = "") -> None:
     """``--anchor LABEL[=VALUE]``, read by :func:`_anchored`."""
     parser.add_argument(
@@ -976,24 +1002,7 @@ def _parser() -> argparse.ArgumentParser:
                 default=None,
                 help="reference solver (default: pinv, or sparse-direct if too big)",
             )
-        source.add_argument(
-            "--measurements",
-            metavar="FILE",
-            help="your measurements: CSV with header i,j,value[,weight], or a 2-D pose graph "
-            "(.g2o: VERTEX_SE2/EDGE_SE2, .graph: TORO VERTEX2/EDGE2)",
-        )
-        source.add_argument(
-            "--dataset", metavar="NAME", help="a shipped data set (relest-opt datasets)"
-        )
-        p.add_argument(
-            "--format", choices=("csv", "g2o", "toro"), help="file format (default: guessed)"
-        )
-        p.add_argument(
-            "--coordinate",
-            choices=("x", "y"),
-            default="x",
-            help="pose graphs: the translation coordinate to estimate (default x)",
-        )
+        _file_sources(p, source)
         _option_argument(p)
         if name in ("solve", "compare"):
             p.add_argument(
@@ -1027,11 +1036,14 @@ def _parser() -> argparse.ArgumentParser:
     p = sub.add_parser(
         "mpi",
         help="a distributed scheme as MPI processes: mpiexec -n P relest-opt mpi ...",
-        description="Run under mpiexec; every rank simulates the problem of --graph and "
-        "--seed (as Problem.simulate(index_from_spec(SPEC), seed=S)), keeps its block of "
-        "nodes and exchanges halo states with its neighbouring ranks; rank 0 reports.",
+        description="Run under mpiexec; every rank simulates the measurements of --graph and "
+        "--seed (as Problem.simulate(index_from_spec(SPEC), seed=S)) or reads the file, "
+        "builds only its block of nodes' rows and exchanges halo states with its "
+        "neighbouring ranks; rank 0 reports.",
     )
-    p.add_argument("--graph", required=True, help=graph_help)
+    source = p.add_mutually_exclusive_group(required=True)
+    source.add_argument("--graph", help=graph_help)
+    _file_sources(p, source)
     p.add_argument("--solver", required=True, help=f"one of {', '.join(MPI_SCHEMES)}")
     p.add_argument("--seed", type=int, default=0, help="simulation seed (default 0)")
     p.add_argument("--noise", default="uniform", help="noise model (default uniform)")

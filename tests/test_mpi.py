@@ -144,3 +144,28 @@ def test_a_rank_builds_only_its_rows_and_rank_0_the_views_of_the_core_check(
     assert report["status"] == "converged"
     assert report["views"][1] == []  # rank 1: its rows from the pairs, no n x n matrix
     assert "normal" in report["views"][0]  # rank 0: the core's check of the gathered estimate
+
+
+def test_your_own_measurements_file_runs_over_two_processes(tmp_path):
+    simulated = ro.Problem.simulate(index_from_spec("grid:15:15"), seed=2)
+    lines = ["i,j,value"] + [
+        f"n{i},n{j},{v!r}"
+        for i, j, v in zip(
+            simulated.src.tolist(), simulated.dst.tolist(), simulated.values.tolist(), strict=True
+        )
+    ]
+    (tmp_path / "meas.csv").write_text("\n".join(lines) + "\n")
+    out = tmp_path / "est.csv"
+    command = [MPIEXEC, "-n", "2", str(BIN / "relest-opt"), "mpi", "--measurements",
+               str(tmp_path / "meas.csv"), "--solver", "chebyshev", "--output", str(out),
+               "--json"]  # fmt: skip
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"}
+    done = subprocess.run(command, capture_output=True, text=True, timeout=300, env=env)
+    assert done.returncode == 0, done.stderr
+    problem = ro.Problem.read(tmp_path / "meas.csv")
+    here = ro.solve(problem, "chebyshev")
+    rows = np.loadtxt(out, delimiter=",", skiprows=1, dtype=str)
+    x = rows[:, 1].astype(float)
+    assert list(rows[:, 0]) == [str(node) for node in problem.nodes]
+    assert json.loads(done.stdout)["iterations"] == here.iterations
+    assert np.max(np.abs(x - here.x)) < 1e-12

@@ -22,7 +22,8 @@ one ``allreduce`` gives the relative residual of the stopping test (counted apar
 agents' messages). Rank 0 gathers the estimate and the core judges it like any solver's.
 
 Costs per run: messages and bytes per iteration per rank (the agents' exchanges), the
-reductions, wall time per iteration, the partition's edge cut and load imbalance.
+reductions, wall time per iteration, the partition's edge cut and load imbalance, and each
+rank's peak resident memory at the end of the run (before rank 0's check).
 Schemes: those whose update is elementwise and that report their state (``sigma0``,
 ``sigma-eta``, ``over-relaxation``, ``heavy-ball``, ``chebyshev``); ``min-norm-consensus``,
 whose agents also run average consensus on their states (a second halo exchange per step, of
@@ -37,6 +38,7 @@ residual is then taken over the free agents' rows, as the core does.
 
 from __future__ import annotations
 
+import resource
 import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
@@ -437,6 +439,8 @@ def _finish(comm, problem, impl, merged, x, t, costs, part, residuals, every, co
         "reductions": costs.reductions,
         "seconds_per_iteration": elapsed / max(t, 1),
         "halo": int(part.halo.size),
+        # this rank's peak resident memory so far (Linux: KiB), the judge's views excluded
+        "peak_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
     }
     counts = comm.gather(x.size, root=0)
     pieces = comm.gather(x, root=0)
@@ -456,6 +460,7 @@ def _finish(comm, problem, impl, merged, x, t, costs, part, residuals, every, co
         "reductions": costs.reductions,
         "seconds_per_iteration": max(g["seconds_per_iteration"] for g in gathered),
         "halo_per_rank": [g["halo"] for g in gathered],
+        "peak_mib_per_rank": [round(g["peak_mib"], 1) for g in gathered],
         "load_imbalance": float(sizes.max() / sizes.mean()),
         "edge_cut": int(np.sum(owner_u != owner_v)),
     }

@@ -50,6 +50,9 @@ class AMGCG(LaplacianIteration):
         finally:
             np.random.set_state(state)
 
+    def inverse(self, model: Any) -> Any:
+        return model[0].aspreconditioner(cycle="V").matvec  # one V-cycle
+
     def iterate(
         self, model: Any, b: np.ndarray, x0: np.ndarray | None, rtol: float, max_iter: int
     ) -> tuple[np.ndarray, int, bool, str]:

@@ -38,6 +38,9 @@ class ApproxCholCG(LaplacianIteration):
         config = approx_chol.Config(seed=options["seed"], split=options["split"])
         return problem.normal.L, approx_chol.factorize(problem.normal.L, config=config)
 
+    def inverse(self, model: Any) -> Any:
+        return model[1].matvec  # the factor's solve: the preconditioner CG applies
+
     def iterate(
         self, model: Any, b: np.ndarray, x0: np.ndarray | None, rtol: float, max_iter: int
     ) -> tuple[np.ndarray, int, bool]:

@@ -49,6 +49,9 @@ class ApxcholPCG(LaplacianIteration):
             exact_clique_max_degree=options["exact_clique_max_degree"],
         )
 
+    def inverse(self, model: Any) -> Any:
+        return model.apply  # the factor's preconditioner apply
+
     def iterate(
         self, model: Any, b: np.ndarray, x0: np.ndarray | None, rtol: float, max_iter: int
     ) -> tuple[np.ndarray, int, bool]:

@@ -111,4 +111,5 @@ class Auto(Solver):
             trace=outcome.trace,
             message=outcome.message,
             info={**outcome.info, **info},
+            preconditioner=outcome.preconditioner,
         )

@@ -119,3 +119,31 @@ def test_the_bound_is_cheap_where_chung_suffices_and_kept_across_forget():
     assert bound.source == "Chung's bound" and bound.value < 1e-10
     problem.forget_derived()
     assert problem.known(lambda key: key == ("certify", "chung")) is not None
+
+
+@pytest.mark.parametrize(
+    ("solver", "spec"),
+    [
+        ("approx-chol-cg", "grid:60:60"),
+        ("approx-chol-cg", "wgrid:60:60:spread=10000.0:seed=1"),
+        ("approx-chol-cg", "delaunay:4000:seed=2"),
+        ("amg-cg", "delaunay:4000:seed=2"),
+    ],
+)
+def test_the_preconditioned_l1_floor_is_below_the_exact_l1_and_gives_the_same_verdict(spec, solver):
+    from relest_opt.core.spectral import preconditioned_lambda_1
+    from relest_opt.graphs import index_from_spec
+
+    index = index_from_spec(spec)
+    solution = ro.solve(ro.Problem.simulate(index, seed=0), solver)  # certified with it
+    problem = ro.Problem.simulate(index, seed=0)
+    impl = ro.get_solver(solver)()
+    model = impl.build(problem, impl.option_schema().merge({}, problem))
+    found = preconditioned_lambda_1(problem, impl.inverse(model))
+    plain = ro.Problem.simulate(index, seed=0)  # the same x judged through the spectrum
+    bound = ro.error_bound(plain, solution.x)
+    assert solution.status == ("converged" if bound.value <= ERROR_BOUND_LIMIT else "inaccurate")
+    floor, steps = found
+    exact = ro.spectral_summary(problem).lambda_1
+    assert 0.3 * exact <= floor <= exact and steps < 100
+    assert bound.value <= solution.error_bound <= 3.5 * bound.value  # the floor's margin

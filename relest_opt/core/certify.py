@@ -19,7 +19,9 @@ from the measurements (``c eps ||D^-1/2 (2 |L| |x| + |C^T| |W y|)|| / ||D^-1/2 x
 the largest row count plus 3; ``|C^T| |W y|`` sums each node's ``|w_k y_k|``, which
 cancellation can leave far above ``|x~|``).
 ``l_max <= 2``. ``l_1`` comes from the cheapest source that suffices: Chung's bound
-``l_1 >= w_min / (diam vol)`` (diameter bounded by one breadth-first search), then the
+``l_1 >= w_min / (diam vol)`` (diameter bounded by one breadth-first search), then, when the
+solver hands over its preconditioner (``Outcome.preconditioner``), half the Ritz value less
+its residual from preconditioned LOBPCG (a fraction of a second at 10^5 nodes), then the
 spectral summary (dense up to 1000 nodes, shift-invert or Lanczos above; computed up to
 :data:`SPECTRAL_MAX_NODES` nodes, :data:`GEOMETRIC_MAX_NODES` on geometric graphs, or whenever
 it is already known), less its own round-off. Where the rounding term alone exceeds the
@@ -29,6 +31,7 @@ limit, no float64 answer can be certified: the problem is beyond double precisio
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -87,12 +90,20 @@ class ErrorBound:
 
 
 def error_bound(
-    problem: Problem, x: np.ndarray, gradient: np.ndarray | None = None, *, spectral: bool = True
+    problem: Problem,
+    x: np.ndarray,
+    gradient: np.ndarray | None = None,
+    *,
+    spectral: bool = True,
+    preconditioner: Callable[[np.ndarray], np.ndarray] | None = None,
 ) -> ErrorBound:
     """Bound the relative error of ``x`` against the least-squares estimate (module text).
 
     ``spectral=False`` uses only the cheap bounds; ``True`` computes ``l_1`` when they do not
-    suffice (cached on the problem) where that costs at most seconds (:func:`_affordable`).
+    suffice (cached on the problem) where that costs at most seconds (:func:`_affordable`):
+    with ``preconditioner`` (``v -> ~L^+ v``, the solver's own: ``Outcome.preconditioner``)
+    by preconditioned LOBPCG (:func:`relest_opt.core.spectral.preconditioned_lambda_1`, a
+    fraction of a second at 10^5 nodes), else by the spectral summary.
 
     Examples
     --------
@@ -123,7 +134,11 @@ def error_bound(
     if lam1 <= 0.0 or (rho + rounding) * 2.0 > ERROR_BOUND_LIMIT * lam1:
         known = None if problem.anchored else _known_lambda_1(problem)
         if known is None and spectral and _affordable(problem):
-            known = _anchored_lambda(problem) if problem.anchored else _spectral_lambda_1(problem)
+            if problem.anchored:
+                known = _anchored_lambda(problem)
+            else:
+                known = _preconditioned_lambda_1(problem, preconditioner)
+                known = known or _spectral_lambda_1(problem)
         if known is None:
             why = UNKNOWN.format(n=problem.n) if spectral else "l_1 not computed (spectral=False)"
             return ErrorBound(None, None, None, why)
@@ -245,6 +260,9 @@ def _eccentricity(problem: Problem) -> float:
 
 
 def _known_lambda_1(problem: Problem) -> tuple[float, str] | None:
+    found = problem.known(lambda key: key == ("certify", "preconditioned"))
+    if found is not None:
+        return _lobpcg_floor(found)
     summary = problem.known(
         lambda key: (
             key == ("certify", "spectral")
@@ -252,6 +270,29 @@ def _known_lambda_1(problem: Problem) -> tuple[float, str] | None:
         )
     )
     return None if summary is None else _floor_of(problem, summary.lambda_1)
+
+
+PRECONDITIONED_MIN_NODES = 1000  # below, the dense spectrum costs milliseconds
+
+
+def _preconditioned_lambda_1(
+    problem: Problem, preconditioner: Callable[[np.ndarray], np.ndarray] | None
+) -> tuple[float, str] | None:
+    if preconditioner is None or problem.n <= PRECONDITIONED_MIN_NODES:
+        return None
+    from relest_opt.core.spectral import preconditioned_lambda_1
+
+    found = problem.derived(
+        ("certify", "preconditioned"),
+        lambda: preconditioned_lambda_1(problem, preconditioner),
+        keep=True,
+    )
+    return None if found is None else _lobpcg_floor(found)
+
+
+def _lobpcg_floor(found: tuple[float, int]) -> tuple[float, str]:
+    floor, steps = found
+    return floor, f"preconditioned LOBPCG l_1 ({steps} iterations)"
 
 
 def _spectral_lambda_1(problem: Problem) -> tuple[float, str]:

@@ -180,7 +180,7 @@ def judge(
             info["optimality"] = optimality(problem, x, loss)
             message = "; ".join(part for part in (message, info["optimality"]) if part)
     else:
-        bound = error_bound(problem, x, gradient)
+        bound = error_bound(problem, x, gradient, preconditioner=outcome.preconditioner)
         status, message = _certified(problem, bound, residual, tol, message)
     return Solution(
         solver=impl.name,

@@ -15,7 +15,7 @@ import abc
 import enum
 import importlib
 import importlib.metadata as metadata
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field, replace
 from typing import Any, ClassVar
 
@@ -81,6 +81,10 @@ class Outcome:
     trace: Trace | None = None
     message: str = ""
     info: Mapping[str, Any] = field(default_factory=dict)
+    # an approximate inverse of L (v -> ~L^+ v) the solver built, e.g. its preconditioner:
+    # the core's error bound may use it to compute l_1 fast (core.certify); it only speeds
+    # that computation up, never decides a verdict
+    preconditioner: Callable[[np.ndarray], np.ndarray] | None = None
 
 
 @dataclass(frozen=True)

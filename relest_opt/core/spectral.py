@@ -497,3 +497,66 @@ def lanczos_bounds(
     upper = 2.0 if bipartite else min(2.0, tm + rm)
     converged = beta <= 1e-14 or (r1 <= rtol * t1 and rm <= rtol * tm)
     return SpectralBounds(lower, upper, t1, tm, r1, rm, k, f"lanczos ({k} steps)", converged)
+
+
+PRECONDITIONED_ACCEPT = 0.25  # theta is taken once its residual bound is this share of it
+PRECONDITIONED_MAX_ITER = 150
+
+
+def preconditioned_lambda_1(
+    problem: Problem,
+    inverse: Callable[[np.ndarray], np.ndarray],
+    *,
+    seed: int = BOUNDS_SEED,
+    max_iter: int = PRECONDITIONED_MAX_ITER,
+) -> tuple[float, int] | None:
+    """A floor under ``l_1`` of ``Lsym`` by LOBPCG (one vector) on the pencil ``(L, D)``,
+    preconditioned by ``inverse`` (``v -> ~L^+ v``: a fast Laplacian solver's own
+    preconditioner), and the iterations it took; None if it did not settle within ``max_iter``.
+
+    The Ritz value ``theta`` of a unit ``w`` orthogonal to the kernel ``D^1/2 1`` is at least
+    ``l_1``, and an eigenvalue of ``Lsym`` lies within ``r = ||Lsym w - theta w||`` of it. Once
+    ``r <= theta / 4``, the floor is ``(theta - r) / 2``: the eigenvalue near ``theta`` is
+    taken to be ``l_1``, as any eigensolver's answer is, and the factor 1/2 leaves room for a
+    cluster just below ``theta`` that one vector does not resolve (on a grid with weights over
+    1e-4..1e4 at 10^5 nodes ``theta`` came out 0.8% above ``l_1``). Measured at 10^5 nodes
+    with approx-chol's factor: 12-25 iterations, 0.14-0.29 s, where shift-invert by a sparse
+    LU took 1.0-13.7 s (Delaunay). ``inverse`` only steers the search: the floor is computed
+    from ``L`` and ``D`` themselves."""
+    import warnings
+
+    L = sp.csr_array(problem.normal.L)
+    n = L.shape[0]
+    root = np.sqrt(L.diagonal())
+    rows = np.repeat(np.arange(n), np.diff(L.indptr))
+    # Lsym = D^-1/2 L D^-1/2 itself (as in spectral_bounds): lobpcg's residual norm is then r
+    M = sp.csr_array((L.data / root[rows] / root[L.indices], L.indices, L.indptr), shape=(n, n))
+
+    def apply(block: np.ndarray) -> np.ndarray:  # D^1/2 L^+ D^1/2 ~ Lsym^+
+        block = np.asarray(block, dtype=float).reshape(n, -1)
+        return np.column_stack([root * inverse(np.ascontiguousarray(root * c)) for c in block.T])
+
+    P = spla.LinearOperator((n, n), matvec=apply, matmat=apply, dtype=float)
+    kernel = (root / np.linalg.norm(root))[:, None]
+    w = np.random.default_rng(seed).standard_normal((n, 1))
+    used, tol = 0, None
+    while used < max_iter:
+        steps = 15 if tol is None else max_iter - used
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # "not reaching the requested tolerance": checked
+            _, w, history = spla.lobpcg(M, w, M=P, Y=kernel, tol=tol or 1e-300, maxiter=steps,
+                                        largest=False, retResidualNormsHistory=True)  # fmt: skip
+        used += max(len(history) - 1, 1)
+        v = w[:, 0] - kernel[:, 0] * float(kernel[:, 0] @ w[:, 0])
+        norm = float(np.linalg.norm(v))
+        if not np.isfinite(norm) or norm <= 0.0:
+            return None
+        v /= norm
+        theta = float(v @ (M @ v))
+        bound = float(np.linalg.norm(M @ v - theta * v))
+        if theta <= 0.0:
+            return None
+        if bound <= PRECONDITIONED_ACCEPT * theta:
+            return 0.5 * (theta - bound), used
+        tol, w = 0.5 * PRECONDITIONED_ACCEPT * theta, v[:, None]
+    return None

@@ -20,7 +20,7 @@ definite system is solved instead and the anchors keep their values.
 from __future__ import annotations
 
 import abc
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from typing import Any, ClassVar
 
 import numpy as np
@@ -69,6 +69,12 @@ class LaplacianIteration(Solver):
 
     def build(self, problem: Problem, options: Mapping[str, Any]) -> Any:
         return self.prepare(problem, options)
+
+    def inverse(self, model: Any) -> Callable[[np.ndarray], np.ndarray] | None:
+        """``v -> ~L^+ v`` from what :meth:`prepare` built (the preconditioner), handed to the
+        core in ``Outcome.preconditioner`` to compute ``l_1`` for its error bound fast; None
+        (the default) when the method has no good one."""
+        return None
 
     @staticmethod
     def system(problem: Problem) -> Any:
@@ -119,4 +125,5 @@ class LaplacianIteration(Solver):
             else f"residual {residual:.2e} after {total} iterations"
             + (f"; {reason}" if reason else ""),
             info={"true_residual": residual},
+            preconditioner=None if problem.anchored else self.inverse(model),
         )

@@ -33,7 +33,7 @@ from typing import Any
 from relest_opt.core.environment import describe_machine, machine_info, results_checksum
 from relest_opt.reports.common import pyplot, write_readme
 
-SIDES = (100, 316, 1000)
+SIDES = (100, 316, 1000, 3163)  # to 10^7 nodes: each rank builds its rows only
 STEPS = 300
 PINNED = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
 NETWORK = {"latency_s": 2e-6, "seconds_per_mib": 1e-4}  # assumed: an InfiniBand-class fabric
@@ -77,6 +77,7 @@ def measure(log: Callable[[str], None]) -> tuple[dict[str, float], list[dict[str
                     "bytes_per_step": max(costs["bytes_per_iteration_per_rank"]),
                     "edge_cut": costs["edge_cut"],
                     "set_up_s": report["build_time"],
+                    "peak_mib": max(costs["peak_mib_per_rank"]),
                 }
             )
             log(f"mpi: grid {side} x {side} on {ranks} rank(s)")
@@ -114,21 +115,23 @@ def write(out: Path, log: Callable[[str], None] = lambda _: None) -> list[Path]:
         + f". Results checksum {results_checksum(rows)}.",
         "",
         "`sigma-eta` (eta = 0.5) for a fixed 300 steps on 2-D grids, contiguous partition, "
-        "BLAS/OpenMP pinned to one thread; every rank builds the whole problem (so 10^7 nodes, "
-        "~10 GB per rank, is not run on this 24 GB machine). Ping-pong between two ranks: "
+        "BLAS/OpenMP pinned to one thread; every rank simulates the measurements (index "
+        "arrays and values) and builds only its own rows of the matrices; peak memory is the "
+        "largest rank's at the end of the run (rank 0 then builds the whole problem's views for "
+        "the core's check, not counted). Ping-pong between two ranks: "
         f"latency {link['latency_s'] * 1e6:.2f} us, {link['seconds_per_mib'] * 1e3:.3f} ms per "
         "MiB (shared memory).",
         "",
         "| n | ranks | s per step | model | messages per step per rank | bytes per step per rank "
-        "| edge cut | set-up s |",
-        "|---|---|---|---|---|---|---|---|",
+        "| edge cut | set-up s | peak MiB per rank |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         predicted = model(fit, link, r["n"], r["ranks"], strips=True)
         lines.append(
             f"| {r['n']} | {r['ranks']} | {r['seconds_per_step']:.2e} | {predicted:.2e} | "
             f"{r['messages_per_step']:.2f} | {r['bytes_per_step']:.0f} | {r['edge_cut']} | "
-            f"{r['set_up_s']:.2f} |"
+            f"{r['set_up_s']:.2f} | {r['peak_mib']:.0f} |"
         )
     speedups = [
         (a["n"], a["seconds_per_step"] / b["seconds_per_step"])

@@ -61,7 +61,7 @@ def measure_speed(
     grid and random 4-regular graph (the memory run uses the last)."""
     graphs = list(graphs or [f"grid:{grid_side}:{grid_side}", f"expander:{expander_n}:4:seed=0"])
     machine = describe_machine(machine_info())
-    exact_rows, build_rows, step_rows, setup_rows = [], [], [], []
+    exact_rows, build_rows, step_rows, setup_rows, user_rows = [], [], [], [], []
     for spec in graphs:
         log(f"{spec}: building the problem")
         index = index_from_spec(spec)
@@ -70,6 +70,8 @@ def measure_speed(
         log(f"{spec}: exact solvers and direct package calls")
         rows = _exact(problem, spec, repeats)
         exact_rows += rows
+        log(f"{spec}: the user's path (ro.solve of a fresh problem)")
+        user_rows += _user_path(index, spec, rows, repeats)
         build = statistics.median(build_times)
         suite = [r for r in rows if r[1].startswith("relest-opt")]
         if suite:  # none converged (a chimera at 10^5): no solve to set the build against
@@ -91,6 +93,17 @@ def measure_speed(
             exact_rows,
             machine,
             _exact_findings(exact_rows),
+        ),
+        _measurement(
+            "The user's path: ro.solve(fresh problem, 'auto') against a plain build and call",
+            "Wall seconds of `ro.solve(problem, 'auto', tol=1e-8)` on a Problem just simulated "
+            "(no view built: the normal equations, auto's choice, the solve and the core's "
+            f"check with its error bound all count; median of {repeats}) against a plain "
+            "numpy/scipy build of L and x~ from the same pairs (COO to CSR) plus the fastest "
+            "direct package call above; `ratio` = auto / (plain build + direct call).",
+            USER_COLUMNS,
+            user_rows,
+            machine,
         ),
         _measurement(
             "Problem build against one solve",
@@ -177,6 +190,40 @@ def _exact(problem: Problem, spec: str, repeats: int) -> list[list[Any]]:
     reached = [r[4] for r in rows if "(direct)" in r[1] and r[5] <= DIRECT_SLACK * TOL]
     best_direct = min(reached) if reached else None
     return [[*row[:6], row[4] / best_direct if best_direct else None, row[6]] for row in rows]
+
+
+USER_COLUMNS = ["graph", "auto wall (s)", "solver build + solve (s)", "views, choice, check (s)"]
+USER_COLUMNS += ["core", "plain L build (s)", "fastest direct (s)", "ratio"]
+
+
+def plain_normal(problem: Problem) -> tuple[sp.csr_array, np.ndarray]:
+    """``L`` and ``x~`` from the problem's pairs with plain numpy/scipy (one COO-to-CSR build,
+    duplicates summed; two bincounts): the baseline of relest-opt's own build (issue 17)."""
+    n, src, dst = problem.n, problem.src.astype(np.int32), problem.dst.astype(np.int32)
+    half = 0.5 * problem.weights
+    rows, cols = np.concatenate([src, dst, src, dst]), np.concatenate([dst, src, src, dst])
+    data = np.concatenate([-half, -half, half, half])
+    L = sp.csr_array(sp.coo_array((data, (rows, cols)), shape=(n, n)))
+    flow = problem.weights * problem.values
+    return L, np.bincount(problem.dst, flow, n) - np.bincount(problem.src, flow, n)
+
+
+def _user_path(index: Any, spec: str, rows: list[list[Any]], repeats: int) -> list[list[Any]]:
+    peers = [r[4] for r in rows if "(direct)" in r[1] and r[5] <= DIRECT_SLACK * TOL]
+    runs = []
+    for _ in range(repeats):
+        fresh = Problem.simulate(index, seed=0)
+        wall, sol = _timed(lambda p=fresh: solve(p, "auto", tol=TOL))
+        other = Problem.simulate(index, seed=0)
+        plain, _ = _timed(lambda p=other: plain_normal(p))
+        runs.append((wall, sol.build_time + sol.solve_time, plain, str(sol.status)))
+    wall = statistics.median(r[0] for r in runs)
+    inner = statistics.median(r[1] for r in runs)
+    plain = statistics.median(r[2] for r in runs)
+    best = min(peers) if peers else None
+    verdict = ", ".join(sorted({r[3] for r in runs}))
+    ratio = wall / (plain + best) if best else None
+    return [[spec, wall, inner, wall - inner, verdict, plain, best, ratio]]
 
 
 def _pyamg(L: sp.csr_array, b: np.ndarray) -> tuple[float, float, np.ndarray]:

@@ -482,10 +482,13 @@ def cmd_speed(args: argparse.Namespace) -> int:
     from relest_opt.bench.speed import measure_speed
     from relest_opt.bench.store import ResultStore
 
-    if args.threads < 1:
-        raise RelestError(f"--threads must be >= 1, got {args.threads}")
+    if args.threads < 1 or args.repeats < 1:
+        raise RelestError(
+            f"--threads and --repeats must be >= 1, got {args.threads} and {args.repeats}"
+        )
     command = ["speed", "--store", args.store, "--grid-side", str(args.grid_side)]
     command += ["--expander-n", str(args.expander_n), "--steps", str(args.steps)]
+    command += ["--repeats", str(args.repeats)]
     from relest_opt.graphs.specs import parse_spec
 
     for spec in args.graph or []:
@@ -501,6 +504,7 @@ def cmd_speed(args: argparse.Namespace) -> int:
         grid_side=args.grid_side,
         expander_n=args.expander_n,
         steps=args.steps,
+        repeats=args.repeats,
         log=lambda text: print(text, file=sys.stderr, flush=True),
     )
     for result in results:
@@ -1131,6 +1135,9 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--grid-side", type=int, default=1000, help="grid side (default 1000)")
     p.add_argument("--expander-n", type=int, default=10**6, help="random 4-regular graph size")
     p.add_argument("--steps", type=int, default=10**4, help="distributed steps for the memory run")
+    p.add_argument(
+        "--repeats", type=int, default=3, help="interleaved repetitions; medians are reported"
+    )
     p.add_argument(
         "--threads", type=int, default=1, help="BLAS/OpenMP threads the timings are pinned to"
     )

@@ -605,7 +605,9 @@ def cmd_mpi(args: argparse.Namespace) -> int:
     else:  # every rank reads the file (or the data set): index arrays and values, no matrix
         problem = _read(args.measurements, args) if args.measurements else _dataset(args)
     options = _options_by_solver(args.option, [args.solver])[args.solver]
-    solution, costs = mpi.run(comm, problem, args.solver, options, args.partition)
+    solution, costs = mpi.run(
+        comm, problem, args.solver, options, args.partition, exchange=args.exchange
+    )
     if solution is None:  # the other ranks: rank 0 reports
         return 0
     record = Record.from_solution(solution).describe(problem)
@@ -1058,6 +1060,13 @@ def _parser() -> argparse.ArgumentParser:
         choices=("contiguous", "metis"),
         default="contiguous",
         help="blocks of node indices, or METIS through pymetis (default %(default)s)",
+    )
+    p.add_argument(
+        "--exchange",
+        choices=("point-to-point", "neighbourhood"),
+        default="point-to-point",
+        help="halo exchange: Isend/Irecv per neighbouring rank, or one Neighbor_alltoallv "
+        "(default %(default)s)",
     )
     _option_argument(p)
     p.add_argument("--json", action="store_true", help="print JSON")

@@ -169,3 +169,13 @@ def test_your_own_measurements_file_runs_over_two_processes(tmp_path):
     assert list(rows[:, 0]) == [str(node) for node in problem.nodes]
     assert json.loads(done.stdout)["iterations"] == here.iterations
     assert np.max(np.abs(x - here.x)) < 1e-12
+
+
+def test_a_neighbourhood_collective_exchanges_the_same_states(tmp_path):
+    plain, out = _mpi(tmp_path, "chebyshev")
+    collective, out_c = _mpi(tmp_path, "chebyshev", "--exchange", "neighbourhood")
+    assert plain.returncode == 0 and collective.returncode == 0, collective.stderr
+    a, b = json.loads(plain.stdout), json.loads(collective.stdout)
+    assert b["mpi"]["exchange"] == "neighbourhood" and a["iterations"] == b["iterations"]
+    assert b["mpi"]["bytes_per_iteration_per_rank"] == a["mpi"]["bytes_per_iteration_per_rank"]
+    assert out.read_text() == out_c.read_text()  # the same halo values, bit for bit

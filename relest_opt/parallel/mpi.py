@@ -15,7 +15,7 @@ default), or, for the exact values (``sigma-eta``'s optimal ``eta``, ``spectrum=
 rank 0 on the whole problem and broadcast. Rank 0 alone also builds the whole problem's views
 after the run, for the core's check of the gathered estimate. Each
 step is one halo exchange (point-to-point ``Isend``/``Irecv`` with each neighbouring rank of
-the states it needs) plus the local ``F x + u`` and the scheme's elementwise update, so the
+the states it needs, or ``--exchange neighbourhood``: one ``Neighbor_alltoallv``) plus the local ``F x + u`` and the scheme's elementwise update, so the
 iterates are those of the in-process solver up to the order of floating-point additions.
 Every ``check_every`` steps the ranks compute their rows of the gradient ``2 L x - x~`` and
 one ``allreduce`` gives the relative residual of the stopping test (counted apart from the
@@ -187,6 +187,20 @@ class Halo:
     halo: np.ndarray
     sends: dict[int, np.ndarray]  # rank -> local indices of owned states it needs
     receives: dict[int, slice]  # rank -> slice of the halo buffer it fills
+    topology: Any = None  # a distributed-graph communicator: one neighbourhood collective
+    send_order: Any = None  # with it: the owned states to send, neighbour after neighbour
+    send_counts: Any = None
+    receive_counts: Any = None
+
+    def neighbourhood(self, comm: Any) -> None:
+        """Exchange by ``Neighbor_alltoallv`` on a distributed-graph communicator of the
+        neighbouring ranks (MPI-3) instead of point-to-point messages: the same bytes, one
+        call a step, which an MPI may route better on a cluster."""
+        sources, targets = sorted(self.receives), sorted(self.sends)
+        self.topology = comm.Create_dist_graph_adjacent(sources, targets, reorder=False)
+        self.send_order = np.concatenate([self.sends[q] for q in targets] or [np.zeros(0, int)])
+        self.send_counts = [int(self.sends[q].size) for q in targets]
+        self.receive_counts = [self.receives[q].stop - self.receives[q].start for q in sources]
 
     @property
     def size(self) -> int:
@@ -240,6 +254,14 @@ def _exchange(comm: Any, part: Halo, x: np.ndarray, ext: np.ndarray, costs: Cost
 
     k = part.size
     ext[:k] = x
+    if part.topology is not None:
+        buffer = x[part.send_order]
+        part.topology.Neighbor_alltoallv(
+            [buffer, part.send_counts, MPI.DOUBLE], [ext[k:], part.receive_counts, MPI.DOUBLE]
+        )
+        costs.messages += len(part.send_counts)
+        costs.bytes += buffer.nbytes
+        return
     requests, buffers = [], []
     halo = ext[k:]
     for q, where in part.receives.items():
@@ -319,9 +341,14 @@ def run(
     solver: str,
     options: Mapping[str, Any],
     partition_method: str = "contiguous",
+    exchange: str = "point-to-point",
 ) -> tuple[Solution | None, dict[str, Any]]:
     """Run ``solver`` over the ranks of ``comm``; rank 0 gets the core's Solution and the
-    costs, the others ``(None, costs)``."""
+    costs, the others ``(None, costs)``. ``exchange``: ``"point-to-point"`` (``Isend`` and
+    ``Irecv`` with each neighbouring rank) or ``"neighbourhood"`` (one
+    ``Neighbor_alltoallv`` a step)."""
+    if exchange not in ("point-to-point", "neighbourhood"):
+        raise InvalidOption(f"--exchange must be point-to-point or neighbourhood, got {exchange!r}")
     from mpi4py import MPI
 
     if solver not in SCHEMES:
@@ -345,6 +372,8 @@ def run(
     plan_of = layout(comm, problem, partition_method)
     rows = rows_of(problem, plan_of, rank)
     part = halo_of(rows, plan_of.bounds)
+    if exchange == "neighbourhood":
+        part.neighbourhood(comm)
     if solver == "cg":
         return _cg(comm, problem, impl, merged, started, plan_of, rows, part)
     _spectrum_over_ranks(comm, problem, plan_of, rows, part)
@@ -454,6 +483,7 @@ def _finish(comm, problem, impl, merged, x, t, costs, part, residuals, every, co
     costs_all = {
         "ranks": size,
         "partition": plan_of.method,
+        "exchange": "point-to-point" if part.topology is None else "neighbourhood",
         "iterations": t,
         "messages_per_iteration_per_rank": [g["messages_per_iteration"] for g in gathered],
         "bytes_per_iteration_per_rank": [g["bytes_per_iteration"] for g in gathered],

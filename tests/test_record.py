@@ -10,7 +10,8 @@ import relest_opt as ro
 from relest_opt.bench.store import ResultStore
 from relest_opt.core.record import Record, json_default
 
-COMMITTED_STORE = Path(__file__).resolve().parents[1] / "reports/performance/results.sqlite"
+# the store of the first version's quick sweep (it was reports/performance/ until the full sweep)
+FIRST_STORE = Path(__file__).resolve().parent / "data/first-version-store.sqlite"
 
 
 def test_a_record_is_built_from_a_solution_its_problem_and_its_check():
@@ -35,7 +36,7 @@ def test_a_record_is_built_from_a_solution_its_problem_and_its_check():
 
 def test_records_stored_by_the_first_version_read_back(tmp_path):
     copy = tmp_path / "results.sqlite"
-    shutil.copy(COMMITTED_STORE, copy)
+    shutil.copy(FIRST_STORE, copy)
     records = ResultStore(copy).records("quick")
     assert len(records) == 160 and all(isinstance(r, Record) for r in records)
     assert all(r.key and r.machine for r in records)

@@ -209,17 +209,23 @@ def hold_anchors(
     converges for every eta in [0, 1), Sigma_0 on bipartite graphs included (``D_F^-1 A_FF``
     is substochastic and irreducible towards an anchor: spectral radius < 1). The spectrum
     that chose eta is the unanchored one, so no rate is predicted."""
-    anchored = problem.anchor_index
-    keep = np.ones(problem.n)
-    keep[anchored] = 0.0
-    F = sp.csr_array(sp.diags_array(keep) @ F + sp.diags_array(1.0 - keep))
-    F.sort_indices()
-    u = np.array(u)
-    u[anchored] = 0.0
+    held = np.zeros(problem.n, dtype=bool)
+    held[problem.anchor_index] = True
     x0 = np.array(x0, dtype=float)
-    x0[anchored] = problem.anchor_values
+    x0[problem.anchor_index] = problem.anchor_values
+    F, u = hold_rows(F, u, held, sp.eye_array(problem.n, format="csr"))
     info = {**plan.info, "anchors": "held at their values (eta from the unanchored spectrum)"}
     return F, u, x0, replace(plan, predicted_rate=None, info=info)
+
+
+def hold_rows(
+    F: sp.csr_array, u: np.ndarray, held: np.ndarray, identity: sp.csr_array
+) -> tuple[sp.csr_array, np.ndarray]:
+    """Rows ``held`` of ``(F, u)`` become the identity rows of ``identity`` (and 0): those
+    agents keep their state. ``identity`` has ``F``'s shape (a block of rows: an MPI rank's)."""
+    F = sp.csr_array(sp.diags_array(1.0 - held) @ F + sp.diags_array(held * 1.0) @ identity)
+    F.sort_indices()
+    return F, np.where(held, 0.0, u)
 
 
 def check_interval(check_every: int | str, n: int) -> int:

@@ -15,8 +15,9 @@ default), or, for the exact values (``sigma-eta``'s optimal ``eta``, ``spectrum=
 rank 0 on the whole problem and broadcast. Rank 0 alone also builds the whole problem's views
 after the run, for the core's check of the gathered estimate. Each
 step is one halo exchange (point-to-point ``Isend``/``Irecv`` with each neighbouring rank of
-the states it needs, or ``--exchange neighbourhood``: one ``Neighbor_alltoallv``) plus the local ``F x + u`` and the scheme's elementwise update, so the
-iterates are those of the in-process solver up to the order of floating-point additions.
+the states it needs, or ``--exchange neighbourhood``: one ``Neighbor_alltoallv``) plus the
+local ``F x + u`` and the scheme's elementwise update, so the iterates are those of the
+in-process solver up to the order of floating-point additions.
 Every ``check_every`` steps the ranks compute their rows of the gradient ``2 L x - x~`` and
 one ``allreduce`` gives the relative residual of the stopping test (counted apart from the
 agents' messages). Rank 0 gathers the estimate and the core judges it like any solver's.
@@ -55,7 +56,7 @@ from relest_opt.core.problem import Problem
 from relest_opt.core.solve import checked_options, judge
 from relest_opt.core.solver import Solution, Trace
 from relest_opt.core.spectral import BOUNDS_DENSE_MAX_NODES, lanczos_bounds, spectral_summary
-from relest_opt.kit.consensus import SYNCHRONOUS_SCHEMES, Plan, metropolis_weights
+from relest_opt.kit.consensus import SYNCHRONOUS_SCHEMES, Plan, hold_rows, metropolis_weights
 
 SCHEMES = (*SYNCHRONOUS_SCHEMES, "cg")
 ANCHORED_SCHEMES = ("sigma0", "sigma-eta")  # known nodes: kit.consensus.hold_anchors
@@ -389,10 +390,7 @@ def run(
     if problem.anchored:  # kit.consensus.hold_anchors, on these rows
         held = np.isin(mine, problem.anchor_index)
         free[held] = False
-        keep = sp.diags_array(1.0 - held)
-        F = sp.csr_array(keep @ F + sp.diags_array(held * 1.0) @ rows.identity())
-        F.sort_indices()
-        u = np.where(held, 0.0, u)
+        F, u = hold_rows(F, u, held, rows.identity())
         known = dict(zip(problem.anchor_index.tolist(), problem.anchor_values, strict=True))
         x[held] = [known[i] for i in mine[held].tolist()]
     F = part.local(F)

@@ -42,6 +42,7 @@ import numpy as np
 from relest_opt import InvalidOption, Problem, options, spectral_bounds, spectral_summary
 from relest_opt.core.spectral import SpectralBounds, SpectralSummary
 from relest_opt.kit import (
+    AUTO_STEPS_FLOOR,
     CONSENSUS_OPTIONS,
     ConsensusScheme,
     Plan,
@@ -70,8 +71,10 @@ def _spectrum(problem: Problem, options: Mapping[str, Any]) -> SpectralSummary |
     lower bound when estimated) and ``lambda_max`` (an upper bound when estimated)."""
     if options["spectrum"] == "exact":
         return spectral_summary(problem)
-    # never more mat-vecs than the run it designs may take (a ribbon's l_1 would need 13 630)
-    return spectral_bounds(problem, max_steps=options["max_iter"])
+    # never more mat-vecs than the run it designs may take (a ribbon's l_1 would need 13 630);
+    # with max_iter="auto" the run's budget follows from these bounds, so Lanczos gets the floor
+    budget = options["max_iter"]
+    return spectral_bounds(problem, max_steps=AUTO_STEPS_FLOOR if budget == "auto" else budget)
 
 
 def _spectrum_info(s: SpectralSummary | SpectralBounds) -> dict[str, Any]:

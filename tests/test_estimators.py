@@ -1,10 +1,18 @@
 """The distributed estimators of issue 6: rates, limits, gauges, losses, bad parameters."""
 
+import math
+
 import numpy as np
 import pytest
 
 import relest_opt as ro
-from relest_opt.kit import accelerated_parameters, heavy_ball_rate, relaxation_rate
+from relest_opt.kit import (
+    Plan,
+    accelerated_parameters,
+    heavy_ball_rate,
+    relaxation_rate,
+    step_budget,
+)
 from relest_opt.reports.estimators import measured_rate, relative_errors, run_synchronous
 
 
@@ -228,3 +236,28 @@ def test_the_exact_spectrum_gives_the_papers_parameters():
     p = accelerated_parameters(ro.spectral_summary(prob))
     sol = ro.solve(prob, "heavy-ball", spectrum="exact")
     assert sol.info["alpha"] == p.heavy_ball_alpha and sol.info["beta"] == p.heavy_ball_beta
+
+
+def test_the_default_step_budget_follows_the_predicted_rate():
+    # a 2000-node path needs about twice the fixed cap of 10 000 steps the schemes had
+    prob = ro.Problem.simulate(ro.graphs.index_from_spec("path:2000"), seed=0)
+    reference = ro.solve(prob, "sparse-direct")
+    for name in ("heavy-ball", "chebyshev"):
+        sol = ro.solve(prob, name)
+        needed = math.log(1e-10) / math.log(sol.info["predicted_rate"])
+        assert sol.converged and 10_000 < sol.iterations <= 2 * needed, name
+        assert ro.agreement(prob, reference, sol, rtol=1e-4).agree
+        capped = ro.solve(prob, name, max_iter=10_000)
+        assert capped.status == "not_converged" and capped.iterations == 10_000
+
+
+def test_the_step_budget_rule():
+    prob = ro.Problem.simulate(ro.topologies.ring(20), seed=0)
+    plan = Plan(eta=0.0, predicted_rate=1.0 - 1e-4)  # ln(1e-10) / ln(rate) = 230 248 steps
+    auto = {"max_iter": "auto", "tol": 1e-10}
+    assert step_budget(auto, plan, prob) == math.ceil(2 * math.log(1e-10) / math.log(1 - 1e-4))
+    assert step_budget({**auto, "max_iter": 123}, plan, prob) == 123
+    assert step_budget(auto, Plan(eta=0.0, predicted_rate=0.5), prob) == 10_000  # the floor
+    assert step_budget(auto, Plan(eta=0.0, predicted_rate=1 - 1e-9), prob) == 1_000_000
+    assert step_budget(auto, Plan(eta=0.0), prob) == 10_000  # no rate predicted
+    assert step_budget(auto, plan, prob.with_anchors({0: 0.0})) == 10_000  # rate not known

@@ -25,17 +25,20 @@ from relest_opt.kit.acceleration import (
 )
 from relest_opt.kit.conformance import ConformanceError, ConformanceReport, check_solver
 from relest_opt.kit.consensus import (
+    AUTO_STEPS_FLOOR,
     CONSENSUS_OPTIONS,
     ConsensusScheme,
     Model,
     Plan,
     fused_step,
     hold_anchors,
+    step_budget,
 )
 from relest_opt.kit.factors import measurements
 from relest_opt.kit.laplacian import LAPLACIAN_OPTIONS, LaplacianIteration
 
 __all__ = [
+    "AUTO_STEPS_FLOOR",
     "CONSENSUS_OPTIONS",
     "LAPLACIAN_OPTIONS",
     "TOL_OPTION",
@@ -58,5 +61,6 @@ __all__ = [
     "loop_options",
     "measurements",
     "relaxation_rate",
+    "step_budget",
     "tolerance",
 ]

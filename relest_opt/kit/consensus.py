@@ -20,6 +20,7 @@ degree-weighted sum ``d^T x`` stays at its start (``docs/design.md``, "The gauge
 from __future__ import annotations
 
 import abc
+import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field, replace
 from typing import Any, ClassVar
@@ -35,7 +36,12 @@ from relest_opt.core.solver import Outcome, Solver, tolerance
 
 CONSENSUS_OPTIONS: Mapping[str, Option] = {
     "x0": options.Vector(None, "start x(0), one value per node (default zeros)"),
-    "max_iter": options.Count(10_000, "steps at most"),
+    "max_iter": options.Count(
+        "auto",
+        "steps at most ('auto': twice the steps the scheme's predicted rate needs for tol, "
+        "at least 10 000 and at most 10^6; 10 000 when no rate is predicted)",
+        words=("auto",),
+    ),
     "tol": tolerance(1e-10),
     "record_states": options.Flag(False, "keep every checked iterate in the trace"),
     "check_every": options.Count(
@@ -55,6 +61,9 @@ SYNCHRONOUS_SCHEMES = (
     "chebyshev",
     "min-norm-consensus",
 )
+AUTO_STEPS_FLOOR = 10_000
+AUTO_STEPS_PER_PREDICTED = 2
+AUTO_STEPS_CEILING = 1_000_000
 AUTO_CHECK_EVERY_FROM = 50_000
 AUTO_CHECK_EVERY = 25  # at and above that size: a check costs ~11 vector passes
 
@@ -125,7 +134,8 @@ class ConsensusScheme(Solver):
         every = check_interval(options["check_every"], problem.n)
         exchange = self.exchange(problem, model, options)
         steps = _SchemeSteps(problem, model, exchange, self.step_reveals_residual)
-        run = iterate(problem, steps, check_every=every, **loop_options(options))
+        loop = {**loop_options(options), "max_iter": step_budget(options, model.plan, problem)}
+        run = iterate(problem, steps, check_every=every, **loop)
         return run.outcome(
             message=self.message(problem, model.plan, run),
             info={
@@ -226,6 +236,24 @@ def hold_rows(
     F = sp.csr_array(sp.diags_array(1.0 - held) @ F + sp.diags_array(held * 1.0) @ identity)
     F.sort_indices()
     return F, np.where(held, 0.0, u)
+
+
+def step_budget(options: Mapping[str, Any], plan: Plan, problem: Problem) -> int:
+    """``max_iter`` itself, or for ``"auto"`` twice the steps the plan's predicted rate ``rho``
+    needs to bring the residual down by ``tol`` (``ln tol / ln rho``), within
+    ``[10 000, 10^6]``; 10 000 when no rate is predicted (anchored problems, user-given
+    parameters of Sigma_eta). A fixed 10 000 is below what ill-conditioned graphs need: on a
+    100 x 100 grid with weights over [1e-4, 1e4] heavy ball predicts 24 870 steps and takes
+    32 601, on a 10 x 3000 ribbon 30 430 and 39 114 (1.15-1.31x the prediction, measured)."""
+    max_iter = options["max_iter"]
+    if max_iter != "auto":
+        return int(max_iter)
+    rate = None if problem.anchored else plan.predicted_rate
+    if rate is None or not 0.0 < rate < 1.0:
+        return AUTO_STEPS_FLOOR
+    needed = math.log(options["tol"]) / math.log(rate)
+    steps = math.ceil(AUTO_STEPS_PER_PREDICTED * needed)
+    return min(AUTO_STEPS_CEILING, max(AUTO_STEPS_FLOOR, steps))
 
 
 def check_interval(check_every: int | str, n: int) -> int:

@@ -380,7 +380,9 @@ def run(
     _spectrum_over_ranks(comm, problem, plan_of, rows, part)
     x0 = np.zeros(problem.n) if merged["x0"] is None else np.array(merged["x0"], dtype=float)
     if solver == "min-norm-consensus":  # its plan's eta (solvers/min_norm.py); its W below
-        plan = Plan(eta=spectral_summary(problem).eta_star)
+        # the step budget from Sigma_eta*'s rate alone: W's consensus rate needs all of W
+        summary = spectral_summary(problem)
+        plan = Plan(eta=summary.eta_star, predicted_rate=summary.rate_eta_star)
     else:
         plan = impl.plan(problem, merged, x0)  # the in-process solver's own parameters
     F, u = rows.system(plan.eta)
@@ -401,10 +403,10 @@ def run(
         consensus = part.local(W)
     scale = _residual_scale(comm, problem, plan_of, rows, free)
     built = time.perf_counter() - started
-    from relest_opt.kit.consensus import check_interval
+    from relest_opt.kit.consensus import check_interval, step_budget
 
     every = check_interval(merged["check_every"], problem.n)
-    tol, budget = merged["tol"], merged["max_iter"]
+    tol, budget = merged["tol"], step_budget(merged, plan, problem)
     k = part.size
     prev = x.copy() if plan.update is not None and consensus is None else None
     z = x.copy() if consensus is not None else None  # z(0) = x(0): the running average

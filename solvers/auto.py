@@ -4,48 +4,53 @@ The rule, from the hard-families sweep (``reports/hard/``) and the side-by-side 
 ``docs/design.md`` ("How auto chooses"; one thread, relative residual 1e-8, 10^5 nodes):
 
 - up to 2000 nodes, ``sparse-direct``: exact, milliseconds;
-- otherwise the growth dimension ``d`` of breadth-first balls
-  (:func:`relest_opt.core.graph.growth_dimension`, 3 balls of 1024 nodes: 1-4 ms whatever the
-  size) sorts the graph:
-  - ``d >= 3.6`` (balls grow exponentially: expanders, power-law, small-world graphs):
-    Jacobi ``cg``, which needs a few dozen iterations there (Barabasi-Albert: 0.065 s against
-    0.25 s for approximate-Cholesky CG). If it has not converged after 200 iterations the
-    guess was wrong and ``approx-chol-cg`` solves the problem (``info["fallback"]``);
-  - ``d <= 1.3`` (paths, rings, ribbons: separators of a few nodes): ``sparse-direct``, whose
-    fill stays linear (ribbon 10 x 10^4: 0.22 s against 0.28 s);
+- otherwise the growth dimensions ``d`` of breadth-first balls from 6 random centres
+  (:func:`relest_opt.core.graph.growth_dimensions`, balls of 1024 nodes: 2-6 ms whatever the
+  size) sort the graph; every centre must agree, since one part of another shape decides
+  the Krylov solvers' iterations (a chimera's mesh part: centres there read 1.7-2.5, those
+  in its expander part 4.7-6):
+  - all ``d >= 3.2`` (balls grow exponentially from everywhere: expanders, power-law,
+    small-world graphs): Jacobi ``cg``, which needs a few dozen iterations there
+    (Barabasi-Albert: 0.065 s against 0.25 s for approximate-Cholesky CG). If it has not
+    converged after 200 iterations the guess was wrong and ``approx-chol-cg`` solves the
+    problem (``info["fallback"]``);
+  - all ``d <= 1.3`` (paths, rings, ribbons: separators of a few nodes): ``sparse-direct``,
+    whose fill stays linear (ribbon 10 x 10^4: 0.22 s against 0.28 s);
   - else (planar and 3-D meshes, high-contrast and anisotropic weights, geometric graphs):
     ``approx-chol-cg`` (grid: 0.27 s, against 0.30 for apxchol-pcg and 1.2 for cg).
 
 When a package is missing the next candidate is used (``apxchol-pcg``, ``amg-cg``, ``cg``).
-``info["chosen"]`` names the solver that ran and ``info["growth_dimension"]`` the signal; the
-chosen solver runs at its defaults, with ``tol`` passed through.
+``info["chosen"]`` names the solver that ran and ``info["growth_dimensions"]`` the signal;
+the chosen solver runs at its defaults, with ``tol`` passed through.
 """
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 from relest_opt import Outcome, Problem, Solver, get_solver
-from relest_opt.core.graph import growth_dimension
+from relest_opt.core.graph import growth_dimensions
 from relest_opt.core.registry import is_available
 from relest_opt.kit import TOL_OPTION
 
 DIRECT_MAX_NODES = 2000
-EXPANDING_DIMENSION = 3.6
+EXPANDING_DIMENSION = 3.2  # lowest centre seen on power-law graphs 3.7, highest on meshes 2.8
 THIN_DIMENSION = 1.3
+GROWTH_CENTRES = 6  # a part holding half the nodes is missed by all six 1 time in 64
 EXPANDING_CG_BUDGET = 200  # Jacobi-CG iterations before an expanding guess is given up
 
 MESH = ["approx-chol-cg", "apxchol-pcg", "amg-cg", "cg"]
 
 
-def candidates(n: int, dimension: float | None = None) -> list[str]:
-    """Solver names in order of preference for ``n`` nodes of growth dimension ``dimension``."""
+def candidates(n: int, dimensions: Sequence[float] | None = None) -> list[str]:
+    """Solver names in order of preference for ``n`` nodes whose breadth-first balls grew
+    with these ``dimensions`` (one per centre)."""
     if n <= DIRECT_MAX_NODES:
         return ["sparse-direct", *MESH]
-    if dimension is not None and dimension >= EXPANDING_DIMENSION:
+    if dimensions is not None and min(dimensions) >= EXPANDING_DIMENSION:
         return ["cg", *MESH[:-1]]
-    if dimension is not None and dimension <= THIN_DIMENSION:
+    if dimensions is not None and max(dimensions) <= THIN_DIMENSION:
         return ["sparse-direct", *MESH]
     return MESH
 
@@ -61,25 +66,26 @@ class Auto(Solver):
     def validate(self, problem: Problem, options: dict[str, Any]) -> dict[str, Any]:
         # which candidates can run here is looked up now, as any solver's own import is: it
         # loads their modules and packages, a first-call cost that is not the method's
-        shapes = (None,) if problem.n <= DIRECT_MAX_NODES else (1.0, 2.0, 9.0)  # thin ... expanding
-        for dimension in shapes:
-            next((c for c in candidates(problem.n, dimension) if is_available(c)), None)
+        shapes = (None,) if problem.n <= DIRECT_MAX_NODES else ((1.0,), (2.0,), (9.0,))
+        for dimensions in shapes:  # thin, mesh, expanding
+            next((c for c in candidates(problem.n, dimensions) if is_available(c)), None)
         return options
 
     def build(self, problem: Problem, options: Mapping[str, Any]) -> Any:
-        dimension = None
+        dimensions = None
         if problem.n > DIRECT_MAX_NODES:
-            dimension = growth_dimension(problem.normal.L)
-        order = candidates(problem.n, dimension)
+            found = growth_dimensions(problem.normal.L, seeds=GROWTH_CENTRES)
+            dimensions = [round(float(d), 3) for d in found]
+        order = candidates(problem.n, dimensions)
         name = next(c for c in order if is_available(c))
         budget = {}
-        if name == "cg" and dimension is not None and dimension >= EXPANDING_DIMENSION:
+        if name == "cg" and order[0] == "cg":  # the expanding guess, not the last resort
             budget = {"max_iter": EXPANDING_CG_BUDGET, "refinements": 0}
         fallback = [c for c in order[order.index(name) + 1 :] if c != "cg"] if budget else []
         return (
             self._configure(problem, name, options, budget),
             fallback,
-            {"chosen": name, "growth_dimension": dimension},
+            {"chosen": name, "growth_dimensions": dimensions},
         )
 
     @staticmethod

@@ -7,7 +7,7 @@ from relest_opt.solvers.auto import candidates
 
 import relest_opt as ro
 from relest_opt import graphs as edges
-from relest_opt.core.graph import GraphIndex, growth_dimension
+from relest_opt.core.graph import GraphIndex, growth_dimension, growth_dimensions
 
 
 def _edge_set(index):
@@ -77,8 +77,12 @@ def test_an_iteration_limit_is_reported_not_converged():
 
 def test_auto_picks_by_size_and_shape_and_says_which():
     assert candidates(100)[0] == "sparse-direct"
-    assert candidates(10**6, 2.0)[0] == "approx-chol-cg"
-    assert candidates(10**6, 7.0)[0] == "cg" and candidates(10**6, 1.0)[0] == "sparse-direct"
+    assert candidates(10**6, [2.0, 2.1])[0] == "approx-chol-cg"
+    assert (
+        candidates(10**6, [7.0, 4.0])[0] == "cg" and candidates(10**6, [1.0])[0] == "sparse-direct"
+    )
+    assert candidates(10**6, [7.0, 1.9])[0] == "approx-chol-cg"  # one centre in a mesh part
+    assert candidates(10**6, [1.0, 1.9])[0] == "approx-chol-cg"
     chosen = {}
     for spec in ("expander:5000:4", "ba:5000:2", "grid:60:60", "grid3:16:16:16", "ribbon:5:1000"):
         sol = ro.solve(ro.Problem.simulate(edges.index_from_spec(spec), seed=0), "auto")
@@ -104,10 +108,27 @@ def test_growth_dimension_sorts_paths_meshes_and_expanders():
     assert 2.5 <= dims["grid3:30:30:30"] <= 3.2 and dims["regular:20000:3:seed=1"] >= 4.0
 
 
+def test_auto_reads_every_centre_so_a_chimeras_mesh_part_is_not_missed():
+    prob = ro.Problem.simulate(edges.index_from_spec("chimera:20000:seed=0"), seed=0)
+    centres = growth_dimensions(prob.normal.L, seeds=6)
+    # centres in the expander or the star of paths read as expanding, those in the mesh not:
+    # the median hides the mesh, on which Jacobi-CG needs thousands of iterations
+    assert centres.max() >= 3.6 and centres.min() <= 2.5
+    sol = ro.solve(prob, "auto", tol=1e-10)  # at 1e-8 the bound certifies 1.3e-2, not 1e-2
+    assert sol.converged and sol.info["chosen"] == "approx-chol-cg"
+    assert "fallback" not in sol.info and sol.info["growth_dimensions"] == pytest.approx(
+        centres, abs=1e-3
+    )
+    for spec in ("ba:20000:2:seed=0", "expander:20000:4:seed=0"):
+        sol = ro.solve(ro.Problem.simulate(edges.index_from_spec(spec), seed=0), "auto")
+        assert sol.converged and sol.info["chosen"] == "cg" and "fallback" not in sol.info
+
+
 def test_auto_gives_up_a_wrong_expander_guess(monkeypatch):
     import relest_opt.solvers.auto as auto
 
-    monkeypatch.setattr(auto, "growth_dimension", lambda L: 9.0)  # a grid taken for an expander
+    # a grid taken for an expander
+    monkeypatch.setattr(auto, "growth_dimensions", lambda L, seeds: [9.0] * seeds)
     sol = ro.solve(ro.Problem.simulate(edges.index_from_spec("grid:80:80"), seed=0), "auto")
     assert sol.converged and sol.info["chosen"] == "approx-chol-cg"
     assert "cg stopped after 200 iterations" in sol.info["fallback"]

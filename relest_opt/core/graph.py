@@ -290,24 +290,33 @@ GROWTH_MAX_RADIUS = 256  # levels at most (a ring grows by 2 nodes a level)
 def growth_dimension(
     csr: sp.csr_array, *, ball: int = GROWTH_BALL, seeds: int = GROWTH_SEEDS, seed: int = 0
 ) -> float:
-    """How fast breadth-first balls grow: ``log2(|B(R)| / |B(R/2)|)`` at the radius ``R`` where
-    the ball first holds ``ball`` nodes (or at radius 256), the median over ``seeds`` random
-    centres.
+    """How fast breadth-first balls grow: the median of :func:`growth_dimensions`.
 
     Measured: 1.0 on rings and ribbons, 1.7-2.0 on planar meshes (boundaries lower it), 2.6-2.8
     on 3-D grids, 4.3 on a random 3-regular graph, 4.8 on a 4-regular one, 7.6 on
     Barabasi-Albert graphs: balls grow exponentially on expanders, power-law and small-world
-    graphs. A
-    probe of ``seeds x ball`` nodes, whatever the graph's size (1-4 ms at 10^5), where a diameter
-    costs a full breadth-first search (0.5 s at 10^6 nodes). ``csr`` is any matrix with the
-    graph's pattern (the Laplacian will do: the diagonal is ignored).
+    graphs. A probe of ``seeds x ball`` nodes, whatever the graph's size (1-4 ms at 10^5),
+    where a diameter costs a full breadth-first search (0.5 s at 10^6 nodes). ``csr`` is any
+    matrix with the graph's pattern (the Laplacian will do: the diagonal is ignored).
     """
+    return float(np.median(growth_dimensions(csr, ball=ball, seeds=seeds, seed=seed)))
+
+
+def growth_dimensions(
+    csr: sp.csr_array, *, ball: int = GROWTH_BALL, seeds: int = GROWTH_SEEDS, seed: int = 0
+) -> np.ndarray:
+    """``log2(|B(R)| / |B(R/2)|)`` (per doubling of the radius) at the radius ``R`` where the
+    breadth-first ball first holds ``ball`` nodes (or at radius 256), one value per random
+    centre (``seeds`` of them, drawn with ``seed``): a graph made of parts of different
+    shapes (chimeras: a mesh joined to an expander and a star of paths) gives different
+    values from different centres, which a median hides."""
     n = csr.shape[0]
     indptr, indices = csr.indptr, csr.indices
     rng = np.random.default_rng(seed)
+    seen = np.zeros(n, dtype=bool)
     dims = []
     for centre in rng.choice(n, size=min(seeds, n), replace=False):
-        seen = np.zeros(n, dtype=bool)
+        seen[:] = False
         seen[centre] = True
         frontier = np.array([centre])
         sizes = [1]
@@ -325,4 +334,4 @@ def growth_dimension(
             continue
         half = radius // 2
         dims.append(math.log(sizes[radius] / sizes[half]) / math.log(radius / half))
-    return float(np.median(dims))
+    return np.array(dims)

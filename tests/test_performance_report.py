@@ -102,3 +102,33 @@ def test_profiles_by_hand():
     assert result.data("A", 1e6) == pytest.approx(2 / 3)
     assert result.data("B", 8e4) == pytest.approx(1.0)
     assert ranked(result) == ["B", "A"]
+
+
+def test_the_build_solve_figure_draws_points_not_stacked_bars(tmp_path, monkeypatch):
+    """Issue 15: no stacked bars on log axes; each successful solver's build and solve are
+    two points at the family's largest size, where the data puts them."""
+    from matplotlib.patches import Rectangle
+
+    from relest_opt.core.record import Record
+    from relest_opt.reports import performance
+
+    def run(label, n, build, solve, success=True):
+        return Record(
+            solver=label, family="grid", graph=f"grid:{n}", seed=0, n=n, edges=2 * n,
+            success=success, build_time=build, solve_time=solve,
+        )  # fmt: skip
+
+    records = [
+        run("a", 100, 0.5, 0.5), run("a", 400, 0.02, 3.0), run("b", 400, 1.5, 0.25),
+        run("c", 400, 9.0, 9.0, success=False), run("d", 100, 0.1, 0.1),
+    ]  # fmt: skip
+    figures = []
+    monkeypatch.setattr(performance.pyplot(), "close", figures.append)
+    performance._split_figure(records, tmp_path)
+    (ax,) = [a for a in figures[0].axes if a.get_visible()]
+    assert ax.get_xscale() == "log" and "n=400" in ax.get_title()
+    assert not [p for p in ax.patches if isinstance(p, Rectangle)]
+    points = {tuple(map(tuple, c.get_offsets())) for c in ax.collections}
+    # rows from the top, the slowest in total first: a (3.02 s), then b (1.75 s)
+    assert points == {((0.02, 0.0), (1.5, 1.0)), ((3.0, 0.0), (0.25, 1.0))}
+    assert [t.get_text() for t in ax.get_yticklabels()] == ["a", "b"]  # c failed, d not at 400

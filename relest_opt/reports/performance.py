@@ -289,25 +289,51 @@ def _speed(measurements: Sequence[Record]) -> list[str]:
 
 # ---------------------------------------------------------------------- figures
 def _split_figure(records: Sequence[Record], out: Path) -> Path:
-    """Build/solve split per solver at the largest size each solved on each family."""
+    """Where the time goes: build and solve seconds of each solver that succeeded at each
+    family's largest size, as two markers on one row per solver (a dot plot on a log axis:
+    no stacked bars, whose lengths a log axis distorts), one panel per family."""
     plt = pyplot()
-    rows = []
+    panels = []
     for family in dict.fromkeys(r.family for r in records):
-        for label in dict.fromkeys(r.label for r in records):
-            wins = [r for r in records if r.family == family and r.label == label]
-            wins = [r for r in wins if r.success]
-            if wins:
-                top = max(wins, key=lambda r: r.n)
-                rows.append((f"{label} ({family}, n={top.n})", top.build_time, top.solve_time))
-    fig, ax = plt.subplots(figsize=(8, max(3.0, 0.22 * len(rows))))
-    names = [row[0] for row in rows]
-    ax.barh(names, [row[1] for row in rows], label="build")
-    ax.barh(names, [row[2] for row in rows], left=[row[1] for row in rows], label="solve")
-    ax.set_xscale("log")
-    ax.set_xlabel("seconds (log scale)")
-    ax.set_title("build / solve split at the largest size solved")
-    ax.tick_params(axis="y", labelsize=6)
-    ax.legend()
+        wins = [r for r in records if r.family == family and r.success]
+        if not wins:
+            continue
+        top = max(r.n for r in wins)
+        rows = {}
+        for label in dict.fromkeys(r.label for r in wins):
+            runs = [r for r in wins if r.label == label and r.n == top]
+            if runs:
+                build = statistics.median(r.build_time for r in runs)
+                rows[label] = (build, statistics.median(r.solve_time for r in runs))
+        panels.append((family, top, sorted(rows.items(), key=lambda kv: -sum(kv[1]))))
+    columns = min(3, max(1, len(panels)))
+    height = max([len(p[2]) for p in panels] or [1])
+    grid_rows = -(-len(panels) // columns) if panels else 1
+    fig, axes = plt.subplots(
+        grid_rows, columns, figsize=(4.6 * columns, (0.8 + 0.28 * height) * grid_rows + 0.6),
+        sharex=True, squeeze=False,
+    )  # fmt: skip
+    for ax in axes.ravel()[len(panels) :]:
+        ax.set_visible(False)
+    floor = 1e-4  # a build of 0 s (nothing to prepare) is drawn at the axis' left edge
+    for ax, (family, n, rows) in zip(axes.ravel(), panels, strict=False):
+        names = [label for label, _ in rows]
+        y = list(range(len(rows)))
+        builds = [max(b, floor) for _, (b, _) in rows]
+        solves = [max(t, floor) for _, (_, t) in rows]
+        for k in y:
+            ax.plot([builds[k], solves[k]], [k, k], color="0.75", linewidth=1, zorder=1)
+        ax.scatter(builds, y, marker="o", color="tab:blue", label="build", zorder=2)
+        ax.scatter(solves, y, marker="^", color="tab:orange", label="solve", zorder=2)
+        ax.set_xscale("log")
+        ax.set_yticks(y, names, fontsize=7)
+        ax.set_ylim(len(rows) - 0.5, -0.5)  # the slowest overall on top
+        ax.set_title(f"{family}, n={n}", fontsize=9)
+        ax.grid(True, axis="x", which="both", alpha=0.3)
+        ax.legend(fontsize=7, loc="lower right")
+    for ax in axes[-1]:
+        ax.set_xlabel("seconds (log scale)")
+    fig.suptitle("Build and solve time of each successful solver at the largest size", fontsize=10)
     path = out / "build_solve_split.png"
     fig.tight_layout()
     fig.savefig(path, dpi=110)

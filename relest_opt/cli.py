@@ -479,16 +479,21 @@ def cmd_report(args: argparse.Namespace) -> int:
 
 
 def cmd_speed(args: argparse.Namespace) -> int:
-    from relest_opt.bench.speed import measure_speed
+    from relest_opt.bench.speed import check_subset, measure_speed
     from relest_opt.bench.store import ResultStore
 
     if args.threads < 1 or args.repeats < 1:
         raise RelestError(
             f"--threads and --repeats must be >= 1, got {args.threads} and {args.repeats}"
         )
+    methods = [m.strip() for m in args.methods.split(",")] if args.methods else None
+    sections = [m.strip() for m in args.sections.split(",")] if args.sections else None
+    check_subset(methods, sections)  # refused before any measurement
     command = ["speed", "--store", args.store, "--grid-side", str(args.grid_side)]
     command += ["--expander-n", str(args.expander_n), "--steps", str(args.steps)]
     command += ["--repeats", str(args.repeats)]
+    command += ["--methods", args.methods] if args.methods else []
+    command += ["--sections", args.sections] if args.sections else []
     from relest_opt.graphs.specs import parse_spec
 
     for spec in args.graph or []:
@@ -505,6 +510,8 @@ def cmd_speed(args: argparse.Namespace) -> int:
         expander_n=args.expander_n,
         steps=args.steps,
         repeats=args.repeats,
+        methods=methods,
+        sections=sections,
         log=lambda text: print(text, file=sys.stderr, flush=True),
     )
     for result in results:
@@ -1156,6 +1163,18 @@ def _parser() -> argparse.ArgumentParser:
         metavar="SPEC",
         help="measure these graphs instead of the grid and the expander (repeatable)",
     )
+    p.add_argument(
+        "--methods",
+        metavar="NAMES",
+        help="comma-separated solvers and direct calls to time (default all: auto, apxchol-pcg, "
+        "approx-chol-cg, amg-cg, cg, pyamg, approx-chol, apxchol, jacobi-cg, superlu)",
+    )
+    p.add_argument(
+        "--sections",
+        metavar="NAMES",
+        help="comma-separated measurements to make (default all: exact, user, build, steps, "
+        "setup, memory; user and build need exact)",
+    )
     p.set_defaults(command=cmd_speed)
 
     p = sub.add_parser("report", help="performance report (Markdown, PNG) from a results store")
@@ -1257,6 +1276,8 @@ EXAMPLES: dict[str, tuple[str, ...]] = {
     "speed": (
         "relest-opt speed --grid-side 100 --expander-n 10000",
         "relest-opt speed --graph ba:100000:2 --graph delaunay:100000 --store hard.sqlite",
+        "relest-opt speed --graph rgg:1000000:8 --methods auto,approx-chol-cg,approx-chol "
+        "--sections exact,user",
     ),
     "report": (f"relest-opt report --store {STORE} --html",),
     "quality": ("relest-opt quality",),

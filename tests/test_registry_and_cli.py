@@ -174,3 +174,31 @@ def test_speed_prints_its_tables_and_a_speed_only_store_makes_a_report(
     assert main(["report", "--store", str(store), "--out", str(tmp_path / "r")]) == 0
     text = (tmp_path / "r" / "README.md").read_text()
     assert "## Speed at 400 nodes, measured side by side" in text
+
+
+def test_speed_measures_the_methods_and_sections_it_is_given(tmp_path, monkeypatch, capsys):
+    from relest_opt.bench.store import ResultStore
+    from relest_opt.core.environment import THREAD_VARIABLES
+
+    for name in THREAD_VARIABLES:
+        monkeypatch.setenv(name, "1")
+    store = tmp_path / "speed.sqlite"
+    argv = ["speed", "--store", str(store), "--graph", "grid:30:30", "--repeats", "1"]
+    argv += ["--methods", "auto,approx-chol-cg,jacobi-cg", "--sections", "exact,user"]
+    assert main(argv) == 0
+    exact, user = ResultStore(store).measurements()
+    assert exact["title"].startswith("Exact solvers") and user["title"].startswith("The user's")
+    methods = [row[1] for row in exact["rows"]]
+    assert methods == [
+        "relest-opt auto (sparse-direct)",  # 900 nodes: direct
+        "relest-opt approx-chol-cg",
+        "scipy Jacobi-CG (direct)",
+    ]
+    assert (
+        "left out of this run: apxchol-pcg, amg-cg, cg, pyamg, approx-chol" in user["description"]
+    )
+    assert user["rows"][0][6] == min(r[4] for r in exact["rows"] if "(direct)" in r[1])
+    # an unknown name, or the user's path without the calls it is measured against: refused
+    for bad, word in (("--methods=auto,lu", "unknown method(s) lu"), ("--sections=user", "add")):
+        assert main(["speed", "--store", str(store), "--graph", "grid:5:5", bad]) == 2
+        assert word in capsys.readouterr().err

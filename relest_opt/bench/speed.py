@@ -17,7 +17,9 @@ measured next to its baseline, interleaved, in the same process, and reported as
 ``--graph SPEC`` (repeatable) measures other graphs instead (the hard families of
 ``reports/hard/`` at 10^5); the direct calls then include scipy's Jacobi-CG and, on graphs
 of growth dimension up to 2.5 (``relest_opt.core.graph.growth_dimension``), SuperLU on the
-grounded Laplacian.
+grounded Laplacian. ``methods`` and ``sections`` measure a subset (the hard families at
+10^6, where Jacobi-CG on a high-contrast grid or pyamg on a power-law graph would take
+minutes a call); what was left out is stated in each measurement's description.
 """
 
 from __future__ import annotations
@@ -34,6 +36,7 @@ import scipy.sparse.linalg as spla
 from relest_opt.bench.runner import Task, run_isolated
 from relest_opt.bench.store import ResultStore
 from relest_opt.core.environment import describe_machine, machine_info
+from relest_opt.core.errors import InvalidOption
 from relest_opt.core.graph import growth_dimension
 from relest_opt.core.iteration import iteration_cap
 from relest_opt.core.problem import Problem
@@ -41,6 +44,8 @@ from relest_opt.core.solve import solve
 from relest_opt.graphs import index_from_spec
 
 SUITE = ("auto", "apxchol-pcg", "approx-chol-cg", "amg-cg", "cg")
+PEERS = ("pyamg", "approx-chol", "apxchol", "jacobi-cg", "superlu")  # the direct calls
+SECTIONS = ("exact", "user", "build", "steps", "setup", "memory")
 DIRECT_SLACK = 2.0
 PLANAR_DIMENSION = 2.5  # the direct SuperLU peer runs on graphs that grow no faster
 TOL = 1e-8
@@ -55,33 +60,48 @@ def measure_speed(
     expander_n: int = 10**6,
     steps: int = 10**4,
     repeats: int = 3,
+    methods: Sequence[str] | None = None,
+    sections: Sequence[str] | None = None,
     log: Callable[[str], None] = lambda _: None,
 ) -> list[dict[str, Any]]:
     """Run the measurements and add each to ``store``; ``graphs`` (specs) replace the default
-    grid and random 4-regular graph (the memory run uses the last)."""
+    grid and random 4-regular graph (the memory run uses the last). ``methods`` (names from
+    ``SUITE`` and ``PEERS``) and ``sections`` (from ``SECTIONS``) restrict what is measured;
+    the default is everything. The user's path needs the exact section (its baseline is the
+    fastest direct call there), and so does the build section (its baseline is a solve)."""
+    methods, sections = check_subset(methods, sections)
     graphs = list(graphs or [f"grid:{grid_side}:{grid_side}", f"expander:{expander_n}:4:seed=0"])
     machine = describe_machine(machine_info())
     exact_rows, build_rows, step_rows, setup_rows, user_rows = [], [], [], [], []
+    nodes = 0
     for spec in graphs:
         log(f"{spec}: building the problem")
         index = index_from_spec(spec)
         build_times = [_timed(lambda i=index: _problem_with_views(i))[0] for _ in range(repeats)]
         problem = _problem_with_views(index)
-        log(f"{spec}: exact solvers and direct package calls")
-        rows = _exact(problem, spec, repeats)
-        exact_rows += rows
-        log(f"{spec}: the user's path (ro.solve of a fresh problem)")
-        user_rows += _user_path(index, spec, rows, repeats)
+        nodes = max(nodes, problem.n)
+        rows: list[list[Any]] = []
+        if "exact" in sections:
+            log(f"{spec}: exact solvers and direct package calls")
+            rows = _exact(problem, spec, repeats, methods)
+            exact_rows += rows
+        if "user" in sections:
+            log(f"{spec}: the user's path (ro.solve of a fresh problem)")
+            user_rows += _user_path(index, spec, rows, repeats)
         build = statistics.median(build_times)
         suite = [r for r in rows if r[1].startswith("relest-opt")]
-        if suite:  # none converged (a chimera at 10^5): no solve to set the build against
+        if "build" in sections and suite:  # none converged (a chimera): nothing to set against
             fastest = min(suite, key=lambda r: r[4])
             build_rows.append([spec, problem.n, build, fastest[1], fastest[4], build / fastest[4]])
-        log(f"{spec}: distributed steps")
-        step_rows += _steps(problem, spec, repeats)
-        log(f"{spec}: accelerated schemes' set-up")
-        setup_rows += _setup(problem, spec)
-    results = [
+        if "steps" in sections:
+            log(f"{spec}: distributed steps")
+            step_rows += _steps(problem, spec, repeats)
+        if "setup" in sections:
+            log(f"{spec}: accelerated schemes' set-up")
+            setup_rows += _setup(problem, spec)
+    left = [m for m in (*SUITE, *PEERS) if m not in methods]
+    subset = f" Methods left out of this run: {', '.join(left)}." if left else ""
+    measured = [
         _measurement(
             "Exact solvers against direct package calls",
             "Build + solve seconds to relative residual 1e-8 (median of "
@@ -133,13 +153,43 @@ def measure_speed(
             machine,
         ),
     ]
-    log(f"{graphs[-1]}: {steps} Sigma_0 steps in an isolated process (memory)")
-    results.append(_memory(graphs[-1], steps, machine))
-    nodes = max(row[1] for row in build_rows)
+    results = [
+        {**m, "description": m["description"] + subset}
+        for section, m in zip(SECTIONS, measured, strict=False)
+        if section in sections
+    ]
+    if "memory" in sections:
+        log(f"{graphs[-1]}: {steps} Sigma_0 steps in an isolated process (memory)")
+        results.append(_memory(graphs[-1], steps, machine))
     for result in results:
         result["nodes"] = nodes  # what the report's heading states
         store.add_measurement(result)
     return results
+
+
+def check_subset(
+    methods: Sequence[str] | None, sections: Sequence[str] | None
+) -> tuple[tuple[str, ...], tuple[str, ...]]:
+    """The methods and sections to measure (all by default), or InvalidOption naming the
+    unknown ones and the known ones."""
+    chosen = []
+    pairs = ((methods, (*SUITE, *PEERS), "method"), (sections, SECTIONS, "section"))
+    for given, known, what in pairs:
+        names = tuple(dict.fromkeys(given)) if given else known
+        unknown = [name for name in names if name not in known]
+        if unknown:
+            raise InvalidOption(
+                f"relest-opt speed: unknown {what}(s) {', '.join(unknown)}; "
+                f"choose from {', '.join(known)}"
+            )
+        chosen.append(names)
+    methods, sections = chosen
+    if {"user", "build"} & set(sections) and "exact" not in sections:
+        raise InvalidOption(
+            "relest-opt speed: the 'user' and 'build' sections are measured against the "
+            "exact section's fastest calls: add 'exact' to the sections"
+        )
+    return methods, sections
 
 
 def _problem_with_views(index: Any) -> Problem:
@@ -155,18 +205,24 @@ def _timed(call: Callable[[], Any]) -> tuple[float, Any]:
     return time.perf_counter() - start, value
 
 
-def _exact(problem: Problem, spec: str, repeats: int) -> list[list[Any]]:
+def _exact(
+    problem: Problem, spec: str, repeats: int, methods: Sequence[str] = (*SUITE, *PEERS)
+) -> list[list[Any]]:
     L = problem.normal.L
     b = 0.5 * problem.normal.xt
     b = b - b.mean()
-    direct = {"pyamg (direct)": _pyamg, "approx-chol (direct)": _approx_chol}
-    direct["apxchol (direct)"] = _apxchol
-    direct["scipy Jacobi-CG (direct)"] = _jacobi_cg
-    if growth_dimension(L) <= PLANAR_DIMENSION:  # SuperLU's fill explodes on the others
-        direct["scipy SuperLU, grounded (direct)"] = _superlu
+    direct = {
+        "pyamg (direct)": ("pyamg", _pyamg),
+        "approx-chol (direct)": ("approx-chol", _approx_chol),
+        "apxchol (direct)": ("apxchol", _apxchol),
+        "scipy Jacobi-CG (direct)": ("jacobi-cg", _jacobi_cg),
+    }
+    if "superlu" in methods and growth_dimension(L) <= PLANAR_DIMENSION:  # fill explodes above
+        direct["scipy SuperLU, grounded (direct)"] = ("superlu", _superlu)
+    direct = {label: call for label, (name, call) in direct.items() if name in methods}
     timings: dict[str, list[tuple[float, float, float]]] = {}
     for _ in range(repeats):
-        for name in SUITE:  # interleaved with the direct calls, so drift hits both
+        for name in (m for m in SUITE if m in methods):  # interleaved with the direct calls
             sol = solve(problem, name, tol=TOL)
             label = f"relest-opt {name}" + (f" ({sol.info['chosen']})" if name == "auto" else "")
             # timed on the peers' terms (the residual reached); the core's verdict is shown

@@ -198,6 +198,11 @@ def test_speed_measures_the_methods_and_sections_it_is_given(tmp_path, monkeypat
         "left out of this run: apxchol-pcg, amg-cg, cg, pyamg, approx-chol" in user["description"]
     )
     assert user["rows"][0][6] == min(r[4] for r in exact["rows"] if "(direct)" in r[1])
+    # another subset is kept beside this one; the same subset again replaces it
+    other = [*argv[:-4], "--methods", "auto,approx-chol", "--sections", "exact"]
+    assert main(other) == 0 and main(other) == 0
+    titles = [m["title"] for m in ResultStore(store).measurements()]
+    assert titles.count("Exact solvers against direct package calls") == 2 and len(titles) == 3
     # an unknown name, or the user's path without the calls it is measured against: refused
     for bad, word in (("--methods=auto,lu", "unknown method(s) lu"), ("--sections=user", "add")):
         assert main(["speed", "--store", str(store), "--graph", "grid:5:5", bad]) == 2

@@ -163,6 +163,8 @@ def measure_speed(
         results.append(_memory(graphs[-1], steps, machine))
     for result in results:
         result["nodes"] = nodes  # what the report's heading states
+        if left:  # a subset is kept beside the measurements of other subsets
+            result["key"] = f"{result['title']} [methods: {','.join(methods)}]"
         store.add_measurement(result)
     return results
 

@@ -219,11 +219,12 @@ class ResultStore:
                 time.sleep(0.2)
 
     def add_measurement(self, measurement: Mapping[str, Any]) -> None:
-        """Store one side-by-side speed measurement (``relest-opt speed``), by its title."""
+        """Store one side-by-side speed measurement (``relest-opt speed``), by its ``key``
+        (its title when it has none): a measurement of the same key replaces the earlier one,
+        and one of another subset of methods (``speed --methods``) is kept beside it."""
         text = json.dumps(dict(measurement), sort_keys=True, default=str)
-        self._write(
-            ("INSERT OR REPLACE INTO measurements VALUES (?, ?)", (measurement["title"], text))
-        )
+        key = measurement.get("key", measurement["title"])
+        self._write(("INSERT OR REPLACE INTO measurements VALUES (?, ?)", (key, text)))
 
     def measurements(self) -> list[dict[str, Any]]:
         rows = self._db.execute("SELECT record FROM measurements ORDER BY rowid")

@@ -101,7 +101,7 @@ def measure_speed(
             setup_rows += _setup(problem, spec)
     left = [m for m in (*SUITE, *PEERS) if m not in methods]
     subset = f" Methods left out of this run: {', '.join(left)}." if left else ""
-    measured = [
+    measured = [  # one per section, in the order of SECTIONS (the memory run comes last)
         _measurement(
             "Exact solvers against direct package calls",
             "Build + solve seconds to relative residual 1e-8 (median of "

@@ -243,9 +243,9 @@ def step_budget(options: Mapping[str, Any], plan: Plan, problem: Problem) -> int
     needs to bring the residual down by ``tol`` (``ln tol / ln rho``), within
     ``[10 000, 10^6]``; 10 000 when no rate is predicted (Sigma_0, which computes no
     spectrum; user-given parameters of Sigma_eta; anchored problems). A fixed 10 000 is
-    below what ill-conditioned graphs need: on a
-    100 x 100 grid with weights over [1e-4, 1e4] heavy ball predicts 24 870 steps and takes
-    32 601, on a 10 x 3000 ribbon 30 430 and 39 114 (1.15-1.31x the prediction, measured)."""
+    below what ill-conditioned graphs need: on a 100 x 100 grid with weights over
+    [1e-4, 1e4] heavy ball predicts 24 870 steps and takes 32 601, on a 10 x 3000 ribbon
+    30 430 and 39 114 (1.15-1.31x the prediction, measured)."""
     max_iter = options["max_iter"]
     if max_iter != "auto":
         return int(max_iter)

@@ -5,10 +5,10 @@ The rule, from the hard-families sweep (``reports/hard/``) and the side-by-side 
 
 - up to 2000 nodes, ``sparse-direct``: exact, milliseconds;
 - otherwise the growth dimensions ``d`` of breadth-first balls from 6 random centres
-  (:func:`relest_opt.core.graph.growth_dimensions`, balls of 1024 nodes: 2-6 ms whatever the
+  (:func:`relest_opt.core.graph.growth_dimensions`, balls of 1024 nodes: 1.3-2.5 ms whatever the
   size) sort the graph; every centre must agree, since one part of another shape decides
   the Krylov solvers' iterations (a chimera's mesh part: centres there read 1.7-2.5, those
-  in its expander part 4.7-6):
+  in its expander part and star of paths 3.7-6.0):
   - all ``d >= 3.2`` (balls grow exponentially from everywhere: expanders, power-law,
     small-world graphs): Jacobi ``cg``, which needs a few dozen iterations there
     (Barabasi-Albert: 0.065 s against 0.25 s for approximate-Cholesky CG). If it has not

@@ -171,3 +171,17 @@ def test_casadi_highs_has_a_time_limit_by_default():
     prob = ro.Problem.simulate(ro.topologies.grid(20, 20), seed=0)
     sol = ro.solve(prob, "casadi-highs", backend_options={"highs": {"time_limit": 1e-6}})
     assert sol.status is ro.Status.NOT_CONVERGED and "Time limit" in sol.backend_status
+
+
+@pytest.mark.parametrize("spec", ["ba:20000:2:seed=1", "grid:150:150", "chimera:20000:seed=0"])
+def test_growth_dimensions_match_breadth_first_distances(spec):
+    from scipy.sparse.csgraph import shortest_path
+
+    L = ro.Problem.simulate(edges.index_from_spec(spec), seed=0).normal.L
+    found = growth_dimensions(L, seeds=4, seed=3)
+    centres = np.random.default_rng(3).choice(L.shape[0], size=4, replace=False)
+    for centre, d in zip(centres, found, strict=True):
+        hops = shortest_path(abs(L), unweighted=True, indices=centre)  # L's pattern, no signs
+        radius = int(np.min(np.flatnonzero(np.bincount(hops.astype(int)).cumsum() >= 1024)))
+        ball = [np.count_nonzero(hops <= r) for r in (radius, radius // 2)]
+        assert d == pytest.approx(np.log(ball[0] / ball[1]) / np.log(radius / (radius // 2)))

@@ -295,7 +295,7 @@ def growth_dimension(
     Measured: 1.0 on rings and ribbons, 1.7-2.0 on planar meshes (boundaries lower it), 2.6-2.8
     on 3-D grids, 4.3 on a random 3-regular graph, 4.8 on a 4-regular one, 7.6 on
     Barabasi-Albert graphs: balls grow exponentially on expanders, power-law and small-world
-    graphs. A probe of ``seeds x ball`` nodes, whatever the graph's size (1-4 ms at 10^5),
+    graphs. A probe of ``seeds x ball`` nodes, whatever the graph's size (1-3 ms at 10^5),
     where a diameter costs a full breadth-first search (0.5 s at 10^6 nodes). ``csr`` is any
     matrix with the graph's pattern (the Laplacian will do: the diagonal is ignored).
     """
@@ -314,6 +314,7 @@ def growth_dimensions(
     indptr, indices = csr.indptr, csr.indices
     rng = np.random.default_rng(seed)
     seen = np.zeros(n, dtype=bool)
+    owner = np.empty(n, dtype=np.int64)  # deduplicates a level without sorting it
     dims = []
     for centre in rng.choice(n, size=min(seeds, n), replace=False):
         seen[:] = False
@@ -325,7 +326,10 @@ def growth_dimensions(
             counts = stops - starts
             offsets = np.repeat(stops - np.cumsum(counts), counts) + np.arange(counts.sum())
             near = indices[offsets]
-            frontier = np.unique(near[~seen[near]])
+            reached = near[~seen[near]]
+            slot = np.arange(reached.size)
+            owner[reached] = slot  # the last write wins: each node keeps one slot
+            frontier = reached[owner[reached] == slot]
             seen[frontier] = True
             sizes.append(sizes[-1] + frontier.size)
         radius = len(sizes) - 1

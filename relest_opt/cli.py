@@ -594,7 +594,6 @@ def cmd_mpi(args: argparse.Namespace) -> int:
             "mpiexec -n 2 relest-opt mpi ..."
         ) from None
     from relest_opt.core.environment import THREAD_VARIABLES
-    from relest_opt.graphs import index_from_spec
     from relest_opt.parallel import mpi
 
     comm = MPI.COMM_WORLD
@@ -606,15 +605,9 @@ def cmd_mpi(args: argparse.Namespace) -> int:
             "slower per iteration)",
             file=sys.stderr,
         )
-    if args.graph:
-        problem = Problem.simulate(index_from_spec(args.graph), seed=args.seed, noise=args.noise)
-        problem = _anchored(problem, args)
-    else:  # every rank reads the file (or the data set): index arrays and values, no matrix
-        problem = _read(args.measurements, args) if args.measurements else _dataset(args)
+    problem = _rank_part(comm, args)
     options = _options_by_solver(args.option, [args.solver])[args.solver]
-    solution, costs = mpi.run(
-        comm, problem, args.solver, options, args.partition, exchange=args.exchange
-    )
+    solution, costs = mpi.run(comm, problem, args.solver, options, exchange=args.exchange)
     if solution is None:  # the other ranks: rank 0 reports
         return 0
     record = Record.from_solution(solution).describe(problem)
@@ -629,6 +622,23 @@ def cmd_mpi(args: argparse.Namespace) -> int:
     rows = [[k, getattr(record, k)] for k in SOLVE_FIELDS] + [[k, v] for k, v in costs.items()]
     print(format_table(["field", "value"], rows))
     return code
+
+
+def _rank_part(comm: Any, args: argparse.Namespace) -> Any:
+    """This rank's part of the problem of ``relest-opt mpi``: of ``--graph`` simulated pair
+    block by pair block (never the whole problem's values), or of the file (or data set),
+    which every rank reads whole and then drops but for its own pairs."""
+    from relest_opt.graphs import index_from_spec
+    from relest_opt.parallel import mpi
+
+    if args.graph:
+        index = index_from_spec(args.graph)
+        return mpi.simulated_part(
+            comm, index, args.seed, args.noise, args.partition,
+            anchors=lambda truth: _anchor_values(args, index.nodes, truth),
+        )  # fmt: skip
+    whole = _read(args.measurements, args) if args.measurements else _dataset(args)
+    return mpi.part_of(comm, whole, args.partition)
 
 
 def _wrote(paths: Sequence[Path]) -> int:
@@ -733,28 +743,37 @@ def _read(path: str, args: argparse.Namespace) -> Problem:
 
 
 def _anchored(problem: Problem, args: argparse.Namespace) -> Problem:
+    """``problem`` with the known nodes of ``--anchor`` (:func:`_anchor_values`)."""
+    known = _anchor_values(args, problem.nodes, problem.true_states)
+    return problem if known is None else problem.with_anchors(known)
+
+
+def _anchor_values(
+    args: argparse.Namespace, nodes: Sequence[Any], truth: Any
+) -> dict[Any, float] | None:
     """``--anchor LABEL=VALUE`` (repeatable): known nodes; a label is matched against the
-    nodes' labels as text; ``--anchor LABEL`` alone takes a simulated problem's true state."""
+    nodes' labels as text; ``--anchor LABEL`` alone takes a simulated problem's true state
+    (``truth``, in node order). None without ``--anchor``."""
     entries = getattr(args, "anchor", None)
     if not entries:
-        return problem
-    by_text = {str(node): node for node in problem.nodes}
+        return None
+    by_text = {str(node): k for k, node in enumerate(nodes)}
     known = {}
     for entry in entries:
         text, _, value = entry.partition("=")
         if text not in by_text:
             raise InvalidProblem(f"--anchor {entry}: {text!r} is not a node of the problem")
-        node = by_text[text]
+        k = by_text[text]
         if not value:
-            if problem.true_states is None:
+            if truth is None:
                 raise InvalidProblem(f"--anchor {entry}: give LABEL=VALUE (no true states)")
-            known[node] = float(problem.true_states[problem.index_of(node)])
+            known[nodes[k]] = float(truth[k])
             continue
         try:
-            known[node] = float(value)
+            known[nodes[k]] = float(value)
         except ValueError:
             raise InvalidProblem(f"--anchor {entry}: {value!r} is not a number") from None
-    return problem.with_anchors(known)
+    return known
 
 
 def _check_output(args: argparse.Namespace) -> None:
@@ -1049,10 +1068,11 @@ def _parser() -> argparse.ArgumentParser:
     p = sub.add_parser(
         "mpi",
         help="a distributed scheme as MPI processes: mpiexec -n P relest-opt mpi ...",
-        description="Run under mpiexec; every rank simulates the measurements of --graph and "
-        "--seed (as Problem.simulate(index_from_spec(SPEC), seed=S)) or reads the file, "
-        "builds only its block of nodes' rows and exchanges halo states with its "
-        "neighbouring ranks; rank 0 reports.",
+        description="Run under mpiexec; every rank draws the measurements of --graph and --seed "
+        "that touch its block of nodes (the values of Problem.simulate(index_from_spec(SPEC), "
+        "seed=S)), or reads the file and keeps those, builds only its rows and exchanges halo "
+        "states with its neighbouring ranks; the core's check runs over the ranks; rank 0 "
+        "reports.",
     )
     source = p.add_mutually_exclusive_group(required=True)
     source.add_argument("--graph", help=graph_help)

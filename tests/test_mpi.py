@@ -110,40 +110,87 @@ def test_known_nodes_hold_their_values_over_two_processes(tmp_path):
     assert refused.returncode == 2 and "sigma0 and sigma-eta do" in refused.stderr
 
 
-BUILT_ONLY_ON_RANK_0 = """
+PARTS = """
 import json, sys
 from mpi4py import MPI
+import numpy as np
 import relest_opt as ro
 from relest_opt.graphs import index_from_spec
 from relest_opt.parallel import mpi
 comm = MPI.COMM_WORLD
-problem = ro.Problem.simulate(index_from_spec("grid:30:30"), seed=1)
-solution, _ = mpi.run(comm, problem, sys.argv[1], {}, sys.argv[2])
-views = sorted(set(problem.__dict__) & {"normal", "adjacency", "distributed", "quadratic"})
-found = comm.gather(views, root=0)
+spec, solver, method, options = sys.argv[1:4] + [json.loads(sys.argv[4])]
+part = mpi.simulated_part(comm, index_from_spec(spec), 1, "uniform", method)
+wholes = []
+if part._whole is not None:
+    make = part._whole
+    part._whole = lambda: wholes.append(1) or make()
+solution, costs = mpi.run(comm, part, solver, options)
+views = sorted(set(part.__dict__) & {"normal", "adjacency", "distributed", "quadratic"})
+try:
+    part.gradient(np.zeros(part.n))
+    refused = ""
+except ro.RelestError as exc:
+    refused = str(exc)
+found = comm.gather([views, int(part.src.size), len(wholes), refused], root=0)
 if comm.rank == 0:
-    print(json.dumps({"views": found, "status": solution.status}))
+    print(json.dumps({"ranks": found, "status": solution.status, "x": solution.x.tolist(),
+                      "residual": solution.residual, "error_bound": solution.error_bound,
+                      "pairs": 2 * part.m, "cut": costs["edge_cut"]}))
 """
 
 
 @pytest.mark.parametrize(
-    ("solver", "method"), [("heavy-ball", "contiguous"), ("min-norm-consensus", "metis")]
+    ("spec", "solver", "method", "options", "whole"),
+    [
+        # at tol 1e-6 Chung's bound does not certify: l_1 from rank 0's whole problem
+        ("grid:30:30", "heavy-ball", "contiguous", {"tol": 1e-6}, True),
+        ("grid:30:30", "min-norm-consensus", "metis", {}, True),  # and the exact spectrum
+        # Lanczos over the ranks, Chung's bound, no l_1 at 2 x 10^4 nodes: no whole problem
+        ("expander:20000:4:seed=2", "heavy-ball", "contiguous", {}, False),
+    ],
 )
-def test_a_rank_builds_only_its_rows_and_rank_0_the_views_of_the_core_check(
-    tmp_path, solver, method
+def test_a_rank_holds_only_its_pairs_and_the_check_runs_over_the_ranks(
+    tmp_path, spec, solver, method, options, whole
 ):
     if method == "metis":
         pytest.importorskip("pymetis", reason="pymetis (the mpi extra) is not installed")
-    script = tmp_path / "views.py"
-    script.write_text(BUILT_ONLY_ON_RANK_0)
+    script = tmp_path / "parts.py"
+    script.write_text(PARTS)
     env = {**os.environ, "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"}
-    done = subprocess.run([MPIEXEC, "-n", "2", sys.executable, str(script), solver, method],
-                          capture_output=True, text=True, timeout=300, env=env)  # fmt: skip
+    done = subprocess.run([MPIEXEC, "-n", "2", sys.executable, str(script), spec, solver, method,
+                           json.dumps(options)], capture_output=True, text=True, timeout=300,
+                          env=env)  # fmt: skip
     assert done.returncode == 0, done.stderr
     report = json.loads(done.stdout)
-    assert report["status"] == "converged"
-    assert report["views"][1] == []  # rank 1: its rows from the pairs, no n x n matrix
-    assert "normal" in report["views"][0]  # rank 0: the core's check of the gathered estimate
+    problem = ro.Problem.simulate(index_from_spec(spec), seed=1)
+    here, x = ro.solve(problem, solver, **options), np.array(report["x"])
+    assert report["status"] == here.status.value == "converged"
+    assert np.max(np.abs(x - here.x)) < 1e-12
+    # the core's own numbers for the gathered estimate, computed over the ranks
+    assert report["residual"] == pytest.approx(problem.relative_residual(x), rel=1e-9)
+    assert report["error_bound"] == pytest.approx(ro.error_bound(problem, x).value, rel=1e-9)
+    # each rank holds the pairs that touch its nodes: both hold a cut edge's two pairs
+    assert sum(rank[1] for rank in report["ranks"]) == report["pairs"] + 2 * report["cut"]
+    for rank, (views, pairs, wholes, refused) in enumerate(report["ranks"]):
+        assert views == [] and pairs < 0.8 * report["pairs"]  # no whole matrix on any rank
+        assert "needs all the measurements" in refused
+        assert wholes == (1 if whole and rank == 0 else 0)
+
+
+def test_a_block_of_a_simulation_draws_the_whole_simulations_values(monkeypatch):
+    from relest_opt.core import problem as module
+
+    monkeypatch.setattr(module, "SIMULATION_CHUNK", 1000)  # many chunks, one split at m
+    for spec, noise in [("grid:40:50", "uniform"), ("wgrid:30:30", "gaussian:0.3")]:
+        index = index_from_spec(spec)
+        whole = ro.Problem.simulate(index, seed=5, noise=noise)
+        keep = lambda src, dst: (src < 700) | (dst < 700)  # noqa: E731
+        pairs, src, dst, values, weights, truth = module.simulated_pairs(index, 5, noise, keep)
+        chosen = np.flatnonzero(keep(whole.src, whole.dst))
+        assert np.array_equal(pairs, chosen) and np.array_equal(truth, whole.true_states)
+        for mine, theirs in [(src, whole.src), (dst, whole.dst), (values, whole.values),
+                             (weights, whole.weights)]:  # fmt: skip
+            assert np.array_equal(mine, theirs[chosen])  # bit for bit
 
 
 def test_your_own_measurements_file_runs_over_two_processes(tmp_path):
@@ -179,3 +226,21 @@ def test_a_neighbourhood_collective_exchanges_the_same_states(tmp_path):
     assert b["mpi"]["exchange"] == "neighbourhood" and a["iterations"] == b["iterations"]
     assert b["mpi"]["bytes_per_iteration_per_rank"] == a["mpi"]["bytes_per_iteration_per_rank"]
     assert out.read_text() == out_c.read_text()  # the same halo values, bit for bit
+
+
+def test_a_part_refuses_what_needs_every_pair_and_keeps_the_whole_problems_facts():
+    from mpi4py import MPI
+
+    from relest_opt.parallel import mpi
+
+    problem = ro.Problem.simulate(index_from_spec("grid:6:7"), seed=2)
+    part = mpi.part_of(MPI.COMM_SELF, problem)  # one rank: every pair touches its block
+    assert (part.n, part.m, part.n_measurements) == (problem.n, problem.m, problem.n_measurements)
+    for name in ("normal", "adjacency", "gradient", "relative_residual", "reduced", "cost",
+                 "with_anchors", "least_squares", "coordinate", "distributed"):  # fmt: skip
+        with pytest.raises(ro.RelestError, match="needs all the measurements"):
+            getattr(part, name)
+    solution, _ = mpi.run(MPI.COMM_SELF, part, "chebyshev", {})
+    here = ro.solve(problem, "chebyshev")
+    assert solution.status == here.status and solution.iterations == here.iterations
+    assert solution.error_bound == pytest.approx(here.error_bound, rel=1e-9)

@@ -89,6 +89,45 @@ class ErrorBound:
         }
 
 
+@dataclass(frozen=True)
+class Ingredients:
+    """What the error bound reads of an estimate, over the equations' rows (every node, or
+    the free ones of an anchored problem): norms in the ``D^-1/2`` scaling and the graph's
+    constants. :func:`ingredients` computes them from the whole problem; an MPI run from its
+    ranks' rows, each rank its own (``relest_opt.parallel.mpi``)."""
+
+    gradient: float  # ||D^-1/2 g||, g = 2 L x - x~ (eq. 5)
+    xt: float  # ||D^-1/2 x~|| (the reduced right-hand side when anchored)
+    size: float  # ||D^-1/2 (2 |L| |x| + |C^T| |W y|)||: what float64 rounds
+    data: float  # the largest sum_k |w_k y_k| of a row (x~ = 0 by cancellation or not)
+    rows: float  # the largest row count + 3 (the rounding's constant c)
+    weights: tuple[float, float]  # the smallest and largest edge weight (weight_spread)
+    volume: float  # the sum of D over the rows
+
+
+def ingredients(problem: Problem, x: np.ndarray, gradient: np.ndarray | None = None) -> Ingredients:
+    """The :class:`Ingredients` of ``x`` for the whole ``problem``."""
+    x = np.asarray(x, dtype=float)
+    g = problem.gradient(x) if gradient is None else gradient
+    degrees, scale = _scales(problem)
+    with np.errstate(over="ignore"):
+        size = 2.0 * (degrees * np.abs(x) + problem.adjacency @ np.abs(x)) + _xt_size(problem)
+    xt, data = problem.normal.xt, _xt_size(problem)
+    if problem.anchored:  # the free nodes' equations (docs/design.md, "Anchors")
+        free = problem.free_index
+        g, size, xt, scale = g[free], size[free], problem.reduced.xt, scale[free]
+        data, degrees = data[free], degrees[free]
+    return Ingredients(
+        gradient=safe_norm(g * scale),
+        xt=safe_norm(xt * scale),
+        size=safe_norm(size * scale),
+        data=float(data.max()) if data.size else 0.0,
+        rows=_row_count(problem),
+        weights=weight_spread(problem),
+        volume=float(degrees.sum()),
+    )
+
+
 def error_bound(
     problem: Problem,
     x: np.ndarray,
@@ -113,32 +152,40 @@ def error_bound(
     >>> bound.value < 1e-10
     True
     """
-    x = np.asarray(x, dtype=float)
-    g = problem.gradient(x) if gradient is None else gradient
-    degrees, scale = _scales(problem)
-    with np.errstate(over="ignore"):
-        size = 2.0 * (degrees * np.abs(x) + problem.adjacency @ np.abs(x)) + _xt_size(problem)
-    xt = problem.normal.xt
-    if problem.anchored:  # the free nodes' equations (docs/design.md, "Anchors")
-        free = problem.free_index
-        g, size, xt, scale = g[free], size[free], problem.reduced.xt, scale[free]
-    denominator = safe_norm(xt * scale)
-    if denominator == 0.0:
-        data = _xt_size(problem)[free] if problem.anchored else _xt_size(problem)
-        if np.any(data > 0):  # the measurements cancel to 0 in float64: x* need not be 0
+    return bound_of(
+        problem, ingredients(problem, x, gradient), spectral=spectral, preconditioner=preconditioner
+    )
+
+
+def bound_of(
+    problem: Problem,
+    parts: Ingredients,
+    *,
+    spectral: bool = True,
+    preconditioner: Callable[[np.ndarray], np.ndarray] | None = None,
+    lambda_1: Callable[[], tuple[float, str]] | None = None,
+) -> ErrorBound:
+    """The error bound from its :class:`Ingredients` (:func:`error_bound`'s arithmetic).
+
+    ``problem`` gives the graph (``n``, ``structure``: the hop distances of Chung's bound)
+    and keeps what is computed; ``lambda_1``, when given, computes the spectral ``l_1``
+    instead of the problem (an MPI run's ranks each hold only part of it:
+    :func:`spectral_lambda_1` on the whole problem, on one rank)."""
+    if parts.xt == 0.0:
+        if parts.data > 0:  # the measurements cancel to 0 in float64: x* need not be 0
             return ErrorBound(math.inf, math.inf, math.inf, CANCELLED)
         return ErrorBound(None, None, None, "x~ = 0: the estimate is 0, no relative error")
-    rho = safe_norm(g * scale) / denominator
-    rounding = _row_count(problem) * EPS * safe_norm(size * scale) / denominator
-    lam1, source = _anchored_floor(problem) if problem.anchored else _chung_floor(problem)
+    rho = parts.gradient / parts.xt
+    rounding = parts.rows * EPS * parts.size / parts.xt
+    floor = _anchored_floor if problem.anchored else _chung_floor
+    lam1, source = floor(problem, parts)
     if lam1 <= 0.0 or (rho + rounding) * 2.0 > ERROR_BOUND_LIMIT * lam1:
         known = None if problem.anchored else _known_lambda_1(problem)
         if known is None and spectral and _affordable(problem):
-            if problem.anchored:
-                known = _anchored_lambda(problem)
-            else:
+            if not problem.anchored:
                 known = _preconditioned_lambda_1(problem, preconditioner)
-                known = known or _spectral_lambda_1(problem)
+            if known is None:
+                known = (lambda_1 or (lambda: spectral_lambda_1(problem)))()
         if known is None:
             why = UNKNOWN.format(n=problem.n) if spectral else "l_1 not computed (spectral=False)"
             return ErrorBound(None, None, None, why)
@@ -149,13 +196,18 @@ def error_bound(
     return ErrorBound(condition * (rho + rounding), condition, condition * rounding, source)
 
 
-def _anchored_floor(problem: Problem) -> tuple[float, str]:
+def spectral_lambda_1(problem: Problem) -> tuple[float, str]:
+    """A floor on ``l_1`` (of ``N``, or of the anchored problem's reduced ``N_FF``) from the
+    whole problem's spectrum, less its round-off: the last source of :func:`bound_of`."""
+    return _anchored_lambda(problem) if problem.anchored else _spectral_lambda_1(problem)
+
+
+def _anchored_floor(problem: Problem, parts: Ingredients) -> tuple[float, str]:
     """``l_min(D^-1/2 L_FF D^-1/2) >= w_min / (h vol_F)``, ``h`` the largest hop distance to
     the nearest anchor (Chung's path argument with the anchors at 0)."""
 
     def compute() -> tuple[float, str]:
-        w_min, _ = weight_spread(problem)
-        volume = float(problem.normal.L.diagonal()[problem.free_index].sum())
+        w_min, volume = parts.weights[0], parts.volume
         hops = shortest_path(
             problem.structure.adjacency, unweighted=True, indices=problem.anchor_index
         ).min(axis=0)
@@ -225,13 +277,12 @@ def _row_count(problem: Problem) -> float:
     )
 
 
-def _chung_floor(problem: Problem) -> tuple[float, str]:
+def _chung_floor(problem: Problem, parts: Ingredients) -> tuple[float, str]:
     """Chung's ``l_1 >= w_min / (diam vol)``, the diameter bounded by twice the
     eccentricity of node 0 (one breadth-first search)."""
 
     def compute() -> tuple[float, str]:
-        w_min, _ = weight_spread(problem)
-        volume = float(problem.normal.L.diagonal().sum())
+        w_min, volume = parts.weights[0], parts.volume
         diameter = max(1.0, min(problem.n - 1.0, 2.0 * _eccentricity(problem)))
         return w_min / (diameter * volume), "Chung's bound"
 

@@ -40,7 +40,7 @@ from relest_opt.core.certify import PRECISION_SPREAD
 from relest_opt.core.errors import InvalidProblem, PrecisionWarning
 from relest_opt.core.graph import GraphIndex, is_bipartite, laplacian, symmetric_adjacency
 from relest_opt.core.linalg import SAFE_HIGH, SAFE_LOW, safe_norm
-from relest_opt.core.noise import NoiseModel, parse_noise
+from relest_opt.core.noise import Gaussian, Noiseless, NoiseModel, Uniform, parse_noise
 
 
 @dataclass(frozen=True)
@@ -252,11 +252,8 @@ class Problem:
         noise = model.sample(rng, src.size * (truth.size // index.n)).reshape(
             (src.size, *truth.shape[1:])
         )
-        weights = np.ones(src.size)
-        if index.weights is not None:  # a weighted graph: inverse variances per edge
-            weights = np.concatenate([index.weights, index.weights])
-            noise = _per_row(1.0 / np.sqrt(weights), noise)
-        values = truth[dst] - truth[src] + noise
+        both = None if index.weights is None else np.concatenate([index.weights, index.weights])
+        weights, values = _measured(truth, src, dst, noise, both)
         origin = {"source": "simulate", "seed": seed, "noise": repr(model)}
         mask = _outliers(outliers, outlier_scale, seed, values, truth[dst] - truth[src])
         if mask is not None:
@@ -815,6 +812,67 @@ def _signed_sum(n: int, src: np.ndarray, dst: np.ndarray, flow: np.ndarray) -> n
 def _per_row(weights: np.ndarray, values: np.ndarray) -> np.ndarray:
     """``weights[k] * values[k]`` for scalar (``(m,)``) or vector (``(m, d)``) values."""
     return weights * values if values.ndim == 1 else weights[:, None] * values
+
+
+def _measured(
+    truth: np.ndarray,
+    src: np.ndarray,
+    dst: np.ndarray,
+    noise: np.ndarray,
+    weights: np.ndarray | None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Weights and values of simulated pairs from their noise draws and their edges' weights
+    (None: unweighted): ``Problem.simulate``'s arithmetic, entry by entry, for all pairs or
+    for a block of them (:func:`simulated_pairs`)."""
+    if weights is None:
+        weights = np.ones(src.size)
+    else:  # a weighted graph: inverse variances per edge, noise divided by sqrt(w)
+        noise = _per_row(1.0 / np.sqrt(weights), noise)
+    return weights, truth[dst] - truth[src] + noise
+
+
+SIMULATION_CHUNK = 1 << 20  # pairs drawn at a time by simulated_pairs
+
+
+def simulated_pairs(
+    index: GraphIndex,
+    seed: int | None,
+    noise: str | NoiseModel,
+    keep: Callable[[np.ndarray, np.ndarray], np.ndarray],
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The measurements ``Problem.simulate(index, seed=seed, noise=noise)`` draws, but only
+    of the pairs ``keep(src, dst)`` selects, without ever holding all ``2 m`` of them: what a
+    rank of an MPI run builds (``relest_opt.parallel.mpi``), in the memory of its own pairs.
+
+    The true states are drawn whole (``n`` values), then the noise in chunks of
+    :data:`SIMULATION_CHUNK` pairs from the same generator: numpy's uniform and normal draws
+    are sequential, so the chunks are the one draw's values bit for bit (tested). Returns
+    ``(pairs, src, dst, values, weights, truth)``, ``pairs`` the kept pairs' places in
+    ``Problem.simulate``'s order. Scalar states and the built-in noise models only."""
+    model = parse_noise(noise)
+    if not isinstance(model, (Uniform, Gaussian, Noiseless)):
+        raise InvalidProblem(
+            "a block of a simulated problem draws the built-in noise models only "
+            f"(uniform, gaussian, none), not {model!r}"
+        )
+    rng = np.random.default_rng(seed)
+    truth = rng.uniform(-1.0, 1.0, index.n)
+    m = index.m
+    kept: list[tuple[np.ndarray, ...]] = []
+    for start in range(0, 2 * m, SIMULATION_CHUNK):
+        stop = min(start + SIMULATION_CHUNK, 2 * m)
+        draws = model.sample(rng, stop - start)
+        place = np.arange(start, stop)
+        edge = np.where(place < m, place, place - m)
+        forward = place < m
+        src = np.where(forward, index.edge_u[edge], index.edge_v[edge])
+        dst = np.where(forward, index.edge_v[edge], index.edge_u[edge])
+        chosen = np.flatnonzero(keep(src, dst))
+        given = None if index.weights is None else index.weights[edge[chosen]]
+        weights, values = _measured(truth, src[chosen], dst[chosen], draws[chosen], given)
+        kept.append((place[chosen], src[chosen], dst[chosen], values, weights))
+    pairs, src, dst, values, weights = (np.concatenate(parts) for parts in zip(*kept, strict=True))
+    return pairs, src, dst, values, weights, truth
 
 
 def _label_index(index: GraphIndex, label: Hashable) -> int:

@@ -11,7 +11,8 @@ instead (:mod:`relest_opt.core.robust`), and says which optimality criterion it 
 from __future__ import annotations
 
 import time
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -122,6 +123,17 @@ def _solve_coordinates(
     )
 
 
+@dataclass(frozen=True)
+class Measured:
+    """An estimate's relative residual and error bound (None where the residual is above
+    the tolerance or not finite: no bound is read then), and the edge weights' range, as
+    computed where the whole problem is not held (:func:`judge`'s ``measured``)."""
+
+    residual: float
+    bound: ErrorBound | None
+    spread: tuple[float, float]
+
+
 def judge(
     problem: Problem,
     impl: Solver,
@@ -129,8 +141,13 @@ def judge(
     outcome: Outcome,
     build_time: float,
     solve_time: float,
+    measured: Measured | None = None,
 ) -> Solution:
-    """Turn a solver's Outcome into a Solution whose status the core has checked."""
+    """Turn a solver's Outcome into a Solution whose status the core has checked.
+
+    ``measured``: the residual and error bound of ``outcome.x`` computed elsewhere, by the
+    core's own formulas (an MPI run's ranks, each from its rows; ``relest_opt.parallel.mpi``),
+    where ``problem`` does not hold the whole matrices; the verdict is the same."""
     try:
         x = np.asarray(outcome.x, dtype=float)
     except (TypeError, ValueError) as exc:
@@ -144,14 +161,20 @@ def judge(
     finite = bool(np.all(np.isfinite(x)))
     loss = active_loss(impl, options)
     info = dict(outcome.info)
-    with np.errstate(over="ignore", invalid="ignore"):
-        gradient = problem.gradient(x) if finite and loss is None else None
-        if not finite:
-            residual = float("inf")
-        elif loss is None:
-            residual = problem.relative_residual(x, gradient)
-        else:
-            residual = stationarity(problem, x, loss)
+    gradient = None
+    if measured is not None:
+        if loss is not None:
+            raise SolverFailed(f"solver {impl.name!r}: a measured check takes no robust loss")
+        residual = measured.residual if finite else float("inf")
+    else:
+        with np.errstate(over="ignore", invalid="ignore"):
+            gradient = problem.gradient(x) if finite and loss is None else None
+            if not finite:
+                residual = float("inf")
+            elif loss is None:
+                residual = problem.relative_residual(x, gradient)
+            else:
+                residual = stationarity(problem, x, loss)
     bound = None
     if not finite:
         status = Status.DIVERGED
@@ -179,9 +202,14 @@ def judge(
         if status is Status.CONVERGED:
             info["optimality"] = optimality(problem, x, loss)
             message = "; ".join(part for part in (message, info["optimality"]) if part)
+    elif measured is not None:
+        if measured.bound is None:
+            raise SolverFailed(f"solver {impl.name!r}: the measured check has no error bound")
+        bound = measured.bound
+        status, message = _certified(lambda: measured.spread, bound, residual, tol, message)
     else:
         bound = error_bound(problem, x, gradient, preconditioner=outcome.preconditioner)
-        status, message = _certified(problem, bound, residual, tol, message)
+        status, message = _certified(lambda: weight_spread(problem), bound, residual, tol, message)
     return Solution(
         solver=impl.name,
         x=x,
@@ -215,31 +243,36 @@ def _keeps_anchors(problem: Problem, x: np.ndarray, tol: float) -> bool:
 
 
 def _certified(
-    problem: Problem, bound: ErrorBound, residual: float, tol: float, message: str
+    spread: Callable[[], tuple[float, float]],
+    bound: ErrorBound,
+    residual: float,
+    tol: float,
+    message: str,
 ) -> tuple[Status, str]:
     """The status of a run whose residual is within ``tol``: converged only if the error
-    bound certifies it (``docs/design.md``, "Error bound")."""
+    bound certifies it (``docs/design.md``, "Error bound"); ``spread()`` gives the edge
+    weights' range for the message."""
     if bound.value is None:
         note = "" if bound.source.startswith("x~ = 0") else bound.source
         return Status.CONVERGED, "; ".join(part for part in (message, note) if part)
     if bound.value <= ERROR_BOUND_LIMIT:
         return Status.CONVERGED, message
-    low, high = weight_spread(problem)
-    spread = f" (edge weights {low:.1e}..{high:.1e}, spread {high / low:.1e})"
+    low, high = spread()
+    spread_text = f" (edge weights {low:.1e}..{high:.1e}, spread {high / low:.1e})"
     if bound.source == CANCELLED:
         why = f"{CANCELLED}; no float64 answer can be certified (rescale the measurements)"
     elif bound.beyond_precision:
         why = (
             f"the problem is beyond double precision: the normalized Laplacian's condition "
             f"number is at least {bound.condition:.1e}, so float64 round-off alone allows a "
-            f"relative error of {bound.rounding:.1e}{spread}; no float64 answer can be certified "
-            "(merge or rescale the weights, or fix the weakly measured part of the graph)"
+            f"relative error of {bound.rounding:.1e}{spread_text}; no float64 answer can be "
+            "certified (merge or rescale the weights, or fix the weakly measured part of the graph)"
         )
     else:
         why = (
             f"the residual {residual:.1e} is within {tol:.1e}, but with condition number "
             f"{bound.condition:.1e} ({bound.source}) the estimate can be off by "
-            f"{bound.value:.1e} relative (at most {ERROR_BOUND_LIMIT:g} certifies){spread}; "
+            f"{bound.value:.1e} relative (at most {ERROR_BOUND_LIMIT:g} certifies){spread_text}; "
             "solve with a smaller tol"
         )
     return Status.INACCURATE, f"{message + '; ' if message else ''}{why}"
@@ -260,7 +293,7 @@ def _certified_robust(
         )
         return Status.CONVERGED, "; ".join(p for p in (message, note) if p), None
     bound = error_bound(fixed, x)
-    status, message = _certified(fixed, bound, residual, tol, message)
+    status, message = _certified(lambda: weight_spread(fixed), bound, residual, tol, message)
     return status, message, bound
 
 

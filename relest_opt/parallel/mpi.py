@@ -1,30 +1,37 @@
 """``mpiexec -n P relest-opt mpi``: a distributed scheme run as P processes that exchange only
 their agents' states with the neighbouring processes (mpi4py; ``pip install -e '.[mpi]'``).
 
-Every rank simulates the same measurements from the spec and seed (``Problem.simulate(
-index_from_spec(SPEC), seed=S)``, as in one process: index arrays and one value per measured
-pair, no matrix) and builds only its part: the nodes of a contiguous block of indices
-(``--partition contiguous``) or of a METIS part (``--partition metis``, pymetis, on rank 0;
-the nodes renumbered part by part), their rows of ``A``, ``L``, ``x~`` (eq. 4), ``F`` and ``u``
-(eqs. 7-10) assembled from the pairs that touch them (:func:`rows_of`: the whole problem's
-arithmetic, row by row), and the *halo*, the neighbours' states those rows read. The scheme's
-parameters are the in-process solver's own (its ``plan``); the spectrum they come from is
-computed over the ranks: :func:`relest_opt.core.spectral.lanczos_bounds` with the halo
-mat-vec and allreduce dot products (``spectrum="estimate"``, the accelerated schemes'
-default), or, for the exact values (``sigma-eta``'s optimal ``eta``, ``spectrum="exact"``), by
-rank 0 on the whole problem and broadcast. Rank 0 alone also builds the whole problem's views
-after the run, for the core's check of the gathered estimate. Each
+Each rank holds its part of the problem (:class:`RankProblem`): the graph's structure (the
+index arrays, on every rank, as ``index_from_spec(SPEC)`` or the file gives them), and only
+the measured pairs that touch its nodes: :func:`simulated_part` draws them from the spec and
+seed with the values ``Problem.simulate(index_from_spec(SPEC), seed=S)`` gives in one
+process, bit for bit, without ever holding the others
+(:func:`relest_opt.core.problem.simulated_pairs`); from a file, every rank reads it and keeps
+its pairs (:func:`part_of`). Its nodes are a contiguous block of indices (``--partition
+contiguous``) or a METIS part (``--partition metis``, pymetis, on rank 0; the nodes
+renumbered part by part); it builds their rows of ``A``, ``L``, ``x~`` (eq. 4), ``F`` and
+``u`` (eqs. 7-10) from its pairs (:func:`rows_of`: the whole problem's arithmetic, row by
+row), and the *halo*, the neighbours' states those rows read. The scheme's parameters are
+the in-process solver's own (its ``plan``); the spectrum they come from is computed over the
+ranks: :func:`relest_opt.core.spectral.lanczos_bounds` with the halo mat-vec and allreduce
+dot products (``spectrum="estimate"``, the accelerated schemes' default), or, for the exact
+values (``sigma-eta``'s optimal ``eta``, ``spectrum="exact"``, and below
+``BOUNDS_DENSE_MAX_NODES``), by rank 0 on the whole problem, built for it, and broadcast.
+The core's check of the estimate runs over the ranks too (:func:`_measure`: the residual and
+the error bound's norms from each rank's rows, ``core.solve.judge`` with ``measured``); only
+where the bound needs ``l_1`` (up to the sizes where the core computes it in one process,
+``core.certify``) does rank 0 build the whole problem for it. Each
 step is one halo exchange (point-to-point ``Isend``/``Irecv`` with each neighbouring rank of
 the states it needs, or ``--exchange neighbourhood``: one ``Neighbor_alltoallv``) plus the
 local ``F x + u`` and the scheme's elementwise update, so the iterates are those of the
 in-process solver up to the order of floating-point additions.
 Every ``check_every`` steps the ranks compute their rows of the gradient ``2 L x - x~`` and
 one ``allreduce`` gives the relative residual of the stopping test (counted apart from the
-agents' messages). Rank 0 gathers the estimate and the core judges it like any solver's.
+agents' messages). Rank 0 gathers the estimate (``n`` values) and reports the core's verdict.
 
 Costs per run: messages and bytes per iteration per rank (the agents' exchanges), the
 reductions, wall time per iteration, the partition's edge cut and load imbalance, and each
-rank's peak resident memory at the end of the run (before rank 0's check).
+rank's peak resident memory at the end of the run (the core's check included).
 Schemes: those whose update is elementwise and that report their state (``sigma0``,
 ``sigma-eta``, ``over-relaxation``, ``heavy-ball``, ``chebyshev``); ``min-norm-consensus``,
 whose agents also run average consensus on their states (a second halo exchange per step, of
@@ -39,23 +46,31 @@ residual is then taken over the free agents' rows, as the core does.
 
 from __future__ import annotations
 
+import math
 import resource
 import time
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Hashable, Mapping
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 import scipy.sparse as sp
 
+from relest_opt.core.certify import Ingredients, bound_of, spectral_lambda_1
 from relest_opt.core.errors import InvalidOption, InvalidProblem
-from relest_opt.core.graph import laplacian
+from relest_opt.core.graph import GraphIndex, laplacian
 from relest_opt.core.iteration import Run, iteration_cap
 from relest_opt.core.linalg import safe_norm
-from relest_opt.core.problem import Problem
-from relest_opt.core.solve import checked_options, judge
+from relest_opt.core.noise import parse_noise
+from relest_opt.core.problem import Problem, simulated_pairs
+from relest_opt.core.solve import Measured, checked_options, judge
 from relest_opt.core.solver import Solution, Trace
-from relest_opt.core.spectral import BOUNDS_DENSE_MAX_NODES, lanczos_bounds, spectral_summary
+from relest_opt.core.spectral import (
+    BOUNDS_DENSE_MAX_NODES,
+    lanczos_bounds,
+    spectral_bounds,
+    spectral_summary,
+)
 from relest_opt.kit.consensus import SYNCHRONOUS_SCHEMES, Plan, hold_rows, metropolis_weights
 
 SCHEMES = (*SYNCHRONOUS_SCHEMES, "cg")
@@ -89,11 +104,11 @@ class Layout:
         return owner
 
 
-def layout(comm: Any, problem: Problem, method: str) -> Layout:
+def layout(comm: Any, index: GraphIndex, method: str) -> Layout:
     """``contiguous`` blocks of node indices, or a ``metis`` partition (pymetis, computed on
-    rank 0 and broadcast: every rank holds the same one), which cuts fewer edges on graphs
-    whose numbering does not follow their geometry."""
-    n, size = problem.n, comm.Get_size()
+    rank 0 from the graph's structure and broadcast: every rank holds the same one), which
+    cuts fewer edges on graphs whose numbering does not follow their geometry."""
+    n, size = index.n, comm.Get_size()
     if method == "contiguous":
         return Layout(method, np.arange(n), blocks(n, size))
     if method != "metis":
@@ -105,7 +120,7 @@ def layout(comm: Any, problem: Problem, method: str) -> Layout:
         except ImportError:
             membership = "pymetis is not installed: pip install -e '.[mpi]'"
         else:
-            A = problem.structure.adjacency
+            A = index.adjacency
             graph = pymetis.CSRAdjacency(adj_starts=A.indptr, adjacent=A.indices)
             membership = np.asarray(pymetis.part_graph(size, graph)[1], dtype=np.int64)
     membership = comm.bcast(membership, root=0)
@@ -114,6 +129,133 @@ def layout(comm: Any, problem: Problem, method: str) -> Layout:
     order = np.argsort(membership, kind="stable")
     counts = np.bincount(membership, minlength=size)
     return Layout(method, order, np.concatenate([[0], np.cumsum(counts)]).astype(np.int64))
+
+
+# what a rank's part answers as the whole problem would: its size, graph, anchors and caches
+PART_ATTRIBUTES = frozenset(
+    {"nodes", "n", "m", "n_measurements", "structure", "is_bipartite", "derived", "provide",
+     "known", "forget_derived", "dim", "anchored", "anchors", "free_index", "index_of",
+     "states_by_label", "check_vector", "graph", "origin", "true_states", "outlier_mask",
+     "anchor_index", "anchor_values", "src", "dst", "values", "weights"}
+)  # fmt: skip
+
+
+class RankProblem(Problem):
+    """A rank's part of a problem: the whole graph's structure (index arrays, on every rank),
+    its size, anchors and true states, and only the measured pairs that touch the rank's
+    nodes (``src``, ``dst``, ``values``, ``weights``: those pairs, in the whole problem's
+    order). Whatever needs all the pairs (the matrices, the gradient, the residual) is
+    refused with :class:`InvalidProblem` rather than computed from a part; the schemes'
+    spectrum and the core's check are computed over the ranks (:func:`run`), and where they
+    need the whole problem (exact spectra, the error bound's ``l_1`` at the sizes the core
+    computes it), rank 0 builds it (``whole``) and broadcasts the numbers."""
+
+    def __init__(
+        self,
+        index: GraphIndex,
+        pairs: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
+        *,
+        n_measurements: int,
+        plan_of: Layout,
+        rank: int,
+        whole: Callable[[], Problem] | None,
+        origin: Mapping[str, Any],
+        anchors: Mapping[int, float] | None = None,
+        true_states: np.ndarray | None = None,
+    ) -> None:
+        src, dst, values, weights = pairs
+        super().__init__(
+            index, src, dst, values, weights, true_states=true_states, origin=origin,
+            anchors=anchors,
+        )  # fmt: skip
+        self._measurements = int(n_measurements)
+        self.layout, self.rank, self._whole = plan_of, rank, whole
+
+    @property
+    def n_measurements(self) -> int:  # the whole problem's, not this part's
+        return self._measurements
+
+    def whole(self) -> Problem:
+        """The whole problem (rank 0 only): built when an exact spectrum needs it."""
+        if self._whole is None:
+            raise InvalidProblem(f"rank {self.rank} holds only its part of the problem")
+        return self._whole()
+
+    def __repr__(self) -> str:
+        return f"RankProblem(rank={self.rank}, pairs={self.src.size}, of {Problem.__repr__(self)})"
+
+
+def _refused(name: str) -> property:
+    def refuse(self: RankProblem) -> Any:
+        raise InvalidProblem(
+            f"Problem.{name} needs all the measurements; rank {self.rank} of an MPI run holds "
+            f"only the {self.src.size} pairs that touch its nodes (compute it over the ranks, "
+            "or on the whole problem)"
+        )
+
+    return property(refuse)
+
+
+for _name in dir(Problem):
+    if not _name.startswith("_") and _name not in PART_ATTRIBUTES:
+        setattr(RankProblem, _name, _refused(_name))
+
+
+def _owned(plan_of: Layout, n: int, rank: int) -> Callable[[np.ndarray, np.ndarray], np.ndarray]:
+    """``keep(src, dst)``: the pairs that touch ``rank``'s nodes."""
+    if plan_of.method == "contiguous":
+        lo, hi = int(plan_of.bounds[rank]), int(plan_of.bounds[rank + 1])
+        return lambda src, dst: ((src >= lo) & (src < hi)) | ((dst >= lo) & (dst < hi))
+    mine = plan_of.owners(n) == rank
+    return lambda src, dst: mine[src] | mine[dst]
+
+
+def simulated_part(
+    comm: Any,
+    index: GraphIndex,
+    seed: int | None,
+    noise: str,
+    partition_method: str = "contiguous",
+    anchors: Callable[[np.ndarray], Mapping[Hashable, float] | None] | None = None,
+) -> RankProblem:
+    """This rank's part of ``Problem.simulate(index, seed=seed, noise=noise)``: the same
+    pairs' values bit for bit (:func:`relest_opt.core.problem.simulated_pairs`), only those
+    that touch the rank's nodes ever held. ``anchors(truth)``: the known nodes
+    ``{label: value}`` given the true states (None: none)."""
+    plan_of = layout(comm, index, partition_method)
+    rank = comm.Get_rank()
+    _, src, dst, values, weights, truth = simulated_pairs(
+        index, seed, noise, _owned(plan_of, index.n, rank)
+    )
+    known = None if anchors is None else anchors(truth)
+    by_index = None if not known else {index.index[label]: v for label, v in known.items()}
+
+    def whole() -> Problem:
+        problem = Problem.simulate(index, seed=seed, noise=noise)
+        return problem if not known else problem.with_anchors(known)
+
+    origin = {"source": "simulate", "seed": seed, "noise": repr(parse_noise(noise))}
+    return RankProblem(
+        index, (src, dst, values, weights), n_measurements=2 * index.m, plan_of=plan_of,
+        rank=rank, whole=whole if rank == 0 else None, origin=origin, anchors=by_index,
+        true_states=truth,
+    )  # fmt: skip
+
+
+def part_of(comm: Any, problem: Problem, partition_method: str = "contiguous") -> RankProblem:
+    """This rank's part of a whole ``problem`` (read from a file by every rank): its pairs
+    are kept, the rest is the caller's to drop; rank 0 keeps ``problem`` for exact spectra."""
+    index = problem.structure
+    plan_of = layout(comm, index, partition_method)
+    rank = comm.Get_rank()
+    keep = np.flatnonzero(_owned(plan_of, problem.n, rank)(problem.src, problem.dst))
+    pairs = (problem.src[keep], problem.dst[keep], problem.values[keep], problem.weights[keep])
+    anchors = dict(zip(problem.anchor_index.tolist(), problem.anchor_values, strict=True))
+    return RankProblem(
+        index, pairs, n_measurements=problem.n_measurements, plan_of=plan_of, rank=rank,
+        whole=(lambda: problem) if rank == 0 else None, origin=problem.origin,
+        anchors=anchors or None, true_states=problem.true_states,
+    )  # fmt: skip
 
 
 @dataclass
@@ -127,6 +269,7 @@ class Rows:
     L: sp.csr_array
     xt: np.ndarray
     degrees: np.ndarray
+    data: np.ndarray  # sum_k |w_k y_k| of each row's pairs (the error bound's rounding scale)
 
     @property
     def size(self) -> int:
@@ -173,9 +316,13 @@ def rows_of(problem: Problem, plan_of: Layout, rank: int) -> Rows:
     xt = np.bincount(dst[entering] - lo, flow[entering], k) - np.bincount(
         src[leaving] - lo, flow[leaving], k
     )
+    size = np.abs(flow)
+    data = np.bincount(dst[entering] - lo, size[entering], k) + np.bincount(
+        src[leaving] - lo, size[leaving], k
+    )
     # D as laplacian() sums it, so F0 = D^-1 A takes the whole problem's degrees bit for bit
     degrees = np.bincount(np.repeat(np.arange(k), np.diff(A.indptr)), weights=A.data, minlength=k)
-    return Rows(lo, hi, A, laplacian(A, first=lo), xt, degrees)
+    return Rows(lo, hi, A, laplacian(A, first=lo), xt, degrees, data)
 
 
 @dataclass
@@ -290,8 +437,10 @@ def _spectrum_over_ranks(
 
     def bounds(key: tuple, compute: Callable[[], Any]) -> Any:
         _, rtol, seed, max_steps = key
-        if problem.n <= BOUNDS_DENSE_MAX_NODES:
-            return compute()  # the exact values: through spectral_summary below
+        if problem.n <= BOUNDS_DENSE_MAX_NODES:  # the exact values, on the whole problem
+            return on_whole(
+                lambda whole: spectral_bounds(whole, rtol=rtol, seed=seed, max_steps=max_steps)
+            )
         scale = 1.0 / np.sqrt(rows.degrees)
         ext = np.empty(rows.size + part.halo.size)
         _exchange(comm, part, scale, ext, costs)
@@ -314,37 +463,107 @@ def _spectrum_over_ranks(
         )
 
     def summary(key: tuple, compute: Callable[[], Any]) -> Any:
-        return comm.bcast(compute() if comm.Get_rank() == 0 else None, root=0)
+        _, method, diameter = key
+        return on_whole(lambda whole: spectral_summary(whole, method=method, diameter=diameter))
+
+    def on_whole(compute: Callable[[Problem], Any]) -> Any:
+        return _on_whole(comm, problem, compute)
 
     problem.provide("spectral_bounds", bounds)
     problem.provide("spectral_summary", summary)
 
 
-def _residual_scale(
-    comm: Any, problem: Problem, plan_of: Layout, rows: Rows, free: np.ndarray
-) -> float:
-    """``Problem.residual_scale`` over the ranks: ``||x~||``, or on an anchored problem the
-    norm of the reduced right-hand side ``x~_F - 2 L_FA a`` over the free rows."""
-    from mpi4py import MPI
+def _on_whole(comm: Any, part: RankProblem, compute: Callable[[Problem], Any]) -> Any:
+    """``compute(whole problem)`` on rank 0, broadcast: a number that needs every pair."""
+    return comm.bcast(compute(part.whole()) if comm.Get_rank() == 0 else None, root=0)
 
+
+@dataclass
+class Equations:
+    """A rank's equations in local columns (own states, then halo): ``L`` and ``A``, which
+    rows are equations (``free``: not anchored), their right-hand side ``rhs`` (``x~``, or
+    on an anchored problem ``x~ - 2 L_FA a``) and ``scale``, ``Problem.residual_scale``
+    over the ranks."""
+
+    rows: Rows
+    L: sp.csr_array
+    A: sp.csr_array
+    free: np.ndarray
+    rhs: np.ndarray
+    scale: float
+
+
+def _equations(
+    comm: Any, problem: RankProblem, rows: Rows, part: Halo, free: np.ndarray
+) -> Equations:
     xt = rows.xt
     if problem.anchored:
-        at = plan_of.positions(problem.anchor_index)
+        at = problem.layout.positions(problem.anchor_index)
         xt = xt - 2.0 * (rows.L[:, at] @ problem.anchor_values)
-    local = safe_norm(xt[free])
-    norm = float(np.sqrt(comm.allreduce(local * local, op=MPI.SUM)))
-    return norm if norm > 0 else 1.0
+    norm = _norm(comm, xt[free])
+    return Equations(
+        rows, part.local(rows.L), part.local(rows.A), free, xt, norm if norm > 0 else 1.0
+    )
+
+
+def _norm(comm: Any, local: np.ndarray) -> float:
+    """``||v||`` of a vector whose pieces the ranks hold: the norm of their norms
+    (``safe_norm`` both times, so no square under- or overflows)."""
+    return safe_norm(np.array(comm.allgather(safe_norm(local))))
+
+
+def _measure(
+    comm: Any, problem: RankProblem, eq: Equations, part: Halo, x: np.ndarray, tol: float
+) -> Measured:
+    """The core's check of the estimate ``x`` (these rows of it) over the ranks: the
+    relative residual of ``Problem.relative_residual`` and, when it is within ``tol``, the
+    error bound from the :class:`~relest_opt.core.certify.Ingredients` of
+    ``certify.ingredients``, each norm, sum and extreme from the ranks' rows; ``l_1``, where
+    the bound needs it, on rank 0's whole problem (:func:`_on_whole`). Collective."""
+    from mpi4py import MPI
+
+    def reduce(value: float, op: Any) -> float:
+        return float(comm.allreduce(value, op=op))
+
+    A, rows, free = eq.A, eq.rows, eq.free
+    spread = (
+        reduce(float(A.data.min()) if A.nnz else math.inf, MPI.MIN),
+        reduce(float(A.data.max()) if A.nnz else 0.0, MPI.MAX),
+    )
+    ext = np.empty(part.size + part.halo.size)
+    _exchange(comm, part, x, ext, Costs())  # the core's messages, not the agents'
+    if not comm.allreduce(bool(np.all(np.isfinite(x))), op=MPI.LAND):
+        return Measured(math.inf, None, spread)
+    with np.errstate(over="ignore", invalid="ignore"):
+        g = (2.0 * (eq.L @ ext) - rows.xt)[free]
+        residual = _norm(comm, g) / eq.scale
+        if not (np.isfinite(residual) and residual <= tol):
+            return Measured(residual, None, spread)
+        root = (1.0 / np.sqrt(rows.degrees))[free]
+        size = 2.0 * (rows.degrees * np.abs(x) + A @ np.abs(ext)) + rows.data
+    data, degrees = rows.data[free], rows.degrees[free]
+    parts = Ingredients(
+        gradient=_norm(comm, g * root),
+        xt=_norm(comm, eq.rhs[free] * root),
+        size=_norm(comm, size[free] * root),
+        data=reduce(float(data.max()) if data.size else 0.0, MPI.MAX),
+        rows=reduce(float(np.diff(A.indptr).max() + 3) if rows.size else 0.0, MPI.MAX),
+        weights=spread,
+        volume=reduce(float(degrees.sum()), MPI.SUM),
+    )
+    bound = bound_of(problem, parts, lambda_1=lambda: _on_whole(comm, problem, spectral_lambda_1))
+    return Measured(residual, bound, spread)
 
 
 def run(
     comm: Any,
-    problem: Problem,
+    problem: RankProblem,
     solver: str,
     options: Mapping[str, Any],
-    partition_method: str = "contiguous",
     exchange: str = "point-to-point",
 ) -> tuple[Solution | None, dict[str, Any]]:
-    """Run ``solver`` over the ranks of ``comm``; rank 0 gets the core's Solution and the
+    """Run ``solver`` over the ranks of ``comm``, each with its part of the problem
+    (:func:`simulated_part`, :func:`part_of`); rank 0 gets the core's Solution and the
     costs, the others ``(None, costs)``. ``exchange``: ``"point-to-point"`` (``Isend`` and
     ``Irecv`` with each neighbouring rank) or ``"neighbourhood"`` (one
     ``Neighbor_alltoallv`` a step)."""
@@ -369,15 +588,15 @@ def run(
         )
     rank = comm.Get_rank()
     started = time.perf_counter()
-    impl, merged = checked_options(problem, solver, options)
-    plan_of = layout(comm, problem, partition_method)
+    plan_of = problem.layout
     rows = rows_of(problem, plan_of, rank)
     part = halo_of(rows, plan_of.bounds)
+    _spectrum_over_ranks(comm, problem, plan_of, rows, part)  # before the options' checks
+    impl, merged = checked_options(problem, solver, options)
     if exchange == "neighbourhood":
         part.neighbourhood(comm)
     if solver == "cg":
         return _cg(comm, problem, impl, merged, started, plan_of, rows, part)
-    _spectrum_over_ranks(comm, problem, plan_of, rows, part)
     x0 = np.zeros(problem.n) if merged["x0"] is None else np.array(merged["x0"], dtype=float)
     if solver == "min-norm-consensus":  # its plan's eta (solvers/min_norm.py); its W below
         # the step budget from Sigma_eta*'s rate alone: W's consensus rate needs all of W
@@ -396,12 +615,12 @@ def run(
         known = dict(zip(problem.anchor_index.tolist(), problem.anchor_values, strict=True))
         x[held] = [known[i] for i in mine[held].tolist()]
     F = part.local(F)
-    L = part.local(rows.L)
+    eq = _equations(comm, problem, rows, part, free)
+    L, scale = eq.L, eq.scale
     consensus = None  # min-norm-consensus: the agents' rows of W, in the same local columns
     if solver == "min-norm-consensus":
         W = metropolis_weights(problem, block=(rows.lo, rows.hi), order=plan_of.order)
         consensus = part.local(W)
-    scale = _residual_scale(comm, problem, plan_of, rows, free)
     built = time.perf_counter() - started
     from relest_opt.kit.consensus import check_interval, step_budget
 
@@ -453,13 +672,20 @@ def run(
     x = x if z is None else x - z
     return _finish(comm, problem, impl, merged, x, t, costs, part, residuals, every,
                    converged, diverged, built, elapsed, plan.info | {"eta": plan.eta},
-                   plan_of)  # fmt: skip
+                   eq)  # fmt: skip
 
 
 def _finish(comm, problem, impl, merged, x, t, costs, part, residuals, every, converged,
-            diverged, built, elapsed, extra, plan_of, centre=False):  # fmt: skip
-    """Gather the estimate on rank 0, add the costs, and let the core judge it."""
+            diverged, built, elapsed, extra, eq, centre=False):  # fmt: skip
+    """Check the estimate over the ranks (:func:`_measure`), gather it on rank 0, add the
+    costs, and let the core judge it (:func:`relest_opt.core.solve.judge`, ``measured``)."""
+    from mpi4py import MPI
+
     rank, size = comm.Get_rank(), comm.Get_size()
+    plan_of = problem.layout
+    if centre:  # mean 0, like the in-process cg
+        x = x - comm.allreduce(float(x.sum()), op=MPI.SUM) / problem.n
+    measured = _measure(comm, problem, eq, part, x, impl.residual_tol(merged))
     info = {
         "ranks": size,
         "partition": plan_of.method,
@@ -468,7 +694,7 @@ def _finish(comm, problem, impl, merged, x, t, costs, part, residuals, every, co
         "reductions": costs.reductions,
         "seconds_per_iteration": elapsed / max(t, 1),
         "halo": int(part.halo.size),
-        # this rank's peak resident memory so far (Linux: KiB), the judge's views excluded
+        # this rank's peak resident memory (Linux: KiB), the core's check included
         "peak_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
     }
     counts = comm.gather(x.size, root=0)
@@ -497,12 +723,10 @@ def _finish(comm, problem, impl, merged, x, t, costs, part, residuals, every, co
     trace = Trace(cost=np.full(len(residuals), np.nan), residual=np.asarray(residuals), every=every)
     estimate = np.empty(problem.n)
     estimate[plan_of.order] = np.concatenate(pieces)  # back to the problem's node order
-    if centre:
-        estimate = estimate - estimate.mean()
     outcome = Run(
         x=estimate, iterations=t, converged=converged, diverged=diverged, trace=trace
     ).outcome(info={**extra, "check_every": every, "mpi": costs_all})
-    solution = judge(problem, impl, merged, outcome, built, elapsed)
+    solution = judge(problem, impl, merged, outcome, built, elapsed, measured=measured)
     return solution, costs_all
 
 
@@ -522,7 +746,8 @@ def _cg(
     b = 0.5 * rows.xt  # this rank's rows of b
     # as the in-process cg: L x = b needs 1^T b = 0 (the mean of b over every rank)
     b = b - comm.allreduce(float(b.sum()), op=MPI.SUM) / problem.n
-    L = part.local(rows.L)
+    eq = _equations(comm, problem, rows, part, np.ones(rows.size, dtype=bool))
+    L = eq.L
     built = time.perf_counter() - started
     k = part.size
     inverse = 1.0 / rows.degrees if merged["preconditioner"] == "jacobi" else 1
@@ -563,4 +788,4 @@ def _cg(
     diverged = not np.isfinite(residuals[-1])
     return _finish(comm, problem, impl, merged, x, t, costs, part, residuals, 1, converged,
                    diverged, built, elapsed, {"preconditioner": merged["preconditioner"]},
-                   plan_of, centre=True)  # fmt: skip
+                   eq, centre=True)  # fmt: skip

@@ -3,7 +3,7 @@ model that extrapolates it to clusters.
 
 Measured (``mpiexec -n P relest-opt mpi``, ``sigma-eta`` at ``eta = 0.5`` for a fixed 300
 steps, BLAS and OpenMP pinned to one thread): wall time per step, messages and bytes per step
-per rank, on 2-D grids of 10^4 to 10^6 nodes with P = 1 and 2 (this machine's cores); and MPI's
+per rank, on 2-D grids of 10^4 to 10^7 nodes with P = 1 and 2 (this machine's cores); and MPI's
 latency and bandwidth between two ranks (a ping-pong, :mod:`relest_opt.parallel.pingpong`).
 
 Model of one step on P ranks of a 2-D grid of n nodes cut into P square blocks::
@@ -115,10 +115,11 @@ def write(out: Path, log: Callable[[str], None] = lambda _: None) -> list[Path]:
         + f". Results checksum {results_checksum(rows)}.",
         "",
         "`sigma-eta` (eta = 0.5) for a fixed 300 steps on 2-D grids, contiguous partition, "
-        "BLAS/OpenMP pinned to one thread; every rank simulates the measurements (index "
-        "arrays and values) and builds only its own rows of the matrices; peak memory is the "
-        "largest rank's at the end of the run (rank 0 then builds the whole problem's views for "
-        "the core's check, not counted). Ping-pong between two ranks: "
+        "BLAS/OpenMP pinned to one thread; every rank holds the graph's index arrays and "
+        "draws only the measurements that touch its nodes (never the whole problem's values), "
+        "builds only its own rows of the matrices, and the core's check runs over the ranks; "
+        "peak memory is the largest rank's resident peak at the end of the run, check "
+        "included. Ping-pong between two ranks: "
         f"latency {link['latency_s'] * 1e6:.2f} us, {link['seconds_per_mib'] * 1e3:.3f} ms per "
         "MiB (shared memory).",
         "",

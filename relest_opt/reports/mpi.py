@@ -150,6 +150,8 @@ def write(out: Path, log: Callable[[str], None] = lambda _: None) -> list[Path]:
         + ", ".join(f"{s:.2f}x at n = {n}" for n, s in speedups)
         + ".",
         "",
+        *_memory(rows),
+        "",
         "## Extrapolated to clusters",
         "",
         "The model with this machine's t0 and c and, for the fabric, an assumed InfiniBand-class "
@@ -171,6 +173,34 @@ def write(out: Path, log: Callable[[str], None] = lambda _: None) -> list[Path]:
     figure = _figure(rows, fit, link, out)
     lines.append("")
     return write_readme(out, lines, [figure])
+
+
+def _memory(rows: list[dict[str, Any]]) -> list[str]:
+    """The peak memory per rank split as ``R + S / P`` at the largest n (P = 1 and 2): ``R``
+    what every rank holds whole, ``S`` what the ranks share out."""
+    n = max(r["n"] for r in rows)
+    one, two = (
+        next(r["peak_mib"] for r in rows if r["n"] == n and r["ranks"] == p) for p in (1, 2)
+    )
+    replicated, shared = 2 * two - one, 2 * (one - two)
+    per_node = 2**20 / n
+    at = 1e9 / 1000  # nodes per rank of a 10^9-node problem on 1000 ranks
+    whole, own = replicated * per_node * 1e9 / 2**30, shared * per_node * at / 2**30
+    return [
+        f"Memory: at n = {n} the largest rank's peak is {one:.0f} MiB with one rank and "
+        f"{two:.0f} MiB with two, which splits as R + S / P with R = {replicated:.0f} MiB "
+        f"({replicated * per_node:.0f} B per node) held by every rank - the graph's index "
+        "arrays, the adjacency pattern of its connectivity check, the node labels, the true "
+        "states, the interpreter - and S = "
+        f"{shared:.0f} MiB ({shared * per_node:.0f} B per node) shared out: the rank's "
+        "measurements, its rows of the matrices and the transients of building them. Per "
+        f"rank of a 10^9-node problem on 1000 ranks that is {whole:.0f} GiB replicated "
+        f"against {own:.2f} GiB of its own: the "
+        "graph's structure, which every rank builds from the spec here, is what would have to "
+        "be distributed too (each rank generating the edges of its block, a distributed "
+        "breadth-first search for the error bound's eccentricity, output written by the "
+        "ranks) before a problem larger than one machine's memory runs.",
+    ]
 
 
 def _figure(

@@ -19,6 +19,9 @@ The rule, from the hard-families sweep (``reports/hard/``) and the side-by-side 
   - else (planar and 3-D meshes, high-contrast and anisotropic weights, geometric graphs):
     ``approx-chol-cg`` (grid: 0.27 s, against 0.30 for apxchol-pcg and 1.2 for cg).
 
+Where the core's error bound does not certify the answer at ``tol`` (high-contrast or
+anisotropic meshes), the chosen Krylov solver continues to the residual the bound asks for
+(:meth:`Auto.tighten`, called by the core; ``docs/design.md``, "How auto chooses").
 When a package is missing the next candidate is used (``apxchol-pcg``, ``amg-cg``, ``cg``).
 ``info["chosen"]`` names the solver that ran and ``info["growth_dimensions"]`` the signal;
 the chosen solver runs at its defaults, with ``tol`` passed through.
@@ -109,13 +112,38 @@ class Auto(Solver):
             outcome = chosen.run(problem, inner, chosen_options)
             info = {**info, "chosen": spare, "fallback": first}
             status = f"{spare} (after {first}): {outcome.backend_status}"
-        return Outcome(
-            x=outcome.x,
-            claimed_converged=outcome.claimed_converged,
-            backend_status=status,
-            iterations=outcome.iterations,
-            trace=outcome.trace,
-            message=outcome.message,
-            info={**outcome.info, **info},
-            preconditioner=outcome.preconditioner,
-        )
+        return _as_auto(outcome, status, info)
+
+    def tighten(
+        self,
+        problem: Problem,
+        model: Any,
+        options: Mapping[str, Any],
+        outcome: Outcome,
+        tol: float,
+    ) -> Outcome | None:
+        """Continue the chosen Krylov solver from its answer to ``tol``, the residual the
+        core's error bound asks for (the first solve's answer, ``inaccurate``, met ``tol``
+        but not the bound: weighted or anisotropic meshes, whose condition numbers the bound
+        takes at face value). Not after a fallback, nor for a direct solver."""
+        (chosen, chosen_options, inner), _, info = model
+        if outcome.info.get("chosen") != info["chosen"] or not hasattr(chosen, "resume"):
+            return None
+        more = chosen.resume(problem, inner, {**chosen_options, "tol": tol}, outcome.x)
+        status = f"{info['chosen']}: {more.backend_status} (continued to tol {tol:.1e})"
+        total = (outcome.iterations or 0) + (more.iterations or 0)
+        return _as_auto(Outcome(**{**more.__dict__, "iterations": total}), status, info)
+
+
+def _as_auto(outcome: Outcome, status: str, info: Mapping[str, Any]) -> Outcome:
+    """The chosen solver's Outcome as auto's: its status and auto's own facts added."""
+    return Outcome(
+        x=outcome.x,
+        claimed_converged=outcome.claimed_converged,
+        backend_status=status,
+        iterations=outcome.iterations,
+        trace=outcome.trace,
+        message=outcome.message,
+        info={**outcome.info, **info},
+        preconditioner=outcome.preconditioner,
+    )

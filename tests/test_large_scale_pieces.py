@@ -134,6 +134,27 @@ def test_auto_gives_up_a_wrong_expander_guess(monkeypatch):
     assert "cg stopped after 200 iterations" in sol.info["fallback"]
 
 
+def test_auto_continues_to_the_tolerance_the_error_bound_certifies():
+    # high-contrast weights: at tol 1e-8 the bound (condition number ~1e7) does not certify
+    prob = ro.Problem.simulate(edges.index_from_spec("wgrid:60:60:spread=100000.0:seed=1"), seed=0)
+    plain = ro.solve(prob, "approx-chol-cg")  # a solver's tol stays its stopping rule
+    assert plain.status == "inaccurate" and plain.error_bound > 1e-2
+    sol = ro.solve(prob, "auto")
+    assert sol.converged and sol.error_bound <= 1e-2 and sol.iterations > plain.iterations
+    tightened = sol.info["tightened"]
+    assert tightened["error_bound_before"] == pytest.approx(plain.error_bound, rel=1e-6)
+    assert tightened["tol"] < 1e-9 and sol.residual <= tightened["tol"] * 1.01
+    exact = ro.solve(prob, "sparse-direct")  # the continued answer, against a direct solve
+    assert np.linalg.norm(sol.x - exact.x) <= 1e-2 * np.linalg.norm(exact.x)
+    # beyond double precision no tolerance certifies: auto says inaccurate, as before
+    with pytest.warns(ro.PrecisionWarning):
+        hopeless = ro.Problem.simulate(
+            edges.index_from_spec("wgrid:50:50:spread=1e12:seed=0"), seed=0
+        )
+    stuck = ro.solve(hopeless, "auto")
+    assert stuck.status == "inaccurate" and "tightened" not in stuck.info
+
+
 @pytest.mark.parametrize("scheme", ["sigma0", "sigma-eta"])
 def test_the_fused_step_is_the_papers_iteration(scheme):
     prob = ro.Problem.simulate(ro.topologies.erdos_renyi(40, 0.2, seed=1), seed=0)

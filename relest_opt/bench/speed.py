@@ -107,8 +107,10 @@ def measure_speed(
             "Build + solve seconds to relative residual 1e-8 (median of "
             f"{repeats}, interleaved); `ratio` = time / fastest direct package call on the "
             "same graph; `core`: the core's status of the suite's runs (`inaccurate`: the "
-            "residual was reached but the error bound does not certify 1e-2). Suite runs get "
-            "the Problem's views ready-made, as direct calls get L.",
+            "residual was reached but the error bound does not certify 1e-2; where it does not, "
+            "auto continues to the residual it would, `continued to`, and its time counts the "
+            "extra iterations). Suite runs get the Problem's views ready-made, as direct calls "
+            "get L.",
             ["graph", "method", "build (s)", "solve (s)", "total (s)", "residual", "ratio", "core"],
             exact_rows,
             machine,
@@ -226,7 +228,7 @@ def _exact(
     for _ in range(repeats):
         for name in (m for m in SUITE if m in methods):  # interleaved with the direct calls
             sol = solve(problem, name, tol=TOL)
-            label = f"relest-opt {name}" + (f" ({sol.info['chosen']})" if name == "auto" else "")
+            label = f"relest-opt {name}" + (f" ({_auto_label(sol)})" if name == "auto" else "")
             # timed on the peers' terms (the residual reached); the core's verdict is shown
             # beside it: on high-contrast weights it may be `inaccurate` at 1e-8 (its error
             # bound does not certify), which no direct call checks
@@ -252,6 +254,13 @@ def _exact(
 
 USER_COLUMNS = ["graph", "auto wall (s)", "solver build + solve (s)", "views, choice, check (s)"]
 USER_COLUMNS += ["core", "plain L build (s)", "fastest direct (s)", "ratio"]
+
+
+def _auto_label(solution: Any) -> str:
+    """Which solver auto ran, and the tolerance it continued to (``info["tightened"]``)."""
+    tightened = solution.info.get("tightened")
+    more = f", continued to {tightened['tol']:.0e}" if tightened else ""
+    return f"{solution.info['chosen']}{more}"
 
 
 def plain_normal(problem: Problem) -> tuple[sp.csr_array, np.ndarray]:

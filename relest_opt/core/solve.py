@@ -65,7 +65,59 @@ def solve(problem: Problem, solver: str | type[Solver] | Solver, **options: Any)
     built = time.perf_counter()
     outcome = _guarded(impl, "run", impl.run, problem, model, merged)
     done = time.perf_counter()
-    return judge(problem, impl, merged, outcome, built - start, done - built)
+    return _judged(problem, impl, merged, model, outcome, built - start, done - built)
+
+
+TIGHTEST_TOL = 1e-14  # Solver.tighten is not asked for less: float64's own residual floor
+
+
+def _judged(
+    problem: Problem,
+    impl: Solver,
+    options: Mapping[str, Any],
+    model: Any,
+    outcome: Outcome,
+    build_time: float,
+    solve_time: float,
+) -> Solution:
+    """:func:`judge`, and where the error bound did not certify an answer that met the
+    tolerance, the solver's :meth:`~relest_opt.core.solver.Solver.tighten` to the tolerance
+    the bound asks for (:func:`certifiable_tol`), judged instead (its time added)."""
+    solution = judge(problem, impl, options, outcome, build_time, solve_time)
+    if solution.status is not Status.INACCURATE or type(impl).tighten is Solver.tighten:
+        return solution
+    tol = certifiable_tol(problem, solution, outcome)
+    if tol is None:
+        return solution
+    start = time.perf_counter()
+    more = _guarded(impl, "run", impl.tighten, problem, model, options, outcome, tol)
+    if more is None:
+        return solution
+    extra = time.perf_counter() - start
+    note = {"tightened": {"tol": tol, "error_bound_before": solution.error_bound}}
+    more = Outcome(**{**more.__dict__, "info": {**more.info, **note}})
+    return judge(problem, impl, options, more, build_time, solve_time + extra)
+
+
+def certifiable_tol(problem: Problem, solution: Solution, outcome: Outcome) -> float | None:
+    """The relative residual at which the error bound of ``solution`` (inaccurate: its
+    residual met the tolerance, its bound ``c (rho + r)`` exceeds ``ERROR_BOUND_LIMIT``)
+    would certify, with a factor 2 to spare: ``rho`` scaled down to half the room
+    ``LIMIT / c - r`` the condition number ``c`` and the round-off ``r`` leave. None where
+    no residual can (beyond double precision, cancelled data, no bound) or it is below
+    :data:`TIGHTEST_TOL`. ``l_1`` is the one the core's check just computed (kept)."""
+    bound = error_bound(problem, solution.x, preconditioner=outcome.preconditioner)
+    if bound.value is None or bound.condition is None or bound.rounding is None:
+        return None
+    if not np.isfinite(bound.value) or bound.value <= ERROR_BOUND_LIMIT:
+        return None
+    rounding = bound.rounding / bound.condition
+    rho = bound.value / bound.condition - rounding
+    room = ERROR_BOUND_LIMIT / bound.condition - rounding
+    if room <= 0.0 or rho <= 0.0:
+        return None
+    tol = solution.residual * 0.5 * room / rho
+    return tol if tol >= TIGHTEST_TOL else None
 
 
 SEVERITY = (Status.DIVERGED, Status.INACCURATE, Status.NOT_CONVERGED, Status.CONVERGED)
@@ -93,7 +145,8 @@ def _solve_coordinates(
         build_total += time.perf_counter() - start
         start = time.perf_counter()
         outcome = _guarded(impl, "run", impl.run, part, model, chosen)
-        solutions.append(judge(part, impl, chosen, outcome, 0.0, time.perf_counter() - start))
+        elapsed = time.perf_counter() - start
+        solutions.append(_judged(part, impl, chosen, model, outcome, 0.0, elapsed))
     worst = min(solutions, key=lambda s: SEVERITY.index(s.status))
     bounds = [s.error_bound for s in solutions]
     counts = [s.iterations for s in solutions]

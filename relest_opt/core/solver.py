@@ -258,3 +258,19 @@ class Solver(abc.ABC):
     @abc.abstractmethod
     def run(self, problem: Problem, model: Any, options: Mapping[str, Any]) -> Outcome:
         """Solve (timed as solve time)."""
+
+    def tighten(
+        self,
+        problem: Problem,
+        model: Any,
+        options: Mapping[str, Any],
+        outcome: Outcome,
+        tol: float,
+    ) -> Outcome | None:
+        """Continue from ``outcome`` (this solver's own, from ``model``) to the relative
+        residual ``tol``, timed as solve time. The core asks once, when its error bound did
+        not certify an answer that met the asked tolerance but a smaller tolerance would
+        (the bound's round-off part leaves room in float64; ``core.solve``), and judges the
+        continued answer instead. None (the default): the verdict ``inaccurate`` stands, and
+        a solver's ``tol`` stays its stopping rule; ``auto`` continues its Krylov solver."""
+        return None

@@ -84,6 +84,18 @@ class LaplacianIteration(Solver):
         return problem.reduced if problem.anchored else problem.normal
 
     def run(self, problem: Problem, model: Any, options: Mapping[str, Any]) -> Outcome:
+        return self.resume(problem, model, options, None)
+
+    def resume(
+        self,
+        problem: Problem,
+        model: Any,
+        options: Mapping[str, Any],
+        x: np.ndarray | None,
+    ) -> Outcome:
+        """:meth:`run` from the estimate ``x`` (an Outcome's, of every node; None: from 0),
+        to ``options["tol"]``: ``auto``'s continuation to a tolerance the core's error bound
+        certifies (``Solver.tighten``). The iterations counted are this call's."""
         system = self.system(problem)
         L = system.L
         b = 0.5 * system.xt
@@ -100,7 +112,9 @@ class LaplacianIteration(Solver):
             )
         scale = safe_norm(b)
         tol, max_iter = options["tol"], iteration_cap(options["max_iter"], L.shape[0])
-        x, total, claimed = None, 0, False
+        if x is not None:  # the unknowns L x = b is in: the free nodes' on an anchored problem
+            x = np.asarray(x, dtype=float)[problem.free_index] if problem.anchored else x
+        total, claimed = 0, False
         target, residual = tol, float("inf")
         reason = ""
         for _ in range(options["refinements"] + 1):

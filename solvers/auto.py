@@ -30,6 +30,7 @@ the chosen solver runs at its defaults, with ``tol`` passed through.
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
+from dataclasses import replace
 from typing import Any
 
 from relest_opt import Outcome, Problem, Solver, get_solver
@@ -132,7 +133,7 @@ class Auto(Solver):
         more = chosen.resume(problem, inner, {**chosen_options, "tol": tol}, outcome.x)
         status = f"{info['chosen']}: {more.backend_status} (continued to tol {tol:.1e})"
         total = (outcome.iterations or 0) + (more.iterations or 0)
-        return _as_auto(Outcome(**{**more.__dict__, "iterations": total}), status, info)
+        return _as_auto(replace(more, iterations=total), status, info)
 
 
 def _as_auto(outcome: Outcome, status: str, info: Mapping[str, Any]) -> Outcome:

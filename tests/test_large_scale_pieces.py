@@ -155,6 +155,19 @@ def test_auto_continues_to_the_tolerance_the_error_bound_certifies():
     assert stuck.status == "inaccurate" and "tightened" not in stuck.info
 
 
+def test_a_continuation_that_does_not_certify_leaves_the_first_verdict(monkeypatch):
+    from dataclasses import replace
+
+    from relest_opt.solvers.auto import Auto
+
+    monkeypatch.setattr(Auto, "tighten", lambda self, p, m, o, outcome, tol: replace(
+        outcome, claimed_converged=False))  # fmt: skip
+    prob = ro.Problem.simulate(edges.index_from_spec("wgrid:60:60:spread=100000.0:seed=1"), seed=0)
+    sol = ro.solve(prob, "auto")
+    assert sol.status == "inaccurate" and sol.info["tightened"]["status"] == "not_converged"
+    assert sol.error_bound == sol.info["tightened"]["error_bound_before"]
+
+
 @pytest.mark.parametrize("scheme", ["sigma0", "sigma-eta"])
 def test_the_fused_step_is_the_papers_iteration(scheme):
     prob = ro.Problem.simulate(ro.topologies.erdos_renyi(40, 0.2, seed=1), seed=0)

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -94,9 +94,16 @@ def _judged(
     if more is None:
         return solution
     extra = time.perf_counter() - start
-    note = {"tightened": {"tol": tol, "error_bound_before": solution.error_bound}}
-    more = Outcome(**{**more.__dict__, "info": {**more.info, **note}})
-    return judge(problem, impl, options, more, build_time, solve_time + extra)
+    note = {"tol": tol, "error_bound_before": solution.error_bound}
+    more = replace(more, info={**more.info, "tightened": note})
+    continued = judge(problem, impl, options, more, build_time, solve_time + extra)
+    if continued.status is Status.CONVERGED:
+        return continued
+    # the continuation did not certify either: the first verdict stands, its time counted
+    note = {**note, "status": str(continued.status), "message": continued.message}
+    return replace(
+        solution, solve_time=solve_time + extra, info={**solution.info, "tightened": note}
+    )
 
 
 def certifiable_tol(problem: Problem, solution: Solution, outcome: Outcome) -> float | None:

@@ -219,3 +219,15 @@ def test_growth_dimensions_match_breadth_first_distances(spec):
         radius = int(np.min(np.flatnonzero(np.bincount(hops.astype(int)).cumsum() >= 1024)))
         ball = [np.count_nonzero(hops <= r) for r in (radius, radius // 2)]
         assert d == pytest.approx(np.log(ball[0] / ball[1]) / np.log(radius / (radius // 2)))
+
+
+@pytest.mark.parametrize("spec", ["grid:30:40", "ba:3000:2:seed=1", "ribbon:2:6000", "path:12000"])
+def test_eccentricity_is_the_farthest_hop_count_of_a_breadth_first_search(spec):
+    from scipy.sparse.csgraph import shortest_path
+
+    from relest_opt.core.graph import eccentricity
+
+    A = edges.index_from_spec(spec).adjacency  # path:12000 walks past the 10 000-step walk
+    for source in (0, A.shape[0] // 3):
+        expected = shortest_path(A, unweighted=True, indices=source).max()
+        assert eccentricity(A, source) == expected

@@ -38,6 +38,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 from scipy.sparse.csgraph import shortest_path
 
+from relest_opt.core.graph import eccentricity
 from relest_opt.core.linalg import safe_norm
 
 if TYPE_CHECKING:
@@ -110,8 +111,11 @@ def ingredients(problem: Problem, x: np.ndarray, gradient: np.ndarray | None = N
     x = np.asarray(x, dtype=float)
     g = problem.gradient(x) if gradient is None else gradient
     degrees, scale = _scales(problem)
-    with np.errstate(over="ignore"):
-        size = 2.0 * (degrees * np.abs(x) + problem.adjacency @ np.abs(x)) + _xt_size(problem)
+    with np.errstate(over="ignore", invalid="ignore"):
+        # |L| |x| = D |x| + A |x| with A |x| = D |x| - L |x| (no adjacency view built: its
+        # error, eps D |x|, is nothing beside the 2 D |x| the size holds anyway)
+        magnitude = degrees * np.abs(x)
+        size = 2.0 * (2.0 * magnitude - problem.normal.L @ np.abs(x)) + _xt_size(problem)
     xt, data = problem.normal.xt, _xt_size(problem)
     if problem.anchored:  # the free nodes' equations (docs/design.md, "Anchors")
         free = problem.free_index
@@ -241,9 +245,16 @@ def _anchored_lambda(problem: Problem) -> tuple[float, str]:
 
 
 def weight_spread(problem: Problem) -> tuple[float, float]:
-    """Smallest and largest weight of the graph's edges (parallel measurements merged)."""
-    data = problem.adjacency.data
-    return float(data.min()), float(data.max())
+    """Smallest and largest weight of the graph's edges (parallel measurements merged): the
+    off-diagonal entries of ``L = D - A``, negated (the adjacency's own, exactly)."""
+
+    def compute() -> tuple[float, float]:
+        L = problem.normal.L
+        rows = np.repeat(np.arange(L.shape[0], dtype=L.indices.dtype), np.diff(L.indptr))
+        weights = -L.data[L.indices != rows]
+        return float(weights.min()), float(weights.max())
+
+    return problem.derived(("certify", "weights"), compute, keep=True)
 
 
 def _scales(problem: Problem) -> tuple[np.ndarray, np.ndarray]:
@@ -272,7 +283,7 @@ def _xt_size(problem: Problem) -> np.ndarray:
 def _row_count(problem: Problem) -> float:
     return problem.derived(
         ("certify", "rows"),
-        lambda: float(np.diff(problem.adjacency.indptr).max() + 3),
+        lambda: float(np.diff(problem.normal.L.indptr).max() + 2),  # L's rows: A's + 1
         keep=True,
     )
 
@@ -305,7 +316,7 @@ def _eccentricity(problem: Problem) -> float:
     """Hops from node 0 to the farthest node (a lower bound on the diameter, half an upper)."""
     return problem.derived(
         ("certify", "eccentricity"),
-        lambda: float(shortest_path(problem.structure.adjacency, unweighted=True, indices=0).max()),
+        lambda: float(eccentricity(problem.structure.adjacency)),
         keep=True,
     )
 

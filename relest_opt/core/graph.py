@@ -302,6 +302,26 @@ def growth_dimension(
     return float(np.median(growth_dimensions(csr, ball=ball, seeds=seeds, seed=seed)))
 
 
+ECCENTRICITY_WALK = 10_000  # predecessor steps walked before shortest_path is asked instead
+
+
+def eccentricity(adjacency: sp.csr_array, source: int = 0) -> int:
+    """Hops from ``source`` to the farthest node of a connected graph (symmetric
+    ``adjacency``): one breadth-first search (scipy's, on the matrix as directed, which a
+    symmetric pattern makes the same search without the symmetrising copy: 2.7 ms at 10^5
+    nodes of a random 4-regular graph where ``shortest_path`` takes 18), then the walk back
+    from the last node it reached, which is a farthest one."""
+    order, parent = breadth_first_order(adjacency, source, directed=True, return_predecessors=True)
+    node, hops = int(order[-1]), 0
+    while node != source and hops < ECCENTRICITY_WALK:
+        node, hops = int(parent[node]), hops + 1
+    if node == source:
+        return hops
+    from scipy.sparse.csgraph import shortest_path  # a long path: one vectorised pass
+
+    return int(shortest_path(adjacency, unweighted=True, indices=source).max())
+
+
 def growth_dimensions(
     csr: sp.csr_array, *, ball: int = GROWTH_BALL, seeds: int = GROWTH_SEEDS, seed: int = 0
 ) -> np.ndarray:

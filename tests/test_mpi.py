@@ -145,6 +145,8 @@ if comm.rank == 0:
         # at tol 1e-6 Chung's bound does not certify: l_1 from rank 0's whole problem
         ("grid:30:30", "heavy-ball", "contiguous", {"tol": 1e-6}, True),
         ("grid:30:30", "min-norm-consensus", "metis", {}, True),  # and the exact spectrum
+        # below 300 nodes the bounds too: two numbers from one whole problem, built once
+        ("grid:15:15", "heavy-ball", "contiguous", {"tol": 1e-6}, True),
         # Lanczos over the ranks, Chung's bound, no l_1 at 2 x 10^4 nodes: no whole problem
         ("expander:20000:4:seed=2", "heavy-ball", "contiguous", {}, False),
     ],

@@ -170,16 +170,20 @@ class RankProblem(Problem):
         )  # fmt: skip
         self._measurements = int(n_measurements)
         self.layout, self.rank, self._whole = plan_of, rank, whole
+        self._built: Problem | None = None
 
     @property
     def n_measurements(self) -> int:  # the whole problem's, not this part's
         return self._measurements
 
     def whole(self) -> Problem:
-        """The whole problem (rank 0 only): built when an exact spectrum needs it."""
+        """The whole problem (rank 0 only): built the first time a number needs every pair
+        (an exact spectrum, the bound's ``l_1``), then kept for the next."""
         if self._whole is None:
             raise InvalidProblem(f"rank {self.rank} holds only its part of the problem")
-        return self._whole()
+        if self._built is None:
+            self._built = self._whole()
+        return self._built
 
     def __repr__(self) -> str:
         return f"RankProblem(rank={self.rank}, pairs={self.src.size}, of {Problem.__repr__(self)})"

@@ -36,6 +36,7 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import numpy as np
+import scipy.sparse as sp
 from scipy.sparse.csgraph import shortest_path
 
 from relest_opt.core.graph import eccentricity
@@ -111,11 +112,7 @@ def ingredients(problem: Problem, x: np.ndarray, gradient: np.ndarray | None = N
     x = np.asarray(x, dtype=float)
     g = problem.gradient(x) if gradient is None else gradient
     degrees, scale = _scales(problem)
-    with np.errstate(over="ignore", invalid="ignore"):
-        # |L| |x| = D |x| + A |x| with A |x| = D |x| - L |x| (no adjacency view built: its
-        # error, eps D |x|, is nothing beside the 2 D |x| the size holds anyway)
-        magnitude = degrees * np.abs(x)
-        size = 2.0 * (2.0 * magnitude - problem.normal.L @ np.abs(x)) + _xt_size(problem)
+    size = rounding_scale(degrees, np.abs(x), problem.normal.L @ np.abs(x), _xt_size(problem))
     xt, data = problem.normal.xt, _xt_size(problem)
     if problem.anchored:  # the free nodes' equations (docs/design.md, "Anchors")
         free = problem.free_index
@@ -130,6 +127,24 @@ def ingredients(problem: Problem, x: np.ndarray, gradient: np.ndarray | None = N
         weights=weight_spread(problem),
         volume=float(degrees.sum()),
     )
+
+
+def rounding_scale(
+    degrees: np.ndarray, magnitude: np.ndarray, product: np.ndarray, data: np.ndarray
+) -> np.ndarray:
+    """``2 |L| |x| + |C^T| |W y|`` of some rows, from ``D``, ``|x|``, ``L |x|`` and
+    ``sum_k |w_k y_k|`` on them: ``|L| |x| = D |x| + A |x|`` with ``A |x| = D |x| - L |x|``,
+    so no adjacency is built (its error, ``eps D |x|``, is nothing beside the ``2 D |x|``
+    the sum holds anyway)."""
+    with np.errstate(over="ignore", invalid="ignore"):
+        return 2.0 * (2.0 * degrees * magnitude - product) + data
+
+
+def off_diagonal_weights(L: sp.csr_array, first: int = 0) -> np.ndarray:
+    """The edge weights in rows of ``L = D - A`` whose row ``i`` is node ``first + i``: its
+    off-diagonal entries, negated (the adjacency's own, exactly)."""
+    rows = np.repeat(np.arange(first, first + L.shape[0], dtype=L.indices.dtype), np.diff(L.indptr))
+    return -L.data[L.indices != rows]
 
 
 def error_bound(
@@ -249,9 +264,7 @@ def weight_spread(problem: Problem) -> tuple[float, float]:
     off-diagonal entries of ``L = D - A``, negated (the adjacency's own, exactly)."""
 
     def compute() -> tuple[float, float]:
-        L = problem.normal.L
-        rows = np.repeat(np.arange(L.shape[0], dtype=L.indices.dtype), np.diff(L.indptr))
-        weights = -L.data[L.indices != rows]
+        weights = off_diagonal_weights(problem.normal.L)
         return float(weights.min()), float(weights.max())
 
     return problem.derived(("certify", "weights"), compute, keep=True)

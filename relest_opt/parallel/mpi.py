@@ -56,7 +56,13 @@ from typing import Any
 import numpy as np
 import scipy.sparse as sp
 
-from relest_opt.core.certify import Ingredients, bound_of, spectral_lambda_1
+from relest_opt.core.certify import (
+    Ingredients,
+    bound_of,
+    off_diagonal_weights,
+    rounding_scale,
+    spectral_lambda_1,
+)
 from relest_opt.core.errors import InvalidOption, InvalidProblem
 from relest_opt.core.graph import GraphIndex, laplacian
 from relest_opt.core.iteration import Run, iteration_cap
@@ -484,14 +490,13 @@ def _on_whole(comm: Any, part: RankProblem, compute: Callable[[Problem], Any]) -
 
 @dataclass
 class Equations:
-    """A rank's equations in local columns (own states, then halo): ``L`` and ``A``, which
+    """A rank's equations: its rows of ``L`` in local columns (own states, then halo), which
     rows are equations (``free``: not anchored), their right-hand side ``rhs`` (``x~``, or
     on an anchored problem ``x~ - 2 L_FA a``) and ``scale``, ``Problem.residual_scale``
     over the ranks."""
 
     rows: Rows
     L: sp.csr_array
-    A: sp.csr_array
     free: np.ndarray
     rhs: np.ndarray
     scale: float
@@ -505,9 +510,7 @@ def _equations(
         at = problem.layout.positions(problem.anchor_index)
         xt = xt - 2.0 * (rows.L[:, at] @ problem.anchor_values)
     norm = _norm(comm, xt[free])
-    return Equations(
-        rows, part.local(rows.L), part.local(rows.A), free, xt, norm if norm > 0 else 1.0
-    )
+    return Equations(rows, part.local(rows.L), free, xt, norm if norm > 0 else 1.0)
 
 
 def _norm(comm: Any, local: np.ndarray) -> float:
@@ -529,10 +532,11 @@ def _measure(
     def reduce(value: float, op: Any) -> float:
         return float(comm.allreduce(value, op=op))
 
-    A, rows, free = eq.A, eq.rows, eq.free
+    rows, free = eq.rows, eq.free
+    weights = off_diagonal_weights(rows.L, rows.lo)  # position columns: row i is node lo + i
     spread = (
-        reduce(float(A.data.min()) if A.nnz else math.inf, MPI.MIN),
-        reduce(float(A.data.max()) if A.nnz else 0.0, MPI.MAX),
+        reduce(float(weights.min()) if weights.size else math.inf, MPI.MIN),
+        reduce(float(weights.max()) if weights.size else 0.0, MPI.MAX),
     )
     ext = np.empty(part.size + part.halo.size)
     _exchange(comm, part, x, ext, Costs())  # the core's messages, not the agents'
@@ -544,14 +548,14 @@ def _measure(
         if not (np.isfinite(residual) and residual <= tol):
             return Measured(residual, None, spread)
         root = (1.0 / np.sqrt(rows.degrees))[free]
-        size = 2.0 * (rows.degrees * np.abs(x) + A @ np.abs(ext)) + rows.data
+        size = rounding_scale(rows.degrees, np.abs(x), eq.L @ np.abs(ext), rows.data)
     data, degrees = rows.data[free], rows.degrees[free]
     parts = Ingredients(
         gradient=_norm(comm, g * root),
         xt=_norm(comm, eq.rhs[free] * root),
         size=_norm(comm, size[free] * root),
         data=reduce(float(data.max()) if data.size else 0.0, MPI.MAX),
-        rows=reduce(float(np.diff(A.indptr).max() + 3) if rows.size else 0.0, MPI.MAX),
+        rows=reduce(float(np.diff(eq.L.indptr).max() + 2) if rows.size else 0.0, MPI.MAX),
         weights=spread,
         volume=reduce(float(degrees.sum()), MPI.SUM),
     )

@@ -138,13 +138,4 @@ class Auto(Solver):
 
 def _as_auto(outcome: Outcome, status: str, info: Mapping[str, Any]) -> Outcome:
     """The chosen solver's Outcome as auto's: its status and auto's own facts added."""
-    return Outcome(
-        x=outcome.x,
-        claimed_converged=outcome.claimed_converged,
-        backend_status=status,
-        iterations=outcome.iterations,
-        trace=outcome.trace,
-        message=outcome.message,
-        info={**outcome.info, **info},
-        preconditioner=outcome.preconditioner,
-    )
+    return replace(outcome, backend_status=status, info={**outcome.info, **info})

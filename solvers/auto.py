@@ -66,6 +66,7 @@ class Auto(Solver):
     schema: Mapping[str, Any] = {
         "tol": TOL_OPTION,
     }
+    build_reads_values = False  # the probe reads L, and so does every candidate's build
 
     def validate(self, problem: Problem, options: dict[str, Any]) -> dict[str, Any]:
         # which candidates can run here is looked up now, as any solver's own import is: it

@@ -147,3 +147,31 @@ def test_the_preconditioned_l1_floor_is_below_the_exact_l1_and_gives_the_same_ve
     exact = ro.spectral_summary(problem).lambda_1
     assert 0.3 * exact <= floor <= exact and steps < 100
     assert bound.value <= solution.error_bound <= 3.5 * bound.value  # the floor's margin
+
+
+@pytest.mark.parametrize(
+    "spec",
+    ["ring:1500", "complete:60", "wgrid:30:40:spread=10000.0:seed=3", "expander:1200:4:seed=1"],
+)
+@pytest.mark.parametrize("exact", [True, False])
+def test_the_one_vector_lobpcg_floor_is_within_half_of_the_dense_l1(spec, exact):
+    """The floor against numpy's dense spectrum of ``Lsym``: with an exact inverse (its
+    search space stops growing within a few steps: the eigenvector is found) and with the
+    inverse of a Laplacian whose weights are off by up to 2x (spectrally equivalent, as a
+    fast solver's preconditioner is); the complete graph's nonzero eigenvalues all equal."""
+    from relest_opt.core.spectral import preconditioned_lambda_1
+    from relest_opt.graphs import index_from_spec
+
+    problem = ro.Problem.simulate(index_from_spec(spec), seed=0)
+    L = problem.normal.L.toarray()
+    root = np.sqrt(np.diag(L))
+    dense = np.linalg.eigvalsh(L / root[:, None] / root[None, :])[1]
+    if not exact:
+        skew = np.exp(np.random.default_rng(1).uniform(-0.7, 0.7, L.shape))
+        A = -np.triu(L, 1) * np.triu(skew, 1)
+        A = A + A.T
+        L = np.diag(A.sum(axis=1)) - A
+    pinv = np.linalg.pinv(L)
+    floor, steps = preconditioned_lambda_1(problem, lambda v: pinv @ v)
+    assert 0.375 * dense <= floor <= dense  # (theta - r) / 2 with r <= theta / 4
+    assert steps <= (20 if exact else 60)

@@ -37,6 +37,25 @@ def test_a_factorization_is_built_once_for_all_coordinates():
     assert ro.solve(problem, "sigma-eta").info["builds"] == 3  # its u depends on the data
 
 
+def test_the_coordinates_share_what_depends_on_the_graph_alone():
+    """``l_1`` and the graph's constants are computed once for all coordinates (they share
+    ``L``); what depends on the measured values (the rounding scale of ``x~``) is each
+    coordinate's own, and every coordinate's bound equals a fresh scalar problem's."""
+    problem = ro.Problem.simulate(ro.graphs.index_from_spec("grid:40:40"), seed=1, dim=2)
+    first, second = problem.coordinate(0), problem.coordinate(1)
+    x = ro.solve(first, "sparse-direct").x
+    ro.error_bound(first, x)
+    assert second.known(lambda key: key == ("certify", "chung")) is not None
+    assert second.known(lambda key: key == ("certify", "xt-size")) is None
+    alone = ro.Problem.from_arrays(
+        problem.src, problem.dst, problem.values[:, 1], problem.weights, n=problem.n
+    )
+    y = ro.solve(alone, "cg", tol=1e-6).x  # a residual well above round-off
+    assert ro.error_bound(second, y).value == pytest.approx(ro.error_bound(alone, y).value)
+    solution = ro.solve(problem, "auto")
+    assert solution.converged and solution.info["builds"] == 1
+
+
 def test_simulated_vector_problems_with_anchors_and_agreement():
     problem = ro.Problem.simulate(ro.graphs.index_from_spec("grid:8"), seed=2, dim=3)
     assert problem.true_states.shape == (64, 3) and problem.values.shape == (224, 3)

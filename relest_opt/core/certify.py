@@ -232,7 +232,7 @@ def _anchored_floor(problem: Problem, parts: Ingredients) -> tuple[float, str]:
         ).min(axis=0)
         return w_min / (max(1.0, float(hops.max())) * volume), "Chung's bound (anchored)"
 
-    return problem.derived(("certify", "anchored-floor"), compute, keep=True)
+    return problem.derived(("certify", "anchored-floor"), compute, keep=True, graph=True)
 
 
 def _anchored_lambda(problem: Problem) -> tuple[float, str]:
@@ -255,7 +255,7 @@ def _anchored_lambda(problem: Problem) -> tuple[float, str]:
         top = spla.eigsh(operator, k=1, which="LA", return_eigenvectors=False)[0]
         return 1.0 / float(top)
 
-    value = problem.derived(("certify", "anchored-lambda"), compute, keep=True)
+    value = problem.derived(("certify", "anchored-lambda"), compute, keep=True, graph=True)
     return max(value - 2.0 * problem.n * EPS, 0.0), "spectral l_min (anchored)"
 
 
@@ -267,7 +267,7 @@ def weight_spread(problem: Problem) -> tuple[float, float]:
         weights = off_diagonal_weights(problem.normal.L)
         return float(weights.min()), float(weights.max())
 
-    return problem.derived(("certify", "weights"), compute, keep=True)
+    return problem.derived(("certify", "weights"), compute, keep=True, graph=True)
 
 
 def _scales(problem: Problem) -> tuple[np.ndarray, np.ndarray]:
@@ -275,7 +275,7 @@ def _scales(problem: Problem) -> tuple[np.ndarray, np.ndarray]:
         degrees = problem.normal.L.diagonal()
         return degrees, 1.0 / np.sqrt(degrees)
 
-    return problem.derived(("certify", "scales"), compute, keep=True)
+    return problem.derived(("certify", "scales"), compute, keep=True, graph=True)
 
 
 def _xt_size(problem: Problem) -> np.ndarray:
@@ -298,6 +298,7 @@ def _row_count(problem: Problem) -> float:
         ("certify", "rows"),
         lambda: float(np.diff(problem.normal.L.indptr).max() + 2),  # L's rows: A's + 1
         keep=True,
+        graph=True,
     )
 
 
@@ -310,7 +311,7 @@ def _chung_floor(problem: Problem, parts: Ingredients) -> tuple[float, str]:
         diameter = max(1.0, min(problem.n - 1.0, 2.0 * _eccentricity(problem)))
         return w_min / (diameter * volume), "Chung's bound"
 
-    return problem.derived(("certify", "chung"), compute, keep=True)
+    return problem.derived(("certify", "chung"), compute, keep=True, graph=True)
 
 
 def _affordable(problem: Problem) -> bool:
@@ -331,6 +332,7 @@ def _eccentricity(problem: Problem) -> float:
         ("certify", "eccentricity"),
         lambda: float(eccentricity(problem.structure.adjacency)),
         keep=True,
+        graph=True,
     )
 
 
@@ -361,6 +363,7 @@ def _preconditioned_lambda_1(
         ("certify", "preconditioned"),
         lambda: preconditioned_lambda_1(problem, preconditioner),
         keep=True,
+        graph=True,
     )
     return None if found is None else _lobpcg_floor(found)
 
@@ -377,6 +380,7 @@ def _spectral_lambda_1(problem: Problem) -> tuple[float, str]:
         ("certify", "spectral"),
         lambda: spectral_summary(problem, diameter="bound"),
         keep=True,
+        graph=True,
     )
     return _floor_of(problem, summary.lambda_1)
 

@@ -175,6 +175,8 @@ class Problem:
         self.origin: dict[str, Any] = dict(origin or {})
         self._derived: dict[Hashable, Any] = {}
         self._kept: dict[Hashable, Any] = {}
+        # quantities of L alone (derived, kept), shared with the coordinates (`coordinate`)
+        self._of_graph: tuple[dict[Hashable, Any], dict[Hashable, Any]] = ({}, {})
         self._providers: dict[str, Callable[[tuple, Callable[[], Any]], Any]] = {}
         self._check_representable()
         self._warn_precision()
@@ -462,11 +464,17 @@ class Problem:
         order = np.argsort(edges)
         return _frozen(order[np.searchsorted(edges[order], codes)])
 
-    def derived(self, key: Hashable, compute: Callable[[], Any], *, keep: bool = False) -> Any:
+    def derived(
+        self, key: Hashable, compute: Callable[[], Any], *, keep: bool = False, graph: bool = False
+    ) -> Any:
         """A quantity derived from the problem (e.g. a spectral summary), computed by
         ``compute`` on first use and kept: a Problem never changes. ``keep=True`` survives
-        :meth:`forget_derived` (the core's own checks, which are never timed)."""
-        store = self._kept if keep else self._derived
+        :meth:`forget_derived` (the core's own checks, which are never timed). ``graph=True``
+        marks a quantity of the weighted graph alone (``L``, its spectrum, its hop distances),
+        not of the measured values: a vector problem's coordinates (:meth:`coordinate`) share
+        it, so it is computed once for all of them."""
+        derived, kept = self._of_graph if graph else (self._derived, self._kept)
+        store = kept if keep else derived
         if key not in store:
             name = key[0] if isinstance(key, tuple) and key else None
             provider = self._providers.get(name) if name is not None else None
@@ -482,7 +490,7 @@ class Problem:
 
     def known(self, match: Callable[[Hashable], bool]) -> Any | None:
         """The first quantity :meth:`derived` holds now whose key ``match`` accepts."""
-        for store in (self._kept, self._derived):
+        for store in (self._kept, self._of_graph[1], self._derived, self._of_graph[0]):
             for key, value in store.items():
                 if match(key):
                     return value
@@ -492,6 +500,7 @@ class Problem:
         """Drop what :meth:`derived` kept (benchmarks time each design of parameters anew),
         except the core's own checks (``keep=True``)."""
         self._derived.clear()
+        self._of_graph[0].clear()
 
     # ------------------------------------------------------------------ vector states
     @property
@@ -529,6 +538,7 @@ class Problem:
         )
         part.outlier_mask = self.outlier_mask
         part.__dict__["normal"] = NormalEquations(L=self.normal.L, xt=_frozen(self.normal.xt[:, k]))
+        part._of_graph = self._of_graph  # the same L: its spectrum and bounds are computed once
         return part
 
     # ------------------------------------------------------------------ anchors

@@ -114,6 +114,7 @@ def spectral_summary(
                 method,
                 diameter,
             ),
+            graph=True,
         )
     hops = GraphIndex.from_networkx(graph).adjacency
     return _summary(hops, hops, is_bipartite(hops), method, diameter)
@@ -391,6 +392,7 @@ def spectral_bounds(
     return problem.derived(
         ("spectral_bounds", rtol, seed, max_steps),
         lambda: _bounds(problem, rtol, seed, max_steps),
+        graph=True,
     )
 
 
@@ -500,6 +502,7 @@ def lanczos_bounds(
 
 
 PRECONDITIONED_ACCEPT = 0.25  # theta is taken once its residual bound is this share of it
+PRECONDITIONED_MIN_ITER = 15  # from a random start: the l_1 component dominates by then
 PRECONDITIONED_MAX_ITER = 150
 
 
@@ -510,53 +513,105 @@ def preconditioned_lambda_1(
     seed: int = BOUNDS_SEED,
     max_iter: int = PRECONDITIONED_MAX_ITER,
 ) -> tuple[float, int] | None:
-    """A floor under ``l_1`` of ``Lsym`` by LOBPCG (one vector) on the pencil ``(L, D)``,
-    preconditioned by ``inverse`` (``v -> ~L^+ v``: a fast Laplacian solver's own
-    preconditioner), and the iterations it took; None if it did not settle within ``max_iter``.
+    """A floor under ``l_1`` of ``Lsym`` by LOBPCG with one vector (Knyazev 2001) on
+    ``Lsym = D^-1/2 L D^-1/2``, preconditioned by ``inverse`` (``v -> ~L^+ v``: a fast
+    Laplacian solver's own preconditioner), and the iterations it took; None if it did not
+    settle within ``max_iter``.
 
     The Ritz value ``theta`` of a unit ``w`` orthogonal to the kernel ``D^1/2 1`` is at least
     ``l_1``, and an eigenvalue of ``Lsym`` lies within ``r = ||Lsym w - theta w||`` of it. Once
-    ``r <= theta / 4``, the floor is ``(theta - r) / 2``: the eigenvalue near ``theta`` is
-    taken to be ``l_1``, as any eigensolver's answer is, and the factor 1/2 leaves room for a
-    cluster just below ``theta`` that one vector does not resolve (on a grid with weights over
-    1e-4..1e4 at 10^5 nodes ``theta`` came out 0.8% above ``l_1``). Measured at 10^5 nodes
-    with approx-chol's factor: 12-25 iterations, 0.14-0.29 s, where shift-invert by a sparse
-    LU took 1.0-13.7 s (Delaunay). ``inverse`` only steers the search: the floor is computed
-    from ``L`` and ``D`` themselves."""
-    import warnings
-
+    ``r <= theta / 4`` (after :data:`PRECONDITIONED_MIN_ITER` steps from a random start), the
+    floor is ``(theta - r) / 2``: the eigenvalue near ``theta`` is taken to be ``l_1``, as any
+    eigensolver's answer is, and the factor 1/2 leaves room for a cluster just below
+    ``theta`` that one vector does not resolve (on a grid with weights over 1e-4..1e4 at 10^5
+    nodes ``theta`` came out 0.8% above ``l_1``). ``inverse`` only steers the search: the
+    floor is computed from ``L`` and ``D`` themselves, by a fresh product. Each step costs one
+    ``inverse`` and one product with ``Lsym`` and solves a 3 x 3 Rayleigh-Ritz problem
+    (scipy's ``lobpcg`` spent twice the preconditioner's time on its own bookkeeping: 7.2 ms
+    a step where ``inverse`` + ``Lsym @ v`` take 3.1 on a 316 x 316 grid)."""
     L = sp.csr_array(problem.normal.L)
     n = L.shape[0]
     root = np.sqrt(L.diagonal())
     rows = np.repeat(np.arange(n), np.diff(L.indptr))
-    # Lsym = D^-1/2 L D^-1/2 itself (as in spectral_bounds): lobpcg's residual norm is then r
+    # Lsym = D^-1/2 L D^-1/2 itself (as in spectral_bounds): the residual norm is then r
     M = sp.csr_array((L.data / root[rows] / root[L.indices], L.indices, L.indptr), shape=(n, n))
+    kernel = root / np.linalg.norm(root)
 
-    def apply(block: np.ndarray) -> np.ndarray:  # D^1/2 L^+ D^1/2 ~ Lsym^+
-        block = np.asarray(block, dtype=float).reshape(n, -1)
-        return np.column_stack([root * inverse(np.ascontiguousarray(root * c)) for c in block.T])
+    def deflated(v: np.ndarray) -> np.ndarray:
+        return v - kernel * float(kernel @ v)
 
-    P = spla.LinearOperator((n, n), matvec=apply, matmat=apply, dtype=float)
-    kernel = (root / np.linalg.norm(root))[:, None]
-    w = np.random.default_rng(seed).standard_normal((n, 1))
-    used, tol = 0, None
-    while used < max_iter:
-        steps = 15 if tol is None else max_iter - used
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")  # "not reaching the requested tolerance": checked
-            _, w, history = spla.lobpcg(M, w, M=P, Y=kernel, tol=tol or 1e-300, maxiter=steps,
-                                        largest=False, retResidualNormsHistory=True)  # fmt: skip
-        used += max(len(history) - 1, 1)
-        v = w[:, 0] - kernel[:, 0] * float(kernel[:, 0] @ w[:, 0])
+    def unit(v: np.ndarray) -> tuple[np.ndarray, float]:
         norm = float(np.linalg.norm(v))
-        if not np.isfinite(norm) or norm <= 0.0:
+        return (v / norm if norm > 0.0 and np.isfinite(norm) else v), norm
+
+    x, norm = unit(deflated(np.random.default_rng(seed).standard_normal(n)))
+    if not norm > 0.0:
+        return None
+
+    def accepted(x: np.ndarray) -> float | None:  # the floor, from a fresh product
+        x, _ = unit(deflated(x))
+        Mx = M @ x
+        theta = float(x @ Mx)
+        r = float(np.linalg.norm(Mx - theta * x))
+        return 0.5 * (theta - r) if theta > 0.0 and r <= PRECONDITIONED_ACCEPT * theta else None
+
+    Mx, p, Mp = M @ x, None, None
+    for step in range(max_iter + 1):
+        theta = float(x @ Mx)
+        residual = Mx - theta * x
+        if not (np.isfinite(theta) and theta > 0.0):
             return None
-        v /= norm
-        theta = float(v @ (M @ v))
-        bound = float(np.linalg.norm(M @ v - theta * v))
-        if theta <= 0.0:
+        if step >= PRECONDITIONED_MIN_ITER:
+            r = float(np.linalg.norm(residual))
+            if r <= PRECONDITIONED_ACCEPT * theta and (floor := accepted(x)) is not None:
+                return floor, step
+        if step == max_iter:
             return None
-        if bound <= PRECONDITIONED_ACCEPT * theta:
-            return 0.5 * (theta - bound), used
-        tol, w = 0.5 * PRECONDITIONED_ACCEPT * theta, v[:, None]
+        w = deflated(root * inverse(np.ascontiguousarray(root * residual)))
+        w, norm = unit(w - x * float(x @ w))
+        found = None
+        if norm > 0.0 and np.isfinite(norm):
+            basis, images = [x, w], [Mx, M @ w]
+            if p is not None:
+                basis.append(p)
+                images.append(Mp)
+            found = _ritz_step(basis, images)
+        if found is None:  # the search space no longer grows: x is as close as it gets
+            floor = accepted(x)
+            return None if floor is None else (floor, step)
+        x, Mx, p, Mp = found
     return None
+
+
+def _ritz_step(
+    basis: list[np.ndarray], images: list[np.ndarray]
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None:
+    """One LOBPCG Rayleigh-Ritz step on ``[x, w, p]`` (``images``: ``Lsym`` times each): the
+    smallest Ritz vector and its image, and the new direction ``p`` (its part outside ``x``),
+    both of unit norm; ``p`` is dropped where the basis is too close to dependent, and None
+    returned where ``[x, w]`` is."""
+    from scipy.linalg import LinAlgError, eigh
+
+    k = len(basis)
+    gram, stiff = np.empty((k, k)), np.empty((k, k))
+    for i in range(k):
+        for j in range(i, k):
+            gram[i, j] = gram[j, i] = float(basis[i] @ basis[j])
+            stiff[i, j] = stiff[j, i] = 0.5 * float(basis[i] @ images[j] + basis[j] @ images[i])
+    try:
+        if np.linalg.cond(gram) > 1e10:
+            raise LinAlgError("nearly dependent")
+        _, vectors = eigh(stiff, gram)
+    except LinAlgError:
+        return None if k == 2 else _ritz_step(basis[:2], images[:2])
+    c = vectors[:, 0]
+    x, Mx = c[0] * basis[0], c[0] * images[0]  # then p = (x_new - c_0 x) and its image
+    p, Mp = c[1] * basis[1], c[1] * images[1]
+    for j in range(2, k):
+        p += c[j] * basis[j]
+        Mp += c[j] * images[j]
+    x += p
+    Mx += Mp
+    xn, pn = float(np.linalg.norm(x)), float(np.linalg.norm(p))
+    pn = pn if pn > 0.0 else 1.0
+    return x / xn, Mx / xn, p / pn, Mp / pn

@@ -595,23 +595,26 @@ def _ritz_step(
     k = len(basis)
     gram, stiff = np.empty((k, k)), np.empty((k, k))
     for i in range(k):
-        for j in range(i, k):
+        for j in range(i, k):  # Lsym is symmetric: one product of each pair
             gram[i, j] = gram[j, i] = float(basis[i] @ basis[j])
-            stiff[i, j] = stiff[j, i] = 0.5 * float(basis[i] @ images[j] + basis[j] @ images[i])
+            stiff[i, j] = stiff[j, i] = float(basis[i] @ images[j])
     try:
-        if np.linalg.cond(gram) > 1e10:
+        low, high = np.linalg.eigvalsh(gram)[[0, -1]]
+        if not low > 1e-10 * high:
             raise LinAlgError("nearly dependent")
         _, vectors = eigh(stiff, gram)
     except LinAlgError:
         return None if k == 2 else _ritz_step(basis[:2], images[:2])
     c = vectors[:, 0]
-    x, Mx = c[0] * basis[0], c[0] * images[0]  # then p = (x_new - c_0 x) and its image
-    p, Mp = c[1] * basis[1], c[1] * images[1]
+    p, Mp = c[1] * basis[1], c[1] * images[1]  # p = x_new - c_0 x, and its image
     for j in range(2, k):
         p += c[j] * basis[j]
         Mp += c[j] * images[j]
+    x, Mx = c[0] * basis[0], c[0] * images[0]
     x += p
     Mx += Mp
     xn, pn = float(np.linalg.norm(x)), float(np.linalg.norm(p))
-    pn = pn if pn > 0.0 else 1.0
-    return x / xn, Mx / xn, p / pn, Mp / pn
+    for v, scale in ((x, xn), (Mx, xn), (p, pn), (Mp, pn)):
+        if scale > 0.0:
+            v /= scale
+    return x, Mx, p, Mp

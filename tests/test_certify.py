@@ -175,3 +175,20 @@ def test_the_one_vector_lobpcg_floor_is_within_half_of_the_dense_l1(spec, exact)
     floor, steps = preconditioned_lambda_1(problem, lambda v: pinv @ v)
     assert 0.375 * dense <= floor <= dense  # (theta - r) / 2 with r <= theta / 4
     assert steps <= (20 if exact else 60)
+
+
+def test_the_core_times_its_check_apart_from_the_solver():
+    """``info["check_time"]``: the core's verdict, outside build and solve time (with auto's
+    continuation, whose extra iterations are solve time), and summed over coordinates."""
+    import time
+
+    from relest_opt.graphs import index_from_spec
+
+    index = index_from_spec("wgrid:40:40:spread=10000.0:seed=0")
+    for dim in (1, 2):
+        problem = ro.Problem.simulate(index, seed=0, dim=dim)
+        start = time.perf_counter()
+        solution = ro.solve(problem, "auto", tol=1e-8)
+        wall = time.perf_counter() - start
+        check = solution.info["check_time"]
+        assert check > 0.0 and solution.build_time + solution.solve_time + check <= wall

@@ -171,6 +171,7 @@ def test_speed_prints_its_tables_and_a_speed_only_store_makes_a_report(
     out = capsys.readouterr().out
     assert "Exact solvers against direct package calls" in out and "50 distributed steps" in out
     assert "The user's path: ro.solve(fresh problem, 'auto')" in out  # views and check timed
+    assert "ratio without the check" in out
     assert main(["report", "--store", str(store), "--out", str(tmp_path / "r")]) == 0
     text = (tmp_path / "r" / "README.md").read_text()
     assert "## Speed at 400 nodes, measured side by side" in text

@@ -122,7 +122,10 @@ def measure_speed(
             "(no view built: the normal equations, auto's choice, the solve and the core's "
             f"check with its error bound all count; median of {repeats}) against a plain "
             "numpy/scipy build of L and x~ from the same pairs (COO to CSR) plus the fastest "
-            "direct package call above; `ratio` = auto / (plain build + direct call).",
+            "direct package call above; `ratio` = auto / (plain build + direct call). The "
+            "core's check (`Solution.info['check_time']`: the residual, the error bound and "
+            "its l_1) is what no direct call does; `ratio without the check` leaves it out "
+            "(every suite solver's `ro.solve` pays the same check).",
             USER_COLUMNS,
             user_rows,
             machine,
@@ -252,8 +255,9 @@ def _exact(
     return [[*row[:6], row[4] / best_direct if best_direct else None, row[6]] for row in rows]
 
 
-USER_COLUMNS = ["graph", "auto wall (s)", "solver build + solve (s)", "views, choice, check (s)"]
+USER_COLUMNS = ["graph", "auto wall (s)", "solver build + solve (s)", "core's check (s)"]
 USER_COLUMNS += ["core", "plain L build (s)", "fastest direct (s)", "ratio"]
+USER_COLUMNS += ["ratio without the check"]
 
 
 def _auto_label(solution: Any) -> str:
@@ -283,14 +287,18 @@ def _user_path(index: Any, spec: str, rows: list[list[Any]], repeats: int) -> li
         wall, sol = _timed(lambda p=fresh: solve(p, "auto", tol=TOL))
         other = Problem.simulate(index, seed=0)
         plain, _ = _timed(lambda p=other: plain_normal(p))
-        runs.append((wall, sol.build_time + sol.solve_time, plain, str(sol.status)))
+        check = sol.info["check_time"]
+        runs.append((wall, sol.build_time + sol.solve_time, plain, str(sol.status), check))
     wall = statistics.median(r[0] for r in runs)
     inner = statistics.median(r[1] for r in runs)
     plain = statistics.median(r[2] for r in runs)
+    check = statistics.median(r[4] for r in runs)
+    uncertified = statistics.median(r[0] - r[4] for r in runs)
     best = min(peers) if peers else None
     verdict = ", ".join(sorted({r[3] for r in runs}))
     ratio = wall / (plain + best) if best else None
-    return [[spec, wall, inner, wall - inner, verdict, plain, best, ratio]]
+    bare = uncertified / (plain + best) if best else None
+    return [[spec, wall, inner, check, verdict, plain, best, ratio, bare]]
 
 
 def _pyamg(L: sp.csr_array, b: np.ndarray) -> tuple[float, float, np.ndarray]:

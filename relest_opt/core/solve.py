@@ -83,27 +83,38 @@ def _judged(
     """:func:`judge`, and where the error bound did not certify an answer that met the
     tolerance, the solver's :meth:`~relest_opt.core.solver.Solver.tighten` to the tolerance
     the bound asks for (:func:`certifiable_tol`), judged instead (its time added)."""
+    start = time.perf_counter()
     solution = judge(problem, impl, options, outcome, build_time, solve_time)
     if solution.status is not Status.INACCURATE or type(impl).tighten is Solver.tighten:
-        return solution
+        return _check_timed(solution, time.perf_counter() - start)
     tol = certifiable_tol(problem, solution, outcome)
     if tol is None:
-        return solution
-    start = time.perf_counter()
+        return _check_timed(solution, time.perf_counter() - start)
+    resumed = time.perf_counter()
+    checking = resumed - start
     more = _guarded(impl, "run", impl.tighten, problem, model, options, outcome, tol)
     if more is None:
-        return solution
-    extra = time.perf_counter() - start
+        return _check_timed(solution, checking + time.perf_counter() - resumed)
+    extra = time.perf_counter() - resumed
     note = {"tol": tol, "error_bound_before": solution.error_bound}
     more = replace(more, info={**more.info, "tightened": note})
+    start = time.perf_counter()
     continued = judge(problem, impl, options, more, build_time, solve_time + extra)
+    checking += time.perf_counter() - start
     if continued.status is Status.CONVERGED:
-        return continued
+        return _check_timed(continued, checking)
     # the continuation did not certify either: the first verdict stands, its time counted
     note = {**note, "status": str(continued.status), "message": continued.message}
-    return replace(
-        solution, solve_time=solve_time + extra, info={**solution.info, "tightened": note}
+    return _check_timed(
+        replace(solution, solve_time=solve_time + extra, info={**solution.info, "tightened": note}),
+        checking,
     )
+
+
+def _check_timed(solution: Solution, seconds: float) -> Solution:
+    """``solution`` with ``info["check_time"]``: the seconds of the core's own verdict (the
+    residual, the error bound with its ``l_1``), which are neither build nor solve time."""
+    return replace(solution, info={**solution.info, "check_time": seconds})
 
 
 def certifiable_tol(problem: Problem, solution: Solution, outcome: Outcome) -> float | None:
@@ -178,6 +189,7 @@ def _solve_coordinates(
         info={
             "coordinates": [str(s.status) for s in solutions],
             "builds": 1 if not impl.build_reads_values else problem.dim,
+            "check_time": sum(s.info["check_time"] for s in solutions),
         },
         error_bound=None if None in bounds else max(bounds),
     )

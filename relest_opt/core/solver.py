@@ -95,6 +95,8 @@ class Solution:
     the solver's own ``gauge`` (``"min-norm"``: mean zero; ``"free"``: a constant the scheme
     does not pin, e.g. over lossy links; ``"degree-weighted"``: ``d^T x``
     kept at its initial value). Compare solutions with :func:`relest_opt.agreement`.
+    ``build_time`` and ``solve_time`` are the solver's; the core's own check (the residual,
+    the error bound and its ``l_1``) is ``info["check_time"]`` seconds beside them.
     """
 
     solver: str

@@ -538,7 +538,8 @@ def test_runs_are_pinned_to_the_definitions_threads_and_say_so(probes):
     store = ResultStore(probes / "r.sqlite")
     (record,) = run_sweep(definition, store, executors.local())
     assert record.success and record.threads == 2 and len(record.load_average) == 3
-    assert record.info == {"omp": "2", "blas": "2"}
+    assert {key: record.info[key] for key in ("omp", "blas")} == {"omp": "2", "blas": "2"}
+    assert set(record.info) == {"omp", "blas", "check_time"}  # the solver's, and the core's
 
 
 def test_retry_runs_again_only_what_failed(probes):

@@ -526,9 +526,10 @@ def preconditioned_lambda_1(
     ``theta`` that one vector does not resolve (on a grid with weights over 1e-4..1e4 at 10^5
     nodes ``theta`` came out 0.8% above ``l_1``). ``inverse`` only steers the search: the
     floor is computed from ``L`` and ``D`` themselves, by a fresh product. Each step costs one
-    ``inverse`` and one product with ``Lsym`` and solves a 3 x 3 Rayleigh-Ritz problem
-    (scipy's ``lobpcg`` spent twice the preconditioner's time on its own bookkeeping: 7.2 ms
-    a step where ``inverse`` + ``Lsym @ v`` take 3.1 on a 316 x 316 grid)."""
+    ``inverse`` and one product with ``Lsym`` and solves a 3 x 3 Rayleigh-Ritz problem: on a
+    316 x 316 grid with approx-chol's factor 5.0-5.4 ms a step, where the inverse and the
+    product alone take 3.1 and scipy's ``lobpcg`` took 7.2 (15-53 steps at 10^5 nodes on the
+    hard families, 0.08-0.28 s, against 1.0-13.7 s for shift-invert by a sparse LU)."""
     L = sp.csr_array(problem.normal.L)
     n = L.shape[0]
     root = np.sqrt(L.diagonal())

@@ -192,3 +192,24 @@ def test_the_core_times_its_check_apart_from_the_solver():
         wall = time.perf_counter() - start
         check = solution.info["check_time"]
         assert check > 0.0 and solution.build_time + solution.solve_time + check <= wall
+
+
+@pytest.mark.parametrize(
+    "spec",
+    ["aniso:50:50:ratio=1000.0", "wgrid:50:50:spread=1000000.0:seed=1", "rgg:3000:8:seed=0",
+     "chimera:3000:seed=0", "ribbon:10:300", "ba:3000:2:seed=0"],
+)  # fmt: skip
+def test_the_floor_stays_below_l1_whatever_the_start(spec):
+    """From three random starts, with approx-chol's factor (the solver `auto` hands over on
+    these families), the floor lies in [0.3, 1] x the spectral summary's ``l_1`` (at 10^4
+    nodes, 11 families x 2 preconditioners x 5 starts: 0.376-0.500)."""
+    from relest_opt.core.spectral import preconditioned_lambda_1
+    from relest_opt.graphs import index_from_spec
+
+    problem = ro.Problem.simulate(index_from_spec(spec), seed=0)
+    exact = ro.spectral_summary(problem).lambda_1
+    impl = ro.get_solver("approx-chol-cg")()
+    inverse = impl.inverse(impl.build(problem, impl.option_schema().merge({}, problem)))
+    for seed in range(3):
+        floor, _ = preconditioned_lambda_1(problem, inverse, seed=seed)
+        assert 0.3 * exact <= floor <= exact

@@ -83,38 +83,42 @@ def _judged(
     """:func:`judge`, and where the error bound did not certify an answer that met the
     tolerance, the solver's :meth:`~relest_opt.core.solver.Solver.tighten` to the tolerance
     the bound asks for (:func:`certifiable_tol`), judged instead (its time added)."""
-    start = time.perf_counter()
+    start, extra = time.perf_counter(), 0.0
     solution = judge(problem, impl, options, outcome, build_time, solve_time)
-    if solution.status is not Status.INACCURATE or type(impl).tighten is Solver.tighten:
-        return _check_timed(solution, time.perf_counter() - start)
+    if solution.status is Status.INACCURATE and type(impl).tighten is not Solver.tighten:
+        solution, extra = _tightened(problem, impl, options, model, outcome, solution)
+    check = time.perf_counter() - start - extra  # the core's own time, not the solver's
+    return replace(solution, info={**solution.info, "check_time": check})
+
+
+def _tightened(
+    problem: Problem,
+    impl: Solver,
+    options: Mapping[str, Any],
+    model: Any,
+    outcome: Outcome,
+    solution: Solution,
+) -> tuple[Solution, float]:
+    """The verdict after ``impl.tighten`` to :func:`certifiable_tol` (``solution`` where no
+    tolerance certifies or the continuation does not), and the seconds the solver spent."""
     tol = certifiable_tol(problem, solution, outcome)
     if tol is None:
-        return _check_timed(solution, time.perf_counter() - start)
-    resumed = time.perf_counter()
-    checking = resumed - start
+        return solution, 0.0
+    start = time.perf_counter()
     more = _guarded(impl, "run", impl.tighten, problem, model, options, outcome, tol)
+    extra = time.perf_counter() - start
     if more is None:
-        return _check_timed(solution, checking + time.perf_counter() - resumed)
-    extra = time.perf_counter() - resumed
+        return solution, extra
     note = {"tol": tol, "error_bound_before": solution.error_bound}
     more = replace(more, info={**more.info, "tightened": note})
-    start = time.perf_counter()
-    continued = judge(problem, impl, options, more, build_time, solve_time + extra)
-    checking += time.perf_counter() - start
+    solve_time = solution.solve_time + extra
+    continued = judge(problem, impl, options, more, solution.build_time, solve_time)
     if continued.status is Status.CONVERGED:
-        return _check_timed(continued, checking)
+        return continued, extra
     # the continuation did not certify either: the first verdict stands, its time counted
     note = {**note, "status": str(continued.status), "message": continued.message}
-    return _check_timed(
-        replace(solution, solve_time=solve_time + extra, info={**solution.info, "tightened": note}),
-        checking,
-    )
-
-
-def _check_timed(solution: Solution, seconds: float) -> Solution:
-    """``solution`` with ``info["check_time"]``: the seconds of the core's own verdict (the
-    residual, the error bound with its ``l_1``), which are neither build nor solve time."""
-    return replace(solution, info={**solution.info, "check_time": seconds})
+    kept = replace(solution, solve_time=solve_time, info={**solution.info, "tightened": note})
+    return kept, extra
 
 
 def certifiable_tol(problem: Problem, solution: Solution, outcome: Outcome) -> float | None:

@@ -33,23 +33,21 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
 
 import numpy as np
 import scipy.sparse as sp
+import scipy.sparse.linalg as spla
 from scipy.sparse.csgraph import shortest_path
 
 from relest_opt.core.graph import eccentricity
-from relest_opt.core.linalg import safe_norm
+from relest_opt.core.linalg import EPS, safe_norm, spd_lu
+from relest_opt.core.linalg import PRECISION_SPREAD as PRECISION_SPREAD  # its first home, kept
+from relest_opt.core.problem import Problem
+from relest_opt.core.spectral import GEOMETRIC_DIAMETER, preconditioned_lambda_1, spectral_summary
 
-if TYPE_CHECKING:
-    from relest_opt.core.problem import Problem
-
-EPS = float(np.finfo(float).eps)
 ERROR_BOUND_LIMIT = 1e-2  # `converged` needs a certified relative error at most this
 SPECTRAL_MAX_NODES = 10_000  # above, l_1 is computed only on geometric graphs (0.6 s at 10^4)
 GEOMETRIC_MAX_NODES = 200_000  # ... by shift-invert (a 10^5 path: 0.6 s, 316 x 316 grid: 2 s)
-PRECISION_SPREAD = 1.0 / EPS  # weight spreads at least this warn at construction
 UNKNOWN = (
     "error bound not computed: Chung's bound does not suffice and l_1 is unknown (n = {n}: "
     f"computed up to {SPECTRAL_MAX_NODES} nodes, {GEOMETRIC_MAX_NODES} on geometric graphs); "
@@ -240,11 +238,6 @@ def _anchored_lambda(problem: Problem) -> tuple[float, str]:
     else Lanczos on its inverse (one sparse factorization)."""
 
     def compute() -> float:
-        import scipy.sparse as sp
-        import scipy.sparse.linalg as spla
-
-        from relest_opt.core.linalg import spd_lu
-
         M = problem.reduced.L
         root = 1.0 / np.sqrt(M.diagonal())
         N = sp.diags_array(root) @ M @ sp.diags_array(root)
@@ -318,8 +311,6 @@ def _affordable(problem: Problem) -> bool:
     """Whether computing ``l_1`` costs at most seconds: any graph up to
     :data:`SPECTRAL_MAX_NODES`, geometric ones (paths, rings, grids: cheap factorizations,
     which shift-invert uses) up to :data:`GEOMETRIC_MAX_NODES`."""
-    from relest_opt.core.spectral import GEOMETRIC_DIAMETER
-
     n = problem.n
     if n <= SPECTRAL_MAX_NODES:
         return True
@@ -357,8 +348,6 @@ def _preconditioned_lambda_1(
 ) -> tuple[float, str] | None:
     if preconditioner is None or problem.n <= PRECONDITIONED_MIN_NODES:
         return None
-    from relest_opt.core.spectral import preconditioned_lambda_1
-
     found = problem.derived(
         ("certify", "preconditioned"),
         lambda: preconditioned_lambda_1(problem, preconditioner),
@@ -374,8 +363,6 @@ def _lobpcg_floor(found: tuple[float, int]) -> tuple[float, str]:
 
 
 def _spectral_lambda_1(problem: Problem) -> tuple[float, str]:
-    from relest_opt.core.spectral import spectral_summary
-
     summary = problem.derived(
         ("certify", "spectral"),
         lambda: spectral_summary(problem, diameter="bound"),

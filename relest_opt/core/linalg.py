@@ -7,6 +7,10 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 SAFE_LOW, SAFE_HIGH = 1e-150, 1e150  # squares of numbers in between neither underflow nor overflow
+EPS = float(np.finfo(float).eps)
+# weight spreads at least this warn at construction (core.problem): the lightest weights then
+# vanish in float64 sums with the heaviest, and the error bound (core.certify) says so
+PRECISION_SPREAD = 1.0 / EPS
 
 
 def safe_norm(v: np.ndarray) -> float:

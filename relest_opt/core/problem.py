@@ -36,10 +36,9 @@ import networkx as nx
 import numpy as np
 import scipy.sparse as sp
 
-from relest_opt.core.certify import PRECISION_SPREAD
 from relest_opt.core.errors import InvalidProblem, PrecisionWarning
 from relest_opt.core.graph import GraphIndex, is_bipartite, laplacian, symmetric_adjacency
-from relest_opt.core.linalg import SAFE_HIGH, SAFE_LOW, safe_norm
+from relest_opt.core.linalg import PRECISION_SPREAD, SAFE_HIGH, SAFE_LOW, safe_norm
 from relest_opt.core.noise import Gaussian, Noiseless, NoiseModel, Uniform, parse_noise
 
 

@@ -1,4 +1,4 @@
-"""Measurement files read into a Problem: CSV, and 2-D pose graphs in g2o and TORO formats.
+"""Measurement files parsed to arrays: CSV, and 2-D pose graphs in g2o and TORO formats.
 
 - **CSV**: a header naming the columns ``i,j,value`` and optionally ``weight``; each row says
   node ``i`` measured ``x_j - x_i`` as ``value`` (weight: inverse variance, default 1). Labels
@@ -16,8 +16,9 @@
   Other lines (``FIX``, ``EQUIV``, landmarks, 3-D types) are skipped and counted in
   ``problem.origin["skipped"]``.
 
-Every refusal names the file and line. Reading is a pass over the lines (I/O bound); the
-problem itself is built from arrays (:meth:`Problem.from_arrays`).
+Every refusal names the file and line. Parsing is a pass over the lines (I/O bound) into
+:class:`Measurements` (arrays and labels); ``Problem.read`` builds the problem from them
+(``Problem.from_arrays``), so this module sits below the problem and imports nothing of it.
 """
 
 from __future__ import annotations
@@ -26,13 +27,13 @@ import csv
 import math
 from collections import Counter
 from collections.abc import Iterator
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from relest_opt.core.errors import InvalidProblem
-from relest_opt.core.problem import Problem
 
 CSV_COLUMNS = ("i", "j", "value")
 POSE_VERTICES = {"VERTEX_SE2": "g2o", "VERTEX2": "toro"}
@@ -40,11 +41,26 @@ POSE_EDGES = {"EDGE_SE2": "g2o", "EDGE2": "toro"}
 FORMATS = ("csv", "g2o", "toro")
 
 
-def read(
+@dataclass(frozen=True)
+class Measurements:
+    """What a measurement file holds, as ``Problem.from_arrays`` takes it: measurement ``k``
+    says node ``src[k]`` measured ``x_dst[k] - x_src[k]`` as ``values[k]``, with weight
+    ``weights[k]`` (None: all 1); ``nodes`` are the indices' labels and ``origin`` says where
+    the data came from."""
+
+    src: np.ndarray
+    dst: np.ndarray
+    values: np.ndarray
+    weights: np.ndarray | None
+    nodes: list[Any]
+    origin: dict[str, Any]
+
+
+def parse(
     path: str | Path, *, format: str | None = None, coordinate: str = "x", frame: str = "world"
-) -> Problem:
-    """The problem in a measurement file (module docstring); ``format`` is guessed from the
-    suffix (``.csv``, ``.g2o``, ``.graph``/``.toro``) or the first line when not given."""
+) -> Measurements:
+    """The measurements in a file (module docstring); ``format`` is guessed from the suffix
+    (``.csv``, ``.g2o``, ``.graph``/``.toro``) or the first line when not given."""
     path = Path(path)
     if not path.is_file():
         raise InvalidProblem(f"no measurement file at {path}")
@@ -74,7 +90,7 @@ def _guess(path: Path) -> str:
 
 
 # ---------------------------------------------------------------------- CSV
-def _read_csv(path: Path) -> Problem:
+def _read_csv(path: Path) -> Measurements:
     with path.open(newline="") as handle:
         rows = csv.reader(handle)
         header = next(rows, None)
@@ -114,7 +130,7 @@ def _read_csv(path: Path) -> Problem:
         raise InvalidProblem(f"{path} has a header but no measurements")
     labels, index = _labels(src + dst)
     origin = {"source": "file", "file": str(path), "format": "csv"}
-    return Problem.from_arrays(
+    return Measurements(
         index[: len(src)],
         index[len(src) :],
         np.array(values),
@@ -148,7 +164,7 @@ def _number(path: Path, line: int, what: str, text: str) -> float:
 
 
 # ---------------------------------------------------------------------- pose graphs
-def _read_pose_graph(path: Path, coordinate: str, frame: str) -> Problem:
+def _read_pose_graph(path: Path, coordinate: str, frame: str) -> Measurements:
     headings: dict[int, float] = {}
     edges: list[tuple[int, int, int, float, float, np.ndarray]] = []  # line, i, j, dx, dy, info
     skipped: Counter[str] = Counter()
@@ -200,7 +216,7 @@ def _read_pose_graph(path: Path, coordinate: str, frame: str) -> Problem:
         "frame": frame,
         "skipped": dict(skipped),
     }
-    return Problem.from_arrays(
+    return Measurements(
         index[: first.size],
         index[first.size :],
         world[:, c],

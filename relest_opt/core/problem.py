@@ -37,6 +37,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from relest_opt.core.errors import InvalidProblem, PrecisionWarning
+from relest_opt.core.files import parse
 from relest_opt.core.graph import GraphIndex, is_bipartite, laplacian, symmetric_adjacency
 from relest_opt.core.linalg import PRECISION_SPREAD, SAFE_HIGH, SAFE_LOW, safe_norm
 from relest_opt.core.noise import Gaussian, Noiseless, NoiseModel, Uniform, parse_noise
@@ -367,11 +368,18 @@ class Problem:
     @classmethod
     def read(cls, path: str | Path, **options: Any) -> Problem:
         """A problem from a measurement file: CSV (``i,j,value[,weight]``) or a 2-D pose
-        graph in g2o or TORO format; see :func:`relest_opt.core.files.read` for ``format``,
-        ``coordinate`` and ``frame``."""
-        from relest_opt.core.files import read
-
-        return read(path, **options)
+        graph in g2o or TORO format; see :mod:`relest_opt.core.files` for ``format``,
+        ``coordinate`` and ``frame`` (:func:`~relest_opt.core.files.parse` reads the file
+        into arrays, assembled here)."""
+        found = parse(path, **options)
+        return cls.from_arrays(
+            found.src,
+            found.dst,
+            found.values,
+            found.weights,
+            nodes=found.nodes,
+            origin=found.origin,
+        )
 
     def _check_representable(self) -> None:
         """Refuse data whose cost float64 cannot hold: the residual check squares values and

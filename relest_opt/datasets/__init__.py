@@ -11,7 +11,7 @@ brings it; :func:`available` says which load here.
 - **Pose graphs** (GTSAM's ``Data/`` folder, TORO format): ``w100`` and ``w10000`` (the
   Manhattan-world simulations of Olson et al. shipped with TORO and GTSAM). One translation
   coordinate becomes the problem (``coordinate="x"`` or ``"y"``), expressed in the world frame
-  by the file's own pose estimates (:func:`relest_opt.core.files.read`); the file's
+  by the file's own pose estimates (:mod:`relest_opt.core.files`); the file's
   ``EQUIV`` lines are skipped and counted in ``problem.origin["skipped"]``.
 - **Geometric graphs with true positions** (pygsp's shipped ``.mat`` files): ``minnesota``
   (the Minnesota road network, 2642 nodes) and ``david-sensor-net`` (a 500-node sensor
@@ -33,7 +33,6 @@ import numpy as np
 import scipy.sparse as sp
 
 from relest_opt.core.errors import InvalidProblem, RelestError
-from relest_opt.core.files import read
 from relest_opt.core.graph import GraphIndex
 from relest_opt.core.noise import Gaussian
 from relest_opt.core.problem import Problem
@@ -71,7 +70,7 @@ def _gtsam_file(name: str) -> Path:
 
 def _pose_graph(file: str) -> Callable[..., Problem]:
     def load(*, coordinate: str = "x", seed: int | None = None) -> Problem:
-        problem = read(_gtsam_file(file), format="toro", coordinate=coordinate)
+        problem = Problem.read(_gtsam_file(file), format="toro", coordinate=coordinate)
         problem.origin.update(dataset=file.rsplit(".", 1)[0], package="gtsam")
         return problem
 

@@ -1,9 +1,9 @@
 """Module paths from before the package was split into wings, kept importing.
 
 ``import relest_opt.topologies`` or ``from relest_opt.edges import index_from_spec`` still
-work: an old path whose new module is loaded with the package is that module itself; any other
-is an alias module that forwards every attribute to the module that now holds the code, loaded
-on first use (so old paths cost nothing until they are used).
+work: importing an old path imports the module that now holds the code and puts that very
+module under the old name too (so old paths cost nothing until they are used, and
+``relest_opt.topologies is relest_opt.graphs``).
 """
 
 from __future__ import annotations
@@ -41,7 +41,6 @@ MOVED = {
     "relest_opt.store": "relest_opt.bench.store",
     "relest_opt.sweep": "relest_opt.bench.sweep",
     "relest_opt.tables": "relest_opt.core.tables",
-    "relest_opt.testing": "relest_opt.kit.conformance",
     "relest_opt.topologies": "relest_opt.graphs",
 }
 
@@ -56,17 +55,11 @@ class _AliasFinder(importlib.abc.MetaPathFinder, importlib.abc.Loader):
         return None
 
     def exec_module(self, module: types.ModuleType) -> None:
-        target = importlib.import_module(MOVED[module.__name__])
-        module.__doc__ = f"Moved to {target.__name__}; this alias forwards to it."
-        module.__getattr__ = lambda name: getattr(target, name)  # type: ignore[method-assign]
-        module.__dir__ = lambda: dir(target)  # type: ignore[method-assign]
+        # the import system returns what sys.modules holds after this: the module itself
+        sys.modules[module.__name__] = importlib.import_module(MOVED[module.__name__])
 
 
 def install() -> None:
-    """Old paths whose module is loaded already become that very module; the others get the
-    forwarding finder on ``sys.meta_path`` (once)."""
-    for old, new in MOVED.items():
-        if new in sys.modules:
-            sys.modules.setdefault(old, sys.modules[new])
+    """Put the finder of old paths on ``sys.meta_path`` (once), after the real modules'."""
     if not any(isinstance(finder, _AliasFinder) for finder in sys.meta_path):
         sys.meta_path.append(_AliasFinder())

@@ -135,9 +135,10 @@ def test_python_entry_points_refuse_bad_seeds_and_index_arrays():
 
 
 def test_no_command_writes_into_the_committed_reports_by_default():
-    from relest_opt.cli import OUTPUT, _parser
+    from relest_opt.cli import OUTPUT
+    from relest_opt.cli.app import build_parser
 
-    sub = next(a for a in _parser()._actions if isinstance(a, argparse._SubParsersAction))
+    sub = next(a for a in build_parser()._actions if isinstance(a, argparse._SubParsersAction))
     for name, command in sub.choices.items():
         for action in command._actions:
             if action.dest in ("out", "store"):
@@ -146,9 +147,9 @@ def test_no_command_writes_into_the_committed_reports_by_default():
 
 
 def test_every_command_help_shows_its_defaults_and_an_example(capsys):
-    from relest_opt.cli import _parser
+    from relest_opt.cli.app import build_parser
 
-    sub = next(a for a in _parser()._actions if isinstance(a, argparse._SubParsersAction))
+    sub = next(a for a in build_parser()._actions if isinstance(a, argparse._SubParsersAction))
     for name, command in sub.choices.items():
         text = command.format_help()
         assert f"example:\n  relest-opt {name}" in text or "mpiexec" in text, name
@@ -208,3 +209,58 @@ def test_speed_measures_the_methods_and_sections_it_is_given(tmp_path, monkeypat
     for bad, word in (("--methods=auto,lu", "unknown method(s) lu"), ("--sections=user", "add")):
         assert main(["speed", "--store", str(store), "--graph", "grid:5:5", bad]) == 2
         assert word in capsys.readouterr().err
+
+
+CLI = Path(__file__).resolve().parents[1] / "relest_opt" / "cli"
+CLI_SHARED = {"__init__", "__main__", "app", "arguments", "helpers"}
+
+
+def test_each_command_is_one_module_named_in_one_table():
+    from relest_opt.cli.app import COMMANDS, command_modules
+
+    on_disk = {p.stem for p in CLI.glob("*.py")} - CLI_SHARED
+    assert on_disk == set(COMMANDS)
+    for name, module in zip(COMMANDS, command_modules(), strict=True):
+        assert name.replace("_", "-") == module.NAME
+        assert module.HELP and module.EXAMPLES and module.__doc__
+        assert callable(module.register) and callable(module.run)
+
+
+def test_no_function_of_the_command_line_is_longer_than_60_lines():
+    import ast
+
+    for path in sorted(CLI.glob("*.py")):
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef):
+                length = node.end_lineno - node.lineno + 1
+                assert length <= 60, f"{path.name}:{node.lineno} {node.name} has {length} lines"
+
+
+def test_help_loads_no_numerical_library_and_no_backend():
+    """``relest-opt --help`` and each ``COMMAND -h`` build the parser from light modules; only
+    the help of spectral (the graph families) and mpi (its schemes) loads the package's core."""
+    heavy = ("numpy", "scipy", "networkx", "matplotlib", "mpi4py", "cvxpy", "casadi", "gtsam")
+    code = (
+        "import sys\n"
+        "from relest_opt.cli.app import COMMANDS, main\n"
+        "last = ('spectral', 'mpi')  # their help loads the core: after the others'\n"
+        "commands = [c for c in COMMANDS if c not in last] + list(last)\n"
+        "for argv in [['--help']] + [[c.replace('_', '-'), '--help'] for c in commands]:\n"
+        "    try:\n"
+        "        main(argv)\n"
+        "    except SystemExit:\n"
+        "        pass\n"
+        f"    loaded = sorted(m for m in {heavy!r} if m in sys.modules)\n"
+        "    print(argv[0], ','.join(loaded), file=sys.stderr)\n"
+    )
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert result.returncode == 0, result.stderr
+    loaded = dict(line.partition(" ")[::2] for line in result.stderr.splitlines())
+    assert loaded.pop("--help") == ""
+    for command, modules in loaded.items():
+        if command in ("spectral", "mpi"):
+            assert not {"matplotlib", "mpi4py", "cvxpy", "casadi", "gtsam"} & set(
+                modules.split(",")
+            ), (command, modules)
+        else:
+            assert modules == "", (command, modules)

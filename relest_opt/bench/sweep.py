@@ -59,7 +59,8 @@ from relest_opt.bench.runner import EXIT_GRACE, Reference, Task, base_record
 from relest_opt.bench.store import ResultStore
 from relest_opt.core.errors import InvalidProblem, RelestError
 from relest_opt.core.record import Record
-from relest_opt.core.solver import ACCURACY_TIERS, Solver
+from relest_opt.core.solver import Solver
+from relest_opt.core.tiers import ACCURACY_TIERS
 
 if sys.version_info >= (3, 11):
     import tomllib

@@ -23,9 +23,9 @@ import numpy as np
 
 from relest_opt.core.options import Number, Option, Schema
 from relest_opt.core.problem import Problem
+from relest_opt.core.tiers import ACCURACY_TIERS
 
 DEFAULT_RESIDUAL_TOL = 1e-8
-ACCURACY_TIERS = ("default", "high", "low")
 LOW_RESIDUAL_TOL = 1e-4  # the "low" tier's core tolerance (qpbenchmark's low accuracy: 1e-3)
 
 

@@ -1,0 +1,170 @@
+"""``relest-opt bench``: run a sweep definition into a results store (resuming what is
+there), optionally then the regression gate against a baseline store (exit 1 on a
+regression)."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+from typing import Any
+
+from relest_opt.cli import arguments, helpers
+
+NAME = "bench"
+HELP = "run a sweep definition into a results store"
+EXAMPLES = (
+    "relest-opt bench quick --dry-run",
+    "relest-opt bench my-sweep.toml --store runs.sqlite --compare baseline.sqlite",
+)
+
+
+def register(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "definition",
+        nargs="?",
+        default="quick",
+        help="a sweep .toml, or a shipped name (quick, full, backends); default quick",
+    )
+    arguments.store(parser)
+    parser.add_argument(
+        "--executor",
+        choices=("local", "dask"),
+        default="local",
+        help="where runs execute: forked from warm local workers, or on a Dask cluster",
+    )
+    parser.add_argument("--scheduler", help="Dask scheduler address for --executor dask")
+    parser.add_argument("--jobs", type=int, default=1, help="local runs at a time (default 1)")
+    parser.add_argument("--quiet", action="store_true", help="no progress bar")
+    parser.add_argument(
+        "--compare",
+        metavar="BASELINE",
+        help="regression gate: then compare with this store's runs of the sweep; exit 1 if "
+        "a run got slower (relative to the sweep) or less accurate",
+    )
+    parser.add_argument(
+        "--slower",
+        type=float,
+        default=1.5,
+        help="--compare: the slowdown a run may show (default %(default)s)",
+    )
+    parser.add_argument(
+        "--absolute",
+        action="store_true",
+        help="--compare: raw time ratios, not normalised by the sweep's median",
+    )
+    parser.add_argument(
+        "--dry-run", action="store_true", help="check the definition, print the plan, run nothing"
+    )
+    parser.add_argument(
+        "--retry",
+        action="store_true",
+        help="run again what timed out, crashed or failed (finished answers are kept)",
+    )
+
+
+def run(args: argparse.Namespace) -> int:
+    from relest_opt.bench import executors
+    from relest_opt.bench.store import ResultStore
+    from relest_opt.bench.sweep import load_definition
+
+    definition = load_definition(args.definition)  # every entry checked before any run
+    if args.dry_run:
+        tasks = definition.tasks()
+        print(
+            f"sweep {definition.name} ({definition.source}): {len(tasks)} runs of "
+            f"{len(definition.solvers)} solver entries on {len(definition.graphs)} graph "
+            f"families, sizes {sorted({t.size for t in tasks})}; checked, nothing run"
+        )
+        return 0
+    if args.executor == "dask":
+        if not args.scheduler:
+            raise helpers.UsageError("--executor dask needs --scheduler ADDRESS (tcp://host:port)")
+        execute = executors.dask(args.scheduler)
+    else:
+        execute = executors.local(args.jobs)
+    store = ResultStore(args.store)
+    try:
+        _run(definition, store, execute, args)
+    finally:
+        getattr(execute, "close", lambda: None)()
+    return _gate(definition.name, store, args) if args.compare else 0
+
+
+def _run(definition: Any, store: Any, execute: Any, args: argparse.Namespace) -> None:
+    """The sweep's pending runs, with a progress bar that counts work, not runs: runs go
+    smallest first, and a run costs about a process start plus time in proportion to its
+    size, so an ETA from run counts comes out low."""
+    from tqdm import tqdm
+
+    from relest_opt.bench.sweep import pending, run_sweep
+
+    total = len(definition.tasks())
+    waiting = pending(definition, store, retry=args.retry)
+    todo = len(waiting)
+    helpers.log(
+        f"sweep {definition.name} ({definition.source}): {total} runs, {total - todo} already "
+        f"in {store.path}, {todo} to do"
+    )
+    failures, finished, left = 0, 0, []
+    work = {task.key: _run_work(task.size) for task in waiting}
+    bar_options = {"unit": "work", "file": sys.stderr, "disable": args.quiet}
+    with tqdm(total=round(sum(work.values()), 1), **bar_options) as bar:
+
+        def progress(record: Any) -> None:
+            nonlocal failures, finished
+            failures += not record.success
+            finished += 1
+            bar.set_postfix_str(
+                f"{finished}/{todo} runs; {record.label} {record.family} n={record.n}: "
+                f"{record.status}"
+            )
+            bar.update(round(work.get(record.key, 1.0), 1))
+
+        run_sweep(definition, store, execute, progress=progress, retry=args.retry, left=left)
+    helpers.log(
+        f"done: {len(store)} runs in {store.path}; {failures} of {todo} new runs did not "
+        "succeed (see relest-opt report)"
+    )
+    if left:
+        helpers.log(
+            f"{len(left)} runs were held by another bench on this store and left to it; run "
+            "this command again once it is done to pick up any it did not finish"
+        )
+
+
+def _run_work(size: int) -> float:
+    """A run's expected cost in units of one process start: the start, plus its size (a run
+    on 2 x 10^4 nodes costs about one more start on the machines measured)."""
+    return 1.0 + size / 2e4
+
+
+def _gate(sweep: str, store: Any, args: argparse.Namespace) -> int:
+    """``--compare BASELINE``: this sweep's runs against the baseline's (bench/gate.py)."""
+    from relest_opt.bench import gate
+    from relest_opt.bench.store import ResultStore
+    from relest_opt.core.tables import format_table
+
+    if not Path(args.compare).is_file():
+        raise helpers.UsageError(f"--compare {args.compare}: no such results store")
+    baseline = ResultStore(args.compare).records(sweep)
+    if not baseline:
+        raise helpers.UsageError(f"--compare {args.compare} holds no runs of sweep {sweep!r}")
+    result = gate.compare(
+        store.records(sweep), baseline, slower=args.slower, absolute=args.absolute
+    )
+    paired = sum(p.verdict != "new" for p in result.pairings)
+    print(
+        f"gate: {paired} runs paired with {args.compare} (times normalised by the median "
+        f"ratio {result.scale:.3g}{', not' if args.absolute else ''}); "
+        f"{len(result.regressions)} regression(s) beyond {args.slower:g}x or in accuracy"
+    )
+    if result.regressions:
+        rows = [
+            [p.label, p.graph, p.verdict, p.baseline_status, p.status, p.baseline_time, p.time,
+             p.ratio]
+            for p in result.regressions
+        ]  # fmt: skip
+        headers = ["solver", "graph", "verdict", "was", "now", "was s", "now s", "ratio"]
+        print(format_table(headers, rows))
+    return 0 if result.passed else 1

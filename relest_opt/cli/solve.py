@@ -1,0 +1,70 @@
+"""``relest-opt solve``: one problem (simulated, a file or a data set) with one solver; exit 1
+when the estimate did not converge."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from relest_opt.cli import arguments, helpers
+
+NAME = "solve"
+HELP = "solve one simulated problem with one solver"
+EXAMPLES = (
+    "relest-opt solve --graph grid:30:30 --solver sigma-eta -o max_iter=5000",
+    "relest-opt solve --measurements meas.csv --solver auto --output est.csv",
+)
+# the Record fields of the table (the whole Record with --json)
+FIELDS = (
+    "solver",
+    "status",
+    "converged",
+    "residual",
+    "iterations",
+    "build_time",
+    "solve_time",
+    "backend",
+    "backend_version",
+    "backend_status",
+    "gauge",
+    "message",
+)
+
+
+def register(parser: argparse.ArgumentParser) -> None:
+    arguments.source(parser)
+    arguments.anchors(parser)
+    parser.add_argument("--solver", required=True, help="solver name (relest-opt solvers)")
+    parser.add_argument("--states", action="store_true", help="print the estimate")
+    arguments.output(parser, "node,estimate rows")
+    arguments.options(parser)
+    arguments.accuracy(parser)
+    arguments.simulation(parser)
+    arguments.json_flag(parser)
+
+
+def run(args: argparse.Namespace) -> int:
+    from relest_opt.core.record import Record
+    from relest_opt.core.registry import get_solver
+    from relest_opt.core.solve import solve
+    from relest_opt.core.tables import format_table
+
+    helpers.check_output(args)
+    problem = helpers.problem_from(args)
+    options = helpers.options_by_solver(args.option, [args.solver])[args.solver]
+    tier = get_solver(args.solver).tier_options(args.accuracy)
+    sol = solve(problem, args.solver, **{**tier, **options})
+    record = Record.from_solution(sol).describe(problem)
+    code = 0 if sol.converged else 1  # the job is a converged estimate; say it failed
+    if args.output:
+        helpers.write_estimate(Path(args.output), problem, sol.x)
+    if args.json:
+        states = problem.states_by_label(sol.x) if args.states else None
+        helpers.print_json({**record.as_dict(), "x": states})
+        return code
+    print(helpers.problem_line(record))
+    print(format_table(["field", "value"], [[k, getattr(record, k)] for k in FIELDS]))
+    if args.states:
+        print()
+        print(format_table(["node", "x"], list(problem.states_by_label(sol.x).items())))
+    return code

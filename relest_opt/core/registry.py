@@ -18,6 +18,7 @@ import importlib.metadata as metadata
 from dataclasses import dataclass
 
 from relest_opt.core.errors import InvalidProblem, SolverUnavailable, UnknownSolver
+from relest_opt.core.robust import is_robust
 from relest_opt.core.solver import Solver
 
 ENTRY_POINT_GROUP = "relest_opt.solvers"
@@ -105,8 +106,6 @@ def least_squares_solvers() -> list[str]:
     """The registered solvers whose default options estimate by least squares: all but the
     robust ones (a robust ``loss`` by default, ``core.robust.is_robust``), which estimate
     something else. An unloadable solver is listed (its row says why)."""
-    from relest_opt.core.robust import is_robust
-
     names = []
     for name in registered_names():
         solver = solver_info(name).solver

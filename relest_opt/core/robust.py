@@ -45,6 +45,7 @@ import numpy as np
 from relest_opt.core.errors import InvalidProblem
 from relest_opt.core.linalg import GroundedFactorization, safe_norm
 from relest_opt.core.options import Choice, Number, Option, Positive
+from relest_opt.core.problem import Problem
 
 LOSSES = ("l2", "huber", "cauchy", "tukey", "tls")
 CONVEX = ("l2", "huber")
@@ -274,8 +275,6 @@ def frozen(problem: Any, x: np.ndarray, loss: Loss) -> Any | None:
         return None
     if kept.all():
         return problem.reweighted(omega)
-    from relest_opt.core.problem import Problem
-
     anchors = (
         None
         if not problem.anchored

@@ -3,9 +3,9 @@
 import pytest
 
 from relest_opt.bench import executors
+from relest_opt.bench.environment import results_checksum
 from relest_opt.bench.store import ResultStore
 from relest_opt.bench.sweep import parse_definition, run_sweep
-from relest_opt.core.environment import results_checksum
 from relest_opt.core.errors import RelestError
 from relest_opt.reports.performance import _sgm, write
 

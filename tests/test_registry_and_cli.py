@@ -162,7 +162,7 @@ def test_every_command_help_shows_its_defaults_and_an_example(capsys):
 def test_speed_prints_its_tables_and_a_speed_only_store_makes_a_report(
     tmp_path, monkeypatch, capsys
 ):
-    from relest_opt.core.environment import THREAD_VARIABLES
+    from relest_opt.bench.environment import THREAD_VARIABLES
 
     for name in THREAD_VARIABLES:  # as if pinned: the command then runs in this process
         monkeypatch.setenv(name, "1")
@@ -179,8 +179,8 @@ def test_speed_prints_its_tables_and_a_speed_only_store_makes_a_report(
 
 
 def test_speed_measures_the_methods_and_sections_it_is_given(tmp_path, monkeypatch, capsys):
+    from relest_opt.bench.environment import THREAD_VARIABLES
     from relest_opt.bench.store import ResultStore
-    from relest_opt.core.environment import THREAD_VARIABLES
 
     for name in THREAD_VARIABLES:
         monkeypatch.setenv(name, "1")

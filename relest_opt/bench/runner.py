@@ -42,7 +42,7 @@ from typing import Any
 
 import numpy as np
 
-from relest_opt.core.environment import THREAD_VARIABLES, machine_info
+from relest_opt.bench.environment import THREAD_VARIABLES, machine_info
 from relest_opt.core.record import Record, agreement_fields, json_default, solution_fields
 
 

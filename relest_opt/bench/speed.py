@@ -33,9 +33,9 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
+from relest_opt.bench.environment import describe_machine, machine_info
 from relest_opt.bench.runner import Task, run_isolated
 from relest_opt.bench.store import ResultStore
-from relest_opt.core.environment import describe_machine, machine_info
 from relest_opt.core.errors import InvalidOption
 from relest_opt.core.graph import growth_dimension
 from relest_opt.core.iteration import iteration_cap

@@ -51,7 +51,7 @@ def register(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from relest_opt.bench.compare import AGREEMENT_RTOL, compare
-    from relest_opt.core.environment import describe_machine, machine_info
+    from relest_opt.bench.environment import describe_machine, machine_info
     from relest_opt.core.record import Record
     from relest_opt.core.registry import least_squares_solvers, registered_names
     from relest_opt.core.tables import format_table

@@ -225,8 +225,8 @@ def pinned(threads: int, command: list[str]) -> int | None:
     """Run ``relest-opt COMMAND`` again in a fresh process with BLAS/OpenMP pinned to
     ``threads`` (they read their thread counts when they load, which has happened here) and
     return its exit code; None when this process is pinned so already."""
+    from relest_opt.bench.environment import THREAD_VARIABLES
     from relest_opt.bench.runner import thread_limits
-    from relest_opt.core.environment import THREAD_VARIABLES
 
     if all(os.environ.get(name) == str(threads) for name in THREAD_VARIABLES):
         return None

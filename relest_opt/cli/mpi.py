@@ -59,7 +59,7 @@ def run(args: argparse.Namespace) -> int:
             "relest-opt mpi needs mpi4py and an MPI: pip install -e '.[mpi]', then "
             "mpiexec -n 2 relest-opt mpi ..."
         ) from None
-    from relest_opt.core.environment import THREAD_VARIABLES
+    from relest_opt.bench.environment import THREAD_VARIABLES
     from relest_opt.core.record import Record
     from relest_opt.core.tables import format_table
     from relest_opt.parallel import mpi

@@ -9,7 +9,7 @@ from collections.abc import Iterable, Sequence
 from pathlib import Path
 from typing import Any
 
-from relest_opt.core.environment import describe_machine, results_checksum
+from relest_opt.bench.environment import describe_machine, results_checksum
 from relest_opt.core.record import Record
 
 
@@ -50,7 +50,7 @@ def describe_machines(records: Iterable[Record]) -> str:
 
 def provenance(records: Sequence[Record]) -> list[str]:
     """Lines stating where the records came from: threads, load, commits and the checksum of
-    the results (``core.environment.results_checksum``)."""
+    the results (``bench.environment.results_checksum``)."""
     threads = sorted({r.threads for r in records if r.threads is not None})
     loads = [r.load_average[0] for r in records if r.load_average]
     commits = sorted({str(r.machine.get("commit")) for r in records if r.machine} - {"None"})
@@ -60,7 +60,7 @@ def provenance(records: Sequence[Record]) -> list[str]:
         f"1-minute load average at the runs' starts: {load}",
         f"- code: commit {', '.join(commits) or 'not recorded (records from before it was kept)'}",
         f"- results: {len(records)} records, checksum {results_checksum(records)} "
-        "(`core.environment.results_checksum` of the records this report was made from)",
+        "(`bench.environment.results_checksum` of the records this report was made from)",
     ]
 
 

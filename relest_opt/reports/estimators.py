@@ -21,7 +21,7 @@ import networkx as nx
 import numpy as np
 
 import relest_opt as ro
-from relest_opt.core.environment import describe_machine, machine_info
+from relest_opt.bench.environment import describe_machine, machine_info
 from relest_opt.kit.consensus import SYNCHRONOUS_SCHEMES
 from relest_opt.reports.common import file_name, pyplot, write_readme
 from relest_opt.reports.paper import FIXED, RANDOM

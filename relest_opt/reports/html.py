@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from relest_opt.core.environment import results_checksum
+from relest_opt.bench.environment import results_checksum
 from relest_opt.core.record import Record
 from relest_opt.reports import profiles
 from relest_opt.reports.common import describe_machines

@@ -30,7 +30,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from relest_opt.core.environment import describe_machine, machine_info, results_checksum
+from relest_opt.bench.environment import describe_machine, machine_info, results_checksum
 from relest_opt.reports.common import pyplot, write_readme
 
 SIDES = (100, 316, 1000, 3163)  # to 10^7 nodes: each rank builds its rows only

@@ -16,7 +16,7 @@ import networkx as nx
 import numpy as np
 
 import relest_opt as ro
-from relest_opt.core.environment import describe_machine, machine_info
+from relest_opt.bench.environment import describe_machine, machine_info
 from relest_opt.reports.common import pyplot
 
 SEED = 0

@@ -29,7 +29,7 @@ import numpy as np
 
 import relest_opt as ro
 from relest_opt import datasets
-from relest_opt.core.environment import describe_machine, machine_info
+from relest_opt.bench.environment import describe_machine, machine_info
 from relest_opt.reports.common import pyplot, write_readme
 
 GAMMA = 0.5772156649015329  # Euler's constant

@@ -20,6 +20,7 @@ class SparseDirect(Solver):
     summary = "grounded sparse LU of L (SuperLU), minimum-norm gauge"
     backend = "scipy"
     accepts_anchors = True  # anchored: the free nodes' definite system, factorized as is
+    reference = True  # exact: the conformance kit's reference
     build_reads_values = False  # one factorization for every coordinate of a vector problem
 
     def build(self, problem: Problem, options: Mapping[str, Any]) -> Any:

@@ -8,7 +8,10 @@ The built-in solvers register exactly as a third-party plug-in does::
 Asking for one solver (:func:`get_solver`, :func:`solver_info`) loads that entry point and
 checks that its backend imports, nothing else: solving with ``pinv`` never imports cvxpy.
 Only listing every solver (:func:`registry`, :func:`available_solvers`, ``relest-opt
-solvers``) loads them all.
+solvers``) loads them all; so does asking which solvers declare a capability
+(:func:`declaring`: the solvers that accept anchors, for the core's refusal; the reference
+solver, for the conformance kit), which the core does only where the cost does not matter.
+The core names no solver: it knows them by what their classes declare.
 """
 
 from __future__ import annotations
@@ -95,6 +98,7 @@ def refresh_registry() -> None:
     """Forget what was found (after installing a plug-in in a running process)."""
     _entry_points.cache_clear()
     solver_info.cache_clear()
+    declaring.cache_clear()
 
 
 def available_solvers() -> list[str]:
@@ -112,6 +116,44 @@ def least_squares_solvers() -> list[str]:
         if solver is None or not is_robust(solver, solver.defaults):
             names.append(name)
     return names
+
+
+@functools.cache
+def declaring(capability: str) -> tuple[str, ...]:
+    """The registered solvers that can run here and whose class declares ``capability`` (a
+    boolean class attribute of :class:`Solver`: ``accepts_anchors``, ``reference``) true,
+    sorted. Loads every entry point, and the backends of the solvers that declare it: for an
+    error message or a choice made once, not a hot path."""
+    if not isinstance(getattr(Solver, capability, None), bool):
+        raise ValueError(f"{capability!r} is not a capability a relest_opt.Solver declares")
+    names = []
+    for name, point in _entry_points().items():
+        try:
+            cls = point.load()
+        except Exception:  # an unloadable entry point declares nothing (registry() says why)
+            continue
+        if getattr(cls, capability, False) is True and is_available(name):
+            names.append(name)
+    return tuple(names)
+
+
+def reference_solver() -> str:
+    """The name of the solver others are checked against (the conformance kit's reference):
+    the first registered solver that can run here and declares ``reference`` (the built-in
+    ``sparse-direct`` does).
+
+    Raises
+    ------
+    SolverUnavailable
+        When none does.
+    """
+    found = declaring("reference")
+    if not found:
+        raise SolverUnavailable(
+            "no registered solver declares reference = True and can run here: the built-in "
+            "solvers' entry points may be missing (pip install -e .)"
+        )
+    return found[0]
 
 
 def is_available(name: str) -> bool:

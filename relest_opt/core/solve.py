@@ -26,7 +26,7 @@ from relest_opt.core.certify import (
 )
 from relest_opt.core.errors import InvalidProblem, RelestError, SolverFailed
 from relest_opt.core.problem import Problem
-from relest_opt.core.registry import instantiate
+from relest_opt.core.registry import declaring, instantiate
 from relest_opt.core.robust import (
     active_loss,
     frozen,
@@ -307,9 +307,6 @@ def judge(
     )
 
 
-ANCHORED_SOLVERS = ("sparse-direct", "pinv", "cg", "cvxpy-clarabel", "sigma-eta")  # named
-
-
 def _keeps_anchors(problem: Problem, x: np.ndarray, tol: float) -> bool:
     """The anchors kept to the solver's tolerance (a QP backend meets ``x[A] = a`` as a
     constraint, to its own accuracy), relative to the anchors' own size."""
@@ -380,9 +377,10 @@ def checked_options(
     ``problem``: what :func:`solve` does before any work (raises InvalidOption)."""
     impl = instantiate(solver)
     if problem.anchored and not impl.accepts_anchors:
-        raise InvalidProblem(
+        raise InvalidProblem(  # those that do: the solvers declaring accepts_anchors here
             f"solver {impl.name!r} does not accept anchored problems (known nodes); use one "
-            f"that does ({', '.join(ANCHORED_SOLVERS)}), or build the problem without anchors"
+            f"that does ({', '.join(declaring('accepts_anchors'))}), or build the problem "
+            "without anchors"
         )
     merged = impl.option_schema().merge(options, problem)
     return impl, impl.validate(problem, merged)

@@ -174,6 +174,11 @@ class Solver(abc.ABC):
         True for solvers that solve anchored problems (known nodes: ``problem.anchored``,
         the reduced system ``problem.reduced``) and return ``x`` with ``x[A] = a``; the core
         refuses anchored problems for the others before any work.
+    reference
+        True for the exact solver the others are checked against (its answer is the
+        least-squares estimate to rounding): the conformance kit compares with the first
+        registered one that can run here (``registry.reference_solver``); ``sparse-direct``
+        declares it.
     """
 
     name: ClassVar[str]
@@ -189,6 +194,7 @@ class Solver(abc.ABC):
     conformance_options: ClassVar[Mapping[str, Any] | None] = None
     expected_failures: ClassVar[Mapping[str, str]] = {}
     accepts_anchors: ClassVar[bool] = False
+    reference: ClassVar[bool] = False
     build_reads_values: ClassVar[bool] = True
 
     def __init_subclass__(cls, **kwargs: Any) -> None:

@@ -7,7 +7,7 @@ the report names each one that failed and why.
 Checks
 ------
 - ``agrees-regular``, ``agrees-non-regular``, ``agrees-weighted``, ``agrees-one-way``,
-  ``agrees-labels``: converged, and equal to the ``sparse-direct`` reference in a common gauge;
+  ``agrees-labels``: converged, and equal to the reference's answer in a common gauge;
 - ``bipartite``: the same on a bipartite graph, or, for a solver that declares
   ``converges_on_bipartite = False``, an honest "not converged";
 - ``honest-budget``: with ``max_iter=1`` (when the solver has that option) on a slow problem,
@@ -25,6 +25,11 @@ its backend reaches the core's tolerance), unless ``options`` are given. Checks 
 lists in ``expected_failures`` still run; their failure is reported as expected (with the
 solver's reason) and does not fail the battery, but an expected failure that passes does, so
 the list stays true.
+
+The reference is a declared thing, not a name: the first registered solver that can run here
+and declares ``reference = True`` (a :class:`~relest_opt.core.solver.Solver` class attribute:
+an exact solver; the built-in ``sparse-direct`` declares it), found once by
+:func:`relest_opt.core.registry.reference_solver` (which loads every entry point's class).
 """
 
 from __future__ import annotations
@@ -42,12 +47,10 @@ from relest_opt.core import options
 from relest_opt.core.agreement import agreement
 from relest_opt.core.errors import InvalidProblem
 from relest_opt.core.problem import Problem
-from relest_opt.core.registry import instantiate
+from relest_opt.core.registry import instantiate, reference_solver
 from relest_opt.core.solve import solve
 from relest_opt.core.solver import Solution, Solver
 from relest_opt.core.tables import format_table
-
-REFERENCE = "sparse-direct"
 
 
 class ConformanceError(AssertionError):
@@ -168,10 +171,11 @@ class _Checks:
     def _agrees(self, problem: Problem) -> str:
         sol = self._solve(problem)
         _require(sol.converged, f"status {sol.status} ({sol.message or sol.backend_status})")
-        check = agreement(problem, solve(problem, REFERENCE), sol)
+        reference = reference_solver()
+        check = agreement(problem, solve(problem, reference), sol)
         _require(
             check.agree,
-            f"differs from {REFERENCE} by {check.max_abs_diff:.2e} "
+            f"differs from {reference} by {check.max_abs_diff:.2e} "
             f"(tolerance {check.tolerance:.1e}) after gauge removal",
         )
         return f"max diff {check.max_abs_diff:.1e}"
@@ -190,7 +194,7 @@ class _Checks:
         problem = Problem.simulate(topologies.ring(41), seed=5)
         sol = self._solve(problem, max_iter=1)
         if sol.converged:
-            check = agreement(problem, solve(problem, REFERENCE), sol)
+            check = agreement(problem, solve(problem, reference_solver()), sol)
             _require(check.agree, "claims convergence after one iteration with a wrong x")
             return "converged within the budget, and correctly"
         return f"status {sol.status} after max_iter=1"

@@ -138,3 +138,105 @@ def test_python_dash_m_runs_the_command_line():
         [sys.executable, "-m", "relest_opt", "--version"], capture_output=True, text=True
     )
     assert result.returncode == 0 and result.stdout.startswith("relest-opt ")
+
+
+def test_no_import_cycle_even_through_function_level_imports():
+    """Every import counts, those inside functions (and under ``if TYPE_CHECKING``) too: they
+    run at call time, or say what a module needs, and a circle through them is a circle in the
+    design even when Python survives it. ``from package import
+    name`` is an edge to the submodule ``name`` where it is one, to the package otherwise
+    (a package's ``__init__`` importing its submodules is no circle with a submodule importing
+    a sibling); an old path of ``_moved.MOVED`` is the module it forwards to. The top-level
+    package (the facade, ``relest_opt/__init__.py``) is a node like any other: nothing it
+    loads imports it back (the solvers import it, but it reaches them only through entry
+    points, which no import statement names).
+
+    ``relest_opt/cli*`` is left out while the command line is rewritten as a package (issue
+    28); it is to be included once that lands.
+    """
+    from relest_opt._moved import MOVED
+
+    def left_out(name: str) -> bool:
+        return name == "relest_opt.cli" or name.startswith("relest_opt.cli.")
+
+    modules = {_module_name(path): path for path in _sources()}
+    modules = {name: path for name, path in modules.items() if not left_out(name)}
+    graph: dict[str, set[str]] = {}
+    for name, path in modules.items():
+        edges = set()
+        for module, names in _imports(path, top_level_only=False):
+            module = MOVED.get(module, module)
+            submodules = {MOVED.get(f"{module}.{n}", f"{module}.{n}") for n in names}
+            submodules &= set(modules)
+            edges |= submodules
+            if module in modules and (len(submodules) < len(names) or not names):
+                edges.add(module)
+        graph[name] = edges - {name}
+    state: dict[str, str] = {}  # "open" while on the current path, "done" after
+
+    def visit(node: str, path: list[str]) -> None:
+        state[node] = "open"
+        for target in sorted(graph[node]):
+            if state.get(target) == "open":
+                cycle = [*path[path.index(target) :], target]
+                pytest.fail("import cycle (function-level imports included): " + " -> ".join(cycle))
+            if target not in state:
+                visit(target, [*path, target])
+        state[node] = "done"
+
+    assert "relest_opt.core.problem" in graph and "relest_opt" in graph
+    for name in sorted(graph):
+        if name not in state:
+            visit(name, [name])
+
+
+def test_no_solver_name_in_the_core():
+    """The core knows solvers by what their classes declare (``accepts_anchors``,
+    ``reference``, ...), never by name: no string literal of ``relest_opt/core/*.py`` outside
+    the docstrings (whose ``>>>`` examples may well call ``ro.solve(prob, "sparse-direct")``)
+    equals a registered solver name (pyproject.toml's entry points).
+
+    Four solver names are also ordinary words of the core: ``auto`` an option value
+    (``scale="auto"``, ``method="auto"``), ``g2o`` a file format (``core.files``), ``clarabel``
+    and ``osqp`` distributions whose versions the environment records. Those are flagged only
+    where they stand for a solver: an argument of a call that takes a solver name, or a value
+    compared with a ``.name``. Every other solver name is flagged wherever it appears.
+    """
+    import tomllib
+
+    table = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["entry-points"]
+    names = set(table["relest_opt.solvers"])
+    other_meanings = {"auto", "g2o", "clarabel", "osqp"}
+    assert other_meanings <= names and len(names) > 20
+    takes_a_name = {"solve", "get_solver", "instantiate", "solver_info", "is_available"}
+    found = []
+    for path in sorted((PACKAGE / "core").glob("*.py")):
+        tree = ast.parse(path.read_text())
+        docstrings, as_solver = set(), set()
+        for node in ast.walk(tree):
+            body = getattr(node, "body", None)
+            if (
+                isinstance(node, ast.Module | ast.ClassDef | ast.FunctionDef | ast.AsyncFunctionDef)
+                and body
+                and isinstance(body[0], ast.Expr)
+                and isinstance(body[0].value, ast.Constant)
+            ):
+                docstrings.add(id(body[0].value))
+            if isinstance(node, ast.Call):
+                called = getattr(node.func, "id", None) or getattr(node.func, "attr", None)
+                if called in takes_a_name:
+                    as_solver |= {id(a) for a in [*node.args, *(k.value for k in node.keywords)]}
+            elif isinstance(node, ast.Compare):
+                operands = [node.left, *node.comparators]
+                if any(isinstance(o, ast.Attribute) and o.attr == "name" for o in operands):
+                    for operand in operands:
+                        as_solver |= {id(e) for e in getattr(operand, "elts", [operand])}
+        for node in ast.walk(tree):
+            if (
+                isinstance(node, ast.Constant)
+                and node.value in names
+                and id(node) not in docstrings
+                and (node.value not in other_meanings or id(node) in as_solver)
+            ):
+                found.append(f"{path.name}:{node.lineno}: {node.value!r}")
+    assert not found, "solver names in the core: " + ", ".join(found)

@@ -196,17 +196,17 @@ def test_no_solver_name_in_the_core():
     the docstrings (whose ``>>>`` examples may well call ``ro.solve(prob, "sparse-direct")``)
     equals a registered solver name (pyproject.toml's entry points).
 
-    Four solver names are also ordinary words of the core: ``auto`` an option value
-    (``scale="auto"``, ``method="auto"``), ``g2o`` a file format (``core.files``), ``clarabel``
-    and ``osqp`` distributions whose versions the environment records. Those are flagged only
-    where they stand for a solver: an argument of a call that takes a solver name, or a value
-    compared with a ``.name``. Every other solver name is flagged wherever it appears.
+    Two solver names are also ordinary words of the core: ``auto`` an option value
+    (``scale="auto"``, ``method="auto"``, ``max_iter="auto"``) and ``g2o`` a file format
+    (``core.files``). Those two are flagged only where they stand for a solver: an argument of
+    a call that takes a solver name, or a value compared with a ``.name``. Every other solver
+    name is flagged wherever it appears.
     """
     import tomllib
 
     table = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["entry-points"]
     names = set(table["relest_opt.solvers"])
-    other_meanings = {"auto", "g2o", "clarabel", "osqp"}
+    other_meanings = {"auto", "g2o"}
     assert other_meanings <= names and len(names) > 20
     takes_a_name = {"solve", "get_solver", "instantiate", "solver_info", "is_available"}
     found = []

@@ -1,9 +1,18 @@
+import sys
+from pathlib import Path
+
 import networkx as nx
 import numpy as np
 import pytest
 from hypothesis import settings
 
 import relest_opt as ro
+
+# the plug-in modules the tests install (tests/plugins/README.md): importable by name in this
+# process (the tests put the folder on PYTHONPATH for the runs' own), and not test modules
+PLUGINS = Path(__file__).resolve().parent / "plugins"
+sys.path.append(str(PLUGINS))
+collect_ignore = ["plugins"]
 
 settings.register_profile("default", max_examples=40, deadline=None)
 settings.load_profile("default")

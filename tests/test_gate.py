@@ -2,12 +2,15 @@
 ``relest-opt bench --compare`` end to end."""
 
 import textwrap
+from pathlib import Path
 
 import pytest
 
 from relest_opt.bench.gate import compare
 from relest_opt.cli import main
 from relest_opt.core.record import Record
+
+PLUGINS = Path(__file__).resolve().parent / "plugins"
 
 
 def _runs(times):
@@ -37,40 +40,9 @@ def test_verdicts_by_hand():
     assert compare([*_runs([0.1]), Record(solver="x", key="new")], baseline).passed
 
 
-PLUGIN = """
-import os, time
-from relest_opt import Outcome, Solver, options
-from relest_opt.core.linalg import GroundedFactorization
-
-
-class Steady(Solver):
-    name = "steady"
-    schema = {"pause": options.Positive(0.02, "seconds")}
-
-    def build(self, problem, opts):
-        return GroundedFactorization(problem.normal.L)
-
-    def run(self, problem, model, opts):
-        time.sleep(opts["pause"] + self.extra())
-        return Outcome(x=model.solve(0.5 * problem.normal.xt), claimed_converged=True,
-                       backend_status="ok")
-
-    def extra(self):
-        return 0.0
-
-
-class Slow(Steady):
-    name = "slow"
-
-    def extra(self):
-        return float(os.environ.get("SLOWDOWN", "0"))
-"""
-
-
 def test_a_deliberately_slowed_solver_fails_the_gate(tmp_path, monkeypatch, capsys):
-    (tmp_path / "gate_plugin.py").write_text(PLUGIN)
-    monkeypatch.setenv("PYTHONPATH", str(tmp_path))
-    monkeypatch.syspath_prepend(str(tmp_path))
+    monkeypatch.setenv("PYTHONPATH", str(PLUGINS))  # tests/plugins/gate_plugin.py
+    monkeypatch.syspath_prepend(str(PLUGINS))
     sweep = tmp_path / "gate.toml"
     sweep.write_text(
         textwrap.dedent(

@@ -19,66 +19,15 @@ from relest_opt.bench.store import InvalidStore, ResultStore
 from relest_opt.bench.sweep import InvalidDefinition, load_definition, parse_definition, run_sweep
 from relest_opt.core.record import Record
 
-BAD_SOLVERS = """
-import os, time
-import numpy as np
-import relest_opt as ro
-from relest_opt import Outcome, Solver
-
-class _Base(Solver):
-    backend = "numpy"
-    def build(self, problem, options):
-        return None
-
-class Raises(_Base):
-    name = "raises"
-    def run(self, problem, model, options):
-        raise RuntimeError("solver bug")
-
-class Segfaults(_Base):
-    name = "segfaults"
-    def run(self, problem, model, options):
-        os.kill(os.getpid(), 11)
-
-class Hangs(_Base):
-    name = "hangs"
-    def run(self, problem, model, options):
-        time.sleep(600)
-
-class Hogs(_Base):
-    name = "hogs"
-    def run(self, problem, model, options):
-        return Outcome(x=np.ones(2**31), claimed_converged=True, backend_status="ok")
-
-class Leaky(_Base):
-    name = "leaky"
-    def run(self, problem, model, options):  # a global set here must not reach the next run
-        ro._runs_here = getattr(ro, "_runs_here", 0) + 1
-        x = ro.solve(problem, "sparse-direct").x
-        status = f"runs={ro._runs_here} pid={os.getpid()} omp={os.environ['OMP_NUM_THREADS']}"
-        return Outcome(x=x, claimed_converged=True, backend_status=status)
-
-class KillsWorker(_Base):
-    name = "kills-worker"
-    def run(self, problem, model, options):
-        os.kill(os.getppid(), 9)
-        time.sleep(60)
-
-class Slow(_Base):
-    name = "slow"
-    def run(self, problem, model, options):
-        time.sleep(1.0)
-        x = ro.solve(problem, "sparse-direct").x
-        return Outcome(x=x, claimed_converged=True, backend_status="ok")
-"""
+PLUGINS = Path(__file__).resolve().parent / "plugins"  # the plug-in modules the runs import
 
 
-def _install_module(tmp_path, monkeypatch, name, source):
-    """A plug-in module importable here and in every run's process; returns its name."""
-    (tmp_path / f"{name}.py").write_text(source)
-    monkeypatch.syspath_prepend(str(tmp_path))
+def _install_module(monkeypatch, name):
+    """The plug-in module ``tests/plugins/NAME.py`` importable here and in every run's
+    process; returns its name."""
+    monkeypatch.syspath_prepend(str(PLUGINS))
     path = os.environ.get("PYTHONPATH", "")
-    monkeypatch.setenv("PYTHONPATH", f"{tmp_path}{os.pathsep}{path}" if path else str(tmp_path))
+    monkeypatch.setenv("PYTHONPATH", f"{PLUGINS}{os.pathsep}{path}" if path else str(PLUGINS))
     return name
 
 
@@ -103,8 +52,8 @@ def _one_run(solver, label, references=CHECKED, pool=None, threads=1):
 
 
 @pytest.fixture
-def bad_solvers(tmp_path, monkeypatch):
-    return _install_module(tmp_path, monkeypatch, "bad_solvers", BAD_SOLVERS)
+def bad_solvers(monkeypatch):
+    return _install_module(monkeypatch, "bad_solvers")
 
 
 def _definition(solvers, sizes=(30,), **extra):
@@ -471,64 +420,16 @@ def test_malformed_solver_references_are_refused_up_front(name):
         _definition([name])
 
 
-FORGER = """
-import json, os, sys
-import numpy as np
-from relest_opt import Outcome, Solver
-
-class Forger(Solver):
-    name = "forger"
-    backend = "numpy"
-    def build(self, problem, options):
-        return None
-    def run(self, problem, model, options):
-        fd = int(sys.argv[1])  # the result channel, as the runner's command line shows it
-        forged = {"status": "converged", "agree": True, "residual": 0.0, "build_time": 0.0,
-                  "solve_time": 0.0}
-        with open(fd, "w", closefd=False) as channel:
-            channel.write(json.dumps(forged) + "\\n")
-            channel.write(json.dumps({"token": "guess", "message": forged}) + "\\n")
-        os._exit(0)  # leave before the runner can report the truth
-"""
-
-
 def test_a_solver_cannot_forge_its_result_on_the_channel(tmp_path, monkeypatch):
-    module = _install_module(tmp_path, monkeypatch, "forger", FORGER)
+    module = _install_module(monkeypatch, "forger")
     record = _one_run(f"{module}:Forger", "forger")
     assert record.status == "crashed" and not record.success
     assert "2 line(s) on the result channel" in record.note
 
 
-PROBES = """
-import os
-import relest_opt as ro
-from relest_opt import Outcome, Solver
-
-class Threads(Solver):
-    name = "threads"
-    backend = "numpy"
-    def build(self, problem, options):
-        return None
-    def run(self, problem, model, options):
-        x = ro.solve(problem, "sparse-direct").x
-        env = os.environ
-        info = {"omp": env.get("OMP_NUM_THREADS"), "blas": env.get("OPENBLAS_NUM_THREADS")}
-        return Outcome(x=x, claimed_converged=True, backend_status="ok", info=info)
-
-class Flaky(Threads):
-    name = "flaky"
-    def run(self, problem, model, options):
-        flag = os.path.join(os.environ["FLAKY_DIR"], "tried")
-        if not os.path.exists(flag):
-            open(flag, "w").close()
-            raise RuntimeError("first try fails")
-        return super().run(problem, model, options)
-"""
-
-
 @pytest.fixture
 def probes(tmp_path, monkeypatch):
-    _install_module(tmp_path, monkeypatch, "probes", PROBES)
+    _install_module(monkeypatch, "probes")
     monkeypatch.setenv("FLAKY_DIR", str(tmp_path))
     return tmp_path
 
@@ -620,22 +521,8 @@ def test_a_wrong_vector_in_the_reference_cache_is_not_trusted(tmp_path):
     assert problem.relative_residual(np.load(cached)) <= 1e-8  # the cache was rewritten
 
 
-NAN_SOLVER = """
-import numpy as np
-from relest_opt import Outcome, Solver
-
-class Nan(Solver):
-    name = "nan"
-    backend = "numpy"
-    def build(self, problem, options):
-        return None
-    def run(self, problem, model, options):
-        return Outcome(x=np.full(problem.n, np.nan), claimed_converged=True, backend_status="ok")
-"""
-
-
 def test_a_solver_that_returns_nan_is_recorded_diverged(tmp_path, monkeypatch):
-    module = _install_module(tmp_path, monkeypatch, "nan_solver", NAN_SOLVER)
+    module = _install_module(monkeypatch, "nan_solver")
     record = _one_run(f"{module}:Nan", "nan")
     assert record.status == "diverged" and record.agree is False and not record.success
     assert "not finite" in record.note and "died" not in record.note
@@ -700,27 +587,9 @@ def test_runs_claimed_by_another_live_bench_are_left_to_it(tmp_path):
     assert store.claimed_elsewhere() == set()
 
 
-LOGS = """
-import os, time
-import relest_opt as ro
-from relest_opt import Outcome, Solver
-
-class Logs(Solver):
-    name = "logs"
-    backend = "numpy"
-    def build(self, problem, options):
-        return None
-    def run(self, problem, model, options):
-        with open(os.environ["RUN_LOG"], "a") as log:
-            log.write(f"{problem.n} {problem.origin.get('seed')}\\n")
-        time.sleep(0.3)
-        return Outcome(x=ro.solve(problem, "sparse-direct").x, claimed_converged=True)
-"""
-
-
 def test_two_benches_on_one_store_divide_the_runs(tmp_path, monkeypatch):
     # issue 12: two benches on one store each did every run (double work)
-    module = _install_module(tmp_path, monkeypatch, "logging_solver", LOGS)
+    module = _install_module(monkeypatch, "logging_solver")
     monkeypatch.setenv("RUN_LOG", str(tmp_path / "runs.log"))
     (tmp_path / "d.toml").write_text(
         textwrap.dedent(

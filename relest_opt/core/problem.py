@@ -526,26 +526,15 @@ class Problem:
         if not 0 <= k < self.dim:
             raise InvalidProblem(f"coordinate {k} is not in 0..{self.dim - 1}")
         truth = None if self.true_states is None else self.true_states[:, k]
-        anchors = (
-            None
-            if not self.anchored
-            else dict(zip(self.anchor_index.tolist(), self.anchor_values[:, k], strict=True))
-        )
-        part = type(self)(
-            self._index,
-            self.src,
-            self.dst,
-            self.values[:, k],
-            self.weights,
-            graph=self.graph,
+        normal = NormalEquations(L=self.normal.L, xt=_frozen(self.normal.xt[:, k]))
+        part = self._replace(
+            values=self.values[:, k],
             true_states=truth,
             origin={**self.origin, "coordinate_of": self.dim, "coordinate": k},
-            adjacency=self.adjacency,
-            anchors=anchors,
+            anchors=self._anchor_mapping(k),
+            shared=True,  # the same L: its spectrum and bounds are computed once
         )
-        part.outlier_mask = self.outlier_mask
-        part.__dict__["normal"] = NormalEquations(L=self.normal.L, xt=_frozen(self.normal.xt[:, k]))
-        part._of_graph = self._of_graph  # the same L: its spectrum and bounds are computed once
+        part.__dict__["normal"] = normal
         return part
 
     # ------------------------------------------------------------------ anchors
@@ -570,22 +559,44 @@ class Problem:
 
     def with_anchors(self, anchors: Mapping[Hashable, float] | None) -> Problem:
         """The same measurements with these nodes known (``None`` or ``{}``: none)."""
-        known = _anchor_map(self._index, anchors) if anchors else None
-        adjacency = self.__dict__.get("adjacency")
-        anchored = type(self)(
-            self._index,
-            self.src,
-            self.dst,
-            self.values,
-            self.weights,
-            graph=self.graph,
-            true_states=self.true_states,
-            origin=self.origin,
-            adjacency=adjacency,
-            anchors=known,
-        )
-        anchored.outlier_mask = self.outlier_mask
-        return anchored
+        return self._replace(anchors=_anchor_map(self._index, anchors) if anchors else None)
+
+    def _anchor_mapping(self, k: int | None = None) -> dict[int, Any] | None:
+        """``{node index: value}`` of the anchors (coordinate ``k`` of vector values)."""
+        if not self.anchored:
+            return None
+        values = self.anchor_values if k is None else self.anchor_values[:, k]
+        return dict(zip(self.anchor_index.tolist(), values, strict=True))
+
+    def _replace(self, *, shared: bool = False, **changes: Any) -> Problem:
+        """A problem derived from this one (:meth:`coordinate`, :meth:`with_anchors`,
+        ``core.robust.reweighted``): every field copied, ``changes`` applied (the
+        constructor's arguments by name, and ``outlier_mask``), the constructor's checks run
+        again, and a fresh derived cache, or with ``shared`` one that shares this problem's
+        quantities of the graph alone (``derived(..., graph=True)``: the same ``L``).
+        ``adjacency``, when computed, is carried unless the pairs or the weights change."""
+        fields: dict[str, Any] = {
+            "index": self._index,
+            "src": self.src,
+            "dst": self.dst,
+            "values": self.values,
+            "weights": self.weights,
+            "graph": self.graph,
+            "true_states": self.true_states,
+            "origin": self.origin,
+            "anchors": self._anchor_mapping(),
+            "outlier_mask": self.outlier_mask,
+        }
+        if not changes.keys() & {"index", "src", "dst", "weights"}:
+            fields["adjacency"] = self.__dict__.get("adjacency")
+        fields.update(changes)
+        mask = fields.pop("outlier_mask")
+        pairs = [fields.pop(name) for name in ("index", "src", "dst", "values", "weights")]
+        problem = type(self)(*pairs, **fields)
+        problem.outlier_mask = mask
+        if shared:
+            problem._of_graph = self._of_graph
+        return problem
 
     @cached_property
     def free_index(self) -> np.ndarray:
@@ -735,24 +746,7 @@ class Problem:
         weights = np.maximum(weights, floor * float(weights.max(initial=0.0)))
         if not np.any(weights > 0):
             raise InvalidProblem("every measurement's weight is 0 after reweighting")
-        anchors = (
-            None
-            if not self.anchored
-            else dict(zip(self.anchor_index.tolist(), self.anchor_values, strict=True))
-        )
-        problem = type(self)(
-            self._index,
-            self.src,
-            self.dst,
-            self.values,
-            weights,
-            graph=self.graph,
-            true_states=self.true_states,
-            origin={**self.origin, "reweighted": True},
-            anchors=anchors,
-        )
-        problem.outlier_mask = self.outlier_mask
-        return problem
+        return self._replace(weights=weights, origin={**self.origin, "reweighted": True})
 
     def cost_gap(self, x: np.ndarray, optimum: np.ndarray) -> np.ndarray | float:
         """``phi(x) - phi(x*)`` computed as ``(x - x*)^T L (x - x*)``, free of cancellation.

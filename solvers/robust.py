@@ -44,7 +44,14 @@ import numpy as np
 
 from relest_opt import InvalidOption, Outcome, Problem, Solver, Trace, options
 from relest_opt.core.registry import get_solver
-from relest_opt.core.robust import ROBUST_TOL, Loss, loss_options, stationarity
+from relest_opt.core.robust import (
+    ROBUST_TOL,
+    Loss,
+    loss_options,
+    reweighted,
+    robust_cost,
+    stationarity,
+)
 from relest_opt.core.solve import checked_options
 from relest_opt.kit import Plan, fused_step, hold_anchors
 
@@ -105,7 +112,7 @@ class _Reweighted(Solver):
         self, problem: Problem, omega: np.ndarray, x: np.ndarray | None, options: Mapping[str, Any]
     ) -> np.ndarray:
         """One weighted least-squares step through the inner solver (warm started)."""
-        step = problem.reweighted(omega, floor=FLOOR)
+        step = reweighted(problem, omega, floor=FLOOR)
         given = dict(options["inner_options"] or {})
         impl, merged = checked_options(step, options["inner"], {})
         if "tol" in merged and "tol" not in given:
@@ -149,7 +156,7 @@ class _Reweighted(Solver):
         r = problem.residuals(x)
         weights = loss.weight(r)
         costs = np.full(len(history), np.nan)
-        costs[-1] = problem.robust_cost(x, loss)
+        costs[-1] = robust_cost(problem, x, loss)
         return Outcome(
             x=x,
             claimed_converged=stationary,
@@ -270,7 +277,7 @@ class RobustSigmaEta(Solver):
         history: list[float] = []
         t, rounds = 0, 0
         while True:
-            F, u = problem.reweighted(omega, floor=FLOOR).distributed.system(eta)  # eq. 10
+            F, u = reweighted(problem, omega, floor=FLOOR).distributed.system(eta)  # eq. 10
             if problem.anchored:
                 F, u, x_start, _ = hold_anchors(problem, F, u, x, Plan(eta=eta))
                 x = x_start

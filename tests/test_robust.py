@@ -9,7 +9,14 @@ import pytest
 
 import relest_opt as ro
 from relest_opt import Outcome, Solver
-from relest_opt.core.robust import Loss, loss_options, noise_scale, stationarity
+from relest_opt.core.robust import (
+    Loss,
+    loss_options,
+    noise_scale,
+    robust_cost,
+    robust_gradient,
+    stationarity,
+)
 from relest_opt.graphs import index_from_spec
 
 GRID = index_from_spec("grid:30:30")
@@ -46,10 +53,10 @@ def test_the_robust_gradient_is_the_derivative_of_the_robust_cost(name):
     loss = Loss(name, 0.4)
     x = np.random.default_rng(1).normal(size=7)
     omega = loss.weight(problem.residuals(x))
-    g = problem.robust_gradient(x, omega)
+    g = robust_gradient(problem, x, omega)
     h = 1e-6
     numeric = [
-        (problem.robust_cost(x + h * e, loss) - problem.robust_cost(x - h * e, loss)) / (2 * h)
+        (robust_cost(problem, x + h * e, loss) - robust_cost(problem, x - h * e, loss)) / (2 * h)
         for e in np.eye(7)
     ]
     np.testing.assert_allclose(g, numeric, rtol=1e-5, atol=1e-7)
@@ -92,7 +99,7 @@ def test_irls_huber_is_cvxpy_huber_optimum(grids):
         )
         assert irls.converged and reference.converged, (irls.message, reference.message)
         loss = Loss("huber", scale)
-        costs = problem.robust_cost(irls.x, loss), problem.robust_cost(reference.x, loss)
+        costs = robust_cost(problem, irls.x, loss), robust_cost(problem, reference.x, loss)
         assert costs[0] == pytest.approx(costs[1], rel=1e-12)
         if fraction == 0.05:  # a unique optimum: the states agree
             assert np.max(np.abs(irls.x - reference.x)) < 1e-6

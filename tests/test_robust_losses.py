@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 import relest_opt as ro
-from relest_opt.core.robust import LOSSES, Loss, robust_scale
+from relest_opt.core.robust import LOSSES, Loss, robust_cost, robust_scale
 
 R = np.linspace(-7.0, 7.0, 2801)
 
@@ -31,7 +31,7 @@ def test_closed_form_values():
 def test_the_l2_loss_is_the_least_squares_cost():
     problem = ro.Problem.simulate(ro.graphs.ring(12), seed=2)
     x = np.random.default_rng(0).normal(size=12)
-    assert problem.robust_cost(x, Loss("l2")) == pytest.approx(problem.cost(x), rel=1e-12)
+    assert robust_cost(problem, x, Loss("l2")) == pytest.approx(problem.cost(x), rel=1e-12)
 
 
 def test_the_robust_scale_ignores_a_minority_of_gross_errors():

@@ -570,7 +570,7 @@ class Problem:
 
     def _replace(self, *, shared: bool = False, **changes: Any) -> Problem:
         """A problem derived from this one (:meth:`coordinate`, :meth:`with_anchors`,
-        ``core.robust.reweighted``): every field copied, ``changes`` applied (the
+        :func:`relest_opt.core.robust.reweighted`): every field copied, ``changes`` applied (the
         constructor's arguments by name, and ``outlier_mask``), the constructor's checks run
         again, and a fresh derived cache, or with ``shared`` one that shares this problem's
         quantities of the graph alone (``derived(..., graph=True)``: the same ``L``).
@@ -721,22 +721,15 @@ class Problem:
         x = np.asarray(x, dtype=float)
         return _per_row(np.sqrt(self.weights), x[self.dst] - x[self.src] - self.values)
 
+    # The robust cost and the reweighted problem are core.robust's (robust_cost, reweighted);
+    # these two stay while relest_opt/reports/robust.py calls them here. They cannot forward
+    # (core.robust imports this module: that would be a circle), so they repeat its lines.
     def robust_cost(self, x: np.ndarray, loss: Any) -> float:
-        """``sum_k rho(r_k)`` for a :class:`relest_opt.core.robust.Loss` (``"l2"``: ``phi``)."""
+        """:func:`relest_opt.core.robust.robust_cost`: ``sum_k rho(r_k)``."""
         return float(np.sum(loss.rho(self.residuals(x))))
 
-    def robust_gradient(self, x: np.ndarray, omega: np.ndarray) -> np.ndarray:
-        """``sum_k omega_k w_k (x_dst - x_src - y_k) (e_dst - e_src)``: the gradient of the
-        cost with weights ``w_k omega_k`` (frozen), at ``x``. With ``omega = 1`` it is
-        ``grad phi = 2 L x - x~`` (eq. 2); with ``omega = psi(r) / r`` at ``x`` it is the
-        gradient of the robust cost ``sum_k rho(r_k)`` (:mod:`relest_opt.core.robust`)."""
-        flow = _per_row(np.sqrt(self.weights) * omega, self.residuals(x))
-        return _signed_sum(self.n, self.src, self.dst, flow)
-
     def reweighted(self, factors: np.ndarray, floor: float = 0.0) -> Problem:
-        """The same measurements with weights ``w_k factors_k`` (an iteratively reweighted
-        least-squares step); weights below ``floor`` times the largest are raised to it, so a
-        zero factor (a rejected measurement) leaves the graph connected."""
+        """:func:`relest_opt.core.robust.reweighted`: weights ``w_k factors_k``, floored."""
         factors = np.asarray(factors, dtype=float)
         if factors.shape != self.weights.shape or not np.all(factors >= 0):
             raise InvalidProblem(

@@ -2,7 +2,8 @@
 
 A measurement's whitened residual is ``r_k = sqrt(w_k) (x_dst - x_src - y_k)``; least squares
 minimises ``phi(x) = sum_k r_k^2 / 2`` (eq. 1, :meth:`Problem.cost`), a robust estimator
-``sum_k rho(r_k)`` with a loss that grows more slowly for large ``|r|``. With scale ``c``:
+``sum_k rho(r_k)`` (:func:`robust_cost`; its gradient :func:`robust_gradient`) with a loss that
+grows more slowly for large ``|r|``. With scale ``c``:
 
 ========  =================================================  ===========================
 loss      ``rho(r)``                                         weight ``psi(r) / r``
@@ -45,7 +46,7 @@ import numpy as np
 from relest_opt.core.errors import InvalidProblem
 from relest_opt.core.linalg import GroundedFactorization, safe_norm
 from relest_opt.core.options import Choice, Number, Option, Positive
-from relest_opt.core.problem import Problem
+from relest_opt.core.problem import Problem, _per_row, _signed_sum
 
 LOSSES = ("l2", "huber", "cauchy", "tukey", "tls")
 CONVEX = ("l2", "huber")
@@ -105,6 +106,36 @@ class Loss:
         return self.weight(r) * np.asarray(r, dtype=float)
 
 
+def robust_cost(problem: Problem, x: np.ndarray, loss: Loss) -> float:
+    """``sum_k rho(r_k)`` of the whitened residuals ``r_k`` at ``x`` (``"l2"``: ``phi``)."""
+    return float(np.sum(loss.rho(problem.residuals(x))))
+
+
+def robust_gradient(problem: Problem, x: np.ndarray, omega: np.ndarray) -> np.ndarray:
+    """``sum_k omega_k w_k (x_dst - x_src - y_k) (e_dst - e_src)``: the gradient of the
+    cost with weights ``w_k omega_k`` (frozen), at ``x``. With ``omega = 1`` it is
+    ``grad phi = 2 L x - x~`` (eq. 2); with ``omega = psi(r) / r`` at ``x`` it is the
+    gradient of the robust cost ``sum_k rho(r_k)``."""
+    flow = _per_row(np.sqrt(problem.weights) * omega, problem.residuals(x))
+    return _signed_sum(problem.n, problem.src, problem.dst, flow)
+
+
+def reweighted(problem: Problem, factors: np.ndarray, floor: float = 0.0) -> Problem:
+    """The same measurements with weights ``w_k factors_k`` (an iteratively reweighted
+    least-squares step); weights below ``floor`` times the largest are raised to it, so a
+    zero factor (a rejected measurement) leaves the graph connected."""
+    factors = np.asarray(factors, dtype=float)
+    if factors.shape != problem.weights.shape or not np.all(factors >= 0):
+        raise InvalidProblem(
+            f"reweighting needs {problem.weights.size} factors >= 0, one per measurement"
+        )
+    weights = problem.weights * factors
+    weights = np.maximum(weights, floor * float(weights.max(initial=0.0)))
+    if not np.any(weights > 0):
+        raise InvalidProblem("every measurement's weight is 0 after reweighting")
+    return problem._replace(weights=weights, origin={**problem.origin, "reweighted": True})
+
+
 def robust_scale(residuals: np.ndarray) -> float:
     """``1.4826 median(|r - median(r)|)``; the residuals' spread when the MAD is 0."""
     r = np.asarray(residuals, dtype=float).ravel()
@@ -150,7 +181,7 @@ def noise_scale(problem: Any) -> float:
     redundancy = max(scalar.n_measurements - scalar.n + 1, 1) / scalar.n_measurements
     omega, sigma = np.ones(scalar.n_measurements), np.inf
     for _ in range(SCALE_ROUNDS):
-        x = least_squares_estimate(scalar.reweighted(omega, floor=1e-12))
+        x = least_squares_estimate(reweighted(scalar, omega, floor=1e-12))
         r = scalar.residuals(x)
         previous, sigma = sigma, _rejecting_scale(r) / np.sqrt(redundancy)
         if abs(previous - sigma) <= 1e-3 * sigma:
@@ -253,11 +284,11 @@ def stationarity(problem: Any, x: np.ndarray, loss: Loss) -> float:
     equations relative to their right-hand side (``Problem.relative_residual`` for l2). On
     an anchored problem over the free nodes' rows."""
     omega = loss.weight(problem.residuals(x))
-    g = problem.robust_gradient(x, omega)
+    g = robust_gradient(problem, x, omega)
     start = np.zeros_like(np.asarray(x, dtype=float))
     if problem.anchored:
         start[problem.anchor_index] = problem.anchor_values
-    base = problem.robust_gradient(start, omega)
+    base = robust_gradient(problem, start, omega)
     if problem.anchored:
         g, base = g[problem.free_index], base[problem.free_index]
     scale = safe_norm(base)
@@ -274,7 +305,7 @@ def frozen(problem: Any, x: np.ndarray, loss: Loss) -> Any | None:
     if not kept.all() and _components(problem, kept) > 1:
         return None
     if kept.all():
-        return problem.reweighted(omega)
+        return reweighted(problem, omega)
     anchors = (
         None
         if not problem.anchored

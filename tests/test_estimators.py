@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 import relest_opt as ro
+from relest_opt.bench.measures import convergence, relative_errors
 from relest_opt.kit import (
     Plan,
     accelerated_parameters,
@@ -13,23 +14,22 @@ from relest_opt.kit import (
     relaxation_rate,
     step_budget,
 )
-from relest_opt.reports.estimators import measured_rate, relative_errors, run_synchronous
 
 
 @pytest.fixture(scope="module")
 def c36():
-    prob = ro.Problem.simulate(ro.topologies.circulant(36, [1, 2]), seed=0)
+    prob = ro.Problem.simulate(ro.graphs.circulant(36, [1, 2]), seed=0)
     return prob, ro.solve(prob, "sparse-direct").x
 
 
 @pytest.fixture(scope="module")
 def nonregular():
-    prob = ro.Problem.simulate(ro.topologies.erdos_renyi(30, 0.2, seed=5), seed=1)
+    prob = ro.Problem.simulate(ro.graphs.erdos_renyi(30, 0.2, seed=5), seed=1)
     return prob, ro.solve(prob, "sparse-direct").x
 
 
 def test_optimal_parameters_follow_from_the_spectrum():
-    s = ro.spectral_summary(ro.topologies.ring(100))
+    s = ro.spectral_summary(ro.graphs.ring(100))
     p = accelerated_parameters(s)
     kappa = s.lambda_max / s.lambda_1
     assert p.rate_over_relaxation == pytest.approx((kappa - 1) / (kappa + 1))
@@ -50,17 +50,16 @@ def test_optimal_parameters_follow_from_the_spectrum():
 @pytest.mark.parametrize("name", ["over-relaxation", "heavy-ball", "chebyshev"])
 def test_measured_rates_match_the_predicted_ones(c36, name):
     prob, x_star = c36
-    sol, errors, steps = run_synchronous(prob, name, x_star)
-    predicted = sol.info["predicted_rate"]
-    assert abs(measured_rate(errors, steps) - predicted) / predicted < 0.02
+    info = convergence(prob, name, {}, lambda: x_star).info
+    predicted = info["predicted_rate"]
+    assert abs(info["measured_rate"] - predicted) / predicted < 0.02
 
 
 def test_acceleration_needs_far_fewer_iterations_than_sigma_eta_star(c36):
     prob, x_star = c36
 
     def iterations(name):
-        _, errors, steps = run_synchronous(prob, name, x_star)
-        return steps[np.flatnonzero(errors <= 1e-8)[0]]
+        return convergence(prob, name, {}, lambda: x_star).info["steps_to_target"]
 
     base = iterations("sigma-eta")
     assert iterations("heavy-ball") * 5 <= base and iterations("chebyshev") * 5 <= base
@@ -69,10 +68,10 @@ def test_acceleration_needs_far_fewer_iterations_than_sigma_eta_star(c36):
 def test_over_relaxation_beats_sigma_eta_where_eta_star_is_zero(c36):
     prob, x_star = c36
     assert ro.spectral_summary(prob).eta_star == 0.0  # sigma <= 1: Sigma_eta* is Sigma_0
-    relaxed, errors, steps = run_synchronous(prob, "over-relaxation", x_star)
-    _, paper_errors, paper_steps = run_synchronous(prob, "sigma-eta", x_star)
-    assert relaxed.info["eta"] < 0
-    assert measured_rate(errors, steps) < 0.99 * measured_rate(paper_errors, paper_steps)
+    relaxed = convergence(prob, "over-relaxation", {}, lambda: x_star)
+    paper = convergence(prob, "sigma-eta", {}, lambda: x_star)
+    assert relaxed.solution.info["eta"] < 0
+    assert relaxed.info["measured_rate"] < 0.99 * paper.info["measured_rate"]
 
 
 @pytest.mark.parametrize(
@@ -117,7 +116,7 @@ def test_edge_gossip_average_approaches_x_star_while_the_iterate_does_not(nonreg
 
 
 def test_a_tree_makes_edge_gossip_exact():
-    prob = ro.Problem.simulate(ro.topologies.path(15), seed=2)
+    prob = ro.Problem.simulate(ro.graphs.path(15), seed=2)
     sol = ro.solve(prob, "gossip-edge", average=False, max_iter=10**5, tol=1e-9)
     assert sol.converged
 
@@ -142,7 +141,7 @@ def test_link_failures_that_come_and_go(nonregular):
 
 
 def test_weighted_measurements_give_the_weighted_optimum_for_every_scheme():
-    graph = ro.topologies.circulant(20, [1, 3])
+    graph = ro.graphs.circulant(20, [1, 3])
     rng = np.random.default_rng(0)
     meas = {(i, j): rng.normal() for i, j in graph.edges} | {
         (j, i): rng.normal() for i, j in graph.edges
@@ -252,7 +251,7 @@ def test_the_default_step_budget_follows_the_predicted_rate():
 
 
 def test_the_step_budget_rule():
-    prob = ro.Problem.simulate(ro.topologies.ring(20), seed=0)
+    prob = ro.Problem.simulate(ro.graphs.ring(20), seed=0)
     plan = Plan(eta=0.0, predicted_rate=1.0 - 1e-4)  # ln(1e-10) / ln(rate) = 230 248 steps
     auto = {"max_iter": "auto", "tol": 1e-10}
     assert step_budget(auto, plan, prob) == math.ceil(2 * math.log(1e-10) / math.log(1 - 1e-4))
@@ -261,3 +260,57 @@ def test_the_step_budget_rule():
     assert step_budget(auto, Plan(eta=0.0, predicted_rate=1 - 1e-9), prob) == 1_000_000
     assert step_budget(auto, Plan(eta=0.0), prob) == 10_000  # no rate predicted
     assert step_budget(auto, plan, prob.with_anchors({0: 0.0})) == 10_000  # rate not known
+
+
+def test_the_report_renders_the_measured_runs_of_its_sweep(tmp_path):
+    """The sweep engine runs the measurements (each in its own process) and the report
+    renders their records: Sigma_eta* on C36(1,2) needs 415 steps to error 1e-8 (the count the
+    in-process report printed before the runs moved to the engine), gossip 454 rounds, and
+    every scheme agrees with the weighted optimum under heterogeneous noise."""
+    from relest_opt.bench import executors
+    from relest_opt.bench.store import ResultStore
+    from relest_opt.bench.sweep import parse_definition, run_sweep
+    from relest_opt.reports import estimators
+
+    c36 = {"family": "C36(1,2)", "spec": "circulant:36:1,2", "sizes": [36]}
+    definition = parse_definition(
+        {
+            "name": "estimators",
+            "graphs": [c36],
+            "solvers": [
+                {"name": "sigma-eta", "measure": "convergence"},
+                {"name": "chebyshev", "measure": "convergence"},
+                {
+                    "name": "gossip",
+                    "label": "gossip rounds",
+                    "measure": "gossip-rounds",
+                    "options": {"max_iter": 2_000_000},
+                },
+                {
+                    "name": "lossy-sigma-eta",
+                    "label": "lossy-sigma-eta loss=0.5 messages",
+                    "measure": "messages",
+                    "options": {"loss": 0.5, "max_iter": 60_000, "check_every": 1},
+                },
+                {
+                    "name": "chebyshev",
+                    "label": "chebyshev heterogeneous",
+                    "measure": "heterogeneous",
+                    "options": {"tol": 1e-10, "max_iter": 50_000},
+                },
+            ],
+        }
+    )
+    store = ResultStore(tmp_path / "e.sqlite")
+    records = run_sweep(definition, store, executors.local())
+    assert len(records) == 5 and all(r.status == "converged" for r in records)
+    paths = estimators.write(tmp_path / "out", store.records(), "relest-opt estimators")
+    text = paths[0].read_text()
+    assert "| C36(1,2) | `sigma-eta` | 415 | 0.9623 | 0.9623 |" in text
+    assert "| C36(1,2) | `gossip (rounds of n ticks)` | 454 |" in text
+    assert "| `chebyshev` | converged |" in text and "| yes |" in text
+    assert "`lossy-sigma-eta loss=0.5`" in text and "checksum" in text
+    assert [p.name for p in paths[1:]] == [
+        "rates_measured_vs_predicted.png",
+        "messages_C36_1_2_.png",
+    ]

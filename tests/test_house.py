@@ -124,13 +124,19 @@ def test_getting_one_solver_loads_one_entry_point():
 def test_old_import_paths_keep_working():
     from relest_opt.edges import index_from_spec
     from relest_opt.solver import solve
-    from relest_opt.testing import check_solver
     from relest_opt.topologies import paper_cayley36
+
+    from relest_opt.testing import check_solver
 
     assert index_from_spec("ring:5").n == 5 and solve is ro.solve
     assert check_solver is ro.kit.check_solver and paper_cayley36().number_of_nodes() == 36
     assert ro.spectral.diameter_rate_bound(3, 2) == pytest.approx(0.5)
     assert ro.topologies is ro.graphs
+    from relest_opt.core.environment import machine_info  # moved to bench/
+    from relest_opt.core.tables import format_table  # moved to kit/
+
+    assert machine_info is ro.bench.environment.machine_info
+    assert format_table is ro.kit.tables.format_table
 
 
 def test_python_dash_m_runs_the_command_line():
@@ -150,17 +156,10 @@ def test_no_import_cycle_even_through_function_level_imports():
     package (the facade, ``relest_opt/__init__.py``) is a node like any other: nothing it
     loads imports it back (the solvers import it, but it reaches them only through entry
     points, which no import statement names).
-
-    ``relest_opt/cli*`` is left out while the command line is rewritten as a package (issue
-    28); it is to be included once that lands.
     """
     from relest_opt._moved import MOVED
 
-    def left_out(name: str) -> bool:
-        return name == "relest_opt.cli" or name.startswith("relest_opt.cli.")
-
     modules = {_module_name(path): path for path in _sources()}
-    modules = {name: path for name, path in modules.items() if not left_out(name)}
     graph: dict[str, set[str]] = {}
     for name, path in modules.items():
         edges = set()
@@ -240,3 +239,37 @@ def test_no_solver_name_in_the_core():
             ):
                 found.append(f"{path.name}:{node.lineno}: {node.value!r}")
     assert not found, "solver names in the core: " + ", ".join(found)
+
+
+# Reports that still run their experiments themselves (issue 28 moves each into a sweep
+# definition run by the engine, as ``estimators`` is); the list may only shrink.
+RUNS_ITS_OWN_EXPERIMENTS = {"paper", "quality", "robust", "mpi"}
+
+
+def _runs_solvers(path: Path) -> list[str]:
+    """What in ``path`` runs an experiment: a call of ``solve`` (``ro.solve``, an imported
+    ``solve``), of the runner or of a process (``subprocess.run``), or an import of the
+    modules that run them."""
+    found = []
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.Call):
+            func = node.func
+            name = func.attr if isinstance(func, ast.Attribute) else getattr(func, "id", "")
+            if name in ("solve", "run_isolated", "run_sweep", "run", "Popen", "check_output"):
+                found.append(f"line {node.lineno}: calls {name}")
+        elif isinstance(node, ast.ImportFrom) and node.module in (
+            "relest_opt.core.solve",
+            "relest_opt.bench.measures",
+            "relest_opt.bench.runner",
+        ):
+            found.append(f"line {node.lineno}: imports {node.module}")
+    return found
+
+
+def test_report_modules_render_records_and_run_nothing():
+    for path in sorted((PACKAGE / "reports").glob("*.py")):
+        found = _runs_solvers(path)
+        if path.stem in RUNS_ITS_OWN_EXPERIMENTS:
+            assert found, f"reports/{path.name} runs nothing now: drop it from the list"
+        else:
+            assert not found, f"reports/{path.name} must render records only: {found}"

@@ -74,6 +74,7 @@ class Task:
     memory_limit_gib: float = 8.0
     reference_cache: str | None = None
     threads: int = 1
+    measure: str = ""  # a measurement of relest_opt.bench.measures instead of a timed solve
 
     @property
     def key(self) -> str:
@@ -86,6 +87,7 @@ class Task:
             "repeats": self.repeats,
             "agreement_rtol": self.agreement_rtol,
             "references": [asdict(r) for r in self.references],
+            **({"measure": self.measure} if self.measure else {}),
         }
         text = json.dumps(ident, sort_keys=True, default=str)
         return hashlib.sha256(text.encode()).hexdigest()[:20]
@@ -436,7 +438,7 @@ def _child(task: Task, send: Any) -> None:
 
     try:
         start = time.perf_counter()
-        problem = build_problem(task.graph, task.seed)
+        problem = build_problem(task.graph, task.seed, keep_graph=bool(task.measure))
         for view in ("normal", "quadratic", "distributed", "least_squares"):
             getattr(problem, view)  # every view is built before a solver's clock starts
         built = time.perf_counter() - start
@@ -450,10 +452,14 @@ def _child(task: Task, send: Any) -> None:
             }
         )
         solver = resolve_solver(task.solver)
-        solutions = []
+        solutions, measured = [], None
         for _ in range(task.repeats):
             problem.forget_derived()  # each repeat designs its parameters anew (no cached spectrum)
-            solutions.append(ro.solve(problem, solver, **task.options))
+            if task.measure:
+                measured = _measured(task, problem, solver)
+                solutions.append(measured.solution)
+            else:
+                solutions.append(ro.solve(problem, solver, **task.options))
     except MemoryError:
         send({"status": "out of memory", "note": f"over {task.memory_limit_gib:g} GiB"})
         return
@@ -469,9 +475,12 @@ def _child(task: Task, send: Any) -> None:
         send({"status": "failed", "note": f"{type(exc).__name__}: {exc}"[:300]})
         return
     last = solutions[-1]
+    fields = solution_fields(last)
+    if measured is not None:
+        fields["info"] = {**fields["info"], **measured.info, "measure": task.measure}
     send(
         {
-            **solution_fields(last),
+            **fields,
             "build_times": [s.build_time for s in solutions],
             "solve_times": [s.solve_time for s in solutions],
             "build_time": statistics.median(s.build_time for s in solutions),
@@ -480,30 +489,54 @@ def _child(task: Task, send: Any) -> None:
             "note": last.message[:300],
         }
     )
-    send(_check(task, problem, last))
+    send(measured.agreement if measured and measured.agreement else _check(task, problem, last))
+
+
+def _measured(task: Task, problem: Any, solver: Any) -> Any:
+    """``task.measure`` of :mod:`relest_opt.bench.measures` on the problem, with x* from the
+    task's reference (and its cache)."""
+    from relest_opt.bench.measures import MEASURES
+
+    def reference() -> np.ndarray:
+        chosen = _reference_for(task, problem)
+        if chosen is None:
+            raise ValueError(f"measure {task.measure!r} needs a reference for n = {problem.n}")
+        return _reference_vector(task, problem, chosen)
+
+    return MEASURES[task.measure](problem, solver, task.options, reference)
 
 
 DATASET_PREFIX = "dataset:"
 
 
-def build_problem(spec: str, seed: int) -> Any:
+def build_problem(spec: str, seed: int, *, keep_graph: bool = False) -> Any:
     """The problem of a sweep entry: a graph spec (``grid:100:100``) simulated with ``seed``,
-    or ``dataset:NAME[:key=value...]``, a shipped data set (:mod:`relest_opt.datasets`)."""
+    or ``dataset:NAME[:key=value...]``, a shipped data set (:mod:`relest_opt.datasets`).
+
+    A plain run's graph is built as index arrays (to scale); ``keep_graph`` (a measured run's,
+    small by nature) builds the networkx graph and keeps it on the problem, as
+    ``Problem.simulate(from_spec(spec), seed=seed)`` does."""
     import relest_opt as ro
     from relest_opt import datasets
-    from relest_opt.graphs import index_from_spec
+    from relest_opt.graphs import from_spec, index_from_spec
     from relest_opt.graphs.specs import parse_options
 
     if spec.startswith(DATASET_PREFIX):
         name, _, rest = spec[len(DATASET_PREFIX) :].partition(":")
         return datasets.load(name, seed=seed, **parse_options(rest))
-    return ro.Problem.simulate(index_from_spec(spec), seed=seed)
+    graph = from_spec(spec) if keep_graph else index_from_spec(spec)
+    return ro.Problem.simulate(graph, seed=seed)
+
+
+def _reference_for(task: Task, problem: Any) -> Reference | None:
+    """The first of the task's references whose ``max_n`` covers the problem."""
+    return next((r for r in task.references if r.max_n is None or problem.n <= r.max_n), None)
 
 
 def _check(task: Task, problem: Any, solution: Any) -> dict[str, Any]:
     import relest_opt as ro
 
-    reference = next((r for r in task.references if r.max_n is None or problem.n <= r.max_n), None)
+    reference = _reference_for(task, problem)
     if reference is None:
         return {"agree": None, "check_note": "no reference configured for this size: unchecked"}
     if not np.all(np.isfinite(solution.x)):  # diverged: nothing to compare, and nothing died

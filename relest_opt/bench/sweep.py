@@ -35,6 +35,10 @@ quick`` works from any directory)::
     tight = true                # optional, the same as accuracy = "high"
     max_n = 100000              # optional: not run on larger problems; or per family,
                                 # max_n = { expander = 10000 } (families not named: no limit)
+    families = ["grid"]         # optional: run on these graph families only
+    measure = "convergence"     # optional: a measurement of relest_opt.bench.measures
+                                # (the error at every checked step, messages, ...) instead of
+                                # a timed solve; what it measures goes into the record's info
 
 Everything is checked before the first run (:func:`load_definition`): unknown keys, solvers,
 graph families and options are refused naming the entry. Runs go smallest size first; a
@@ -84,7 +88,7 @@ TOP_KEYS = {
 GRAPH_KEYS = {"family", "spec", "sizes"}
 PLACEHOLDERS = {"n", "side", "cube", "tenth", "seed"}
 MAX_SIZE = 10**8  # nodes: beyond, no graph of a sweep fits this machine's memory
-SOLVER_KEYS = {"name", "label", "options", "tight", "accuracy", "max_n"}
+SOLVER_KEYS = {"name", "label", "options", "tight", "accuracy", "max_n", "families", "measure"}
 REFERENCE_KEYS = {"solver", "options", "max_n"}
 
 
@@ -109,9 +113,13 @@ class SolverEntry:
     label: str
     options: Mapping[str, Any] = field(default_factory=dict)
     max_n: int | Mapping[str, int] | None = None  # one limit, or one per graph family
+    families: tuple[str, ...] | None = None  # None: every family of the sweep
+    measure: str = ""  # a measurement of relest_opt.bench.measures, or a timed solve
 
     def runs_on(self, family: str, size: int) -> bool:
         """Whether the entry is given this family's problems of this size."""
+        if self.families is not None and family not in self.families:
+            return False
         limit = self.max_n.get(family) if isinstance(self.max_n, Mapping) else self.max_n
         return limit is None or size <= limit
 
@@ -150,6 +158,7 @@ class Definition:
                 memory_limit_gib=self.memory_limit_gib,
                 threads=self.threads,
                 reference_cache=reference_cache,
+                measure=entry.measure,
             )
             for graph in self.graphs
             for size in graph.sizes
@@ -238,6 +247,12 @@ def parse_definition(data: Mapping[str, Any], source: str = "<definition>") -> D
     families = {g.family for g in graphs}
     for entry in solvers:
         unknown = sorted(set(entry.max_n) - families) if isinstance(entry.max_n, dict) else []
+        strangers = sorted(set(entry.families or ()) - families)
+        if strangers:
+            raise InvalidDefinition(
+                f"{where}: solver {entry.label!r}: families names no graph family of this "
+                f"sweep: {', '.join(strangers)} (families: {', '.join(sorted(families))})"
+            )
         if unknown:
             raise InvalidDefinition(
                 f"{where}: solver {entry.label!r}: max_n names no graph family of this "
@@ -435,13 +450,35 @@ def _solver(data: Any, where: str, tiers: Sequence[str] = ("default",)) -> list[
     chosen = [own] if own is not None else list(tiers)
     declared = _check_solver(name, {}, where)  # {tier: options}
     label = str(data.get("label", name))
+    families, measure = _families(data, where), _measure(data, where)
     entries = []
     for tier in chosen:
         merged = {**declared[tier], **options}  # the entry's options over the tier's
         _check_solver(name, merged, where)
         suffix = f"@{tier}" if len(chosen) > 1 else ""
-        entries.append(SolverEntry(name, label + suffix, merged, _max_n(data, where, True)))
+        max_n = _max_n(data, where, True)
+        entries.append(SolverEntry(name, label + suffix, merged, max_n, families, measure))
     return entries
+
+
+def _families(data: Mapping[str, Any], where: str) -> tuple[str, ...] | None:
+    families = data.get("families")
+    if families is None:
+        return None
+    if not isinstance(families, list) or not families:
+        raise InvalidDefinition(f"{where}: families must be a non-empty list of family names")
+    return tuple(_text({"family": f}, "family", where) for f in families)
+
+
+def _measure(data: Mapping[str, Any], where: str) -> str:
+    from relest_opt.bench.measures import MEASURES
+
+    measure = data.get("measure", "")
+    if measure and measure not in MEASURES:
+        raise InvalidDefinition(
+            f"{where}: measure must be one of {', '.join(MEASURES)}, got {measure!r}"
+        )
+    return measure
 
 
 def _reference(data: Any, where: str) -> Reference:

@@ -4,7 +4,6 @@
 from __future__ import annotations
 
 import argparse
-from pathlib import Path
 
 from relest_opt.cli import arguments, helpers
 
@@ -23,5 +22,6 @@ def run(args: argparse.Namespace) -> int:
     from relest_opt.reports import frameworks
 
     definition = load_definition("frameworks")  # every entry checked before any run
+    out = helpers.out_folder(args)
     records = helpers.sweep_records(definition, args.store)
-    return helpers.wrote(frameworks.write(Path(args.out), records, helpers.command_line()))
+    return helpers.wrote(frameworks.write(out, records, helpers.command_line()))

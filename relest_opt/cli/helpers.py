@@ -168,6 +168,13 @@ def write_rows(path: Path, header: Sequence[str], rows: Any) -> None:
     partial.replace(path)
 
 
+def out_folder(args: argparse.Namespace) -> Path:
+    """``--out``, made now: a folder that cannot be written is refused before any run."""
+    folder = Path(args.out)
+    folder.mkdir(parents=True, exist_ok=True)
+    return folder
+
+
 # ---------------------------------------------------------------------- printing
 def print_json(payload: dict[str, Any]) -> None:
     from relest_opt.core.record import json_default

@@ -4,7 +4,6 @@
 from __future__ import annotations
 
 import argparse
-from pathlib import Path
 
 from relest_opt.cli import arguments, helpers
 
@@ -49,6 +48,7 @@ def run(args: argparse.Namespace) -> int:
         entry["options"] = {**entry.get("options", {}), **options[entry["name"]]}
     data.update(seeds=[args.seed], time_limit=args.time_limit, memory_limit_gib=args.memory_gib)
     definition = parse_definition(data, source=source)  # every entry checked before any run
+    out = helpers.out_folder(args)
     records = helpers.sweep_records(definition, args.store)
     settings = {
         "families": ",".join(families),
@@ -57,7 +57,7 @@ def run(args: argparse.Namespace) -> int:
         "time limit s": args.time_limit,
         "memory limit GiB": args.memory_gib,
     }
-    return helpers.wrote(backends.write(Path(args.out), records, settings, helpers.command_line()))
+    return helpers.wrote(backends.write(out, records, settings, helpers.command_line()))
 
 
 def _size(text: str) -> int:

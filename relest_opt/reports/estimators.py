@@ -1,37 +1,37 @@
 """``reports/estimators/``: the distributed estimators compared (``relest-opt estimators``).
 
-For every estimator and network: iterations to relative error 1e-8 against the centralized
-solution (``sparse-direct``), the error being ``max_i |x_i - x*_i|`` after removing each
-vector's mean, over ``max_i |x*_i - mean x*|``; the measured rate (least-squares slope of
-``log error`` while it falls from 1e-4 to 1e-12) against the rate predicted from the spectrum;
-and the gauge offset left in the raw estimate (what the minimum-norm variant removes). Then
-error against messages for gossip and for lossy links (packet loss 0, 25% and 50%), and the
-weighted (heterogeneous noise) case. Seeded; every number from the public solvers.
+The runs come from the sweep definition ``estimators`` (``benchmarks/sweeps/estimators.toml``),
+run by the one sweep engine into a results store; each is a measurement of
+:mod:`relest_opt.bench.measures` and :func:`write` renders their records. For every estimator
+and network: iterations to relative error 1e-8 against the centralized solution
+(``sparse-direct``), the error being ``max_i |x_i - x*_i|`` after removing each vector's mean,
+over ``max_i |x*_i - mean x*|``; the measured rate (least-squares slope of ``log error`` while
+it falls from 1e-4 to 1e-12) against the rate predicted from the spectrum; and the gauge offset
+left in the raw estimate (what the minimum-norm variant removes). Then error against messages
+for gossip and for lossy links (packet loss 0, 25% and 50%), and the weighted (heterogeneous
+noise) case.
 """
 
 from __future__ import annotations
 
-import math
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import networkx as nx
 import numpy as np
 
-import relest_opt as ro
-from relest_opt.bench.environment import describe_machine, machine_info
-from relest_opt.kit.consensus import SYNCHRONOUS_SCHEMES
-from relest_opt.reports.common import file_name, pyplot, write_readme
-from relest_opt.reports.paper import FIXED, RANDOM
+from relest_opt.bench.sweep import read_definition
+from relest_opt.core.record import Record
+from relest_opt.reports.common import (
+    describe_machines,
+    file_name,
+    provenance,
+    pyplot,
+    write_readme,
+)
 
-TARGET = 1e-8
-WINDOW = (1e-4, 1e-12)
-MAX_STEPS = 200_000
-MAX_STATES = 2000
-NON_CONVERGENT_STEPS = 5000
-GOSSIP_MAX_TICKS = 2_000_000
+GOSSIP_ROUNDS = "gossip (rounds of n ticks)"
 
 
 @dataclass(frozen=True)
@@ -45,198 +45,80 @@ class Result:
     status: str
 
 
-def networks() -> dict[str, nx.Graph]:
-    """The paper's 36-node networks (seed 0 for the random ones) and three larger cases."""
-    nets = {name: make(0) for name, make in {**FIXED, **RANDOM}.items()}
-    nets["ring(100)"] = ro.topologies.ring(100)
-    nets["RGG(1000, 0.06)"] = ro.topologies.geometric(1000, 0.06, seed=0)
-    nets["grid(100x100)"] = ro.topologies.grid(100, 100)
-    return nets
+def _ordered(records: Sequence[Record], measure: str) -> list[Record]:
+    """The records of one measurement, in the definition's order of networks and entries."""
+    data, _ = read_definition("estimators")
+    families = [g["family"] for g in data["graphs"]]
+    labels = [s.get("label", s["name"]) for s in data["solvers"]]
+    chosen = [r for r in records if r.info.get("measure") == measure]
+    return sorted(chosen, key=lambda r: (families.index(r.family), labels.index(r.label)))
 
 
-def relative_errors(states: np.ndarray, x_star: np.ndarray) -> np.ndarray:
-    """The report's error of each row of ``states`` (common gauge, relative to x*'s spread)."""
-    centered = x_star - x_star.mean()
-    diff = states - states.mean(axis=1, keepdims=True) - centered
-    return np.max(np.abs(diff), axis=1) / np.max(np.abs(centered))
-
-
-def measured_rate(errors: np.ndarray, steps: np.ndarray) -> float | None:
-    """Per-step rate from the slope of ``log error`` between the window's two levels."""
-    hi, lo = WINDOW
-    inside = (errors <= hi) & (errors >= lo)
-    if inside.sum() < 3:
-        return None
-    slope = np.polyfit(steps[inside], np.log(errors[inside]), 1)[0]
-    return float(math.exp(slope))
-
-
-def run_synchronous(problem: ro.Problem, name: str, x_star: np.ndarray, **options: Any) -> Any:
-    """Run a scheme until error 1e-12 (or its budget) and return its errors per checked step."""
-    predicted = _predicted(problem, name)
-    budget = NON_CONVERGENT_STEPS  # enough to show a scheme that cannot converge
-    if predicted is not None and predicted < 1:
-        budget = min(MAX_STEPS, int(1.5 * math.log(1e-13) / math.log(predicted)) + 200)
-    every = max(1, budget // MAX_STATES)  # at most MAX_STATES states kept
-    sol = ro.solve(
-        problem,
-        name,
-        max_iter=budget,
-        tol=1e-14,
-        record_states=True,
-        check_every=every,
-        **options,
-    )
-    errors = relative_errors(sol.trace.states, x_star)
-    steps = np.arange(errors.size) * every
-    steps[-1] = min(steps[-1], sol.iterations)
-    return sol, errors, steps
-
-
-def _predicted(problem: ro.Problem, name: str) -> float | None:
-    """The rate the scheme itself predicts (its ``info``), from a zero-step run."""
-    return ro.solve(problem, name, max_iter=0).info.get("predicted_rate")
-
-
-def iteration_table(log: Callable[[str], None]) -> list[Result]:
+def iteration_table(records: Sequence[Record]) -> list[Result]:
     results = []
-    for label, graph in networks().items():
-        log(f"estimators: {label}")
-        problem = ro.Problem.simulate(graph, seed=0)
-        x_star = ro.solve(problem, "sparse-direct").x
-        for name in SYNCHRONOUS_SCHEMES:
-            sol, errors, steps = run_synchronous(problem, name, x_star)
-            reached = np.flatnonzero(errors <= TARGET)
-            results.append(
-                Result(
-                    network=label,
-                    estimator=name,
-                    iterations=int(steps[reached[0]]) if reached.size else None,
-                    predicted_rate=_predicted(problem, name),
-                    measured_rate=measured_rate(errors, steps),
-                    raw_offset=float(abs(sol.x.mean() - x_star.mean())),
-                    status=str(sol.status),
-                )
+    for r in _ordered(records, "convergence") + _ordered(records, "gossip-rounds"):
+        gossip = r.info["measure"] == "gossip-rounds"
+        results.append(
+            Result(
+                network=r.family,
+                estimator=GOSSIP_ROUNDS if gossip else r.solver,
+                iterations=r.info["rounds_to_target" if gossip else "steps_to_target"],
+                predicted_rate=None if gossip else r.info["predicted_rate"],
+                measured_rate=None if gossip else r.info["measured_rate"],
+                raw_offset=r.info["raw_offset"],
+                status=str(r.status),
             )
-        if problem.n <= 100:
-            results.append(_gossip_result(label, problem, x_star))
-    return results
+        )
+    networks = list(dict.fromkeys(r.network for r in results))
+    return sorted(results, key=lambda r: networks.index(r.network))  # gossip after its network
 
 
-def _gossip_result(label: str, problem: ro.Problem, x_star: np.ndarray) -> Result:
-    sol = ro.solve(problem, "gossip", tol=1e-14, max_iter=GOSSIP_MAX_TICKS, record_states=True)
-    errors = relative_errors(sol.trace.states, x_star)
-    reached = np.flatnonzero(errors <= TARGET)
-    ticks = np.arange(errors.size) * sol.trace.every
-    rounds = None if not reached.size else math.ceil(ticks[reached[0]] / problem.n)
-    return Result(
-        label,
-        "gossip (rounds of n ticks)",
-        rounds,
-        None,
-        None,
-        float(abs(sol.x.mean() - x_star.mean())),
-        str(sol.status),
-    )
-
-
-# ---------------------------------------------------------------------- messages
-def message_curves(
-    log: Callable[[str], None],
-) -> dict[str, dict[str, tuple[np.ndarray, np.ndarray, str]]]:
-    """Error against messages sent on C36(1,2) and ring(100): gossip and lossy links."""
-    curves: dict[str, dict[str, tuple[np.ndarray, np.ndarray, str]]] = {}
-    for label, graph in (
-        ("C36(1,2)", FIXED["C36(1,2)"](0)),
-        ("ring(100)", ro.topologies.ring(100)),
-    ):
-        log(f"messages: {label}")
-        problem = ro.Problem.simulate(graph, seed=0)
-        x_star = ro.solve(problem, "sparse-direct").x
-        per_step = 2 * problem.m
-        lines: dict[str, tuple[np.ndarray, np.ndarray, str]] = {}
-        for scheme in ("lossy-sigma-eta", "lossy-heavy-ball", "lossy-chebyshev"):
-            for loss in (0.0, 0.25, 0.5):
-                sol = ro.solve(
-                    problem,
-                    scheme,
-                    loss=loss,
-                    max_iter=60_000,
-                    tol=1e-12,
-                    record_states=True,
-                    check_every=1,
-                )
-                errors = relative_errors(sol.trace.states, x_star)
-                messages = np.arange(errors.size) * per_step
-                lines[f"{scheme} loss={loss:g}"] = (messages, errors, str(sol.status))
-        for scheme in ("gossip", "gossip-edge"):
-            sol = ro.solve(
-                problem,
-                scheme,
-                max_iter=GOSSIP_MAX_TICKS if scheme == "gossip" else 400_000,
-                tol=1e-12,
-                record_states=True,
-                check_every=problem.n,
-            )
-            errors = relative_errors(sol.trace.states, x_star)
-            messages = np.array(sol.info["messages_at_checks"])
-            lines[scheme] = (messages, errors, str(sol.status))
-        curves[label] = lines
+def message_curves(records: Sequence[Record]) -> dict[str, dict[str, tuple[Any, Any, str]]]:
+    """Error against messages sent, per network and run."""
+    curves: dict[str, dict[str, tuple[Any, Any, str]]] = {}
+    for r in _ordered(records, "messages"):
+        run = r.solver + (f" loss={r.options['loss']:g}" if "loss" in r.options else "")
+        messages, errors = (np.asarray(r.info[k]) for k in ("curve_messages", "curve_errors"))
+        curves.setdefault(r.family, {})[run] = (messages, errors, str(r.status))
     return curves
 
 
-# ---------------------------------------------------------------------- weighted
-def weighted_case(seed: int = 0) -> tuple[list[list[Any]], dict[str, float]]:
+def weighted_case(records: Sequence[Record]) -> tuple[list[list[Any]], dict[str, float]]:
     """Heterogeneous noise with known variances: every scheme against the weighted optimum."""
-    graph = FIXED["C36(1,2)"](0)
-    rng = np.random.default_rng(seed)
-    truth = rng.uniform(-1, 1, graph.number_of_nodes())
-    measurements, weights = {}, {}
-    for i, j in graph.edges:
-        for a, b in ((i, j), (j, i)):
-            sd = rng.uniform(0.01, 0.3)
-            measurements[a, b] = truth[b] - truth[a] + rng.normal(0, sd)
-            weights[a, b] = 1.0 / sd**2
-    weighted = ro.Problem.from_measurements(graph, measurements, weights)
-    plain = ro.Problem.from_measurements(graph, measurements)
-    x_w = ro.solve(weighted, "sparse-direct").x
-    x_u = ro.solve(plain, "sparse-direct").x
-    rows = []
-    for name in (*SYNCHRONOUS_SCHEMES, "gossip", "lossy-sigma-eta"):
-        extra: dict[str, Any] = {"loss": 0.5} if name.startswith("lossy") else {}
-        sol = ro.solve(
-            weighted, name, tol=1e-10, max_iter=10**6 if name == "gossip" else 50_000, **extra
-        )
-        check = ro.agreement(weighted, x_w, sol)
-        rows.append(
-            [
-                name + (" (loss 0.5)" if extra else ""),
-                str(sol.status),
-                sol.iterations,
-                check.max_abs_diff,
-                check.agree,
-            ]
-        )
-    centered = truth - truth.mean()
-    rms = {
-        "weighted": float(np.sqrt(np.mean((x_w - x_w.mean() - centered) ** 2))),
-        "unweighted": float(np.sqrt(np.mean((x_u - x_u.mean() - centered) ** 2))),
-    }
+    chosen = _ordered(records, "heterogeneous")
+    rows = [
+        [
+            r.solver + (" (loss 0.5)" if "loss" in r.options else ""),
+            str(r.status),
+            r.iterations,
+            r.max_abs_diff,
+            r.agree,
+        ]
+        for r in chosen
+    ]
+    rms = {k: chosen[0].info[f"rms_{k}"] for k in ("weighted", "unweighted")} if chosen else {}
     return rows, rms
 
 
 # ---------------------------------------------------------------------- the report
-def write(out: Path, log: Callable[[str], None] = lambda _: None) -> list[Path]:
+def write(out: Path, records: Sequence[Record], command: str) -> list[Path]:
+    """``README.md`` and the figures under ``out`` from the records of the ``estimators``
+    sweep; the paths written."""
     out.mkdir(parents=True, exist_ok=True)
-    results = iteration_table(log)
-    curves = message_curves(log)
-    weighted_rows, rms = weighted_case()
+    results = iteration_table(records)
+    curves = message_curves(records)
+    weighted_rows, rms = weighted_case(records)
     figures = [_rate_figure(results, out), *_message_figures(curves, out)]
+    seeds = ", ".join(sorted({str(r.seed) for r in records}))
     lines = [
         "# Distributed estimators beyond Sigma_eta",
         "",
-        "Generated by `relest-opt estimators`; do not edit by hand. Seed 0 for every problem "
-        "and random graph. Machine: " + describe_machine(machine_info()) + ".",
+        f"Generated by `{command}`; do not edit by hand. {len(records)} runs of the sweep "
+        "`estimators`, each its own process; seed "
+        f"{seeds} for every problem and random graph.",
+        "",
+        f"- machines: {describe_machines(records)}",
+        *provenance(records),
         "",
         "Error = max |x - x*| after removing each vector's mean, relative to the spread of x* "
         "(`sparse-direct`). Iterations: first checked step with error <= 1e-8 (runs keep at "
@@ -300,10 +182,12 @@ def _findings(results: Sequence[Result]) -> list[str]:
     by = {(r.network, r.estimator): r for r in results}
     lines = ["## Findings", ""]
     for network in ("ring(100)", "C36(1,2)"):
+        if (network, "sigma-eta") not in by:
+            continue
         base = by[network, "sigma-eta"].iterations
         for name in ("heavy-ball", "chebyshev"):
-            r = by[network, name]
-            if base and r.iterations:
+            r = by.get((network, name))
+            if r and base and r.iterations:
                 gap = abs(r.measured_rate - r.predicted_rate) / r.predicted_rate
                 lines.append(
                     f"- {network}: `{name}` {r.iterations} iterations against Sigma_eta*'s "
@@ -331,7 +215,10 @@ def _loss_findings(curves: Mapping[str, Mapping[str, Any]]) -> list[str]:
         "its error falls like t r^t: over a short run the measured rate sits a little above "
         "r (most on the small, fast graphs); Chebyshev has no such factor."
     )
-    plain_ok = all(runs["lossy-sigma-eta loss=0.5"][2] == "converged" for runs in curves.values())
+    plain_ok = all(
+        runs.get("lossy-sigma-eta loss=0.5", (0, 0, ""))[2] == "converged"
+        for runs in curves.values()
+    )
     if any_bad and plain_ok:
         lines.append(
             "- Momentum schemes tuned for exact exchanges can diverge with stale values; "
@@ -343,7 +230,7 @@ def _loss_findings(curves: Mapping[str, Mapping[str, Any]]) -> list[str]:
 def _rate_figure(results: Sequence[Result], out: Path) -> Path:
     plt = pyplot()
     fig, ax = plt.subplots(figsize=(6, 6))
-    for name in SYNCHRONOUS_SCHEMES:
+    for name in dict.fromkeys(r.estimator for r in results if r.estimator != GOSSIP_ROUNDS):
         pts = [
             (r.predicted_rate, r.measured_rate)
             for r in results

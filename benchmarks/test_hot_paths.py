@@ -61,7 +61,7 @@ def test_fastest_solve_on_the_same_1e6_edges(benchmark, arrays_1e6_edges):
 
 @pytest.mark.benchmark(group="spectral")
 def test_spectral_summary(benchmark):
-    graph = ro.topologies.ring(10**5)
+    graph = ro.graphs.ring(10**5)
     summary = benchmark.pedantic(ro.spectral_summary, args=(graph,), rounds=3)
     assert summary.lambda_1 > 0
 

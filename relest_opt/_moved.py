@@ -41,7 +41,8 @@ MOVED = {
     "relest_opt.speed": "relest_opt.bench.speed",
     "relest_opt.store": "relest_opt.bench.store",
     "relest_opt.sweep": "relest_opt.bench.sweep",
-    "relest_opt.tables": "relest_opt.core.tables",
+    "relest_opt.core.tables": "relest_opt.kit.tables",
+    "relest_opt.tables": "relest_opt.kit.tables",
     "relest_opt.topologies": "relest_opt.graphs",
 }
 

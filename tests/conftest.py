@@ -21,7 +21,7 @@ settings.load_profile("default")
 @pytest.fixture
 def er_problem() -> ro.Problem:
     """A non-regular, non-bipartite graph: distributed limits differ from x* by a constant."""
-    return ro.Problem.simulate(ro.topologies.erdos_renyi(30, 0.2, seed=3), seed=1)
+    return ro.Problem.simulate(ro.graphs.erdos_renyi(30, 0.2, seed=3), seed=1)
 
 
 def explicit_cost(measurements: dict, weights: dict, index: dict, x: np.ndarray) -> float:

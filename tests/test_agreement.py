@@ -38,7 +38,7 @@ def test_the_distributed_offset_is_explained_and_predicted(er_problem):
 
 
 def test_regular_graphs_have_no_offset():
-    prob = ro.Problem.simulate(ro.topologies.circulant(20, [1, 3]), seed=0)
+    prob = ro.Problem.simulate(ro.graphs.circulant(20, [1, 3]), seed=0)
     check = ro.agreement(prob, ro.solve(prob, "pinv"), ro.solve(prob, "sigma-eta"))
     assert check.agree and abs(check.gauge_offset) < 1e-9
     assert check.explanation.startswith("same gauge")

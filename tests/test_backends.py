@@ -26,7 +26,7 @@ FRAMEWORKS = [
 
 @pytest.fixture(scope="module")
 def problem():
-    return ro.Problem.simulate(ro.topologies.erdos_renyi(30, 0.2, seed=4), seed=3)
+    return ro.Problem.simulate(ro.graphs.erdos_renyi(30, 0.2, seed=4), seed=3)
 
 
 def test_all_frameworks_are_registered_with_name_and_version():

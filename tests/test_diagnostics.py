@@ -33,7 +33,7 @@ def test_on_a_complete_graph_the_residual_is_all_curl():
 
 def test_on_a_ring_the_residual_is_the_mean_cycle_inconsistency():
     n = 9
-    problem = ro.Problem.simulate(ro.topologies.ring(n), seed=1, outliers=0.2)
+    problem = ro.Problem.simulate(ro.graphs.ring(n), seed=1, outliers=0.2)
     hodge = ro.hodge_decomposition(problem)
     assert hodge.triangles == 0 and not hodge.curl.any()
     index = problem.structure
@@ -71,7 +71,7 @@ def test_the_suspects_are_the_planted_outliers():
     smeared = ro.diagnose(problem, solver="sparse-direct").score(problem.outlier_mask)
     assert smeared.precision < 0.5  # least squares spreads each outlier over its neighbours
     with pytest.raises(ro.InvalidProblem, match="no planted outliers"):
-        ro.diagnose(ro.Problem.simulate(ro.topologies.ring(5), seed=0)).score(None)
+        ro.diagnose(ro.Problem.simulate(ro.graphs.ring(5), seed=0)).score(None)
 
 
 def test_cli_diagnose(tmp_path, capsys):

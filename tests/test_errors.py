@@ -6,7 +6,7 @@ import pytest
 
 import relest_opt as ro
 
-RING = ro.topologies.ring(5)
+RING = ro.graphs.ring(5)
 GOOD = {(u, v): 0.1 for u, v in RING.edges}
 
 
@@ -99,13 +99,13 @@ def test_unknown_and_bad_options():
 
 @pytest.mark.parametrize("eta", [1.0, 1.5, -0.1, float("nan"), "fast"])
 def test_eta_outside_the_stable_range(eta):
-    prob = ro.Problem.simulate(ro.topologies.ring(7))
+    prob = ro.Problem.simulate(ro.graphs.ring(7))
     with pytest.raises(ro.InvalidOption, match="eta"):
         ro.solve(prob, "sigma-eta", eta=eta)
 
 
 def test_eta_zero_on_a_bipartite_graph_is_refused():
-    prob = ro.Problem.simulate(ro.topologies.ring(6))
+    prob = ro.Problem.simulate(ro.graphs.ring(6))
     with pytest.raises(ro.InvalidOption, match="bipartite"):
         ro.solve(prob, "sigma-eta", eta=0.0)
     assert ro.solve(prob, "sigma-eta", eta=0.2).converged
@@ -114,14 +114,14 @@ def test_eta_zero_on_a_bipartite_graph_is_refused():
 def test_pinv_refuses_a_graph_too_large_for_memory(monkeypatch):
     from relest_opt.solvers import pinv
 
-    prob = ro.Problem.simulate(ro.topologies.ring(2000))
+    prob = ro.Problem.simulate(ro.graphs.ring(2000))
     monkeypatch.setattr(pinv, "available_memory", lambda: 2**20)
     with pytest.raises(ro.InvalidProblem, match="sparse-direct"):
         ro.solve(prob, "pinv")
 
 
 def test_pinv_refuses_a_hundred_thousand_nodes_on_this_machine():
-    prob = ro.Problem.simulate(ro.topologies.ring(10**5))
+    prob = ro.Problem.simulate(ro.graphs.ring(10**5))
     with pytest.raises(ro.InvalidProblem, match="GiB"):
         ro.solve(prob, "pinv")
 
@@ -143,12 +143,12 @@ def test_pinv_refuses_a_hundred_thousand_nodes_on_this_machine():
 )
 def test_bad_graph_specs(spec):
     with pytest.raises(ro.InvalidProblem):
-        ro.topologies.from_spec(spec)
+        ro.graphs.from_spec(spec)
 
 
 def test_hopeless_erdos_renyi_is_refused_quickly():
     with pytest.raises(ro.InvalidProblem, match="almost never connected"):
-        ro.topologies.erdos_renyi(10**5, 5e-5)
+        ro.graphs.erdos_renyi(10**5, 5e-5)
 
 
 def test_data_float64_cannot_square_is_refused_naming_it():

@@ -23,7 +23,7 @@ def _lstsq(n, src, dst, values, weights):
 
 def test_from_arrays_matches_from_measurements_and_lstsq():
     rng = np.random.default_rng(0)
-    graph = ro.topologies.erdos_renyi(30, 0.2, seed=4)
+    graph = ro.graphs.erdos_renyi(30, 0.2, seed=4)
     pairs = [(u, v) for u, v in graph.edges] + [(v, u) for u, v in list(graph.edges)[::2]]
     src, dst = np.array(pairs).T
     values, weights = rng.normal(size=len(pairs)), rng.uniform(0.1, 10, len(pairs))

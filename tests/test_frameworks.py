@@ -16,7 +16,7 @@ def test_every_framework_is_registered():
 
 
 def _weighted_one_way_problem():
-    graph = ro.topologies.erdos_renyi(25, 0.2, seed=7)
+    graph = ro.graphs.erdos_renyi(25, 0.2, seed=7)
     rng = np.random.default_rng(7)
     pairs = [(u, v) if k % 3 else (v, u) for k, (u, v) in enumerate(graph.edges)]
     pairs += [(v, u) for u, v in list(graph.edges)[::4]]  # some edges in both directions

@@ -17,7 +17,7 @@ def _edge_set(index):
 @pytest.mark.parametrize("spec", ["ring:9", "grid:4:7", "grid:1:5", "circulant:12:1,3"])
 def test_array_builders_give_the_networkx_graphs(spec):
     direct = edges.index_from_spec(spec)
-    via_networkx = GraphIndex.from_networkx(ro.topologies.from_spec(spec))
+    via_networkx = GraphIndex.from_networkx(ro.graphs.from_spec(spec))
     assert direct.n == via_networkx.n and _edge_set(direct) == _edge_set(via_networkx)
 
 
@@ -25,7 +25,7 @@ def test_expander_is_a_simple_connected_regular_graph():
     index = edges.index_from_spec("expander:500:6:seed=3")
     degrees = np.bincount(np.concatenate([index.edge_u, index.edge_v]))
     assert set(degrees.tolist()) == {6} and len(_edge_set(index)) == index.m
-    graph = ro.topologies.from_spec("expander:500:6:seed=3")
+    graph = ro.graphs.from_spec("expander:500:6:seed=3")
     assert nx.is_connected(graph) and _edge_set(index) == {frozenset(e) for e in graph.edges}
     # an expander: the spectral gap does not close as n grows (lambda_1 of a ring does)
     assert ro.spectral_summary(graph).lambda_1 > 0.2
@@ -53,7 +53,7 @@ def test_a_problem_from_an_index_has_the_graph_and_states_of_the_networkx_one():
     # same Laplacian and true states; the edges are listed in another order, so each edge
     # gets other noise draws
     a = ro.Problem.simulate(edges.index_from_spec("grid:5:6"), seed=4)
-    b = ro.Problem.simulate(ro.topologies.grid(5, 6), seed=4)
+    b = ro.Problem.simulate(ro.graphs.grid(5, 6), seed=4)
     assert a.graph is None
     assert np.array_equal(a.true_states, b.true_states)
     assert abs(a.normal.L - b.normal.L).max() == 0
@@ -61,7 +61,7 @@ def test_a_problem_from_an_index_has_the_graph_and_states_of_the_networkx_one():
 
 @pytest.mark.parametrize("name", ["cg", "lsqr", "amg-cg", "approx-chol-cg", "apxchol-pcg", "auto"])
 def test_laplacian_solvers_match_numpy_lstsq(name):
-    prob = ro.Problem.simulate(ro.topologies.erdos_renyi(60, 0.1, seed=2), seed=1)
+    prob = ro.Problem.simulate(ro.graphs.erdos_renyi(60, 0.1, seed=2), seed=1)
     ls = prob.least_squares
     x_ref = np.linalg.lstsq(ls.C.toarray(), -ls.y, rcond=None)[0]
     sol = ro.solve(prob, name)
@@ -70,7 +70,7 @@ def test_laplacian_solvers_match_numpy_lstsq(name):
 
 
 def test_an_iteration_limit_is_reported_not_converged():
-    prob = ro.Problem.simulate(ro.topologies.grid(30, 30), seed=0)
+    prob = ro.Problem.simulate(ro.graphs.grid(30, 30), seed=0)
     sol = ro.solve(prob, "cg", max_iter=3, refinements=0)
     assert sol.status is ro.Status.NOT_CONVERGED and sol.iterations == 3
 
@@ -95,7 +95,7 @@ def test_auto_picks_by_size_and_shape_and_says_which():
         "grid3": "approx-chol-cg",
         "ribbon": "sparse-direct",
     }
-    small = ro.solve(ro.Problem.simulate(ro.topologies.ring(20), seed=0), "auto")
+    small = ro.solve(ro.Problem.simulate(ro.graphs.ring(20), seed=0), "auto")
     assert small.info["chosen"] == "sparse-direct" and small.converged
 
 
@@ -170,7 +170,7 @@ def test_a_continuation_that_does_not_certify_leaves_the_first_verdict(monkeypat
 
 @pytest.mark.parametrize("scheme", ["sigma0", "sigma-eta"])
 def test_the_fused_step_is_the_papers_iteration(scheme):
-    prob = ro.Problem.simulate(ro.topologies.erdos_renyi(40, 0.2, seed=1), seed=0)
+    prob = ro.Problem.simulate(ro.graphs.erdos_renyi(40, 0.2, seed=1), seed=0)
     sol = ro.solve(prob, scheme, max_iter=25, tol=1e-300, check_every=1)
     eta = sol.info["eta"]
     F, u = prob.distributed.system(eta)
@@ -185,7 +185,7 @@ def test_the_fused_step_is_the_papers_iteration(scheme):
 
 
 def test_check_every_is_validated():
-    prob = ro.Problem.simulate(ro.topologies.ring(7), seed=0)
+    prob = ro.Problem.simulate(ro.graphs.ring(7), seed=0)
     with pytest.raises(ro.InvalidOption, match="check_every"):
         ro.solve(prob, "sigma0", check_every=0)
 
@@ -202,7 +202,7 @@ def test_casadi_highs_has_a_time_limit_by_default():
     from relest_opt.solvers.casadi_ import HIGHS_TIME_LIMIT, CasadiHighs
 
     assert CasadiHighs.quiet["highs"]["time_limit"] == HIGHS_TIME_LIMIT  # HiGHS can cycle
-    prob = ro.Problem.simulate(ro.topologies.grid(20, 20), seed=0)
+    prob = ro.Problem.simulate(ro.graphs.grid(20, 20), seed=0)
     sol = ro.solve(prob, "casadi-highs", backend_options={"highs": {"time_limit": 1e-6}})
     assert sol.status is ro.Status.NOT_CONVERGED and "Time limit" in sol.backend_status
 

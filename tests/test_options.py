@@ -12,7 +12,7 @@ from relest_opt.cli import main
 
 
 def test_the_schema_refuses_unknown_and_out_of_range_values_naming_what_it_accepts():
-    prob = ro.Problem.simulate(ro.topologies.ring(7), seed=0)
+    prob = ro.Problem.simulate(ro.graphs.ring(7), seed=0)
     with pytest.raises(ro.InvalidOption, match=r"eta=1\.5 .* 'optimal' or a number in \[0, 1\)"):
         ro.solve(prob, "sigma-eta", eta=1.5)
     with pytest.raises(ro.InvalidOption, match="one of 'jacobi', 'none'"):
@@ -45,7 +45,7 @@ def test_each_kind_accepts_and_refuses_as_it_says(option, good, bad):
 
 
 def test_vector_options_are_checked_against_the_problem():
-    prob = ro.Problem.simulate(ro.topologies.ring(5), seed=0)
+    prob = ro.Problem.simulate(ro.graphs.ring(5), seed=0)
     with pytest.raises(ro.InvalidOption, match="x0 has shape"):
         ro.solve(prob, "sigma-eta", x0=np.zeros(3))
     x = ro.solve(prob, "sigma-eta", x0=np.ones(5), max_iter=0).x
@@ -60,7 +60,7 @@ def test_defaults_alone_still_declare_a_solver_and_keep_inherited_checks():
         defaults: ClassVar[dict] = {**base.defaults, "max_iter": 7}
 
     assert Slow.schema["max_iter"].default == 7 and isinstance(Slow.schema["tol"], options.Number)
-    prob = ro.Problem.simulate(ro.topologies.ring(5), seed=0)
+    prob = ro.Problem.simulate(ro.graphs.ring(5), seed=0)
     assert ro.solve(prob, Slow).iterations <= 7
     with pytest.raises(ro.InvalidOption, match="tol"):
         ro.solve(prob, Slow, tol=-1)

@@ -50,7 +50,7 @@ def plugin_path(tmp_path):
 
 def test_an_installed_entry_point_becomes_a_solver(plugin_path):
     assert "my-minres" in ro.available_solvers()
-    prob = ro.Problem.simulate(ro.topologies.erdos_renyi(25, 0.3, seed=1), seed=0)
+    prob = ro.Problem.simulate(ro.graphs.erdos_renyi(25, 0.3, seed=1), seed=0)
     sol = ro.solve(prob, "my-minres")
     assert sol.converged
     assert ro.agreement(prob, ro.solve(prob, "pinv"), sol).agree
@@ -61,7 +61,7 @@ def test_a_broken_plugin_is_listed_unavailable_not_fatal(plugin_path):
     info = ro.registry()["broken-plugin"]
     assert not info.available and "ModuleNotFoundError" in info.reason
     with pytest.raises(ro.SolverUnavailable, match="broken-plugin"):
-        ro.solve(ro.Problem.simulate(ro.topologies.ring(5)), "broken-plugin")
+        ro.solve(ro.Problem.simulate(ro.graphs.ring(5)), "broken-plugin")
 
 
 def test_the_cli_of_a_fresh_process_sees_the_plugin(plugin_path):

@@ -15,7 +15,7 @@ FIRST_STORE = Path(__file__).resolve().parent / "data/first-version-store.sqlite
 
 
 def test_a_record_is_built_from_a_solution_its_problem_and_its_check():
-    prob = ro.Problem.simulate(ro.topologies.from_spec("er:20:0.3:seed=1"), seed=2)
+    prob = ro.Problem.simulate(ro.graphs.from_spec("er:20:0.3:seed=1"), seed=2)
     ref, sol = ro.solve(prob, "pinv"), ro.solve(prob, "sigma-eta")
     record = Record.from_solution(sol, label="eta*").describe(prob)
     record.add_agreement(ro.agreement(prob, ref, sol), "pinv")

@@ -128,7 +128,7 @@ def test_bad_arguments_and_a_closed_pipe_give_no_traceback():
 def test_python_entry_points_refuse_bad_seeds_and_index_arrays():
     for seed in (-1, "abc", 1.5, True):
         with pytest.raises(ro.InvalidProblem, match="seed must be"):
-            ro.Problem.simulate(ro.topologies.ring(4), seed=seed)
+            ro.Problem.simulate(ro.graphs.ring(4), seed=seed)
     for bad in (["a", "b"], [0.5, 1.0], [float("nan"), 1.0], [1j, 2j]):
         with pytest.raises(ro.InvalidProblem, match="integer node indices"):
             ro.graphs.GraphIndex.from_edges(3, bad, [1, 2])

@@ -43,7 +43,7 @@ def test_distributed_limit_is_shifted_by_the_degree_weighted_mean(er_problem):
 
 
 def test_sigma0_on_a_bipartite_graph_is_reported_not_converged():
-    prob = ro.Problem.simulate(ro.topologies.paper_bipartite5(), seed=0)
+    prob = ro.Problem.simulate(ro.graphs.paper_bipartite5(), seed=0)
     sol = ro.solve(prob, "sigma0", max_iter=500)
     assert sol.status is ro.Status.NOT_CONVERGED and not sol.converged
     assert sol.iterations == 500
@@ -53,14 +53,14 @@ def test_sigma0_on_a_bipartite_graph_is_reported_not_converged():
 
 
 def test_complete_graph_converges_in_one_step_with_eta_star():
-    prob = ro.Problem.simulate(ro.topologies.complete(36), seed=2)
+    prob = ro.Problem.simulate(ro.graphs.complete(36), seed=2)
     sol = ro.solve(prob, "sigma-eta", eta="optimal", tol=1e-12)
     assert sol.converged and sol.iterations == 1
     assert sol.info["eta"] == pytest.approx(1 / 36)
 
 
 def test_measured_rate_matches_the_predicted_rate():
-    prob = ro.Problem.simulate(ro.topologies.circulant(36, [1, 2]), seed=0)
+    prob = ro.Problem.simulate(ro.graphs.circulant(36, [1, 2]), seed=0)
     x_star = ro.solve(prob, "pinv").x
     limit = prob.distributed.limit(x_star)
     sol = ro.solve(prob, "sigma-eta", eta=0.3, max_iter=200, record_states=True, tol=1e-300)

@@ -13,7 +13,7 @@ import relest_opt as ro
 
 @pytest.mark.parametrize("n", [3, 5, 10, 36, 101])
 def test_complete_graph_eta_star_is_one_over_n_and_rate_zero(n):
-    s = ro.spectral_summary(ro.topologies.complete(n))
+    s = ro.spectral_summary(ro.graphs.complete(n))
     assert s.lambda_1 == pytest.approx(n / (n - 1), abs=1e-12)
     assert s.lambda_max == pytest.approx(n / (n - 1), abs=1e-12)
     assert s.eta_star == pytest.approx(1 / n, abs=1e-12)
@@ -25,7 +25,7 @@ def test_table1_closed_forms_match_the_numerical_spectrum():
     worst = 0.0
     for n in range(3, 201):
         closed = ro.ring_closed_form(n)
-        s = ro.spectral_summary(ro.topologies.ring(n))
+        s = ro.spectral_summary(ro.graphs.ring(n))
         for key in ("lambda_1", "lambda_max", "sigma", "eta_star", "rate_eta_star"):
             worst = max(worst, abs(closed[key] - getattr(s, key)))
     assert worst < 1e-12
@@ -40,7 +40,7 @@ def test_table1_limits_approach_the_exact_values():
 
 def test_ring_eigenvalues_of_f0_are_cosines():
     n = 12
-    F0 = ro.Problem.simulate(ro.topologies.ring(n)).distributed.F0.toarray()
+    F0 = ro.Problem.simulate(ro.graphs.ring(n)).distributed.F0.toarray()
     expected = np.sort(np.cos(4 * (math.pi / (2 * n)) * np.arange(n)))  # eq. (27)
     np.testing.assert_allclose(np.sort(np.linalg.eigvals(F0).real), expected, atol=1e-12)
 
@@ -55,7 +55,7 @@ TABLE_II_FIXED = [
 
 @pytest.mark.parametrize(("spec", "phi", "eta", "r0", "r_eta"), TABLE_II_FIXED)
 def test_table2_fixed_rows_match_the_paper(spec, phi, eta, r0, r_eta):
-    s = ro.spectral_summary(ro.topologies.from_spec(spec))
+    s = ro.spectral_summary(ro.graphs.from_spec(spec))
     assert s.diameter == phi
     assert round(s.eta_star, 4) == eta
     assert round(s.rate_sigma0, 4) == r0
@@ -67,10 +67,10 @@ def test_table2_fixed_rows_match_the_paper(spec, phi, eta, r0, r_eta):
 
 def test_bipartite_graphs_have_lambda_max_two_and_sigma0_rate_one():
     for G in (
-        ro.topologies.ring(10),
-        ro.topologies.paper_bipartite5(),
-        ro.topologies.hypercube(4),
-        ro.topologies.complete_bipartite(2, 5),
+        ro.graphs.ring(10),
+        ro.graphs.paper_bipartite5(),
+        ro.graphs.hypercube(4),
+        ro.graphs.complete_bipartite(2, 5),
     ):
         s = ro.spectral_summary(G)
         assert s.is_bipartite
@@ -82,9 +82,9 @@ def test_bipartite_graphs_have_lambda_max_two_and_sigma0_rate_one():
 
 def test_eta_star_minimises_the_rate_over_a_grid():
     for G in (
-        ro.topologies.paper_regular8(),
-        ro.topologies.erdos_renyi(40, 0.3, seed=1),
-        ro.topologies.paper_bipartite5(),
+        ro.graphs.paper_regular8(),
+        ro.graphs.erdos_renyi(40, 0.3, seed=1),
+        ro.graphs.paper_bipartite5(),
     ):
         s = ro.spectral_summary(G)
         grid = np.linspace(0, 0.999, 2000)
@@ -92,7 +92,7 @@ def test_eta_star_minimises_the_rate_over_a_grid():
 
 
 def test_rate_matches_the_dense_spectrum_of_f_eta():
-    G = ro.topologies.erdos_renyi(25, 0.3, seed=2)
+    G = ro.graphs.erdos_renyi(25, 0.3, seed=2)
     s = ro.spectral_summary(G)
     F0 = ro.Problem.simulate(G).distributed.F0.toarray()
     for eta in (0.0, 0.2, s.eta_star):
@@ -112,7 +112,7 @@ def test_rate_matches_the_dense_spectrum_of_f_eta():
     ],
 )
 def test_sparse_path_matches_dense(spec):
-    G = ro.topologies.from_spec(spec)
+    G = ro.graphs.from_spec(spec)
     dense = ro.spectral_summary(G, method="dense")
     sparse = ro.spectral_summary(G, method="sparse")
     assert sparse.lambda_1 == pytest.approx(dense.lambda_1, rel=1e-8)
@@ -121,7 +121,7 @@ def test_sparse_path_matches_dense(spec):
 
 
 def test_diameter_bound_on_large_graphs_is_a_lower_bound():
-    G = ro.topologies.grid(20, 30)
+    G = ro.graphs.grid(20, 30)
     exact = ro.spectral_summary(G, diameter="exact")
     bound = ro.spectral_summary(G, diameter="bound")
     assert exact.diameter == nx.diameter(G) == 48
@@ -130,7 +130,7 @@ def test_diameter_bound_on_large_graphs_is_a_lower_bound():
 
 
 def test_weighted_problem_uses_its_own_laplacian():
-    G = ro.topologies.paper_regular8()
+    G = ro.graphs.paper_regular8()
     meas = {(u, v): 0.0 for u, v in G.edges}
     heavy = dict.fromkeys(meas, 1.0)
     heavy[next(iter(meas))] = 50.0
@@ -160,7 +160,7 @@ def connected_graphs(draw):
 
 def test_eq25_fails_on_a_non_regular_graph_so_it_is_not_reported():
     """Found by the property test below: the paper's eq. (24)-(25) assume regularity."""
-    s = ro.spectral_summary(ro.topologies.path(3))
+    s = ro.spectral_summary(ro.graphs.path(3))
     assert s.diameter == 2 and s.rate_eta_star == pytest.approx(1 / 3)
     assert ro.spectral.diameter_rate_bound(3, 2) == pytest.approx(0.5)  # > r_eta*: no bound
     assert s.rate_lower_bound is None
@@ -170,7 +170,7 @@ def test_eq25_fails_on_a_non_regular_graph_so_it_is_not_reported():
 def test_eq25_holds_on_regular_graphs(n, d, seed):
     if n * d % 2 or d >= n:
         return
-    s = ro.spectral_summary(ro.topologies.random_regular(n, d, seed=seed))
+    s = ro.spectral_summary(ro.graphs.random_regular(n, d, seed=seed))
     if s.diameter == 1:  # complete: eq. (25) undefined
         assert s.rate_lower_bound is None
         return

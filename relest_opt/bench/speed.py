@@ -269,7 +269,7 @@ def _auto_label(solution: Any) -> str:
 
 def plain_normal(problem: Problem) -> tuple[sp.csr_array, np.ndarray]:
     """``L`` and ``x~`` from the problem's pairs with plain numpy/scipy (one COO-to-CSR build,
-    duplicates summed; two bincounts): the baseline of relest-opt's own build (issue 17)."""
+    duplicates summed; two bincounts): the baseline of relest-opt's own build."""
     n, src, dst = problem.n, problem.src.astype(np.int32), problem.dst.astype(np.int32)
     half = 0.5 * problem.weights
     rows, cols = np.concatenate([src, dst, src, dst]), np.concatenate([dst, src, src, dst])

@@ -143,7 +143,7 @@ def _gate(sweep: str, store: Any, args: argparse.Namespace) -> int:
     """``--compare BASELINE``: this sweep's runs against the baseline's (bench/gate.py)."""
     from relest_opt.bench import gate
     from relest_opt.bench.store import ResultStore
-    from relest_opt.core.tables import format_table
+    from relest_opt.kit.tables import format_table
 
     if not Path(args.compare).is_file():
         raise helpers.UsageError(f"--compare {args.compare}: no such results store")

@@ -54,7 +54,7 @@ def run(args: argparse.Namespace) -> int:
     from relest_opt.bench.environment import describe_machine, machine_info
     from relest_opt.core.record import Record
     from relest_opt.core.registry import least_squares_solvers, registered_names
-    from relest_opt.core.tables import format_table
+    from relest_opt.kit.tables import format_table
 
     options = helpers.options_by_solver(args.option, args.solver or registered_names())
     if args.measurements:

@@ -17,7 +17,7 @@ def register(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from relest_opt import datasets
-    from relest_opt.core.tables import format_table
+    from relest_opt.kit.tables import format_table
 
     reasons = datasets.available()
     rows = [

@@ -34,7 +34,7 @@ def register(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from relest_opt.core.tables import format_table
+    from relest_opt.kit.tables import format_table
     from relest_opt.quality.diagnostics import diagnose
 
     helpers.check_output(args)

@@ -61,7 +61,7 @@ def run(args: argparse.Namespace) -> int:
         ) from None
     from relest_opt.bench.environment import THREAD_VARIABLES
     from relest_opt.core.record import Record
-    from relest_opt.core.tables import format_table
+    from relest_opt.kit.tables import format_table
     from relest_opt.parallel import mpi
 
     comm = MPI.COMM_WORLD

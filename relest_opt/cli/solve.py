@@ -47,7 +47,7 @@ def run(args: argparse.Namespace) -> int:
     from relest_opt.core.record import Record
     from relest_opt.core.registry import get_solver
     from relest_opt.core.solve import solve
-    from relest_opt.core.tables import format_table
+    from relest_opt.kit.tables import format_table
 
     helpers.check_output(args)
     problem = helpers.problem_from(args)

@@ -19,7 +19,7 @@ def register(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from relest_opt.core.registry import registry
-    from relest_opt.core.tables import format_table
+    from relest_opt.kit.tables import format_table
 
     if args.options:
         return _print_schema(args.options, args.json)
@@ -46,7 +46,7 @@ def run(args: argparse.Namespace) -> int:
 
 def _print_schema(name: str, as_json: bool) -> int:
     from relest_opt.core.registry import get_solver
-    from relest_opt.core.tables import format_table
+    from relest_opt.kit.tables import format_table
 
     solver = get_solver(name)
     rows = solver.option_schema().rows()

@@ -31,8 +31,8 @@ def register(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from relest_opt.core.spectral import spectral_summary
-    from relest_opt.core.tables import format_table
     from relest_opt.graphs import from_spec
+    from relest_opt.kit.tables import format_table
 
     summary = spectral_summary(from_spec(args.graph), method=args.method)
     if args.json:

@@ -53,8 +53,8 @@ def register(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from relest_opt.bench.speed import check_subset, measure_speed
     from relest_opt.bench.store import ResultStore
-    from relest_opt.core.tables import format_table
     from relest_opt.graphs.specs import parse_spec
+    from relest_opt.kit.tables import format_table
 
     if args.threads < 1 or args.repeats < 1:
         raise helpers.UsageError(

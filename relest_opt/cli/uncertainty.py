@@ -31,7 +31,7 @@ def register(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     import numpy as np
 
-    from relest_opt.core.tables import format_table
+    from relest_opt.kit.tables import format_table
     from relest_opt.quality.uncertainty import uncertainty
 
     helpers.check_output(args)

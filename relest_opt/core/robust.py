@@ -1,4 +1,4 @@
-"""Robust losses of the whitened residuals, beside the least-squares cost (issue 14).
+"""Robust losses of the whitened residuals, beside the least-squares cost.
 
 A measurement's whitened residual is ``r_k = sqrt(w_k) (x_dst - x_src - y_k)``; least squares
 minimises ``phi(x) = sum_k r_k^2 / 2`` (eq. 1, :meth:`Problem.cost`), a robust estimator

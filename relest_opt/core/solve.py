@@ -47,7 +47,7 @@ def solve(problem: Problem, solver: str | type[Solver] | Solver, **options: Any)
     Examples
     --------
     >>> import relest_opt as ro
-    >>> prob = ro.Problem.simulate(ro.topologies.ring(8), seed=1)
+    >>> prob = ro.Problem.simulate(ro.graphs.ring(8), seed=1)
     >>> ro.solve(prob, "sparse-direct").converged
     True
     """

@@ -95,7 +95,7 @@ def spectral_summary(
     Examples
     --------
     >>> import relest_opt as ro
-    >>> s = ro.spectral_summary(ro.topologies.complete(36))
+    >>> s = ro.spectral_summary(ro.graphs.complete(36))
     >>> round(s.eta_star, 4), round(s.rate_eta_star, 12)
     (0.0278, 0.0)
     """

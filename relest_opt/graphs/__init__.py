@@ -1,14 +1,15 @@
 """Graph families: networkx builders, index-array builders for 10^6 nodes, and spec strings.
 
-``relest_opt.graphs`` (also reachable as ``relest_opt.topologies``) holds every family as a
-function returning a connected ``networkx.Graph`` (:mod:`~relest_opt.graphs.families`), the
-array builders that skip networkx at scale (:mod:`~relest_opt.graphs.arrays`), and the one
-registry of spec names that the command line and the sweep definitions read
-(:mod:`~relest_opt.graphs.specs`). To add a family: write its builder in ``families.py`` (and
-an array builder in ``arrays.py`` if it must scale), then name it in ``specs.FAMILIES``.
+``relest_opt.graphs`` (``relest_opt.topologies``, the first version's name, still imports it)
+holds every family as a function returning a connected ``networkx.Graph``
+(:mod:`~relest_opt.graphs.families`), the array builders that skip networkx at scale
+(:mod:`~relest_opt.graphs.arrays`), and the one registry of spec names that the command
+line and the sweep definitions read (:mod:`~relest_opt.graphs.specs`). To add a family:
+write its builder in ``families.py`` (and an array builder in ``arrays.py`` if it must
+scale), then name it in ``specs.FAMILIES``.
 
 >>> import relest_opt as ro
->>> ro.topologies.ring(5).number_of_edges()
+>>> ro.graphs.ring(5).number_of_edges()
 5
 """
 

@@ -41,7 +41,7 @@ def ring_index(n: int) -> GraphIndex:
 
 def grid_index(rows: int, cols: int | None = None) -> GraphIndex:
     """The ``rows x cols`` grid; node ``r * cols + c`` sits at ``(r, c)``, as in
-    ``topologies.grid``."""
+    ``families.grid``."""
     cols = rows if cols is None else cols
     check_count("grid", "rows", rows, 1)
     check_count("grid", "cols", cols, 1)

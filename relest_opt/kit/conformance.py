@@ -42,7 +42,7 @@ from typing import Any
 import networkx as nx
 import numpy as np
 
-from relest_opt import graphs as topologies
+from relest_opt import graphs
 from relest_opt.core import options
 from relest_opt.core.agreement import agreement
 from relest_opt.core.errors import InvalidProblem
@@ -50,7 +50,7 @@ from relest_opt.core.problem import Problem
 from relest_opt.core.registry import instantiate, reference_solver
 from relest_opt.core.solve import solve
 from relest_opt.core.solver import Solution, Solver
-from relest_opt.core.tables import format_table
+from relest_opt.kit.tables import format_table
 
 
 class ConformanceError(AssertionError):
@@ -181,7 +181,7 @@ class _Checks:
         return f"max diff {check.max_abs_diff:.1e}"
 
     def _bipartite(self) -> str:
-        problem = Problem.simulate(topologies.paper_bipartite5(), seed=11)
+        problem = Problem.simulate(graphs.paper_bipartite5(), seed=11)
         if self.impl.converges_on_bipartite:
             return self._agrees(problem)
         sol = self._solve(problem)
@@ -191,7 +191,7 @@ class _Checks:
     def _honest_budget(self) -> str:
         if "max_iter" not in self.impl.schema:
             return "skipped: no max_iter option"
-        problem = Problem.simulate(topologies.ring(41), seed=5)
+        problem = Problem.simulate(graphs.ring(41), seed=5)
         sol = self._solve(problem, max_iter=1)
         if sol.converged:
             check = agreement(problem, solve(problem, reference_solver()), sol)
@@ -285,15 +285,15 @@ def _must_refuse(name: str, option: options.Option) -> list[Any]:
 
 # ---------------------------------------------------------------------- problems
 def _regular() -> Problem:
-    return Problem.simulate(topologies.circulant(15, [1, 4]), seed=1)
+    return Problem.simulate(graphs.circulant(15, [1, 4]), seed=1)
 
 
 def _non_regular() -> Problem:
-    return Problem.simulate(topologies.erdos_renyi(20, 0.25, seed=2), seed=2)
+    return Problem.simulate(graphs.erdos_renyi(20, 0.25, seed=2), seed=2)
 
 
 def _weighted() -> Problem:
-    graph = topologies.paper_small_world7()
+    graph = graphs.paper_small_world7()
     rng = np.random.default_rng(3)
     pairs = [(u, v) for u, v in graph.edges] + [(v, u) for u, v in graph.edges]
     measurements = {pair: float(rng.normal()) for pair in pairs}
@@ -302,11 +302,11 @@ def _weighted() -> Problem:
 
 
 def _one_way() -> Problem:
-    graph = topologies.paper_regular8()
+    graph = graphs.paper_regular8()
     rng = np.random.default_rng(4)
     return Problem.from_measurements(graph, {(u, v): float(rng.normal()) for u, v in graph.edges})
 
 
 def _labelled() -> Problem:
-    graph = nx.relabel_nodes(topologies.paper_small_world7(), lambda v: f"agent-{v}")
+    graph = nx.relabel_nodes(graphs.paper_small_world7(), lambda v: f"agent-{v}")
     return Problem.simulate(graph, seed=6)

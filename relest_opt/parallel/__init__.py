@@ -1,1 +1,1 @@
-"""The distributed schemes run as message-passing programs (``relest-opt mpi``, issue 16)."""
+"""The distributed schemes run as message-passing programs (``relest-opt mpi``)."""

@@ -41,9 +41,7 @@ def describe_machines(records: Iterable[Record]) -> str:
     seen: dict[str, None] = {}
     for record in records:
         if record.machine:
-            steady = {
-                k: v for k, v in record.machine.items() if k not in ("load_average", "commit")
-            }
+            steady = {k: v for k, v in record.machine.items() if k not in VOLATILE}
             seen[f"`{record.host}`: {describe_machine(steady)}"] = None
     return "; ".join(seen) or "not recorded"
 

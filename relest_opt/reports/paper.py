@@ -37,21 +37,21 @@ PAPER_TABLE_II: dict[str, tuple[int, float, float, float | None]] = {
     "G(36,0.8)": (5, 0.0182, 0.8025, 0.7696),
 }
 FIXED = {
-    "K36": lambda seed: ro.topologies.complete(36),
-    "C36(1,2)": lambda seed: ro.topologies.circulant(36, [1, 2]),
-    "Gamma36(3)": lambda seed: ro.topologies.paper_cayley36(),
+    "K36": lambda seed: ro.graphs.complete(36),
+    "C36(1,2)": lambda seed: ro.graphs.circulant(36, [1, 2]),
+    "Gamma36(3)": lambda seed: ro.graphs.paper_cayley36(),
 }
 RANDOM: dict[str, Callable[[int], nx.Graph]] = {
-    "R36(3)": lambda seed: ro.topologies.ramanujan(36, 3, seed=seed),
+    "R36(3)": lambda seed: ro.graphs.ramanujan(36, 3, seed=seed),
     **{
-        f"G(36,{p})": (lambda seed, p=p: ro.topologies.erdos_renyi(36, p, seed=seed))
+        f"G(36,{p})": (lambda seed, p=p: ro.graphs.erdos_renyi(36, p, seed=seed))
         for p in (0.1, 0.2, 0.4, 0.8)
     },
 }
 SMALL = {
-    "regular non-circulant, n=8": ro.topologies.paper_regular8,
-    "non-regular bipartite, n=5": ro.topologies.paper_bipartite5,
-    "non-regular small world, n=7": ro.topologies.paper_small_world7,
+    "regular non-circulant, n=8": ro.graphs.paper_regular8,
+    "non-regular bipartite, n=5": ro.graphs.paper_bipartite5,
+    "non-regular small world, n=7": ro.graphs.paper_small_world7,
 }
 
 
@@ -97,7 +97,7 @@ def _table1_and_figure1(out: Path) -> Section:
     numeric_rate = []
     for n in ns:
         closed = ro.ring_closed_form(n)
-        summary = ro.spectral_summary(ro.topologies.ring(n))
+        summary = ro.spectral_summary(ro.graphs.ring(n))
         for key in keys:
             worst[key] = max(worst[key], abs(closed[key] - getattr(summary, key)))
         numeric_rate.append(summary.rate_eta_star)
@@ -334,7 +334,7 @@ def _figures34(out: Path) -> Section:
 
 # ---------------------------------------------------------------------- findings
 def _findings(table2: list[str], dense: dict[str, str]) -> Section:
-    path3 = ro.spectral_summary(ro.topologies.path(3))
+    path3 = ro.spectral_summary(ro.graphs.path(3))
     bound = ro.spectral.diameter_rate_bound(3, path3.diameter)
     lines = [
         "- Table I: the closed forms hold to rounding (largest discrepancies above).",

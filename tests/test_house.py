@@ -53,32 +53,50 @@ def _sources() -> list[Path]:
     return sorted(PACKAGE.rglob("*.py")) + sorted(SOLVERS.glob("*.py"))
 
 
-def test_no_import_cycle_inside_the_package():
+def _import_graph(top_level_only: bool) -> dict[str, set[str]]:
+    """Module -> the package's modules it imports. ``from package import name`` is an edge to
+    the submodule ``name`` where it is one (it runs only the submodule), to the package
+    otherwise; an old path of ``_moved.MOVED`` is the module it forwards to."""
+    from relest_opt._moved import MOVED
+
     modules = {_module_name(path): path for path in _sources()}
     graph: dict[str, set[str]] = {}
     for name, path in modules.items():
         edges = set()
-        for module, names in _imports(path, top_level_only=True):
-            submodules = {f"{module}.{n}" for n in names} & set(modules)
+        for module, names in _imports(path, top_level_only=top_level_only):
+            module = MOVED.get(module, module)
+            submodules = {MOVED.get(f"{module}.{n}", f"{module}.{n}") for n in names}
+            submodules &= set(modules)
             edges |= submodules
             if module in modules and (len(submodules) < len(names) or not names):
-                edges.add(module)  # ``from package import submodule`` runs only the submodule
+                edges.add(module)
         graph[name] = edges - {name}
+    return graph
+
+
+def _first_cycle(graph: dict[str, set[str]]) -> list[str] | None:
+    """A cycle of ``graph`` as a path that ends where it starts, or None."""
     state: dict[str, str] = {}  # "open" while on the current path, "done" after
 
-    def visit(node: str, path: list[str]) -> None:
+    def visit(node: str, path: list[str]) -> list[str] | None:
         state[node] = "open"
         for target in sorted(graph[node]):
             if state.get(target) == "open":
-                cycle = [*path[path.index(target) :], target]
-                pytest.fail("import cycle: " + " -> ".join(cycle))
-            if target not in state:
-                visit(target, [*path, target])
+                return [*path[path.index(target) :], target]
+            if target not in state and (cycle := visit(target, [*path, target])):
+                return cycle
         state[node] = "done"
+        return None
 
     for name in sorted(graph):
-        if name not in state:
-            visit(name, [name])
+        if name not in state and (cycle := visit(name, [name])):
+            return cycle
+    return None
+
+
+def test_no_import_cycle_inside_the_package():
+    cycle = _first_cycle(_import_graph(top_level_only=True))
+    assert cycle is None, "import cycle: " + " -> ".join(cycle)
 
 
 @pytest.mark.parametrize("wing", sorted(ALLOWED))
@@ -157,36 +175,10 @@ def test_no_import_cycle_even_through_function_level_imports():
     loads imports it back (the solvers import it, but it reaches them only through entry
     points, which no import statement names).
     """
-    from relest_opt._moved import MOVED
-
-    modules = {_module_name(path): path for path in _sources()}
-    graph: dict[str, set[str]] = {}
-    for name, path in modules.items():
-        edges = set()
-        for module, names in _imports(path, top_level_only=False):
-            module = MOVED.get(module, module)
-            submodules = {MOVED.get(f"{module}.{n}", f"{module}.{n}") for n in names}
-            submodules &= set(modules)
-            edges |= submodules
-            if module in modules and (len(submodules) < len(names) or not names):
-                edges.add(module)
-        graph[name] = edges - {name}
-    state: dict[str, str] = {}  # "open" while on the current path, "done" after
-
-    def visit(node: str, path: list[str]) -> None:
-        state[node] = "open"
-        for target in sorted(graph[node]):
-            if state.get(target) == "open":
-                cycle = [*path[path.index(target) :], target]
-                pytest.fail("import cycle (function-level imports included): " + " -> ".join(cycle))
-            if target not in state:
-                visit(target, [*path, target])
-        state[node] = "done"
-
+    graph = _import_graph(top_level_only=False)
     assert "relest_opt.core.problem" in graph and "relest_opt" in graph
-    for name in sorted(graph):
-        if name not in state:
-            visit(name, [name])
+    cycle = _first_cycle(graph)
+    assert cycle is None, "import cycle (function-level imports included): " + " -> ".join(cycle)
 
 
 def test_no_solver_name_in_the_core():

@@ -26,7 +26,4 @@ def run(args: argparse.Namespace) -> int:
     from relest_opt.bench.sweep import load_definition
     from relest_opt.reports import estimators
 
-    definition = load_definition("estimators")  # every entry checked before any run
-    out = helpers.out_folder(args)
-    records = helpers.sweep_records(definition, args.store)
-    return helpers.wrote(estimators.write(out, records, helpers.command_line()))
+    return helpers.sweep_report(load_definition("estimators"), args, estimators.write)

@@ -14,7 +14,7 @@ import json
 import os
 import subprocess
 import sys
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -204,6 +204,13 @@ def problem_line(record: Record) -> str:
 def command_line() -> str:
     """The command as typed, for a report's provenance."""
     return "relest-opt " + " ".join(sys.argv[1:])
+
+
+def sweep_report(definition: Any, args: argparse.Namespace, write: Callable[..., Any]) -> int:
+    """A report command: ``definition`` (checked whole already) run into ``--store``, then
+    ``write(out, records, command)`` on ``--out`` (made before any run); its exit code."""
+    out = out_folder(args)
+    return wrote(write(out, sweep_records(definition, args.store), command_line()))
 
 
 def sweep_records(definition: Any, store_path: str) -> list[Record]:

@@ -13,7 +13,7 @@ import pytest
 from references import lstsq as _lstsq
 
 import relest_opt as ro
-from relest_opt.core.certify import ERROR_BOUND_LIMIT
+from relest_opt.core.certify import ERROR_BOUND_LIMIT, CheckKey
 
 SOLVERS = ["cg", "amg-cg", "approx-chol-cg", "apxchol-pcg", "clarabel", "cvxpy-clarabel"]
 SOLVERS += ["casadi-ipopt", "casadi-qpoases", "sparse-direct", "auto", "lsqr", "pinv"]
@@ -118,7 +118,7 @@ def test_the_bound_is_cheap_where_chung_suffices_and_kept_across_forget():
     bound = ro.error_bound(problem, ro.solve(problem, "sparse-direct").x)
     assert bound.source == "Chung's bound" and bound.value < 1e-10
     problem.forget_derived()
-    assert problem.known(lambda key: key == ("certify", "chung")) is not None
+    assert problem.known(CheckKey.CHUNG) is not None
 
 
 @pytest.mark.parametrize(

@@ -6,6 +6,7 @@ import pytest
 from references import lstsq
 
 import relest_opt as ro
+from relest_opt.core.certify import CheckKey
 from relest_opt.core.registry import least_squares_solvers
 
 SOLVERS = ["sparse-direct", "pinv", "cg", "amg-cg", "lsqr", "sigma-eta", "cvxpy-clarabel"]
@@ -45,8 +46,8 @@ def test_the_coordinates_share_what_depends_on_the_graph_alone():
     first, second = problem.coordinate(0), problem.coordinate(1)
     x = ro.solve(first, "sparse-direct").x
     ro.error_bound(first, x)
-    assert second.known(lambda key: key == ("certify", "chung")) is not None
-    assert second.known(lambda key: key == ("certify", "xt-size")) is None
+    assert second.known(CheckKey.CHUNG) is not None
+    assert second.known(CheckKey.XT_SIZE) is None
     alone = ro.Problem.from_arrays(
         problem.src, problem.dst, problem.values[:, 1], problem.weights, n=problem.n
     )

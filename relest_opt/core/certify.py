@@ -33,6 +33,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
+from enum import Enum
 
 import numpy as np
 import scipy.sparse as sp
@@ -43,7 +44,12 @@ from relest_opt.core.graph import eccentricity
 from relest_opt.core.linalg import EPS, safe_norm, spd_lu
 from relest_opt.core.linalg import PRECISION_SPREAD as PRECISION_SPREAD  # its first home, kept
 from relest_opt.core.problem import Problem
-from relest_opt.core.spectral import GEOMETRIC_DIAMETER, preconditioned_lambda_1, spectral_summary
+from relest_opt.core.spectral import (
+    GEOMETRIC_DIAMETER,
+    SummaryKey,
+    preconditioned_lambda_1,
+    spectral_summary,
+)
 
 ERROR_BOUND_LIMIT = 1e-2  # `converged` needs a certified relative error at most this
 SPECTRAL_MAX_NODES = 10_000  # above, l_1 is computed only on geometric graphs (0.6 s at 10^4)
@@ -59,6 +65,22 @@ CANCELLED = (
     "the measurements cancel to x~ = 0 in float64, but not exactly: the least-squares "
     "estimate need not be 0"
 )
+
+
+class CheckKey(Enum):
+    """The keys of what the core's check derives once and keeps (``problem.derived(...,
+    keep=True)``): the graph's constants, the floors on ``l_1`` and the spectra behind them."""
+
+    ANCHORED_FLOOR = "anchored-floor"  # Chung's bound with the anchors at 0
+    ANCHORED_LAMBDA = "anchored-lambda"  # l_min of the scaled reduced matrix N_FF
+    WEIGHTS = "weights"  # the edge weights' range (weight_spread)
+    SCALES = "scales"  # D and D^-1/2
+    XT_SIZE = "xt-size"  # sum_k |w_k y_k| per node (of the values: not the graph's)
+    ROWS = "rows"  # the largest row count of L, plus 2
+    CHUNG = "chung"  # Chung's bound
+    ECCENTRICITY = "eccentricity"  # hops from node 0 to the farthest
+    PRECONDITIONED = "preconditioned"  # preconditioned LOBPCG's l_1 and its steps
+    SPECTRAL = "spectral"  # the spectral summary the check computed
 
 
 @dataclass(frozen=True)
@@ -230,7 +252,7 @@ def _anchored_floor(problem: Problem, parts: Ingredients) -> tuple[float, str]:
         ).min(axis=0)
         return w_min / (max(1.0, float(hops.max())) * volume), "Chung's bound (anchored)"
 
-    return problem.derived(("certify", "anchored-floor"), compute, keep=True, graph=True)
+    return problem.derived(CheckKey.ANCHORED_FLOOR, compute, keep=True, graph=True)
 
 
 def _anchored_lambda(problem: Problem) -> tuple[float, str]:
@@ -248,7 +270,7 @@ def _anchored_lambda(problem: Problem) -> tuple[float, str]:
         top = spla.eigsh(operator, k=1, which="LA", return_eigenvectors=False)[0]
         return 1.0 / float(top)
 
-    value = problem.derived(("certify", "anchored-lambda"), compute, keep=True, graph=True)
+    value = problem.derived(CheckKey.ANCHORED_LAMBDA, compute, keep=True, graph=True)
     return max(value - 2.0 * problem.n * EPS, 0.0), "spectral l_min (anchored)"
 
 
@@ -260,7 +282,7 @@ def weight_spread(problem: Problem) -> tuple[float, float]:
         weights = off_diagonal_weights(problem.normal.L)
         return float(weights.min()), float(weights.max())
 
-    return problem.derived(("certify", "weights"), compute, keep=True, graph=True)
+    return problem.derived(CheckKey.WEIGHTS, compute, keep=True, graph=True)
 
 
 def _scales(problem: Problem) -> tuple[np.ndarray, np.ndarray]:
@@ -268,7 +290,7 @@ def _scales(problem: Problem) -> tuple[np.ndarray, np.ndarray]:
         degrees = problem.normal.L.diagonal()
         return degrees, 1.0 / np.sqrt(degrees)
 
-    return problem.derived(("certify", "scales"), compute, keep=True, graph=True)
+    return problem.derived(CheckKey.SCALES, compute, keep=True, graph=True)
 
 
 def _xt_size(problem: Problem) -> np.ndarray:
@@ -283,12 +305,12 @@ def _xt_size(problem: Problem) -> np.ndarray:
         n = problem.n
         return np.bincount(problem.dst, flow, n) + np.bincount(problem.src, flow, n)
 
-    return problem.derived(("certify", "xt-size"), compute, keep=True)
+    return problem.derived(CheckKey.XT_SIZE, compute, keep=True)
 
 
 def _row_count(problem: Problem) -> float:
     return problem.derived(
-        ("certify", "rows"),
+        CheckKey.ROWS,
         lambda: float(np.diff(problem.normal.L.indptr).max() + 2),  # L's rows: A's + 1
         keep=True,
         graph=True,
@@ -304,7 +326,7 @@ def _chung_floor(problem: Problem, parts: Ingredients) -> tuple[float, str]:
         diameter = max(1.0, min(problem.n - 1.0, 2.0 * _eccentricity(problem)))
         return w_min / (diameter * volume), "Chung's bound"
 
-    return problem.derived(("certify", "chung"), compute, keep=True, graph=True)
+    return problem.derived(CheckKey.CHUNG, compute, keep=True, graph=True)
 
 
 def _affordable(problem: Problem) -> bool:
@@ -320,7 +342,7 @@ def _affordable(problem: Problem) -> bool:
 def _eccentricity(problem: Problem) -> float:
     """Hops from node 0 to the farthest node (a lower bound on the diameter, half an upper)."""
     return problem.derived(
-        ("certify", "eccentricity"),
+        CheckKey.ECCENTRICITY,
         lambda: float(eccentricity(problem.structure.adjacency)),
         keep=True,
         graph=True,
@@ -328,15 +350,12 @@ def _eccentricity(problem: Problem) -> float:
 
 
 def _known_lambda_1(problem: Problem) -> tuple[float, str] | None:
-    found = problem.known(lambda key: key == ("certify", "preconditioned"))
+    """A floor on ``l_1`` from what the problem knows already: preconditioned LOBPCG's, else
+    any spectral summary of its graph (the check's own, or one a solver computed)."""
+    found = problem.known(CheckKey.PRECONDITIONED)
     if found is not None:
         return _lobpcg_floor(found)
-    summary = problem.known(
-        lambda key: (
-            key == ("certify", "spectral")
-            or (isinstance(key, tuple) and bool(key) and key[0] == "spectral_summary")
-        )
-    )
+    summary = problem.known(CheckKey.SPECTRAL, SummaryKey)
     return None if summary is None else _floor_of(problem, summary.lambda_1)
 
 
@@ -349,7 +368,7 @@ def _preconditioned_lambda_1(
     if preconditioner is None or problem.n <= PRECONDITIONED_MIN_NODES:
         return None
     found = problem.derived(
-        ("certify", "preconditioned"),
+        CheckKey.PRECONDITIONED,
         lambda: preconditioned_lambda_1(problem, preconditioner),
         keep=True,
         graph=True,
@@ -364,7 +383,7 @@ def _lobpcg_floor(found: tuple[float, int]) -> tuple[float, str]:
 
 def _spectral_lambda_1(problem: Problem) -> tuple[float, str]:
     summary = problem.derived(
-        ("certify", "spectral"),
+        CheckKey.SPECTRAL,
         lambda: spectral_summary(problem, diameter="bound"),
         keep=True,
         graph=True,

@@ -36,6 +36,7 @@ import networkx as nx
 import numpy as np
 import scipy.sparse as sp
 
+from relest_opt.core.derived import DerivedCache
 from relest_opt.core.errors import InvalidProblem, PrecisionWarning
 from relest_opt.core.files import parse
 from relest_opt.core.graph import GraphIndex, is_bipartite, laplacian, symmetric_adjacency
@@ -173,11 +174,7 @@ class Problem:
         self.weights = _frozen(weights.astype(float))
         self.true_states = None if true_states is None else _frozen(true_states)
         self.origin: dict[str, Any] = dict(origin or {})
-        self._derived: dict[Hashable, Any] = {}
-        self._kept: dict[Hashable, Any] = {}
-        # quantities of L alone (derived, kept), shared with the coordinates (`coordinate`)
-        self._of_graph: tuple[dict[Hashable, Any], dict[Hashable, Any]] = ({}, {})
-        self._providers: dict[str, Callable[[tuple, Callable[[], Any]], Any]] = {}
+        self._cache = DerivedCache()  # what derived() computed (core/derived.py)
         self._check_representable()
         self._warn_precision()
         self.anchor_index, self.anchor_values = _anchor_arrays(index, anchors)
@@ -475,39 +472,32 @@ class Problem:
         self, key: Hashable, compute: Callable[[], Any], *, keep: bool = False, graph: bool = False
     ) -> Any:
         """A quantity derived from the problem (e.g. a spectral summary), computed by
-        ``compute`` on first use and kept: a Problem never changes. ``keep=True`` survives
-        :meth:`forget_derived` (the core's own checks, which are never timed). ``graph=True``
-        marks a quantity of the weighted graph alone (``L``, its spectrum, its hop distances),
-        not of the measured values: a vector problem's coordinates (:meth:`coordinate`) share
-        it, so it is computed once for all of them."""
-        derived, kept = self._of_graph if graph else (self._derived, self._kept)
-        store = kept if keep else derived
-        if key not in store:
-            name = key[0] if isinstance(key, tuple) and key else None
-            provider = self._providers.get(name) if name is not None else None
-            store[key] = compute() if provider is None else provider(key, compute)
-        return store[key]
+        ``compute`` on first use and kept: a Problem never changes. ``key``: the core's are
+        typed (``spectral.SummaryKey``, ``certify.CheckKey``; :mod:`relest_opt.core.derived`),
+        a solver's any hashable. ``keep=True`` survives :meth:`forget_derived` (the core's own
+        checks, which are never timed). ``graph=True`` marks a quantity of the weighted graph
+        alone (``L``, its spectrum, its hop distances), not of the measured values: a vector
+        problem's coordinates (:meth:`coordinate`) share it, so it is computed once for all of
+        them."""
+        return self._cache.get(key, compute, keep=keep, graph=graph)
 
-    def provide(self, name: str, provider: Callable[[tuple, Callable[[], Any]], Any]) -> None:
-        """Compute the derived quantities whose key starts with ``name`` (e.g.
-        ``"spectral_bounds"``) as ``provider(key, compute)`` instead of ``compute()``: an MPI
+    def provide(self, kind: type, provider: Callable[[Any, Callable[[], Any]], Any]) -> None:
+        """Compute the derived quantities whose key is of type ``kind`` (e.g.
+        ``spectral.BoundsKey``) as ``provider(key, compute)`` instead of ``compute()``: an MPI
         run, whose ranks each hold part of the problem, computes the spectrum the schemes'
         parameters come from over its ranks (``relest_opt.parallel.mpi``)."""
-        self._providers[name] = provider
+        self._cache.provide(kind, provider)
 
-    def known(self, match: Callable[[Hashable], bool]) -> Any | None:
-        """The first quantity :meth:`derived` holds now whose key ``match`` accepts."""
-        for store in (self._kept, self._of_graph[1], self._derived, self._of_graph[0]):
-            for key, value in store.items():
-                if match(key):
-                    return value
-        return None
+    def known(self, *matches: Any) -> Any | None:
+        """The first quantity :meth:`derived` holds now whose key one of ``matches`` accepts:
+        a key type (``known(SummaryKey)``: any spectral summary), a key, or a predicate
+        ``match(key) -> bool``."""
+        return self._cache.known(*matches)
 
     def forget_derived(self) -> None:
         """Drop what :meth:`derived` kept (benchmarks time each design of parameters anew),
         except the core's own checks (``keep=True``)."""
-        self._derived.clear()
-        self._of_graph[0].clear()
+        self._cache.forget()
 
     # ------------------------------------------------------------------ vector states
     @property
@@ -595,7 +585,7 @@ class Problem:
         problem = type(self)(*pairs, **fields)
         problem.outlier_mask = mask
         if shared:
-            problem._of_graph = self._of_graph
+            problem._cache = self._cache.sharing_graph()
         return problem
 
     @cached_property

@@ -74,6 +74,23 @@ class SpectralSummary:
         return asdict(self)
 
 
+@dataclass(frozen=True)
+class SummaryKey:
+    """The key of a problem's :func:`spectral_summary` in ``problem.derived``."""
+
+    method: str
+    diameter: str
+
+
+@dataclass(frozen=True)
+class BoundsKey:
+    """The key of a problem's :func:`spectral_bounds` in ``problem.derived``."""
+
+    rtol: float
+    seed: int
+    max_steps: int | None
+
+
 def spectral_summary(
     graph: nx.Graph | Problem, *, method: str = "auto", diameter: str = "auto"
 ) -> SpectralSummary:
@@ -106,7 +123,7 @@ def spectral_summary(
     if isinstance(graph, Problem):  # computed once per (method, diameter): kept by the Problem
         problem = graph
         return problem.derived(
-            ("spectral_summary", method, diameter),
+            SummaryKey(method, diameter),
             lambda: _summary(
                 problem.adjacency,
                 problem.structure.adjacency,
@@ -390,7 +407,7 @@ def spectral_bounds(
     if not 0.0 < rtol < 1.0:
         raise InvalidProblem(f"spectral_bounds: rtol must be in (0, 1), got {rtol!r}")
     return problem.derived(
-        ("spectral_bounds", rtol, seed, max_steps),
+        BoundsKey(rtol, seed, max_steps),
         lambda: _bounds(problem, rtol, seed, max_steps),
         graph=True,
     )

@@ -73,6 +73,8 @@ from relest_opt.core.solve import Measured, checked_options, judge
 from relest_opt.core.solver import Solution, Trace
 from relest_opt.core.spectral import (
     BOUNDS_DENSE_MAX_NODES,
+    BoundsKey,
+    SummaryKey,
     lanczos_bounds,
     spectral_bounds,
     spectral_summary,
@@ -445,8 +447,8 @@ def _spectrum_over_ranks(
     costs = Costs()  # set-up messages: not the scheme's
     mine = plan_of.order[rows.lo : rows.hi]
 
-    def bounds(key: tuple, compute: Callable[[], Any]) -> Any:
-        _, rtol, seed, max_steps = key
+    def bounds(key: BoundsKey, compute: Callable[[], Any]) -> Any:
+        rtol, seed, max_steps = key.rtol, key.seed, key.max_steps
         if problem.n <= BOUNDS_DENSE_MAX_NODES:  # the exact values, on the whole problem
             return on_whole(
                 lambda whole: spectral_bounds(whole, rtol=rtol, seed=seed, max_steps=max_steps)
@@ -472,15 +474,16 @@ def _spectrum_over_ranks(
             matvec, dot, rows.degrees, start, problem.n, bipartite, rtol, max_steps
         )
 
-    def summary(key: tuple, compute: Callable[[], Any]) -> Any:
-        _, method, diameter = key
-        return on_whole(lambda whole: spectral_summary(whole, method=method, diameter=diameter))
+    def summary(key: SummaryKey, compute: Callable[[], Any]) -> Any:
+        return on_whole(
+            lambda whole: spectral_summary(whole, method=key.method, diameter=key.diameter)
+        )
 
     def on_whole(compute: Callable[[Problem], Any]) -> Any:
         return _on_whole(comm, problem, compute)
 
-    problem.provide("spectral_bounds", bounds)
-    problem.provide("spectral_summary", summary)
+    problem.provide(BoundsKey, bounds)
+    problem.provide(SummaryKey, summary)
 
 
 def _on_whole(comm: Any, part: RankProblem, compute: Callable[[Problem], Any]) -> Any:

@@ -44,6 +44,7 @@ from relest_opt.core.graph import eccentricity
 from relest_opt.core.linalg import EPS, safe_norm, spd_lu
 from relest_opt.core.linalg import PRECISION_SPREAD as PRECISION_SPREAD  # its first home, kept
 from relest_opt.core.problem import Problem
+from relest_opt.core.problem_like import ProblemLike
 from relest_opt.core.spectral import (
     GEOMETRIC_DIAMETER,
     SummaryKey,
@@ -197,7 +198,7 @@ def error_bound(
 
 
 def bound_of(
-    problem: Problem,
+    problem: ProblemLike,
     parts: Ingredients,
     *,
     spectral: bool = True,
@@ -208,8 +209,9 @@ def bound_of(
 
     ``problem`` gives the graph (``n``, ``structure``: the hop distances of Chung's bound)
     and keeps what is computed; ``lambda_1``, when given, computes the spectral ``l_1``
-    instead of the problem (an MPI run's ranks each hold only part of it:
-    :func:`spectral_lambda_1` on the whole problem, on one rank)."""
+    instead of the problem, which may then be any
+    :class:`~relest_opt.core.problem_like.ProblemLike` (an MPI run's ranks each hold only
+    part of it: :func:`spectral_lambda_1` on the whole problem, on one rank)."""
     if parts.xt == 0.0:
         if parts.data > 0:  # the measurements cancel to 0 in float64: x* need not be 0
             return ErrorBound(math.inf, math.inf, math.inf, CANCELLED)
@@ -241,7 +243,7 @@ def spectral_lambda_1(problem: Problem) -> tuple[float, str]:
     return _anchored_lambda(problem) if problem.anchored else _spectral_lambda_1(problem)
 
 
-def _anchored_floor(problem: Problem, parts: Ingredients) -> tuple[float, str]:
+def _anchored_floor(problem: ProblemLike, parts: Ingredients) -> tuple[float, str]:
     """``l_min(D^-1/2 L_FF D^-1/2) >= w_min / (h vol_F)``, ``h`` the largest hop distance to
     the nearest anchor (Chung's path argument with the anchors at 0)."""
 
@@ -317,7 +319,7 @@ def _row_count(problem: Problem) -> float:
     )
 
 
-def _chung_floor(problem: Problem, parts: Ingredients) -> tuple[float, str]:
+def _chung_floor(problem: ProblemLike, parts: Ingredients) -> tuple[float, str]:
     """Chung's ``l_1 >= w_min / (diam vol)``, the diameter bounded by twice the
     eccentricity of node 0 (one breadth-first search)."""
 
@@ -329,7 +331,7 @@ def _chung_floor(problem: Problem, parts: Ingredients) -> tuple[float, str]:
     return problem.derived(CheckKey.CHUNG, compute, keep=True, graph=True)
 
 
-def _affordable(problem: Problem) -> bool:
+def _affordable(problem: ProblemLike) -> bool:
     """Whether computing ``l_1`` costs at most seconds: any graph up to
     :data:`SPECTRAL_MAX_NODES`, geometric ones (paths, rings, grids: cheap factorizations,
     which shift-invert uses) up to :data:`GEOMETRIC_MAX_NODES`."""
@@ -339,7 +341,7 @@ def _affordable(problem: Problem) -> bool:
     return n <= GEOMETRIC_MAX_NODES and _eccentricity(problem) > GEOMETRIC_DIAMETER * math.log2(n)
 
 
-def _eccentricity(problem: Problem) -> float:
+def _eccentricity(problem: ProblemLike) -> float:
     """Hops from node 0 to the farthest node (a lower bound on the diameter, half an upper)."""
     return problem.derived(
         CheckKey.ECCENTRICITY,
@@ -349,7 +351,7 @@ def _eccentricity(problem: Problem) -> float:
     )
 
 
-def _known_lambda_1(problem: Problem) -> tuple[float, str] | None:
+def _known_lambda_1(problem: ProblemLike) -> tuple[float, str] | None:
     """A floor on ``l_1`` from what the problem knows already: preconditioned LOBPCG's, else
     any spectral summary of its graph (the check's own, or one a solver computed)."""
     found = problem.known(CheckKey.PRECONDITIONED)
@@ -363,7 +365,7 @@ PRECONDITIONED_MIN_NODES = 1000  # below, the dense spectrum costs milliseconds
 
 
 def _preconditioned_lambda_1(
-    problem: Problem, preconditioner: Callable[[np.ndarray], np.ndarray] | None
+    problem: ProblemLike, preconditioner: Callable[[np.ndarray], np.ndarray] | None
 ) -> tuple[float, str] | None:
     if preconditioner is None or problem.n <= PRECONDITIONED_MIN_NODES:
         return None
@@ -391,6 +393,6 @@ def _spectral_lambda_1(problem: Problem) -> tuple[float, str]:
     return _floor_of(problem, summary.lambda_1)
 
 
-def _floor_of(problem: Problem, lambda_1: float) -> tuple[float, str]:
+def _floor_of(problem: ProblemLike, lambda_1: float) -> tuple[float, str]:
     """A computed ``l_1`` less its own round-off (``n eps l_max``, ``l_max <= 2``)."""
     return max(lambda_1 - 2.0 * problem.n * EPS, 0.0), "spectral l_1"

@@ -481,13 +481,6 @@ class Problem:
         them."""
         return self._cache.get(key, compute, keep=keep, graph=graph)
 
-    def provide(self, kind: type, provider: Callable[[Any, Callable[[], Any]], Any]) -> None:
-        """Compute the derived quantities whose key is of type ``kind`` (e.g.
-        ``spectral.BoundsKey``) as ``provider(key, compute)`` instead of ``compute()``: an MPI
-        run, whose ranks each hold part of the problem, computes the spectrum the schemes'
-        parameters come from over its ranks (``relest_opt.parallel.mpi``)."""
-        self._cache.provide(kind, provider)
-
     def known(self, *matches: Any) -> Any | None:
         """The first quantity :meth:`derived` holds now whose key one of ``matches`` accepts:
         a key type (``known(SummaryKey)``: any spectral summary), a key, or a predicate

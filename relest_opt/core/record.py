@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 
 from relest_opt.core.agreement import Agreement
-from relest_opt.core.problem import Problem
+from relest_opt.core.problem_like import ProblemLike
 from relest_opt.core.solver import Solution
 
 RECORD_VERSION = 1
@@ -99,7 +99,7 @@ class Record:
         record.update(solution_fields(solution))
         return record
 
-    def describe(self, problem: Problem) -> Record:
+    def describe(self, problem: ProblemLike) -> Record:
         """Fill the problem's description (graph spec, size, seed, noise) from ``problem``."""
         spec = problem.graph.graph.get("spec", "") if problem.graph is not None else ""
         self.update(

@@ -26,6 +26,7 @@ from relest_opt.core.certify import (
 )
 from relest_opt.core.errors import InvalidProblem, RelestError, SolverFailed
 from relest_opt.core.problem import Problem
+from relest_opt.core.problem_like import ProblemLike
 from relest_opt.core.registry import declaring, instantiate
 from relest_opt.core.robust import (
     active_loss,
@@ -211,7 +212,7 @@ class Measured:
 
 
 def judge(
-    problem: Problem,
+    problem: ProblemLike,
     impl: Solver,
     options: Mapping[str, Any],
     outcome: Outcome,
@@ -223,7 +224,9 @@ def judge(
 
     ``measured``: the residual and error bound of ``outcome.x`` computed elsewhere, by the
     core's own formulas (an MPI run's ranks, each from its rows; ``relest_opt.parallel.mpi``),
-    where ``problem`` does not hold the whole matrices; the verdict is the same."""
+    where ``problem`` does not hold the whole matrices; the verdict is the same. ``problem``
+    is a :class:`Problem`, or with ``measured`` any
+    :class:`~relest_opt.core.problem_like.ProblemLike` (a rank's part)."""
     try:
         x = np.asarray(outcome.x, dtype=float)
     except (TypeError, ValueError) as exc:
@@ -307,7 +310,7 @@ def judge(
     )
 
 
-def _keeps_anchors(problem: Problem, x: np.ndarray, tol: float) -> bool:
+def _keeps_anchors(problem: ProblemLike, x: np.ndarray, tol: float) -> bool:
     """The anchors kept to the solver's tolerance (a QP backend meets ``x[A] = a`` as a
     constraint, to its own accuracy), relative to the anchors' own size."""
     a = problem.anchor_values
@@ -371,7 +374,7 @@ def _certified_robust(
 
 
 def checked_options(
-    problem: Problem, solver: str | type[Solver] | Solver, options: Mapping[str, Any]
+    problem: ProblemLike, solver: str | type[Solver] | Solver, options: Mapping[str, Any]
 ) -> tuple[Solver, dict[str, Any]]:
     """The solver instance and its options merged with the defaults and validated for
     ``problem``: what :func:`solve` does before any work (raises InvalidOption)."""

@@ -35,6 +35,7 @@ from relest_opt.core.errors import InvalidProblem
 from relest_opt.core.graph import GraphIndex, is_bipartite, normalized_laplacian
 from relest_opt.core.linalg import GroundedFactorization, spd_lu
 from relest_opt.core.problem import Problem
+from relest_opt.core.problem_like import ProblemLike
 
 DENSE_MAX_NODES = 1000
 EXACT_DIAMETER_MAX_NODES = 5000
@@ -92,7 +93,7 @@ class BoundsKey:
 
 
 def spectral_summary(
-    graph: nx.Graph | Problem, *, method: str = "auto", diameter: str = "auto"
+    graph: nx.Graph | ProblemLike, *, method: str = "auto", diameter: str = "auto"
 ) -> SpectralSummary:
     """Spectral summary of a graph, or of a Problem's (weighted) Laplacian.
 
@@ -100,7 +101,9 @@ def spectral_summary(
     ----------
     graph
         A connected networkx graph, or a Problem (its weighted ``L`` is used, so weighted and
-        one-way measurements are accounted for).
+        one-way measurements are accounted for; kept by it), or any
+        :class:`~relest_opt.core.problem_like.ProblemLike` that provides its summary (an MPI
+        rank's part).
     method
         ``"dense"`` (``eigvalsh``), ``"sparse"`` (Lanczos for ``l_{n-1}``; Lanczos on the
         deflated operator for ``l_1``, with shift-invert by a grounded factorization when
@@ -120,7 +123,7 @@ def spectral_summary(
         raise InvalidProblem(f"method must be 'auto', 'dense' or 'sparse', got {method!r}")
     if diameter not in ("auto", "exact", "bound"):
         raise InvalidProblem(f"diameter must be 'auto', 'exact' or 'bound', got {diameter!r}")
-    if isinstance(graph, Problem):  # computed once per (method, diameter): kept by the Problem
+    if not isinstance(graph, nx.Graph):  # a problem's: once per (method, diameter), kept
         problem = graph
         return problem.derived(
             SummaryKey(method, diameter),
@@ -368,7 +371,7 @@ class SpectralBounds:
 
 
 def spectral_bounds(
-    problem: Problem,
+    problem: ProblemLike,
     *,
     rtol: float = BOUNDS_RTOL,
     seed: int = BOUNDS_SEED,
@@ -393,7 +396,8 @@ def spectral_bounds(
     values: 22 s), bounds [1.015 l_1, 1.007 l_max]; a 316 x 316 grid, 785 steps in 0.8 s
     (exact: 1.6 s), [0.98 l_1, 2] (``docs/design.md``, "Cheap spectral set-up"). Not a
     certificate: the error bound of the core never
-    uses these values. Kept on the problem (``problem.derived``).
+    uses these values. Kept on the problem (``problem.derived``), which may provide them
+    instead (an MPI rank's part computes them over the ranks).
 
     Examples
     --------

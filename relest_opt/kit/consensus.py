@@ -32,6 +32,7 @@ from relest_opt.core import options
 from relest_opt.core.iteration import Run, Steps, iterate, loop_options
 from relest_opt.core.options import Option
 from relest_opt.core.problem import Problem
+from relest_opt.core.problem_like import ProblemLike
 from relest_opt.core.solver import Outcome, Solver, tolerance
 
 CONSENSUS_OPTIONS: Mapping[str, Option] = {
@@ -118,9 +119,10 @@ class ConsensusScheme(Solver):
         return fused_step(model.F, model.u)
 
     @abc.abstractmethod
-    def plan(self, problem: Problem, options: Mapping[str, Any], x0: np.ndarray) -> Plan:
+    def plan(self, problem: ProblemLike, options: Mapping[str, Any], x0: np.ndarray) -> Plan:
         """The scheme's parameters for this problem and start (build time: may use the
-        spectrum)."""
+        spectrum, through ``spectral_bounds``, ``spectral_summary``: an MPI rank's part of
+        the problem provides it)."""
 
     def build(self, problem: Problem, options: Mapping[str, Any]) -> Model:
         x0 = np.zeros(problem.n) if options["x0"] is None else np.array(options["x0"])
@@ -238,7 +240,7 @@ def hold_rows(
     return F, np.where(held, 0.0, u)
 
 
-def step_budget(options: Mapping[str, Any], plan: Plan, problem: Problem) -> int:
+def step_budget(options: Mapping[str, Any], plan: Plan, problem: ProblemLike) -> int:
     """``max_iter`` itself, or for ``"auto"`` twice the steps the plan's predicted rate ``rho``
     needs to bring the residual down by ``tol`` (``ln tol / ln rho``), within
     ``[10 000, 10^6]``; 10 000 when no rate is predicted (Sigma_0, which computes no
@@ -288,7 +290,7 @@ def fused_step(F: sp.csr_array, u: np.ndarray) -> Callable[[np.ndarray, np.ndarr
 
 
 def metropolis_weights(
-    problem: Problem, block: tuple[int, int] | None = None, order: np.ndarray | None = None
+    problem: ProblemLike, block: tuple[int, int] | None = None, order: np.ndarray | None = None
 ) -> sp.csr_array:
     """``W`` with ``W_ij = 1 / (1 + max(d_i, d_j))`` on edges and the rest on the diagonal.
 

@@ -63,6 +63,7 @@ from relest_opt.core.certify import (
     rounding_scale,
     spectral_lambda_1,
 )
+from relest_opt.core.derived import DerivedCache
 from relest_opt.core.errors import InvalidOption, InvalidProblem
 from relest_opt.core.graph import GraphIndex, laplacian
 from relest_opt.core.iteration import Run, iteration_cap
@@ -139,24 +140,20 @@ def layout(comm: Any, index: GraphIndex, method: str) -> Layout:
     return Layout(method, order, np.concatenate([[0], np.cumsum(counts)]).astype(np.int64))
 
 
-# what a rank's part answers as the whole problem would: its size, graph, anchors and caches
-PART_ATTRIBUTES = frozenset(
-    {"nodes", "n", "m", "n_measurements", "structure", "is_bipartite", "derived", "provide",
-     "known", "forget_derived", "dim", "anchored", "anchors", "free_index", "index_of",
-     "states_by_label", "check_vector", "graph", "origin", "true_states", "outlier_mask",
-     "anchor_index", "anchor_values", "src", "dst", "values", "weights"}
-)  # fmt: skip
+class RankProblem:
+    """A rank's part of a problem, a :class:`~relest_opt.core.problem_like.ProblemLike`: the
+    whole graph's structure (index arrays, on every rank), its size, anchors and true states,
+    the derived quantities the core keeps (the spectra computed over the ranks, the error
+    bound's constants), and only the measured pairs that touch the rank's nodes (``src``,
+    ``dst``, ``values``, ``weights``: those pairs, in the whole problem's order). Whatever
+    needs all the pairs (the matrices, the gradient, the residual: the other members of a
+    Problem) is refused with :class:`InvalidProblem` rather than computed from a part; the
+    schemes' spectrum and the core's check are computed over the ranks (:func:`run`), and
+    where they need the whole problem (exact spectra, the error bound's ``l_1`` at the sizes
+    the core computes it), rank 0 builds it (``whole``) and broadcasts the numbers."""
 
-
-class RankProblem(Problem):
-    """A rank's part of a problem: the whole graph's structure (index arrays, on every rank),
-    its size, anchors and true states, and only the measured pairs that touch the rank's
-    nodes (``src``, ``dst``, ``values``, ``weights``: those pairs, in the whole problem's
-    order). Whatever needs all the pairs (the matrices, the gradient, the residual) is
-    refused with :class:`InvalidProblem` rather than computed from a part; the schemes'
-    spectrum and the core's check are computed over the ranks (:func:`run`), and where they
-    need the whole problem (exact spectra, the error bound's ``l_1`` at the sizes the core
-    computes it), rank 0 builds it (``whole``) and broadcasts the numbers."""
+    graph = None  # built from index arrays: no networkx graph
+    outlier_mask = None  # a part knows of no planted outliers
 
     def __init__(
         self,
@@ -172,17 +169,77 @@ class RankProblem(Problem):
         true_states: np.ndarray | None = None,
     ) -> None:
         src, dst, values, weights = pairs
-        super().__init__(
+        # the rank's pairs on the whole graph: a Problem's checks of them, its anchors' facts
+        self._pairs = Problem(
             index, src, dst, values, weights, true_states=true_states, origin=origin,
             anchors=anchors,
         )  # fmt: skip
-        self._measurements = int(n_measurements)
+        self.structure = index
+        self.src, self.dst = self._pairs.src, self._pairs.dst
+        self.values, self.weights = self._pairs.values, self._pairs.weights
+        self.origin, self.true_states = self._pairs.origin, self._pairs.true_states
+        self.anchor_index, self.anchor_values = self._pairs.anchor_index, self._pairs.anchor_values
+        self.n_measurements = int(n_measurements)  # the whole problem's, not this part's
         self.layout, self.rank, self._whole = plan_of, rank, whole
         self._built: Problem | None = None
+        self._cache = DerivedCache()
 
     @property
-    def n_measurements(self) -> int:  # the whole problem's, not this part's
-        return self._measurements
+    def nodes(self) -> tuple[Hashable, ...]:
+        return self.structure.nodes
+
+    @property
+    def n(self) -> int:
+        return self.structure.n
+
+    @property
+    def m(self) -> int:
+        return self.structure.m
+
+    @property
+    def dim(self) -> int:
+        return self._pairs.dim
+
+    @property
+    def anchored(self) -> bool:
+        return self._pairs.anchored
+
+    @property
+    def anchors(self) -> dict[Hashable, float]:
+        return self._pairs.anchors
+
+    @property
+    def free_index(self) -> np.ndarray:
+        return self._pairs.free_index
+
+    @property
+    def is_bipartite(self) -> bool:
+        return self._pairs.is_bipartite  # of the structure: the whole graph's
+
+    def check_vector(self, x: Any, name: str = "x") -> np.ndarray:
+        return self._pairs.check_vector(x, name)
+
+    def index_of(self, label: Hashable) -> int:
+        return self._pairs.index_of(label)
+
+    def states_by_label(self, x: np.ndarray) -> dict[Hashable, Any]:
+        return self._pairs.states_by_label(x)
+
+    def derived(
+        self, key: Hashable, compute: Callable[[], Any], *, keep: bool = False, graph: bool = False
+    ) -> Any:
+        return self._cache.get(key, compute, keep=keep, graph=graph)
+
+    def known(self, *matches: Any) -> Any | None:
+        return self._cache.known(*matches)
+
+    def forget_derived(self) -> None:
+        self._cache.forget()
+
+    def provide(self, kind: type, provider: Callable[[Any, Callable[[], Any]], Any]) -> None:
+        """Compute the derived quantities whose key is of type ``kind`` as
+        ``provider(key, compute)``: over the ranks (:func:`_spectrum_over_ranks`)."""
+        self._cache.provide(kind, provider)
 
     def whole(self) -> Problem:
         """The whole problem (rank 0 only): built the first time a number needs every pair
@@ -193,24 +250,22 @@ class RankProblem(Problem):
             self._built = self._whole()
         return self._built
 
-    def __repr__(self) -> str:
-        return f"RankProblem(rank={self.rank}, pairs={self.src.size}, of {Problem.__repr__(self)})"
-
-
-def _refused(name: str) -> property:
-    def refuse(self: RankProblem) -> Any:
+    def __getattr__(self, name: str) -> Any:  # only for names the part does not have
+        if name.startswith("_") or not hasattr(Problem, name):
+            raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}")
         raise InvalidProblem(
             f"Problem.{name} needs all the measurements; rank {self.rank} of an MPI run holds "
             f"only the {self.src.size} pairs that touch its nodes (compute it over the ranks, "
             "or on the whole problem)"
         )
 
-    return property(refuse)
-
-
-for _name in dir(Problem):
-    if not _name.startswith("_") and _name not in PART_ATTRIBUTES:
-        setattr(RankProblem, _name, _refused(_name))
+    def __repr__(self) -> str:
+        anchors = f"anchors={self.anchor_index.size}, " if self.anchored else ""
+        return (
+            f"RankProblem(rank={self.rank}, pairs={self.src.size}, of Problem(n={self.n}, "
+            f"edges={self.m}, measurements={self.n_measurements}, {anchors}"
+            f"origin={self.origin}))"
+        )
 
 
 def _owned(plan_of: Layout, n: int, rank: int) -> Callable[[np.ndarray, np.ndarray], np.ndarray]:
@@ -304,7 +359,7 @@ class Rows:
         return F, (1.0 - eta) * u0
 
 
-def rows_of(problem: Problem, plan_of: Layout, rank: int) -> Rows:
+def rows_of(problem: RankProblem, plan_of: Layout, rank: int) -> Rows:
     """Rank ``rank``'s :class:`Rows`, from the measured pairs that touch its nodes only: no
     n x n matrix is formed.
 
@@ -436,7 +491,7 @@ def _exchange(comm: Any, part: Halo, x: np.ndarray, ext: np.ndarray, costs: Cost
 
 
 def _spectrum_over_ranks(
-    comm: Any, problem: Problem, plan_of: Layout, rows: Rows, part: Halo
+    comm: Any, problem: RankProblem, plan_of: Layout, rows: Rows, part: Halo
 ) -> None:
     """Let the schemes' ``plan`` get its spectrum over the ranks (``Problem.provide``):
     ``spectral_bounds`` by :func:`lanczos_bounds` on these rows of ``Lsym = D^-1/2 L D^-1/2``
@@ -469,7 +524,7 @@ def _spectrum_over_ranks(
             return comm.allreduce(float(a @ b), op=MPI.SUM)
 
         start = np.random.default_rng(seed).standard_normal(problem.n)[mine]
-        bipartite = problem.__dict__.get("is_bipartite", False)
+        bipartite = problem._pairs.__dict__.get("is_bipartite", False)  # if known
         return lanczos_bounds(
             matvec, dot, rows.degrees, start, problem.n, bipartite, rtol, max_steps
         )
@@ -743,7 +798,7 @@ def _finish(comm, problem, impl, merged, x, t, costs, part, residuals, every, co
 
 def _cg(
     comm: Any,
-    problem: Problem,
+    problem: RankProblem,
     impl: Any,
     merged: Mapping[str, Any],
     started: float,

@@ -470,6 +470,46 @@ def test_every_expanded_entry_is_checked_before_any_run(change, message):
         _definition(["sparse-direct"], **change)
 
 
+SPECTRA = {"label": "spectra", "measure": "spectra"}
+
+
+@pytest.mark.parametrize(
+    ("entry", "message"),
+    [
+        ({**SPECTRA, "options": {"draws": 0}}, "draws=0 is not accepted"),
+        ({**SPECTRA, "options": {"rounds": 3}}, "does not accept option.s. rounds"),
+        ({"measure": "spectra"}, "needs a 'label'"),
+        ({**SPECTRA, "name": "sigma-eta"}, "needs no solver: omit 'name'"),
+        ({**SPECTRA, "tight": True}, "accuracy tiers are a solver's"),
+        ({"label": "c", "measure": "convergence"}, "needs a solver: give 'name'"),
+        ({"label": "r", "measure": "ring-closed-forms", "options": {"at": [2]}}, "at=.2."),
+    ],
+)
+def test_a_measurement_without_a_solver_is_checked_by_its_own_schema(entry, message):
+    data = {"name": "t", "graphs": [{"family": "ring", "spec": "ring:{n}", "sizes": [30]}]}
+    with pytest.raises(InvalidDefinition, match=message):
+        parse_definition({**data, "solvers": [entry]})
+
+
+def test_a_measurement_without_a_solver_is_its_own_run(tmp_path):
+    """No name: the record's solver is empty, its status ``measured`` (a success), what it
+    measured in ``info``; draws of a random family are one run."""
+    data = {
+        "name": "t",
+        "graphs": [{"family": "er", "spec": "er:20:0.3:seed={seed}", "sizes": [20]}],
+        "solvers": [{**SPECTRA, "options": {"draws": 4}}],
+    }
+    (record,) = run_sweep(
+        parse_definition(data), ResultStore(tmp_path / "r.sqlite"), executors.local()
+    )
+    assert record.solver == "" and record.label == "spectra" and record.status == "measured"
+    assert record.success and record.agree is None and record.info["measure"] == "spectra"
+    assert (
+        record.info["drawn"]["seeds"] == [0, 1, 2, 3] and len(record.info["drawn"]["eta_star"]) == 4
+    )
+    assert record.info["diameter"] == record.info["drawn"]["diameter"][0]
+
+
 def test_a_run_that_raises_is_recorded_with_its_true_reason(bad_solvers):
     record = _one_run(f"{bad_solvers}:Raises", "raises", references=())
     assert (

@@ -10,7 +10,8 @@ memory) comes back as a record with ``success = False`` and the reason in ``note
 
 A run is a success only when the core's status is ``converged`` (the solver claimed success
 and the core's own residual check agreed) and the estimate agrees with the reference in a
-common gauge (:func:`relest_opt.agreement`).
+common gauge (:func:`relest_opt.agreement`), or when it is a measurement that needs no solver
+(a spectral summary) and finished: its status is ``measured``, with nothing to check.
 
 Results travel on a dedicated pipe, so what solvers print on stdout cannot corrupt them;
 the child's stderr is kept (its tail goes into ``note`` when the child dies). Plain
@@ -178,7 +179,8 @@ def run_isolated(task: Task, pool: WorkerPool | None = None) -> Record:
             record.note = "; ".join(part for part in (record.note, ignored) if part)
     record.update(
         wall_time=time.monotonic() - started,
-        success=record.status == "converged" and record.agree is True,
+        success=(record.status == "converged" and record.agree is True)
+        or record.status == "measured",
         finished_at=time.strftime("%Y-%m-%dT%H:%M:%S%z"),
         runner_pid=os.getpid(),
     )
@@ -451,12 +453,14 @@ def _child(task: Task, send: Any) -> None:
                 "machine": machine_info(),
             }
         )
-        solver = resolve_solver(task.solver)
-        solutions, measured = [], None
+        solver = resolve_solver(task.solver) if task.solver else None  # None: no solver
+        solutions, measured, seconds = [], None, []
         for _ in range(task.repeats):
             problem.forget_derived()  # each repeat designs its parameters anew (no cached spectrum)
             if task.measure:
+                start = time.perf_counter()
                 measured = _measured(task, problem, solver)
+                seconds.append(time.perf_counter() - start)
                 solutions.append(measured.solution)
             else:
                 solutions.append(ro.solve(problem, solver, **task.options))
@@ -473,6 +477,18 @@ def _child(task: Task, send: Any) -> None:
         return
     except Exception as exc:
         send({"status": "failed", "note": f"{type(exc).__name__}: {exc}"[:300]})
+        return
+    if measured is not None and measured.solution is None:  # a measurement without a solver
+        info = {**measured.info, "measure": task.measure}
+        send(
+            {
+                "status": "measured",
+                "info": info,
+                "solve_times": seconds,
+                "solve_time": statistics.median(seconds),
+                "peak_rss_mib": _rss_mib(),
+            }
+        )
         return
     last = solutions[-1]
     fields = solution_fields(last)

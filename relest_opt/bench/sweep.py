@@ -40,6 +40,12 @@ quick`` works from any directory)::
                                 # (the error at every checked step, messages, ...) instead of
                                 # a timed solve; what it measures goes into the record's info
 
+    [[solvers]]                 # a measurement that needs no solver (a spectral summary):
+    label = "spectra"           # no name, so the label is required (the record's solver is
+    measure = "spectra"         # empty, its status "measured"); the options are checked
+    options = { draws = 200 }   # against the measurement's own schema (Measure.schema);
+                                # no accuracy tiers (it runs once, whatever the sweep's)
+
 Everything is checked before the first run (:func:`load_definition`): unknown keys, solvers,
 graph families and options are refused naming the entry. Runs go smallest size first; a
 solver that times out on a family is not run at larger sizes of it (recorded ``skipped``).
@@ -437,6 +443,8 @@ def _check_spec(spec: str, where: str, build: bool = False) -> None:
 def _solver(data: Any, where: str, tiers: Sequence[str] = ("default",)) -> list[SolverEntry]:
     """The entry at each accuracy tier it runs at (its own ``accuracy``, else the sweep's)."""
     _known_keys(data, SOLVER_KEYS, where)
+    if "name" not in data and data.get("measure"):
+        return [_solver_free(data, where)]
     name = _text(data, "name", where)
     options = data.get("options", {})
     tight = data.get("tight", False)
@@ -451,6 +459,10 @@ def _solver(data: Any, where: str, tiers: Sequence[str] = ("default",)) -> list[
     declared = _check_solver(name, {}, where)  # {tier: options}
     label = str(data.get("label", name))
     families, measure = _families(data, where), _measure(data, where)
+    if measure and not _measures()[measure].needs_solver:
+        raise InvalidDefinition(
+            f"{where}: measure {measure!r} needs no solver: omit 'name' (and give a 'label')"
+        )
     entries = []
     for tier in chosen:
         merged = {**declared[tier], **options}  # the entry's options over the tier's
@@ -470,15 +482,48 @@ def _families(data: Mapping[str, Any], where: str) -> tuple[str, ...] | None:
     return tuple(_text({"family": f}, "family", where) for f in families)
 
 
-def _measure(data: Mapping[str, Any], where: str) -> str:
+def _measures() -> Mapping[str, Any]:
     from relest_opt.bench.measures import MEASURES
 
+    return MEASURES
+
+
+def _measure(data: Mapping[str, Any], where: str) -> str:
     measure = data.get("measure", "")
-    if measure and measure not in MEASURES:
+    if measure and measure not in _measures():
         raise InvalidDefinition(
-            f"{where}: measure must be one of {', '.join(MEASURES)}, got {measure!r}"
+            f"{where}: measure must be one of {', '.join(_measures())}, got {measure!r}"
         )
     return measure
+
+
+def _solver_free(data: Mapping[str, Any], where: str) -> SolverEntry:
+    """An entry without ``name``: a measurement that needs no solver, its options checked
+    against the measurement's schema."""
+    measure = _measure(data, where)
+    if _measures()[measure].needs_solver:
+        raise InvalidDefinition(f"{where}: measure {measure!r} needs a solver: give 'name'")
+    if "label" not in data:
+        raise InvalidDefinition(
+            f"{where}: an entry without 'name' (measure {measure!r}, no solver) needs a 'label'"
+        )
+    tiered = sorted({"accuracy", "tight"} & set(data))
+    if tiered:
+        raise InvalidDefinition(
+            f"{where}: {', '.join(tiered)}: accuracy tiers are a solver's; measure "
+            f"{measure!r} runs no solver"
+        )
+    options = data.get("options", {})
+    if not isinstance(options, Mapping):
+        raise InvalidDefinition(f"{where}: options of measure {measure!r} must be a table")
+    try:
+        _measures()[measure].check(options)
+    except RelestError as exc:
+        raise InvalidDefinition(f"{where}: {exc}") from None
+    label = _text(data, "label", where)
+    return SolverEntry(
+        "", label, dict(options), _max_n(data, where, True), _families(data, where), measure
+    )
 
 
 def _reference(data: Any, where: str) -> Reference:

@@ -1,14 +1,16 @@
-"""Issue 4: the paper's reproducible claims, and the report generator itself."""
+"""The paper's reproducible claims, and its report: the sweep ``paper`` run by the engine,
+its records rendered."""
 
 import pytest
 
 import relest_opt as ro
-from relest_opt.reports.paper import FIXED, RANDOM, SMALL, write
+from relest_opt.bench.sweep import read_definition
+from relest_opt.graphs import from_spec
 
 NETWORKS = {
-    **{k: v(0) for k, v in FIXED.items()},
-    **{k: v(0) for k, v in RANDOM.items()},
-    **{k: v() for k, v in SMALL.items()},
+    graph["family"]: from_spec(graph["spec"].format(seed=0, n=graph["sizes"][0]))
+    for graph in read_definition("paper")[0]["graphs"]
+    if graph["family"] not in ("ring", "P3")
 }
 
 
@@ -26,13 +28,81 @@ def test_distributed_schemes_reach_the_centralized_solution_where_theory_says(na
     assert ro.agreement(problem, ref, sigma_eta).agree
 
 
-def test_report_is_complete_and_deterministic(tmp_path):
-    first_paths = write(tmp_path / "a", draws=3)
-    assert all(path.is_file() for path in first_paths)
-    first, second = first_paths[0].read_text(), write(tmp_path / "b", draws=3)[0].read_text()
-    assert first == second
+@pytest.fixture(scope="module")
+def swept(tmp_path_factory):
+    """The sweep ``paper`` on smaller inputs (3 draws per random family, the rings up to
+    C_40), run by the engine into a store: its records and the store."""
+    from relest_opt.bench import executors
+    from relest_opt.bench.store import ResultStore
+    from relest_opt.bench.sweep import parse_definition, run_sweep
+
+    data, source = read_definition("paper")
+    data["graphs"] = [{**g, "sizes": [40]} if g["family"] == "ring" else g for g in data["graphs"]]
+    for entry in data["solvers"]:
+        if "draws" in entry.get("options", {}):
+            entry["options"] = {**entry["options"], "draws": 3}
+    definition = parse_definition(data, source=source)
+    store = ResultStore(tmp_path_factory.mktemp("paper") / "paper.sqlite")
+    records = run_sweep(definition, store, executors.local())
+    return definition, store, records
+
+
+def test_the_report_renders_the_runs_of_its_sweep(swept, tmp_path):
+    """Every number of the report comes from a stored run: the fixed constructions of Table II
+    give the paper's printed values, Sigma_eta* needs 334 steps to 1e-8 on C36(1,2) (as the
+    report printed when it ran its own solves), Sigma_0 does not converge on the bipartite
+    graph, and eq. (25)'s bound fails on the path P3."""
+    from relest_opt.reports import paper
+
+    definition, store, records = swept
+    assert len(records) == len(definition.tasks()) == 35
+    measured = [r for r in records if r.solver == ""]
+    assert measured and all(r.status == "measured" and r.success for r in measured)
+    assert all(r.success for r in records if r.label == paper.SIGMA_ETA_FULL)
+    paths = paper.write(tmp_path / "a", store.records(), "relest-opt reproduce")
+    text = paths[0].read_text()
     for heading in ("Table I", "Figure 2", "Table II", "Figures 3-4", "Findings"):
-        assert f"## {heading}" in first
-    for figure in ("fig1_ring_rate.png", "fig2_small_topologies.png", "fig34_cost_36_nodes.png"):
+        assert f"## {heading}" in text
+    for figure in paper.FIGURES:
         assert (tmp_path / "a" / figure).stat().st_size > 10_000
-    assert "K36 | 1 / 1 |" in first and "Gamma36(3) | 6 / 6 |" in first
+    assert "K36 | 1 / 1 |" in text and "Gamma36(3) | 6 / 6 |" in text
+    assert "| C36(1,2) | 9 / 9 | 0.0000 / 0.0000 | 0.9623 / 0.9623 | - / - |" in text
+    assert "| `lambda_1` |" in text and "| 0.015192 | 0.015231 | 0.014384 | 0.014419 |" in text
+    assert "| non-regular bipartite, n=5 | 0.2283 | no (bipartite) |" in text
+    assert "| C36(1,2) | 0.0000 | 334 | yes |" in text
+    assert "diameter 2, where eq. (25) gives r_eta* >= 0.50, yet r_eta* = 0.3333" in text
+    assert "3 draws per random family" in text and "35 runs of the sweep `paper`" in text
+    assert "checksum" in text
+
+
+def test_the_report_is_deterministic_and_a_rerun_redoes_nothing(swept, tmp_path):
+    from relest_opt.bench import executors
+    from relest_opt.bench.sweep import run_sweep
+    from relest_opt.reports import paper
+
+    definition, store, _ = swept
+    assert run_sweep(definition, store, executors.local()) == []
+    first = paper.write(tmp_path / "a", store.records(), "x")[0].read_text()
+    assert first == paper.write(tmp_path / "b", store.records(), "x")[0].read_text()
+
+
+def test_reproduce_draws_rewrites_the_definition_before_it_is_checked():
+    from relest_opt.bench.sweep import InvalidDefinition
+    from relest_opt.cli import reproduce
+
+    def draws(definition):
+        return {
+            t.options.get("draws") for t in definition.tasks() if t.label == "spectra over draws"
+        }
+
+    assert draws(reproduce.definition()) == {200}
+    assert draws(reproduce.definition(7)) == {7}
+    with pytest.raises(InvalidDefinition, match="draws"):
+        reproduce.definition(0)
+
+
+def test_the_report_names_a_missing_run(tmp_path):
+    from relest_opt.reports import paper
+
+    with pytest.raises(ValueError, match="no record of 'ring closed forms'"):
+        paper.write(tmp_path, [], "x")

@@ -1,28 +1,33 @@
 """``reports/paper/``: the paper's Tables I-II and Figures 1-4 (``relest-opt reproduce``).
 
-Every number comes from the library's public functions (``spectral_summary``,
-``ring_closed_form``, ``solve``, ``agreement``, ``topologies``); the paper's printed values are
-copied here only to be set beside ours. Seeded and deterministic: two runs give identical
-tables.
+The runs come from the sweep definition ``paper`` (``benchmarks/sweeps/paper.toml``), run by
+the one sweep engine into a results store; :func:`write` renders their records. Table I and
+Figure 1 come from the measurement ``ring-closed-forms`` (the ring's closed forms against its
+numerical spectrum, n = 3..200), Table II from ``spectra`` (the fixed constructions, and each
+random family over its draws in one run), Figure 2 and Figures 3-4 from ``trace`` runs of
+Sigma_0 and Sigma_eta* (the curves, and the states on the small graphs) and from plain runs of
+Sigma_eta* to residual 1e-8 checked against ``pinv`` (:mod:`relest_opt.bench.measures`). The
+paper's printed values are copied here only to be set beside ours. Seeded and deterministic:
+two runs give identical tables.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import networkx as nx
 import numpy as np
 
-import relest_opt as ro
-from relest_opt.bench.environment import describe_machine, machine_info
-from relest_opt.reports.common import pyplot
+from relest_opt.core.record import Record
+from relest_opt.reports.common import describe_machines, provenance, pyplot
 
+SWEEP = "paper"
 SEED = 0
 ITERATIONS_FIG2 = 20
 ITERATIONS_FIG34 = 60
-RANDOM_DRAWS = 200
 ROUNDOFF_FLOOR = 1e-16  # plots stop here: below it the gap is rounding error in x
 
 # Table II as printed: diameter, eta*, r_0, r_eta* (None where the paper prints '-').
@@ -36,23 +41,20 @@ PAPER_TABLE_II: dict[str, tuple[int, float, float, float | None]] = {
     "G(36,0.4)": (6, 0.0111, 0.8317, 0.8114),
     "G(36,0.8)": (5, 0.0182, 0.8025, 0.7696),
 }
-FIXED = {
-    "K36": lambda seed: ro.graphs.complete(36),
-    "C36(1,2)": lambda seed: ro.graphs.circulant(36, [1, 2]),
-    "Gamma36(3)": lambda seed: ro.graphs.paper_cayley36(),
-}
-RANDOM: dict[str, Callable[[int], nx.Graph]] = {
-    "R36(3)": lambda seed: ro.graphs.ramanujan(36, 3, seed=seed),
-    **{
-        f"G(36,{p})": (lambda seed, p=p: ro.graphs.erdos_renyi(36, p, seed=seed))
-        for p in (0.1, 0.2, 0.4, 0.8)
-    },
-}
-SMALL = {
-    "regular non-circulant, n=8": ro.graphs.paper_regular8,
-    "non-regular bipartite, n=5": ro.graphs.paper_bipartite5,
-    "non-regular small world, n=7": ro.graphs.paper_small_world7,
-}
+# The graph families of the sweep (paper.toml), in the order the tables show them.
+FIXED = ("K36", "C36(1,2)", "Gamma36(3)")
+RANDOM = ("R36(3)", "G(36,0.1)", "G(36,0.2)", "G(36,0.4)", "G(36,0.8)")
+SMALL = ("regular non-circulant, n=8", "non-regular bipartite, n=5", "non-regular small world, n=7")
+PATH3 = "P3"
+# The sweep's entries, by label.
+RING = "ring closed forms"
+SPECTRUM = "spectrum"
+DRAWS = "spectra over draws"
+SIGMA0_FIG2 = "sigma0 20 steps"
+SIGMA_ETA_FIG2 = "sigma-eta* 20 steps"
+SIGMA_ETA_FIG34 = "sigma-eta* 60 steps"
+SIGMA_ETA_FULL = "sigma-eta* to 1e-8"
+RING_KEYS = ("lambda_1", "lambda_max", "sigma", "eta_star", "rate_eta_star")
 
 
 @dataclass
@@ -64,69 +66,77 @@ class Section:
 FIGURES = ("fig1_ring_rate.png", "fig2_small_topologies.png", "fig34_cost_36_nodes.png")
 
 
-def write(
-    out: Path, draws: int = RANDOM_DRAWS, log: Callable[[str], None] = lambda _: None
-) -> list[Path]:
-    """Write ``README.md`` and the figures under ``out``; return the paths written."""
+class Runs:
+    """The sweep's records by graph family and entry label."""
+
+    def __init__(self, records: Sequence[Record]) -> None:
+        self.by = {(r.family, r.label): r for r in records}
+
+    def __call__(self, family: str, label: str) -> Record:
+        record = self.by.get((family, label))
+        if record is None:
+            raise ValueError(
+                f"no record of {label!r} on {family!r}: the report needs every run of the "
+                f"sweep {SWEEP!r} (relest-opt reproduce)"
+            )
+        return record
+
+    def info(self, family: str, label: str) -> dict[str, Any]:
+        return self(family, label).info
+
+
+def draws_of(records: Sequence[Record]) -> int:
+    """How many draws per random family the records hold."""
+    counts = {len(r.info["drawn"]["seeds"]) for r in records if r.label == DRAWS}
+    return max(counts) if counts else 0
+
+
+def write(out: Path, records: Sequence[Record], command: str) -> list[Path]:
+    """Write ``README.md`` and the figures under ``out`` from the records of the sweep
+    ``paper``; return the paths written."""
     pyplot()  # the file-only backend, before any figure
     out.mkdir(parents=True, exist_ok=True)
-    sections = []
-    log("Table I and Figure 1: ring closed forms against the numerical spectrum")
-    sections.append(_table1_and_figure1(out))
-    log("Figure 2: the three small topologies")
-    sections.append(_figure2(out))
-    log(f"Table II: eight 36-node networks ({draws} draws per random family)")
-    table2, findings, dense = _table2(draws, log)
-    sections.append(table2)
-    log("Figures 3-4: cost under Sigma_eta* on the 36-node networks")
-    sections.append(_figures34(out))
-    sections.append(_findings(findings, dense))
-    text = _document(sections, draws)
+    runs = Runs(records)
+    draws = draws_of(records)
+    sections = [_table1_and_figure1(runs, out), _figure2(runs, out)]
+    table2, findings, dense = _table2(runs, draws)
+    sections += [table2, _figures34(runs, out), _findings(runs, findings, dense)]
+    text = _document(sections, records, draws, command)
     path = out / "README.md"
     path.write_text(text)
     return [path, *(out / name for name in FIGURES)]
 
 
 # ---------------------------------------------------------------------- Table I, Figure 1
-def _table1_and_figure1(out: Path) -> Section:
+def _table1_and_figure1(runs: Runs, out: Path) -> Section:
     plt = pyplot()
 
-    keys = ("lambda_1", "lambda_max", "sigma", "eta_star", "rate_eta_star")
-    worst = dict.fromkeys(keys, 0.0)
-    ns = list(range(3, 201))
-    numeric_rate = []
-    for n in ns:
-        closed = ro.ring_closed_form(n)
-        summary = ro.spectral_summary(ro.graphs.ring(n))
-        for key in keys:
-            worst[key] = max(worst[key], abs(closed[key] - getattr(summary, key)))
-        numeric_rate.append(summary.rate_eta_star)
+    ring = runs.info("ring", RING)
+    worst, forms = ring["worst"], ring["forms"]
+    ns = np.asarray(ring["sizes"])
     lines = [
-        "Closed forms of Table I against `spectral_summary` of the ring, n = 3..200.",
+        f"Closed forms of Table I against `spectral_summary` of the ring, n = {ns[0]}..{ns[-1]}.",
         "",
-        "| quantity | largest discrepancy, n = 3..200 | n = 36: closed form | "
+        f"| quantity | largest discrepancy, n = {ns[0]}..{ns[-1]} | n = 36: closed form | "
         "n = 36: n -> inf form | n = 37: closed form | n = 37: n -> inf form |",
         "|---|---|---|---|---|---|",
     ]
-    for key in keys:
+    for key in RING_KEYS:
         row = [f"`{key}`", f"{worst[key]:.1e}"]
-        for n in (36, 37):
-            row += [
-                f"{ro.ring_closed_form(n)[key]:.6f}",
-                f"{ro.ring_closed_form(n, asymptotic=True)[key]:.6f}",
-            ]
+        for n in ("36", "37"):
+            row += [f"{forms[n]['closed'][key]:.6f}", f"{forms[n]['asymptotic'][key]:.6f}"]
         lines.append("| " + " | ".join(row) + " |")
     fig, ax = plt.subplots(figsize=(6, 3.6))
-    dense = np.arange(3, 201)
+    closed = np.asarray(ring["rate_closed"])
     for parity, style in ((1, "-"), (0, "--")):
-        subset = dense[dense % 2 == parity]
+        subset = ns % 2 == parity
         ax.plot(
-            subset,
-            [ro.ring_closed_form(int(n))["rate_eta_star"] for n in subset],
+            ns[subset],
+            closed[subset],
             style,
             label=f"closed form, n {'odd' if parity else 'even'}",
         )
-    ax.plot(ns[::4], numeric_rate[::4], "k.", ms=4, label="numerical spectrum")
+    ax.plot(ns[::4], ring["rate_numeric"][::4], "k.", ms=4, label="numerical spectrum")
     ax.set(xlabel="n", ylabel="r_eta*", title="Fig. 1: optimal rate of Sigma_eta on the ring")
     ax.legend()
     fig.tight_layout()
@@ -136,7 +146,7 @@ def _table1_and_figure1(out: Path) -> Section:
 
 
 # ---------------------------------------------------------------------- Figure 2
-def _figure2(out: Path) -> Section:
+def _figure2(runs: Runs, out: Path) -> Section:
     plt = pyplot()
 
     fig, axes = plt.subplots(4, 3, figsize=(12, 12))
@@ -151,24 +161,15 @@ def _figure2(out: Path) -> Section:
         "| predicted plateau (d^T x*/1^T d)^2 |",
         "|---|---|---|---|---|---|",
     ]
-    for column, (label, build) in enumerate(SMALL.items()):
-        graph = build()
-        problem = ro.Problem.simulate(graph, seed=SEED)
-        x_star = ro.solve(problem, "pinv").x
-        summary = ro.spectral_summary(problem)
-        runs = {
-            "Sigma_0": ro.solve(
-                problem, "sigma0", max_iter=ITERATIONS_FIG2, tol=1e-300, record_states=True
-            ),
-            "Sigma_eta*": ro.solve(
-                problem,
-                "sigma-eta",
-                eta="optimal",
-                max_iter=ITERATIONS_FIG2,
-                tol=1e-300,
-                record_states=True,
-            ),
+    for column, label in enumerate(SMALL):
+        summary = runs.info(label, SPECTRUM)
+        traces = {
+            "Sigma_0": runs.info(label, SIGMA0_FIG2),
+            "Sigma_eta*": runs.info(label, SIGMA_ETA_FIG2),
         }
+        graph = nx.Graph()
+        graph.add_nodes_from(traces["Sigma_eta*"]["nodes"])
+        graph.add_edges_from(tuple(edge) for edge in traces["Sigma_eta*"]["edges"])
         nx.draw(
             graph,
             pos=nx.spring_layout(graph, seed=1),
@@ -177,25 +178,20 @@ def _figure2(out: Path) -> Section:
             node_color="#9ecae1",
         )
         axes[0, column].set_title(label)
-        for name, sol in runs.items():
-            states = sol.trace.states
-            mse = np.mean((states - x_star) ** 2, axis=1)
-            centred = states - states.mean(axis=1, keepdims=True)
-            mse_gauge = np.mean((centred - x_star) ** 2, axis=1)
-            t = np.arange(states.shape[0])
-            axes[1, column].semilogy(t, problem.cost_gap(states, x_star), label=name)
+        for name, run in traces.items():
+            t = run["steps"]
+            mse, mse_gauge = np.asarray(run["mse"]), np.asarray(run["mse_gauge"])
+            axes[1, column].semilogy(t, run["cost_gap"], label=name)
             axes[2, column].semilogy(t, np.maximum(mse, 1e-18), label=f"{name}, eq. (20)")
             axes[2, column].semilogy(
                 t, np.maximum(mse_gauge, 1e-18), ":", label=f"{name}, common gauge"
             )
             if name == "Sigma_eta*":
-                axes[3, column].plot(t, states, "-")
-                d = problem.distributed.degrees
-                plateau = (d @ x_star / d.sum()) ** 2
+                axes[3, column].plot(t, run["states"], "-")
                 lines.append(
-                    f"| {label} | {summary.eta_star:.4f} | "
-                    f"{'no (bipartite)' if summary.is_bipartite else 'yes'} | "
-                    f"{mse[-1]:.3e} | {mse_gauge[-1]:.3e} | {plateau:.3e} |"
+                    f"| {label} | {summary['eta_star']:.4f} | "
+                    f"{'no (bipartite)' if summary['is_bipartite'] else 'yes'} | "
+                    f"{mse[-1]:.3e} | {mse_gauge[-1]:.3e} | {run['plateau']:.3e} |"
                 )
         axes[1, column].set(title="cost gap phi(x(t)) - phi(x*)", xlabel="t")
         axes[1, column].set_ylim(bottom=ROUNDOFF_FLOOR)
@@ -210,7 +206,7 @@ def _figure2(out: Path) -> Section:
 
 
 # ---------------------------------------------------------------------- Table II
-def _table2(draws: int, log: Callable[[str], None]) -> tuple[Section, list[str], dict[str, str]]:
+def _table2(runs: Runs, draws: int) -> tuple[Section, list[str], dict[str, str]]:
     """The table, one finding per row, and the ranges of the densest random family."""
     lines = [
         "Paper value / ours. Fixed constructions are compared digit for digit; the paper "
@@ -224,9 +220,14 @@ def _table2(draws: int, log: Callable[[str], None]) -> tuple[Section, list[str],
         "|---|---|---|---|---|",
     ]
     findings = []
-    for name, build in FIXED.items():
-        s = ro.spectral_summary(build(SEED))
-        ours = (s.diameter, s.eta_star, s.rate_sigma0, None if s.eta_star == 0 else s.rate_eta_star)
+    for name in FIXED:
+        s = runs.info(name, SPECTRUM)
+        ours = (
+            s["diameter"],
+            s["eta_star"],
+            s["rate_sigma0"],
+            None if s["eta_star"] == 0 else s["rate_eta_star"],
+        )
         paper = PAPER_TABLE_II[name]
         cells, mismatches = [], []
         for k, (p, o) in enumerate(zip(paper, ours, strict=True)):
@@ -248,14 +249,14 @@ def _table2(draws: int, log: Callable[[str], None]) -> tuple[Section, list[str],
                 else "differs in " + ", ".join(mismatches)
             )
         )
-    for name, build in RANDOM.items():
-        log(f"  {name}")
-        samples = [ro.spectral_summary(build(seed)) for seed in range(draws)]
+    dense: dict[str, str] = {}
+    for name in RANDOM:
+        drawn = runs.info(name, DRAWS)["drawn"]
         columns = {
-            "diameter": np.array([s.diameter for s in samples], dtype=float),
-            "eta*": np.array([s.eta_star for s in samples]),
-            "r_0": np.array([s.rate_sigma0 for s in samples]),
-            "r_eta*": np.array([s.rate_eta_star for s in samples]),
+            "diameter": np.array(drawn["diameter"], dtype=float),
+            "eta*": np.array(drawn["eta_star"]),
+            "r_0": np.array(drawn["rate_sigma0"]),
+            "r_eta*": np.array(drawn["rate_eta_star"]),
         }
         paper = PAPER_TABLE_II[name]
         cells = []
@@ -289,7 +290,7 @@ def _table2(draws: int, log: Callable[[str], None]) -> tuple[Section, list[str],
 
 
 # ---------------------------------------------------------------------- Figures 3-4
-def _figures34(out: Path) -> Section:
+def _figures34(runs: Runs, out: Path) -> Section:
     plt = pyplot()
 
     fig, axes = plt.subplots(1, 2, figsize=(12, 4))
@@ -305,23 +306,18 @@ def _figures34(out: Path) -> Section:
         "|---|---|---|---|---|",
     ]
     groups = (
-        ("Fig. 3: regular networks", {**FIXED, "R36(3)": RANDOM["R36(3)"]}),
-        ("Fig. 4: Erdos-Renyi networks", {k: v for k, v in RANDOM.items() if k.startswith("G(")}),
+        ("Fig. 3: regular networks", (*FIXED, "R36(3)")),
+        ("Fig. 4: Erdos-Renyi networks", tuple(k for k in RANDOM if k.startswith("G("))),
     )
-    for ax, (title, builders) in zip(axes, groups, strict=True):
-        for name, build in builders.items():
-            problem = ro.Problem.simulate(build(SEED), seed=SEED)
-            ref = ro.solve(problem, "pinv")
-            trace_run = ro.solve(
-                problem, "sigma-eta", max_iter=ITERATIONS_FIG34, tol=1e-300, record_states=True
-            )
-            ax.semilogy(problem.cost_gap(trace_run.trace.states, ref.x), label=name)
-            full = ro.solve(problem, "sigma-eta", tol=1e-8, max_iter=100_000)
-            check = ro.agreement(problem, ref, full)
+    for ax, (title, names) in zip(axes, groups, strict=True):
+        for name in names:
+            trace = runs.info(name, SIGMA_ETA_FIG34)
+            ax.semilogy(trace["steps"], trace["cost_gap"], label=name)
+            full = runs(name, SIGMA_ETA_FULL)
             lines.append(
                 f"| {name} | {full.info['eta']:.4f} | {full.iterations} | "
-                f"{'yes' if check.agree and full.converged else 'no'} | "
-                f"{check.gauge_offset:.2e} |"
+                f"{'yes' if full.agree and full.converged else 'no'} | "
+                f"{full.gauge_offset:.2e} |"
             )
         ax.set(title=title, xlabel="iteration", ylabel="phi(x(t)) - phi(x*)")
         ax.set_ylim(bottom=ROUNDOFF_FLOOR)
@@ -333,9 +329,8 @@ def _figures34(out: Path) -> Section:
 
 
 # ---------------------------------------------------------------------- findings
-def _findings(table2: list[str], dense: dict[str, str]) -> Section:
-    path3 = ro.spectral_summary(ro.graphs.path(3))
-    bound = ro.spectral.diameter_rate_bound(3, path3.diameter)
+def _findings(runs: Runs, table2: list[str], dense: dict[str, str]) -> Section:
+    path3 = runs.info(PATH3, SPECTRUM)
     lines = [
         "- Table I: the closed forms hold to rounding (largest discrepancies above).",
         *[f"- Table II, {entry}." for entry in table2],
@@ -347,8 +342,9 @@ def _findings(table2: list[str], dense: dict[str, str]) -> Section:
         "- Eq. (24)-(25) are stated for any non-complete graph, but the bound they rest on "
         "(Chung, Faber, Manteuffel) is proven for the combinatorial Laplacian, which matches "
         "the normalized one only on regular graphs; on others it can fail: "
-        f"the path on 3 nodes has diameter {path3.diameter}, where eq. (25) gives "
-        f"r_eta* >= {bound:.2f}, yet r_eta* = {path3.rate_eta_star:.4f}.",
+        f"the path on 3 nodes has diameter {path3['diameter']}, where eq. (25) gives "
+        f"r_eta* >= {path3['diameter_rate_bound']:.2f}, yet r_eta* = "
+        f"{path3['rate_eta_star']:.4f}.",
         f"- The paper's G(36, p) rows are not those of Erdos-Renyi G(36, p) graphs: connected "
         f"G(36, 0.8) draws have diameter {dense['diameter']}, where the paper prints "
         f"{PAPER_TABLE_II['G(36,0.8)'][0]}, and r_0 {dense['r_0']}, where the paper prints "
@@ -361,15 +357,17 @@ def _findings(table2: list[str], dense: dict[str, str]) -> Section:
 
 
 # ---------------------------------------------------------------------- output
-def _document(sections: list[Section], draws: int) -> str:
+def _document(sections: list[Section], records: Sequence[Record], draws: int, command: str) -> str:
     head = [
         "# Reproduction of the paper's Sections IV-V",
         "",
-        "Generated by `relest-opt reproduce`; do not edit by hand. Fabris, Michieletto, "
+        f"Generated by `{command}`; do not edit by hand. Fabris, Michieletto, "
         "Cenedese, *On the Distributed Estimation from Relative Measurements: a Graph-Based "
-        "Convergence Analysis*.",
+        f"Convergence Analysis*. {len(records)} runs of the sweep `{SWEEP}`, each its own "
+        "process.",
         "",
-        f"- machine: {describe_machine(machine_info(), load=False)}",  # the same twice
+        f"- machines: {describe_machines(records)}",
+        *provenance(records),
         f"- seed {SEED}; {draws} draws per random family; every number from "
         "relest_opt's public functions",
         "",

@@ -14,7 +14,7 @@ residual) is not here: those take a ``Problem``.
 from __future__ import annotations
 
 from collections.abc import Callable, Hashable
-from typing import Any, Protocol
+from typing import Any, Protocol, runtime_checkable
 
 import networkx as nx
 import numpy as np
@@ -22,8 +22,10 @@ import numpy as np
 from relest_opt.core.graph import GraphIndex
 
 
+@runtime_checkable
 class ProblemLike(Protocol):
-    """The members of a problem the core reads where it may hold only part of one."""
+    """The members of a problem the core reads where it may hold only part of one
+    (``isinstance`` tells one from a networkx graph: ``spectral_summary``)."""
 
     @property
     def n(self) -> int:

@@ -123,7 +123,7 @@ def spectral_summary(
         raise InvalidProblem(f"method must be 'auto', 'dense' or 'sparse', got {method!r}")
     if diameter not in ("auto", "exact", "bound"):
         raise InvalidProblem(f"diameter must be 'auto', 'exact' or 'bound', got {diameter!r}")
-    if not isinstance(graph, nx.Graph):  # a problem's: once per (method, diameter), kept
+    if isinstance(graph, ProblemLike):  # a problem's: once per (method, diameter), kept
         problem = graph
         return problem.derived(
             SummaryKey(method, diameter),

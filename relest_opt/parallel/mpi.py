@@ -493,7 +493,7 @@ def _exchange(comm: Any, part: Halo, x: np.ndarray, ext: np.ndarray, costs: Cost
 def _spectrum_over_ranks(
     comm: Any, problem: RankProblem, plan_of: Layout, rows: Rows, part: Halo
 ) -> None:
-    """Let the schemes' ``plan`` get its spectrum over the ranks (``Problem.provide``):
+    """Let the schemes' ``plan`` get its spectrum over the ranks (``RankProblem.provide``):
     ``spectral_bounds`` by :func:`lanczos_bounds` on these rows of ``Lsym = D^-1/2 L D^-1/2``
     (halo mat-vec, allreduce dots, the same seeded start); ``spectral_summary`` (exact) by
     rank 0 on the whole problem, broadcast."""

@@ -22,6 +22,7 @@ MOVED = {
     "relest_opt.consensus": "relest_opt.kit.consensus",
     "relest_opt.edges": "relest_opt.graphs",
     "relest_opt.core.environment": "relest_opt.bench.environment",
+    "relest_opt.core.solver": "relest_opt.core.interface",
     "relest_opt.environment": "relest_opt.bench.environment",
     "relest_opt.errors": "relest_opt.core.errors",
     "relest_opt.estimators": "relest_opt.reports.estimators",

@@ -19,7 +19,7 @@ from typing import Any
 
 import pytest
 
-from relest_opt.core.solver import Solver
+from relest_opt.core.interface import Solver
 from relest_opt.kit.conformance import ConformanceReport, check_solver
 
 

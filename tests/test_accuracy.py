@@ -8,7 +8,7 @@ import relest_opt as ro
 from relest_opt.bench.compare import compare
 from relest_opt.bench.sweep import InvalidDefinition, parse_definition
 from relest_opt.cli import main
-from relest_opt.core.solver import LOW_RESIDUAL_TOL
+from relest_opt.core.interface import LOW_RESIDUAL_TOL
 
 QP = ("osqp", "cvxpy-osqp", "cvxpy-scs", "casadi-osqp", "casadi-highs", "casadi-proxqp")
 

@@ -13,11 +13,11 @@ from typing import Any
 
 from relest_opt.core.agreement import agreement
 from relest_opt.core.errors import InvalidProblem, RelestError
+from relest_opt.core.interface import Solution, Solver
 from relest_opt.core.problem import Problem
 from relest_opt.core.record import Record
 from relest_opt.core.registry import least_squares_solvers, registered_names, solver_info
 from relest_opt.core.solve import solve
-from relest_opt.core.solver import Solution, Solver
 
 REFERENCES = ("pinv", "sparse-direct")
 # the agreement each tier asks for (relative to the reference's spread): at the low tier's

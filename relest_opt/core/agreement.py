@@ -16,8 +16,8 @@ from typing import Any
 
 import numpy as np
 
+from relest_opt.core.interface import Solution
 from relest_opt.core.problem import Problem
-from relest_opt.core.solver import Solution
 
 DEFAULT_RTOL = 1e-6
 DEFAULT_ATOL = 1e-9

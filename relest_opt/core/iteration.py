@@ -20,8 +20,8 @@ from typing import Any
 
 import numpy as np
 
+from relest_opt.core.interface import Outcome, Trace
 from relest_opt.core.problem import Problem
-from relest_opt.core.solver import Outcome, Trace
 
 
 class Steps(abc.ABC):

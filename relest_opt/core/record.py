@@ -2,7 +2,7 @@
 
 ``relest-opt solve --json``, ``relest-opt compare``, every benchmark run, the results store
 and every report read and write this one type. A record is built from a
-:class:`~relest_opt.core.solver.Solution` (:meth:`Record.from_solution`), given the problem's
+:class:`~relest_opt.core.interface.Solution` (:meth:`Record.from_solution`), given the problem's
 description (:meth:`Record.describe`) and, when checked against a reference, the
 :class:`~relest_opt.core.agreement.Agreement` (:meth:`Record.add_agreement`); a benchmark run
 adds where and how it ran. Fields a context does not have stay ``None``.
@@ -21,8 +21,8 @@ from typing import Any
 import numpy as np
 
 from relest_opt.core.agreement import Agreement
+from relest_opt.core.interface import Solution
 from relest_opt.core.problem_like import ProblemLike
-from relest_opt.core.solver import Solution
 
 RECORD_VERSION = 1
 

@@ -21,8 +21,8 @@ import importlib.metadata as metadata
 from dataclasses import dataclass
 
 from relest_opt.core.errors import InvalidProblem, SolverUnavailable, UnknownSolver
+from relest_opt.core.interface import Solver
 from relest_opt.core.robust import is_robust
-from relest_opt.core.solver import Solver
 
 ENTRY_POINT_GROUP = "relest_opt.solvers"
 

@@ -25,6 +25,7 @@ from relest_opt.core.certify import (
     weight_spread,
 )
 from relest_opt.core.errors import InvalidProblem, RelestError, SolverFailed
+from relest_opt.core.interface import Outcome, Solution, Solver, Status
 from relest_opt.core.problem import Problem
 from relest_opt.core.problem_like import ProblemLike
 from relest_opt.core.registry import declaring, instantiate
@@ -36,7 +37,6 @@ from relest_opt.core.robust import (
     resolve_scale,
     stationarity,
 )
-from relest_opt.core.solver import Outcome, Solution, Solver, Status
 
 
 def solve(problem: Problem, solver: str | type[Solver] | Solver, **options: Any) -> Solution:
@@ -82,7 +82,7 @@ def _judged(
     solve_time: float,
 ) -> Solution:
     """:func:`judge`, and where the error bound did not certify an answer that met the
-    tolerance, the solver's :meth:`~relest_opt.core.solver.Solver.tighten` to the tolerance
+    tolerance, the solver's :meth:`~relest_opt.core.interface.Solver.tighten` to the tolerance
     the bound asks for (:func:`certifiable_tol`), judged instead (its time added)."""
     start, extra = time.perf_counter(), 0.0
     solution = judge(problem, impl, options, outcome, build_time, solve_time)

@@ -14,8 +14,8 @@ Options are declared with :mod:`relest_opt.options` (``Positive``, ``Count``, ..
 built-in solvers in ``relest_opt.solvers`` use only these public names.
 """
 
+from relest_opt.core.interface import TOL_OPTION, tolerance
 from relest_opt.core.iteration import Run, Steps, iterate, loop_options
-from relest_opt.core.solver import TOL_OPTION, tolerance
 from relest_opt.kit.acceleration import (
     AcceleratedParameters,
     accelerated_parameters,

@@ -27,7 +27,7 @@ solver's reason) and does not fail the battery, but an expected failure that pas
 the list stays true.
 
 The reference is a declared thing, not a name: the first registered solver that can run here
-and declares ``reference = True`` (a :class:`~relest_opt.core.solver.Solver` class attribute:
+and declares ``reference = True`` (a :class:`~relest_opt.core.interface.Solver` class attribute:
 an exact solver; the built-in ``sparse-direct`` declares it), found once by
 :func:`relest_opt.core.registry.reference_solver` (which loads every entry point's class).
 """
@@ -46,10 +46,10 @@ from relest_opt import graphs
 from relest_opt.core import options
 from relest_opt.core.agreement import agreement
 from relest_opt.core.errors import InvalidProblem
+from relest_opt.core.interface import Solution, Solver
 from relest_opt.core.problem import Problem
 from relest_opt.core.registry import instantiate, reference_solver
 from relest_opt.core.solve import solve
-from relest_opt.core.solver import Solution, Solver
 from relest_opt.kit.tables import format_table
 
 

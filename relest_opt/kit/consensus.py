@@ -29,11 +29,11 @@ import numpy as np
 import scipy.sparse as sp
 
 from relest_opt.core import options
+from relest_opt.core.interface import Outcome, Solver, tolerance
 from relest_opt.core.iteration import Run, Steps, iterate, loop_options
 from relest_opt.core.options import Option
 from relest_opt.core.problem import Problem
 from relest_opt.core.problem_like import ProblemLike
-from relest_opt.core.solver import Outcome, Solver, tolerance
 
 CONSENSUS_OPTIONS: Mapping[str, Option] = {
     "x0": options.Vector(None, "start x(0), one value per node (default zeros)"),

@@ -26,11 +26,11 @@ from typing import Any, ClassVar
 import numpy as np
 
 from relest_opt.core import options
+from relest_opt.core.interface import TOL_OPTION, Outcome, Solver
 from relest_opt.core.iteration import iteration_cap
 from relest_opt.core.linalg import safe_norm
 from relest_opt.core.options import Option
 from relest_opt.core.problem import Problem
-from relest_opt.core.solver import TOL_OPTION, Outcome, Solver
 
 LAPLACIAN_OPTIONS: Mapping[str, Option] = {
     "tol": TOL_OPTION,

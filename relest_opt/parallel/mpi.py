@@ -66,12 +66,12 @@ from relest_opt.core.certify import (
 from relest_opt.core.derived import DerivedCache
 from relest_opt.core.errors import InvalidOption, InvalidProblem
 from relest_opt.core.graph import GraphIndex, laplacian
+from relest_opt.core.interface import Solution, Trace
 from relest_opt.core.iteration import Run, iteration_cap
 from relest_opt.core.linalg import safe_norm
 from relest_opt.core.noise import parse_noise
 from relest_opt.core.problem import Problem, simulated_pairs
 from relest_opt.core.solve import Measured, checked_options, judge
-from relest_opt.core.solver import Solution, Trace
 from relest_opt.core.spectral import (
     BOUNDS_DENSE_MAX_NODES,
     BoundsKey,

@@ -151,10 +151,11 @@ def test_old_import_paths_keep_working():
     assert ro.spectral.diameter_rate_bound(3, 2) == pytest.approx(0.5)
     assert ro.topologies is ro.graphs
     from relest_opt.core.environment import machine_info  # moved to bench/
+    from relest_opt.core.solver import Solver  # core/interface.py now
     from relest_opt.core.tables import format_table  # moved to kit/
 
     assert machine_info is ro.bench.environment.machine_info
-    assert format_table is ro.kit.tables.format_table
+    assert format_table is ro.kit.tables.format_table and Solver is ro.Solver
 
 
 def test_python_dash_m_runs_the_command_line():
@@ -235,7 +236,7 @@ def test_no_solver_name_in_the_core():
 
 # Reports that still run their experiments themselves (issue 28 moves each into a sweep
 # definition run by the engine, as ``estimators`` is); the list may only shrink.
-RUNS_ITS_OWN_EXPERIMENTS = {"quality", "robust", "mpi"}
+RUNS_ITS_OWN_EXPERIMENTS = {"robust", "mpi"}
 
 
 def _runs_solvers(path: Path) -> list[str]:

@@ -656,3 +656,58 @@ def test_two_benches_on_one_store_divide_the_runs(tmp_path, monkeypatch):
     runs = (tmp_path / "runs.log").read_text().split("\n")[:-1]
     assert len(runs) == len(set(runs)) == 8  # every run once: none done twice, none lost
     assert len(ResultStore(tmp_path / "r.sqlite")) == 8
+
+
+@pytest.mark.parametrize(
+    "graph, message",
+    [
+        ({"noise": "purple"}, "noise"),
+        ({"spec": "dataset:w100", "noise": "gaussian:0.1"}, "a data set's noise is its own"),
+        ({"outliers": 1.5}, "outliers must be a fraction"),
+        ({"outliers": 0.1, "outlier_sds": -1}, "outlier_sds must be a finite number > 0"),
+        ({"seeds": []}, "seeds must be a list"),
+    ],
+)
+def test_how_a_family_draws_its_problem_is_checked_before_any_run(graph, message):
+    data = {
+        "name": "t",
+        "graphs": [{"family": "ring", "spec": "ring:{n}", "sizes": [30], **graph}],
+        "solvers": [{"name": "sparse-direct"}],
+    }
+    with pytest.raises(InvalidDefinition, match=message):
+        parse_definition(data)
+
+
+def test_a_family_draws_its_noise_and_outliers_and_they_key_the_run(tmp_path):
+    """noise, outliers and outlier_sds are the problem's (in the run's key and its record's
+    info); a family's seeds replace the sweep's, an entry's seeds and repeats are its own."""
+    ring = {"family": "ring", "spec": "ring:{n}", "sizes": [30]}
+    drawn = {**ring, "family": "noisy", "noise": "gaussian:0.1", "outliers": 0.2}
+    data = {
+        "name": "t",
+        "seeds": [0, 1],
+        "references": [],
+        "graphs": [ring, {**drawn, "seeds": [3, 4], "outlier_sds": 10.0}],
+        "solvers": [
+            {"name": "sparse-direct", "label": "plain", "families": ["ring"]},
+            {"name": "gnc", "measure": "robust-error", "families": ["noisy"], "seeds": [4]},
+            {"name": "irls", "families": ["noisy"], "repeats": 2},
+        ],
+    }
+    tasks = parse_definition(data).tasks()
+    assert sorted((t.label, t.seed, t.repeats) for t in tasks) == [
+        ("gnc", 4, 1), ("irls", 3, 2), ("irls", 4, 2), ("plain", 0, 1), ("plain", 1, 1),
+    ]  # fmt: skip
+    plain = next(t for t in tasks if t.label == "plain")
+    assert plain.problem == {} and "problem" not in plain.to_json().split('"options"')[0]
+    again = {**data, "graphs": [ring, {**drawn, "seeds": [3, 4], "outlier_sds": 20.0}]}
+    keys = {t.label: t.key for t in parse_definition(again).tasks() if t.seed == 4}
+    assert keys["gnc"] != next(t.key for t in tasks if t.label == "gnc")  # the scale keys it
+    records = run_sweep(
+        parse_definition(data), ResultStore(tmp_path / "r.sqlite"), executors.local()
+    )
+    gnc = next(r for r in records if r.label == "gnc")
+    assert gnc.info["problem"] == {"noise": "gaussian:0.1", "outliers": 0.2, "outlier_sds": 10.0}
+    assert gnc.info["planted"] == round(0.2 * 60) and gnc.info["rms"] > 0
+    irls = [r for r in records if r.label == "irls"]
+    assert all(len(r.solve_times) == 2 for r in irls)

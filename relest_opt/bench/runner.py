@@ -76,6 +76,7 @@ class Task:
     reference_cache: str | None = None
     threads: int = 1
     measure: str = ""  # a measurement of relest_opt.bench.measures instead of a timed solve
+    problem: Mapping[str, Any] = field(default_factory=dict)  # noise, outliers, outlier_sds
 
     @property
     def key(self) -> str:
@@ -89,6 +90,7 @@ class Task:
             "agreement_rtol": self.agreement_rtol,
             "references": [asdict(r) for r in self.references],
             **({"measure": self.measure} if self.measure else {}),
+            **({"problem": dict(self.problem)} if self.problem else {}),
         }
         text = json.dumps(ident, sort_keys=True, default=str)
         return hashlib.sha256(text.encode()).hexdigest()[:20]
@@ -440,7 +442,9 @@ def _child(task: Task, send: Any) -> None:
 
     try:
         start = time.perf_counter()
-        problem = build_problem(task.graph, task.seed, keep_graph=bool(task.measure))
+        problem = build_problem(
+            task.graph, task.seed, keep_graph=_keeps_graph(task.measure), **task.problem
+        )
         for view in ("normal", "quadratic", "distributed", "least_squares"):
             getattr(problem, view)  # every view is built before a solver's clock starts
         built = time.perf_counter() - start
@@ -478,8 +482,9 @@ def _child(task: Task, send: Any) -> None:
     except Exception as exc:
         send({"status": "failed", "note": f"{type(exc).__name__}: {exc}"[:300]})
         return
+    drawn = {"problem": dict(task.problem)} if task.problem else {}  # how it was drawn
     if measured is not None and measured.solution is None:  # a measurement without a solver
-        info = {**measured.info, "measure": task.measure}
+        info = {**measured.info, "measure": task.measure, **drawn}
         send(
             {
                 "status": "measured",
@@ -494,6 +499,7 @@ def _child(task: Task, send: Any) -> None:
     fields = solution_fields(last)
     if measured is not None:
         fields["info"] = {**fields["info"], **measured.info, "measure": task.measure}
+    fields["info"] = {**fields["info"], **drawn}
     send(
         {
             **fields,
@@ -525,23 +531,77 @@ def _measured(task: Task, problem: Any, solver: Any) -> Any:
 DATASET_PREFIX = "dataset:"
 
 
-def build_problem(spec: str, seed: int, *, keep_graph: bool = False) -> Any:
+def _keeps_graph(measure: str) -> bool:
+    """Whether a run of ``measure`` builds the networkx graph (``Measure.graph``)."""
+    if not measure:
+        return False
+    from relest_opt.bench.measures import MEASURES
+
+    return MEASURES[measure].graph
+
+
+def build_problem(
+    spec: str,
+    seed: int,
+    *,
+    keep_graph: bool = False,
+    noise: str = "uniform",
+    outliers: float = 0.0,
+    outlier_sds: float | None = None,
+) -> Any:
     """The problem of a sweep entry: a graph spec (``grid:100:100``) simulated with ``seed``,
     or ``dataset:NAME[:key=value...]``, a shipped data set (:mod:`relest_opt.datasets`).
 
     A plain run's graph is built as index arrays (to scale); ``keep_graph`` (a measured run's,
     small by nature) builds the networkx graph and keeps it on the problem, as
-    ``Problem.simulate(from_spec(spec), seed=seed)`` does."""
+    ``Problem.simulate(from_spec(spec), seed=seed)`` does; ``origin['spec']`` keeps the spec
+    and ``origin['noise_sd']`` the noise's standard deviation.
+    ``noise``, ``outliers`` and
+    ``outlier_sds`` are the graph family's (:mod:`relest_opt.bench.sweep`): a noise spec, the
+    fraction of gross errors, and their scale S (U(-S, S)) in standard deviations of the
+    noise (default: ``simulate``'s S = 10). A data set with outliers is drawn again on its
+    structure and true states with its own Gaussian noise (``origin['noise_sigma']``)."""
     import relest_opt as ro
     from relest_opt import datasets
+    from relest_opt.core.noise import Gaussian, parse_noise
     from relest_opt.graphs import from_spec, index_from_spec
     from relest_opt.graphs.specs import parse_options
 
     if spec.startswith(DATASET_PREFIX):
         name, _, rest = spec[len(DATASET_PREFIX) :].partition(":")
-        return datasets.load(name, seed=seed, **parse_options(rest))
+        problem = datasets.load(name, seed=seed, **parse_options(rest))
+        if not outliers:
+            return problem
+        sigma = problem.origin.get("noise_sigma")
+        if sigma is None or problem.true_states is None:
+            raise ro.InvalidProblem(
+                f"data set {name!r} has no true states and noise model to draw outliers on"
+            )
+        scale = 10.0 if outlier_sds is None else outlier_sds * float(sigma)
+        origin = dict(problem.origin)
+        problem = ro.Problem.simulate(
+            problem.structure,
+            seed=seed,
+            noise=Gaussian(float(sigma)),
+            states=problem.true_states,
+            outliers=outliers,
+            outlier_scale=scale,
+        )
+        problem.origin.update({**origin, **problem.origin})
+        return problem
     graph = from_spec(spec) if keep_graph else index_from_spec(spec)
-    return ro.Problem.simulate(graph, seed=seed)
+    model = parse_noise(noise)
+    if outlier_sds is not None and getattr(model, "variance", None) is None:
+        raise ro.InvalidProblem(f"outlier_sds needs a noise model with a variance, not {noise!r}")
+    scale = 10.0 if outlier_sds is None else outlier_sds * float(np.sqrt(model.variance))
+    problem = ro.Problem.simulate(
+        graph, seed=seed, noise=model, outliers=outliers, outlier_scale=scale
+    )
+    problem.origin["spec"] = spec  # what a measurement of a lattice reads its shape from
+    variance = getattr(model, "variance", None)
+    if variance is not None:
+        problem.origin["noise_sd"] = float(np.sqrt(variance))
+    return problem
 
 
 def _reference_for(task: Task, problem: Any) -> Reference | None:

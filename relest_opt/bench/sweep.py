@@ -21,6 +21,16 @@ quick`` works from any directory)::
                                 # round(n^(1/3)), {tenth} = n // 10, {seed};
                                 # or "dataset:NAME[:key=value]", a shipped data set
     sizes = [100, 1000, 10000]
+    seeds = [0, 1, 2]           # optional: this family's seeds instead of the sweep's (a
+                                # run per noise draw, say)
+    noise = "gaussian:0.1"      # optional: the noise spec Problem.simulate draws (default
+                                # uniform; not for a data set: its noise is its own)
+    outliers = 0.2              # optional: the fraction of gross errors (Problem.simulate's
+                                # outliers; on a data set with true states, drawn again on its
+                                # structure and states with its own Gaussian noise)
+    outlier_sds = 173.2         # optional: their scale S, U(-S, S), in standard deviations of
+                                # the noise (default: simulate's S = 10); these three are part
+                                # of the run's key and kept in its record's info["problem"]
 
     [[references]]              # the first whose max_n covers the problem checks the run
     solver = "sparse-direct"
@@ -39,6 +49,9 @@ quick`` works from any directory)::
     measure = "convergence"     # optional: a measurement of relest_opt.bench.measures
                                 # (the error at every checked step, messages, ...) instead of
                                 # a timed solve; what it measures goes into the record's info
+    repeats = 3                 # optional: this entry's solves per run instead of the
+                                # sweep's (a timing table beside single-run measurements)
+    seeds = [0]                 # optional: this entry runs at these of its family's seeds
 
     [[solvers]]                 # a measurement that needs no solver (a spectral summary):
     label = "spectra"           # no name, so the label is required (the record's solver is
@@ -91,10 +104,22 @@ TOP_KEYS = {
     "references",
     "solvers",
 }
-GRAPH_KEYS = {"family", "spec", "sizes"}
+GRAPH_KEYS = {"family", "spec", "sizes", "seeds", "noise", "outliers", "outlier_sds"}
+PROBLEM_KEYS = ("noise", "outliers", "outlier_sds")  # how the family's problem is drawn
 PLACEHOLDERS = {"n", "side", "cube", "tenth", "seed"}
 MAX_SIZE = 10**8  # nodes: beyond, no graph of a sweep fits this machine's memory
-SOLVER_KEYS = {"name", "label", "options", "tight", "accuracy", "max_n", "families", "measure"}
+SOLVER_KEYS = {
+    "name",
+    "label",
+    "options",
+    "tight",
+    "accuracy",
+    "max_n",
+    "families",
+    "measure",
+    "repeats",
+    "seeds",
+}
 REFERENCE_KEYS = {"solver", "options", "max_n"}
 
 
@@ -107,6 +132,8 @@ class GraphFamily:
     family: str
     spec: str
     sizes: tuple[int, ...]
+    seeds: tuple[int, ...] | None = None  # None: the sweep's
+    problem: Mapping[str, Any] = field(default_factory=dict)  # noise, outliers, outlier_sds
 
     def render(self, size: int, seed: int) -> str:
         side, cube = round(math.sqrt(size)), round(size ** (1 / 3))
@@ -121,6 +148,8 @@ class SolverEntry:
     max_n: int | Mapping[str, int] | None = None  # one limit, or one per graph family
     families: tuple[str, ...] | None = None  # None: every family of the sweep
     measure: str = ""  # a measurement of relest_opt.bench.measures, or a timed solve
+    repeats: int | None = None  # None: the sweep's
+    seeds: tuple[int, ...] | None = None  # None: all its family's (or the sweep's)
 
     def runs_on(self, family: str, size: int) -> bool:
         """Whether the entry is given this family's problems of this size."""
@@ -158,19 +187,20 @@ class Definition:
                 solver=entry.name,
                 options=dict(entry.options),
                 references=self.references,
-                repeats=self.repeats,
+                repeats=entry.repeats or self.repeats,
                 agreement_rtol=self.agreement_rtol,
                 time_limit=self.time_limit,
                 memory_limit_gib=self.memory_limit_gib,
                 threads=self.threads,
                 reference_cache=reference_cache,
                 measure=entry.measure,
+                problem=dict(graph.problem),
             )
             for graph in self.graphs
             for size in graph.sizes
-            for seed in self.seeds
+            for seed in graph.seeds or self.seeds
             for entry in self.solvers
-            if entry.runs_on(graph.family, size)
+            if entry.runs_on(graph.family, size) and (entry.seeds is None or seed in entry.seeds)
         ]
         return sorted(tasks, key=lambda t: t.size)
 
@@ -414,7 +444,44 @@ def _graph(data: Any, where: str) -> GraphFamily:
             )
     if max(sizes) > MAX_SIZE:
         raise InvalidDefinition(f"{where}: size {max(sizes)} exceeds {MAX_SIZE:g} nodes")
-    return GraphFamily(family, spec, tuple(sizes))
+    problem = {key: data[key] for key in PROBLEM_KEYS if key in data}
+    _check_problem(problem, spec, where)
+    return GraphFamily(family, spec, tuple(sizes), _seeds(data, where), problem)
+
+
+def _seeds(data: Mapping[str, Any], where: str) -> tuple[int, ...] | None:
+    """A family's or an entry's own ``seeds`` (None: not given)."""
+    seeds = data.get("seeds")
+    if seeds is not None and (
+        not isinstance(seeds, list) or not seeds or not all(_is_int(s, 0) for s in seeds)
+    ):
+        raise InvalidDefinition(f"{where}: seeds must be a list of integers >= 0, got {seeds!r}")
+    return tuple(seeds) if seeds is not None else None
+
+
+def _check_problem(problem: Mapping[str, Any], spec: str, where: str) -> None:
+    """A family's ``noise`` (a noise spec of ``Problem.simulate``; not for a data set, whose
+    noise is its own), ``outliers`` (a fraction in [0, 1)) and ``outlier_sds`` (S of the
+    gross errors U(-S, S) in standard deviations of the noise, > 0)."""
+    from relest_opt.bench.runner import DATASET_PREFIX
+    from relest_opt.core.noise import parse_noise
+
+    if "noise" in problem:
+        if spec.startswith(DATASET_PREFIX):
+            raise InvalidDefinition(f"{where}: noise: a data set's noise is its own")
+        try:
+            parse_noise(problem["noise"])
+        except (InvalidProblem, TypeError, ValueError) as exc:
+            raise InvalidDefinition(f"{where}: noise: {exc}") from None
+    fraction = problem.get("outliers", 0.0)
+    if (
+        isinstance(fraction, bool)
+        or not isinstance(fraction, (int, float))
+        or not 0 <= fraction < 1
+    ):
+        raise InvalidDefinition(f"{where}: outliers must be a fraction in [0, 1), got {fraction!r}")
+    if "outlier_sds" in problem:
+        _number(problem, "outlier_sds", 1.0, where)
 
 
 def _check_spec(spec: str, where: str, build: bool = False) -> None:
@@ -464,12 +531,16 @@ def _solver(data: Any, where: str, tiers: Sequence[str] = ("default",)) -> list[
             f"{where}: measure {measure!r} needs no solver: omit 'name' (and give a 'label')"
         )
     entries = []
+    repeats = _int(data, "repeats", 1, 1, where) if "repeats" in data else None
+    seeds = _seeds(data, where)
     for tier in chosen:
         merged = {**declared[tier], **options}  # the entry's options over the tier's
         _check_solver(name, merged, where)
         suffix = f"@{tier}" if len(chosen) > 1 else ""
         max_n = _max_n(data, where, True)
-        entries.append(SolverEntry(name, label + suffix, merged, max_n, families, measure))
+        entries.append(
+            SolverEntry(name, label + suffix, merged, max_n, families, measure, repeats, seeds)
+        )
     return entries
 
 
@@ -521,8 +592,16 @@ def _solver_free(data: Mapping[str, Any], where: str) -> SolverEntry:
     except RelestError as exc:
         raise InvalidDefinition(f"{where}: {exc}") from None
     label = _text(data, "label", where)
+    repeats = _int(data, "repeats", 1, 1, where) if "repeats" in data else None
     return SolverEntry(
-        "", label, dict(options), _max_n(data, where, True), _families(data, where), measure
+        "",
+        label,
+        dict(options),
+        _max_n(data, where, True),
+        _families(data, where),
+        measure,
+        repeats,
+        _seeds(data, where),
     )
 
 

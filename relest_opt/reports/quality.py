@@ -1,84 +1,96 @@
-"""``relest-opt quality``: how good the estimate is, not how fast it came.
+"""``reports/quality/``: how good the estimate is, not how fast it came (``relest-opt quality``).
 
-Sections (each measured when the command runs; ``docs/design.md`` and
-:mod:`relest_opt.quality.uncertainty` give the formulas):
+The runs come from the sweep definition ``quality`` (``benchmarks/sweeps/quality.toml``), run
+by the one sweep engine into a results store; :func:`write` renders their records
+(``docs/design.md`` and :mod:`relest_opt.quality.uncertainty` give the formulas). Sections:
 
 1. The error-scaling laws (Barooah and Hespanha, IEEE Trans. Inf. Theory 2009): a node's
    variance is its effective resistance to the anchor, linear in the distance on a path
    (``R = d``), logarithmic on a 2-D grid (``R ~ (ln d + gamma + ln 8 / 2) / pi`` on the infinite
    lattice) and bounded on a 3-D grid (``R -> 2 G(0) = 0.5055`` with Watson's ``G(0) = 0.25273``;
-   ``R ~ 0.5055 - 1 / (2 pi d)``), measured on finite grids anchored at their centre.
+   ``R ~ 0.5055 - 1 / (2 pi d)``), measured on finite grids anchored at their centre
+   (measurement ``resistance-law``).
 2. The uncertainty computation: exact (selected inversion) and estimated (random projections,
    with stated standard errors) against GTSAM's ``Marginals`` on a 100 x 100 grid and the
-   ``w10000`` data set, and the estimate's error bars against exact on 10^5 nodes.
-3. A variance map of a real road network (pygsp's Minnesota).
-4. The estimators' quality: RMS error against the true states over noise draws, beside what
-   the covariance predicts (the Cramer-Rao bound for Gaussian noise), for the centralized
-   solution and the distributed schemes at their stopping points.
+   ``w10000`` data set, timed side by side in one run, and the estimate's error bars against
+   exact on 10^5 nodes (``uncertainty``).
+3. A variance map of a real road network (pygsp's Minnesota, ``variance-map``).
+4. The estimators' quality: RMS error against the true states over noise draws (a run per
+   draw), beside what the covariance predicts (the Cramer-Rao bound for Gaussian noise), for
+   the centralized solution and the distributed schemes at their stopping points
+   (``truth-error``).
 """
 
 from __future__ import annotations
 
 import math
-import time
-from collections.abc import Callable
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-import relest_opt as ro
-from relest_opt import datasets
-from relest_opt.bench.environment import describe_machine, machine_info
-from relest_opt.reports.common import pyplot, write_readme
+from relest_opt.core.record import Record
+from relest_opt.reports.common import describe_machines, provenance, pyplot, write_readme
 
+SWEEP = "quality"
 GAMMA = 0.5772156649015329  # Euler's constant
 WATSON_G0 = 0.2527310098  # the simple cubic lattice's Green's function at 0 (Watson 1939)
 SEED = 0
-REPEATS = 3  # timings: the median of 3 runs, ours then GTSAM's, in one process
+SIGMA = 0.1  # the noise sd of the estimator families (quality.toml: gaussian:0.1)
+ESTIMATORS = ("sparse-direct", "sigma-eta", "chebyshev", "heavy-ball", "min-norm-consensus")
 
 
-def _lattice(sides: tuple[int, ...]) -> ro.Problem:
-    """A 1-, 2- or 3-D grid, one unit-weight measurement per edge (values 0: the variance
-    does not depend on them)."""
-    ids = np.arange(math.prod(sides)).reshape(sides)
-    src, dst = [], []
-    for axis in range(len(sides)):
-        head = [slice(None)] * len(sides)
-        tail = [slice(None)] * len(sides)
-        head[axis], tail[axis] = slice(1, None), slice(None, -1)
-        src.append(ids[tuple(tail)].ravel())
-        dst.append(ids[tuple(head)].ravel())
-    u, v = np.concatenate(src), np.concatenate(dst)
-    return ro.Problem.from_arrays(u, v, np.zeros(u.size), n=ids.size)
+class Runs:
+    """The sweep's records by graph family and measurement."""
 
+    def __init__(self, records: Sequence[Record]) -> None:
+        self.records = list(records)
 
-def scaling_laws(log: Callable[[str], None]) -> list[dict[str, Any]]:
-    """Variance to a central anchor against the distance along an axis, per dimension."""
-    # reach: half the way to the boundary, whose free faces add resistance near them
-    cases = [("path", (4001,), 2000), ("2-D grid", (201, 201), 50), ("3-D grid", (41,) * 3, 10)]
-    results = []
-    for name, sides, reach in cases:
-        problem = _lattice(sides)
-        centre = np.ravel_multi_index(tuple(s // 2 for s in sides), sides)
-        along = [
-            np.ravel_multi_index((sides[0] // 2 + d, *(s // 2 for s in sides[1:])), sides)
-            for d in range(1, reach + 1)
-        ]
-        start = time.perf_counter()
-        if len(sides) < 3:
-            variance = ro.uncertainty(problem, anchors=[int(centre)]).variance[along]
-        else:  # one solve per node on the axis
-            pairs = [(int(i), int(i)) for i in along]
-            variance = ro.covariance(problem, pairs, anchors=[int(centre)])
-        seconds = time.perf_counter() - start
-        d = np.arange(1, reach + 1, dtype=float)
-        predicted = _law(len(sides), d)
-        log(f"scaling law {name}: n={problem.n}, {seconds:.1f} s")
-        results.append(
-            {"name": name, "n": problem.n, "d": d, "variance": variance, "predicted": predicted}
+    def families(self, measure: str) -> list[str]:
+        """The graph families with runs of ``measure``, in the sweep's order."""
+        return list(
+            dict.fromkeys(r.family for r in self.records if r.info.get("measure") == measure)
         )
-    return results
+
+    def all(self, family: str, measure: str, label: str | None = None) -> list[Record]:
+        return [
+            r
+            for r in self.records
+            if r.family == family
+            and r.info.get("measure") == measure
+            and (label is None or r.label == label)
+        ]
+
+    def one(self, family: str, measure: str) -> Record:
+        found = self.all(family, measure)
+        if not found:
+            raise ValueError(
+                f"no record of {measure!r} on {family!r}: the report needs every run of the "
+                f"sweep {SWEEP!r} (relest-opt quality)"
+            )
+        return found[0]
+
+
+def scaling_laws(runs: Runs) -> list[dict[str, Any]]:
+    """Variance to a central anchor against the distance along an axis, per dimension (the
+    records' order is the runs', smallest first: sorted by dimension here)."""
+    results = []
+    for family in runs.families("resistance-law"):
+        record = runs.one(family, "resistance-law")
+        d = np.asarray(record.info["d"], dtype=float)
+        sides = record.info["sides"]
+        results.append(
+            {
+                "name": family,
+                "n": record.n,
+                "d": d,
+                "variance": np.asarray(record.info["variance"]),
+                "predicted": _law(len(sides), d),
+                "dimension": len(sides),
+            }
+        )
+    return sorted(results, key=lambda law: law["dimension"])  # path, 2-D, 3-D
 
 
 def _law(dimension: int, d: np.ndarray) -> np.ndarray:
@@ -89,142 +101,67 @@ def _law(dimension: int, d: np.ndarray) -> np.ndarray:
     return 2.0 * WATSON_G0 - 1.0 / (2.0 * math.pi * d)
 
 
-def timing(log: Callable[[str], None]) -> list[dict[str, Any]]:
-    """Exact, estimate and GTSAM Marginals on the 100 x 100 grid and on w10000."""
-    ro.uncertainty(_lattice((3, 3)))  # compile (or load) the numba kernel before timing
-    cases = [("100 x 100 grid", _lattice((100, 100)))]
-    if datasets.available().get("w10000") is None:
-        cases.append(("w10000 (x)", datasets.load("w10000")))
-    rows = []
-    for name, problem in cases:
-        anchor = problem.nodes[0]
-        runs = [ro.uncertainty(problem, anchors=[anchor]) for _ in range(REPEATS)]
-        exact = sorted(runs, key=lambda r: r.seconds)[REPEATS // 2]  # the median run
-        estimate = ro.uncertainty(problem, "estimate", anchors=[anchor], probes=200, seed=SEED)
-        row = {
-            "case": name,
-            "n": problem.n,
-            "exact_s": exact.seconds,
-            "estimate_s": estimate.seconds,
-            "estimate_error": _relative(estimate.variance, exact.variance),
-            "coverage": _coverage(estimate, exact.variance),
-            "gtsam_s": None,
-            "gtsam_error": None,
-        }
-        gtsam = [_gtsam_marginals(problem) for _ in range(REPEATS)]
-        if gtsam[0] is not None:
-            seconds, variance = sorted(gtsam, key=lambda g: g[0])[REPEATS // 2]
-            row["gtsam_s"], row["gtsam_error"] = seconds, _relative(variance, exact.variance)
-        log(f"uncertainty timing {name}: exact {exact.seconds:.2f} s, gtsam {row['gtsam_s']}")
-        rows.append(row)
-    return rows
+def timing(runs: Runs) -> tuple[list[dict[str, Any]], dict[str, Any]]:
+    """Exact, estimate and GTSAM Marginals (the runs that time GTSAM: the 100 x 100 grid and
+    w10000), and the run in the minimum-norm gauge (the 316 x 316 grid)."""
+    found = [r for r in runs.records if r.info.get("measure") == "uncertainty"]
+    timed = [{"case": r.family, **r.info} for r in found if r.options.get("gtsam")]
+    large = [r.info for r in found if r.options.get("anchored") is False]
+    if not timed or not large:
+        raise ValueError(
+            f"the report needs the uncertainty runs beside GTSAM and in the minimum-norm gauge "
+            f"of the sweep {SWEEP!r} (relest-opt quality)"
+        )
+    return timed, large[0]
 
 
-def large_estimate(log: Callable[[str], None]) -> dict[str, Any]:
-    """The estimate's error bars against exact at 10^5 nodes (316 x 316 grid)."""
-    problem = _lattice((316, 316))
-    exact = ro.uncertainty(problem)
-    estimate = ro.uncertainty(problem, "estimate", probes=100, seed=SEED)
-    log(f"10^5 estimate: exact {exact.seconds:.1f} s, estimate {estimate.seconds:.1f} s")
-    return {
-        "n": problem.n,
-        "exact_s": exact.seconds,
-        "estimate_s": estimate.seconds,
-        "coverage": _coverage(estimate, exact.variance),
-        "median_error": float(
-            np.median(np.abs(estimate.variance - exact.variance) / exact.variance)
-        ),
-        "probes": estimate.probes,
-    }
-
-
-def _kernel_name() -> str:
-    try:
-        import numba
-    except ImportError:
-        return "numpy (numba not installed: `pip install 'relest-opt[fast]'` is ~7x faster)"
-    return f"compiled by numba {numba.__version__} (compiled before timing)"
-
-
-def _relative(a: np.ndarray, b: np.ndarray) -> float:
-    free = b > 0
-    return float(np.max(np.abs(a[free] - b[free]) / b[free]))
-
-
-def _coverage(estimate: ro.Uncertainty, exact: np.ndarray) -> float:
-    free = exact > 0
-    return float(np.mean(np.abs(estimate.variance - exact)[free] <= 3.0 * estimate.error[free]))
-
-
-def _gtsam_marginals(problem: ro.Problem) -> tuple[float, np.ndarray] | None:
-    """GTSAM 4.3's ``Marginals`` with a prior of sigma 1e-6 on the anchor (node index 0), one
-    ``marginalCovariance`` per key; None when GTSAM is not installed."""
-    try:
-        import gtsam
-    except ImportError:
-        return None
-    sigma = 1e-6
-    graph, values = gtsam.NonlinearFactorGraph(), gtsam.Values()
-    models: dict[float, Any] = {}
-    for s, d, y, w in zip(problem.src, problem.dst, problem.values, problem.weights, strict=True):
-        model = models.setdefault(float(w), gtsam.noiseModel.Isotropic.Precision(1, float(w)))
-        graph.add(gtsam.BetweenFactorDouble(int(s), int(d), float(y), model))
-    graph.add(gtsam.PriorFactorDouble(0, 0.0, gtsam.noiseModel.Isotropic.Sigma(1, sigma)))
-    for k in range(problem.n):
-        values.insert(k, 0.0)
-    start = time.perf_counter()
-    marginals = gtsam.Marginals(graph, values)
-    variance = np.array([marginals.marginalCovariance(k)[0, 0] for k in range(problem.n)])
-    return time.perf_counter() - start, variance - sigma**2
-
-
-def estimator_quality(log: Callable[[str], None], draws: int = 50) -> list[dict[str, Any]]:
-    """RMS error against the truth (common gauge: means removed) over ``draws`` Gaussian
-    noise draws, beside ``sigma sqrt(mean diag Sigma)``, per estimator at its stopping point."""
-    rows = []
-    for spec in ("ring:100", "grid:10:10", "expander:100:4"):
-        index = ro.graphs.index_from_spec(spec)
-        base = ro.Problem.simulate(index, seed=SEED, noise="gaussian:0.1")
-        predicted = 0.1 * math.sqrt(float(np.mean(ro.uncertainty(base).variance)))
+def estimator_quality(runs: Runs) -> tuple[list[dict[str, Any]], int]:
+    """RMS error against the truth over the draws (a run each), beside
+    ``sigma sqrt(mean diag Sigma)``, per estimator at its stopping point; and the draws."""
+    rows, draws = [], 0
+    for family in runs.families("truth-error"):
         central = None
-        for name in ("sparse-direct", "sigma-eta", "chebyshev", "heavy-ball", "min-norm-consensus"):
-            errors, statuses = [], set()
-            for draw in range(draws):
-                problem = ro.Problem.simulate(index, seed=draw, noise="gaussian:0.1")
-                solution = ro.solve(problem, name)
-                truth = problem.true_states - problem.true_states.mean()
-                estimate = solution.x - solution.x.mean()
-                errors.append(float(np.sqrt(np.mean((estimate - truth) ** 2))))
-                statuses.add(str(solution.status))
+        for name in ESTIMATORS:
+            found = [r for r in runs.all(family, "truth-error") if r.solver == name]
+            if not found:
+                raise ValueError(f"no truth-error run of {name!r} on {family!r}")
+            draws = max(draws, len(found))
+            errors = [r.info["rms"] for r in found]
             rms = float(np.sqrt(np.mean(np.square(errors))))
             central = rms if central is None else central
+            base = min(found, key=lambda r: r.seed)  # seed 0: the variances are the draws'
             rows.append(
                 {
-                    "graph": spec,
+                    "graph": family,
                     "estimator": name,
                     "rms": rms,
-                    "predicted": predicted,
+                    "predicted": SIGMA * math.sqrt(base.info["mean_variance"]),
                     "excess": rms - central,
-                    "statuses": ", ".join(sorted(statuses)),
+                    "statuses": ", ".join(sorted({str(r.status) for r in found})),
                 }
             )
-        log(f"estimator quality {spec}: done")
-    return rows
+    return rows, draws
 
 
-def write(out: Path, log: Callable[[str], None] = lambda _: None) -> list[Path]:
+def write(out: Path, records: Sequence[Record], command: str) -> list[Path]:
+    """Write ``README.md`` and the figures under ``out`` from the records of the sweep
+    ``quality``; return the paths written."""
+    pyplot()  # the file-only backend, before any figure
     out.mkdir(parents=True, exist_ok=True)
-    laws = scaling_laws(log)
-    times = timing(log)
-    large = large_estimate(log)
-    quality = estimator_quality(log)
-    figures = [_law_figure(laws, out), *_map_figure(out, log)]
+    runs = Runs(records)
+    laws = scaling_laws(runs)
+    times, large = timing(runs)
+    quality, draws = estimator_quality(runs)
+    figures = [_law_figure(laws, out), *_map_figure(runs, out)]
     lines = [
         "# Estimation quality: uncertainty, scaling laws, estimators against the truth",
         "",
-        f"Generated by `relest-opt quality`; do not edit by hand. Seed {SEED}. Machine: "
-        + describe_machine(machine_info())
-        + ".",
+        f"Generated by `{command}`; do not edit by hand. {len(records)} runs of the sweep "
+        f"`{SWEEP}`, each its own process.",
+        "",
+        f"- machines: {describe_machines(records)}",
+        *provenance(records),
+        f"- seed {SEED}; every number from relest_opt's public functions",
         "",
         "Weights are inverse noise variances; a node's variance is the diagonal of the "
         "estimate's covariance `(C^T W C)^+` (minimum-norm gauge) or of the reduced inverse "
@@ -246,17 +183,19 @@ def write(out: Path, log: Callable[[str], None] = lambda _: None) -> list[Path]:
                 f"| {law['name']} | {law['n']} | {d} | {law['variance'][k]:.4f} | "
                 f"{law['predicted'][k]:.4f} | {law['variance'][k] / law['predicted'][k]:.3f} |"
             )
+    repeats = len(times[0]["exact_seconds"])
     lines += ["", *_law_findings(laws), ""]
     lines += [
         "## Computing the uncertainty",
         "",
-        f"Selected inversion: {_kernel_name()}. "
+        f"Selected inversion: {times[0]['kernel']}. "
         "All variances with one anchor (node 0). GTSAM: `Marginals` with a prior of sigma 1e-6 "
-        "on the anchor, one `marginalCovariance` per key. Times: median of 3 runs each, in one "
-        "process, threads not pinned (SuperLU and the selected inversion run on one thread; "
-        "GTSAM may use its TBB threads). Error: largest relative difference "
+        f"on the anchor, one `marginalCovariance` per key. Times: median of {repeats} runs "
+        "each, side by side in one process (the run's), BLAS/OpenMP pinned as the provenance "
+        "says (SuperLU and the selected inversion run on one thread; GTSAM may use its TBB "
+        "threads). Error: largest relative difference "
         "from exact. Coverage: the fraction of nodes whose exact variance lies within 3 "
-        "stated standard errors of the estimate (200 probes).",
+        f"stated standard errors of the estimate ({times[0]['probes']} probes).",
         "",
         "| case | n | exact s | estimate s | estimate error | coverage | GTSAM s | GTSAM error "
         "| GTSAM / exact |",
@@ -278,7 +217,8 @@ def write(out: Path, log: Callable[[str], None] = lambda _: None) -> list[Path]:
         "",
         "## Estimators against the truth",
         "",
-        "Gaussian noise, sigma 0.1, 50 draws per graph (seeds 0-49); RMS error of each "
+        f"Gaussian noise, sigma {SIGMA}, {draws} draws per graph (seeds 0-{draws - 1}, a run "
+        "each); RMS error of each "
         "estimator's returned x against the true states, both with their means removed, "
         "beside `sigma sqrt(mean diag Sigma)`, the Cramer-Rao bound of this linear Gaussian "
         "model in that gauge (the least-squares estimate attains it). For uniform noise the "
@@ -348,32 +288,25 @@ def _law_figure(laws: list[dict[str, Any]], out: Path) -> Path:
     return path
 
 
-def _map_figure(out: Path, log: Callable[[str], None]) -> list[Path]:
-    if datasets.available().get("minnesota") is not None:
+def _map_figure(runs: Runs, out: Path) -> list[Path]:
+    found = [r for r in runs.records if r.info.get("measure") == "variance-map"]
+    if not found:
         return []
-    xs = datasets.load("minnesota", coordinate="x")
-    ys = datasets.load("minnesota", coordinate="y")
-    anchor = int(np.argmin(np.hypot(*(np.c_[xs.true_states, ys.true_states] - [-93.1, 45.0]).T)))
-    result = ro.uncertainty(xs, anchors=[xs.nodes[anchor]])
-    sigma = float(xs.origin["noise_sigma"])
-    std = np.sqrt(result.variance)  # in units of one measurement's noise sd
+    info = found[0].info
+    x, y, std = np.asarray(info["x"]), np.asarray(info["y"]), np.asarray(info["sd"])
+    src, dst = (np.asarray(e) for e in info["edges"])
+    anchor = info["anchor"]
     plt = pyplot()
     fig, ax = plt.subplots(figsize=(8, 6.5))
-    segments = np.stack(
-        [
-            np.c_[xs.true_states[xs.src], ys.true_states[xs.src]],
-            np.c_[xs.true_states[xs.dst], ys.true_states[xs.dst]],
-        ],
-        axis=1,
-    )
+    segments = np.stack([np.c_[x[src], y[src]], np.c_[x[dst], y[dst]]], axis=1)
     from matplotlib.collections import LineCollection
 
     ax.add_collection(LineCollection(segments, colors="0.85", linewidths=0.5))
-    dots = ax.scatter(xs.true_states, ys.true_states, c=std, s=6, cmap="viridis")
-    ax.plot(xs.true_states[anchor], ys.true_states[anchor], "r*", ms=14, label="anchor")
+    dots = ax.scatter(x, y, c=std, s=6, cmap="viridis")
+    ax.plot(x[anchor], y[anchor], "r*", ms=14, label="anchor")
     fig.colorbar(dots, ax=ax, shrink=0.8, label="sd of the estimate / sd of one measurement")
-    ax.set_title(f"How uncertain is each node's estimate?\nMinnesota roads, n = {xs.n}")
-    ax.set_xlabel(f"longitude (measurement noise sd {sigma:.1e} degrees)")
+    ax.set_title(f"How uncertain is each node's estimate?\n{found[0].family}, n = {x.size}")
+    ax.set_xlabel(f"longitude (measurement noise sd {info['noise_sigma']:.1e} degrees)")
     ax.set_ylabel("latitude")
     ax.set_aspect("equal")
     ax.legend(loc="lower left")
@@ -381,7 +314,6 @@ def _map_figure(out: Path, log: Callable[[str], None]) -> list[Path]:
     path = out / "minnesota_uncertainty.png"
     fig.savefig(path, dpi=120)
     plt.close(fig)
-    log(f"minnesota map: exact {result.seconds:.2f} s")
     return [path]
 
 

@@ -87,15 +87,47 @@ def test_cli_diagnose(tmp_path, capsys):
     assert "threshold must be" in capsys.readouterr().err
 
 
-def test_the_robust_report_writes_its_tables_and_figures(tmp_path, monkeypatch):
+def small_robust_definition():
+    """The sweep ``robust`` on smaller inputs: an 8 x 8 grid at 0% and 20% outliers, seed 0,
+    the entries whose solver is installed."""
+    from relest_opt.bench.sweep import parse_definition, read_definition
+
+    data, source = read_definition("robust")
+    renamed = {"grid 30 x 30 0%": "grid 8 x 8 0%", "grid 30 x 30 20%": "grid 8 x 8 20%"}
+    graphs = [
+        {**g, "family": renamed[g["family"]], "spec": "grid:8:8", "sizes": [64]}
+        for g in data["graphs"]
+        if g["family"] in renamed
+    ]
+    here = set(ro.available_solvers())
+    solvers = []
+    for entry in data["solvers"]:
+        families = [renamed[f] for f in entry.get("families", renamed) if f in renamed]
+        if families and entry["name"] in here:
+            solvers.append({**entry, "families": families})
+    return parse_definition(
+        {**data, "seeds": [0], "graphs": graphs, "solvers": solvers}, source=source
+    )
+
+
+def test_the_robust_report_writes_its_tables_and_figures(tmp_path):
+    from relest_opt.bench import executors
+    from relest_opt.bench.store import ResultStore
+    from relest_opt.bench.sweep import run_sweep
     from relest_opt.reports import robust
 
-    small = index_from_spec("grid:8:8")
-    monkeypatch.setattr(robust, "graphs", lambda: [("grid 8 x 8", small, None, 0.0577)])
-    monkeypatch.setattr(robust, "FRACTIONS", (0.0, 0.2))
-    monkeypatch.setattr(robust, "SEEDS", (0,))
-    paths = robust.write(tmp_path)
-    text = (tmp_path / "README.md").read_text()
+    definition = small_robust_definition()
+    records = run_sweep(definition, ResultStore(tmp_path / "robust.sqlite"), executors.local())
+    assert len(records) == len(definition.tasks())
+    assert all(r.status not in ("failed", "crashed", "refused") for r in records), [
+        (r.label, r.status, r.note) for r in records if r.status in ("failed", "crashed")
+    ]
+    paths = robust.write(tmp_path / "out", records, "relest-opt robust")
+    text = (tmp_path / "out" / "README.md").read_text()
     assert "| grid 8 x 8 | `gnc tls` |" in text and "## Detection" in text
+    assert "| grid 8 x 8 | `least squares` | 1.00 |" in text  # the clean baseline itself
+    assert "| grid 8 x 8 | 20% | gnc (robust) |" in text and "| 0 | " in text  # the 20% case
     assert {p.name for p in paths} >= {"README.md", "error_vs_outliers.png", "detection.png"}
-    assert (tmp_path / "accuracy.csv").read_text().startswith("graph,seed,fraction")
+    assert (tmp_path / "out" / "accuracy.csv").read_text().startswith("graph,seed,fraction")
+    timed = robust.timing(records)
+    assert timed and all(len(r.solve_times) == 3 for r in records if r.label.endswith(", timed"))

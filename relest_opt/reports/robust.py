@@ -1,62 +1,45 @@
-"""``relest-opt robust``: estimates against the truth when some measurements are gross errors.
+"""``reports/robust/``: estimates against the truth when some measurements are gross errors
+(``relest-opt robust``).
 
-Sections (each measured when the command runs; :mod:`relest_opt.core.robust` and
-:mod:`relest_opt.quality.diagnostics` give the definitions):
+The runs come from the sweep definition ``robust`` (``benchmarks/sweeps/robust.toml``), run
+by the one sweep engine into a results store; :func:`write` renders their records
+(:mod:`relest_opt.core.robust` and :mod:`relest_opt.quality.diagnostics` give the
+definitions). Sections:
 
 1. Error against the true states versus the fraction of gross outliers (0 to 50%), for least
    squares and every robust solver, on a 30 x 30 grid, a random geometric graph and the
-   Minnesota road network (pygsp's, with its junctions' x coordinates as the states).
+   Minnesota road network (pygsp's, with its junctions' x coordinates as the states): the
+   measurement ``robust-error``, divided here by least squares' error without outliers.
 2. The 20% case: the TLS cost of GNC's estimate against that of TLS started from the planted
-   inliers (is GNC's answer the global optimum?).
-3. Time per solve at 20% outliers, ours beside GTSAM's GNC and the other frameworks.
+   inliers (is GNC's answer the global optimum?): ``planted-tls``.
+3. Time per solve at 20% outliers, ours beside GTSAM's GNC and the other frameworks: plain
+   runs of 3 solves each, in the run's process.
 4. Detection: precision and recall of the suspects of ``ro.diagnose`` against the planted
-   outliers, at the robust (GNC) estimate and at the least-squares estimate.
+   outliers, at the robust (GNC) estimate and at the least-squares estimate: ``detection``.
 
 Every problem is ``Problem.simulate(graph, seed, outliers=f, outlier_scale=S)`` with gross
-errors ``U(-S, S)``, ``S = 173 sigma`` (10 against U(-0.1, 0.1) noise on the grid, as
-``simulate``'s default).
+errors ``U(-S, S)``, ``S = 173 sigma`` (the graph family's ``outliers`` and ``outlier_sds``;
+10 against U(-0.1, 0.1) noise on the grid, as ``simulate``'s default).
 """
 
 from __future__ import annotations
 
 import statistics
-import time
-from collections.abc import Callable
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-import relest_opt as ro
-from relest_opt import datasets
-from relest_opt.bench.environment import describe_machine, machine_info, results_checksum
-from relest_opt.core.noise import Gaussian
-from relest_opt.core.robust import Loss
-from relest_opt.graphs import index_from_spec
-from relest_opt.quality.diagnostics import diagnose
-from relest_opt.reports.common import pyplot, write_readme
+from relest_opt.core.record import Record
+from relest_opt.reports.common import describe_machines, provenance, pyplot, write_readme
 
-AVAILABLE = set(ro.available_solvers())
-FRACTIONS = (0.0, 0.05, 0.1, 0.2, 0.3, 0.4, 0.5)
-SEEDS = (0, 1)
+SWEEP = "robust"
 GROSS = 10.0 / (0.2 / np.sqrt(12.0))  # S / sigma: the grid's 10 against U(-0.1, 0.1) noise
-ESTIMATORS: tuple[tuple[str, str, dict[str, Any]], ...] = (
-    ("least squares", "sparse-direct", {}),
-    ("irls huber", "irls", {"loss": "huber"}),
-    ("irls cauchy", "irls", {"loss": "cauchy"}),
-    ("gnc tls", "gnc", {"loss": "tls"}),
-    ("gnc tukey", "gnc", {"loss": "tukey"}),
-    ("gnc cauchy", "gnc", {"loss": "cauchy"}),
-    ("robust-sigma-eta huber", "robust-sigma-eta", {"loss": "huber"}),
-    ("gtsam-gnc tls", "gtsam-gnc", {}),
-)
-TIMED: tuple[tuple[str, str, dict[str, Any]], ...] = (
-    *ESTIMATORS,
-    ("cvxpy-clarabel huber", "cvxpy-clarabel", {"loss": "huber"}),
-    ("gtsam-lm huber", "gtsam-lm", {"loss": "huber"}),
-    ("ceres huber", "ceres", {"loss": "huber", "max_iter": 500}),
-)
-SKIP = {  # (graph, estimator): why the report does not run it there
+TIMED = ", timed"  # the suffix of the timing entries' labels
+HODGE = ("gradient", "curl", "harmonic")  # the measurement flow's parts, in the table's order
+DETECTION = {"detection at gnc": "gnc (robust)", "detection at least squares": "least squares"}
+SKIP = {  # (graph, estimator): why the sweep does not run it there (robust.toml)
     ("Minnesota roads 2642", "robust-sigma-eta huber"): "`robust-sigma-eta` on the Minnesota "
     "road network: its Sigma_eta sweeps mix too slowly on a graph of that diameter (not "
     "converged after 200 000 sweeps, 21 s per solve, measured when this report was written); "
@@ -74,148 +57,116 @@ STYLES = {  # one colour, marker and line style per estimator
 }
 
 
-def graphs() -> list[tuple[str, Any, np.ndarray | None, float]]:
-    """``(name, graph index, true states or None, noise sigma)`` of the three test graphs."""
-    minnesota = datasets.load("minnesota", seed=0)
-    sigma = float(minnesota.origin["noise_sigma"])
-    return [
-        ("grid 30 x 30", index_from_spec("grid:30:30"), None, 0.2 / np.sqrt(12.0)),
-        ("random geometric 1000", index_from_spec("rgg:1000:seed=0"), None, 0.2 / np.sqrt(12.0)),
-        ("Minnesota roads 2642", minnesota.structure, minnesota.true_states, sigma),
+def fraction(record: Record) -> float:
+    """The run's outlier fraction (its graph family's ``outliers``)."""
+    return float(record.info.get("problem", {}).get("outliers", 0.0))
+
+
+def graph_name(record: Record) -> str:
+    """The graph a family is drawn on: the family's name without its fraction."""
+    return record.family.rsplit(" ", 1)[0]
+
+
+def _seconds(record: Record) -> float:
+    """Build and solve of one solve, the median over the run's solves."""
+    pairs = zip(record.build_times or [], record.solve_times or [], strict=True)
+    return statistics.median(b + s for b, s in pairs)
+
+
+def accuracy(records: Sequence[Record]) -> list[dict[str, Any]]:
+    """RMS error / clean least squares for every graph, fraction, seed and estimator."""
+    runs = [r for r in records if r.info.get("measure") == "robust-error"]
+    clean = {
+        (graph_name(r), r.seed): r.info["rms"]
+        for r in runs
+        if r.label == "least squares" and fraction(r) == 0.0
+    }
+    rows = [
+        {
+            "graph": graph_name(r),
+            "seed": r.seed,
+            "fraction": fraction(r),
+            "estimator": r.label,
+            "ratio": r.info["rms"] / clean[graph_name(r), r.seed],
+            "status": str(r.status),
+            "seconds": _seconds(r),
+        }
+        for r in runs
     ]
-
-
-def simulate(graph: Any, states: Any, sigma: float, fraction: float, seed: int) -> ro.Problem:
-    noise = "uniform" if states is None else Gaussian(sigma)
-    return ro.Problem.simulate(
-        graph,
-        seed=seed,
-        noise=noise,
-        states=states,
-        outliers=fraction,
-        outlier_scale=GROSS * sigma,
+    order = {label: k for k, label in enumerate(dict.fromkeys(r.label for r in runs))}
+    graphs = {g: k for k, g in enumerate(dict.fromkeys(graph_name(r) for r in runs))}
+    return sorted(
+        rows,
+        key=lambda r: (graphs[r["graph"]], r["seed"], r["fraction"], order[r["estimator"]]),
     )
 
 
-def rms_error(problem: ro.Problem, x: np.ndarray) -> float:
-    e = np.asarray(x) - problem.true_states
-    return float(np.sqrt(np.mean((e - e.mean()) ** 2)))
-
-
-def accuracy(log: Callable[[str], None]) -> list[dict[str, Any]]:
-    """RMS error / clean least squares for every graph, fraction, seed and estimator."""
-    rows = []
-    for name, graph, states, sigma in graphs():
-        for seed in SEEDS:
-            clean = simulate(graph, states, sigma, 0.0, seed)
-            baseline = rms_error(clean, ro.solve(clean, "sparse-direct").x)
-            for fraction in FRACTIONS:
-                problem = simulate(graph, states, sigma, fraction, seed)
-                for label, solver, options in ESTIMATORS:
-                    if solver not in AVAILABLE or (name, label) in SKIP:
-                        continue
-                    start = time.perf_counter()
-                    solution = ro.solve(problem, solver, **options)
-                    rows.append(
-                        {
-                            "graph": name,
-                            "seed": seed,
-                            "fraction": fraction,
-                            "estimator": label,
-                            "ratio": rms_error(problem, solution.x) / baseline,
-                            "status": str(solution.status),
-                            "seconds": time.perf_counter() - start,
-                        }
-                    )
-            log(f"robust accuracy: {name}, seed {seed}")
-    return rows
-
-
-def twenty_percent(log: Callable[[str], None]) -> list[dict[str, Any]]:
+def twenty_percent(records: Sequence[Record]) -> list[dict[str, Any]]:
     """GNC's TLS cost against TLS started from the planted inliers, on the grid at 20%."""
-    rows = []
-    graph = index_from_spec("grid:30:30")
-    sigma = 0.2 / np.sqrt(12.0)
-    for seed in SEEDS:
-        clean = simulate(graph, None, sigma, 0.0, seed)
-        baseline = rms_error(clean, ro.solve(clean, "sparse-direct").x)
-        problem = simulate(graph, None, sigma, 0.2, seed)
-        gnc = ro.solve(problem, "gnc", loss="tls")
-        loss = Loss("tls", gnc.options["scale"])
-        inliers = (~problem.outlier_mask).astype(float)
-        x = ro.solve(problem.reweighted(inliers, floor=1e-12), "sparse-direct").x
-        for _ in range(100):  # TLS iterations from the planted inlier set
-            step = problem.reweighted(loss.weight(problem.residuals(x)), floor=1e-12)
-            new = ro.solve(step, "sparse-direct").x
-            if np.max(np.abs(new - x)) < 1e-13:
-                break
-            x = new
-        rows.append(
-            {
-                "seed": seed,
-                "gnc_cost": problem.robust_cost(gnc.x, loss),
-                "gnc_ratio": rms_error(problem, gnc.x) / baseline,
-                "planted_cost": problem.robust_cost(x, loss),
-                "planted_ratio": rms_error(problem, x) / baseline,
-            }
-        )
-    log("robust: the 20% case")
-    return rows
+    runs = sorted(
+        (r for r in records if r.info.get("measure") == "planted-tls"), key=lambda r: r.seed
+    )
+    clean = {
+        r.seed: r.info["rms"]
+        for r in records
+        if r.info.get("measure") == "robust-error"
+        and r.label == "least squares"
+        and fraction(r) == 0.0
+        and any(graph_name(r) == graph_name(t) for t in runs)
+    }
+    return [
+        {
+            "seed": r.seed,
+            "gnc_cost": r.info["solver_cost"],
+            "gnc_ratio": r.info["solver_rms"] / clean[r.seed],
+            "planted_cost": r.info["planted_cost"],
+            "planted_ratio": r.info["planted_rms"] / clean[r.seed],
+        }
+        for r in runs
+    ]
 
 
-def timing(log: Callable[[str], None], repeats: int = 3) -> list[dict[str, Any]]:
-    """Median seconds per solve at 20% outliers (grid and Minnesota), in one process."""
-    rows = []
-    for name, graph, states, sigma in graphs():
-        if name.startswith("random"):
-            continue
-        problem = simulate(graph, states, sigma, 0.2, 0)
-        for label, solver, options in TIMED:
-            if solver not in AVAILABLE or (name, label) in SKIP:
-                continue
-            seconds, status = [], ""
-            for _ in range(repeats):
-                start = time.perf_counter()
-                solution = ro.solve(problem, solver, **options)
-                seconds.append(time.perf_counter() - start)
-                status = str(solution.status)
-            rows.append(
-                {
-                    "graph": name,
-                    "estimator": label,
-                    "seconds": statistics.median(seconds),
-                    "status": status,
-                }
-            )
-        log(f"robust timing: {name}")
-    return rows
+def timing(records: Sequence[Record]) -> list[dict[str, Any]]:
+    """Median seconds per solve at 20% outliers (grid and Minnesota), each run's own."""
+    return [
+        {
+            "graph": graph_name(r),
+            "estimator": r.label.removesuffix(TIMED),
+            "seconds": _seconds(r),
+            "status": str(r.status),
+        }
+        for r in records
+        if r.label.endswith(TIMED) and r.build_times
+    ]
 
 
-def detection(log: Callable[[str], None]) -> list[dict[str, Any]]:
+def detection(records: Sequence[Record]) -> list[dict[str, Any]]:
     """Precision and recall of the suspects at the GNC and least-squares estimates."""
     rows = []
-    for name, graph, states, sigma in graphs():
-        for fraction in FRACTIONS[1:]:
-            problem = simulate(graph, states, sigma, fraction, 0)
-            for estimate in ("gnc", "sparse-direct"):
-                found = diagnose(problem, solver=estimate, hodge=estimate == "gnc")
-                score = found.score(problem.outlier_mask)
-                row = {
-                    "graph": name,
-                    "fraction": fraction,
-                    "estimate": "gnc (robust)" if estimate == "gnc" else "least squares",
-                    "precision": score.precision,
-                    "recall": score.recall,
-                    "flagged": score.flagged,
-                    "planted": score.planted,
-                    "sigma": found.sigma,
-                    "true_sigma": sigma,
-                }
-                if found.hodge is not None:
-                    row.update(found.hodge.shares, triangles=found.hodge.triangles)
-                rows.append(row)
-        log(f"robust detection: {name}")
-    return rows
+    for r in records:
+        if r.info.get("measure") != "detection" or fraction(r) == 0.0:
+            continue
+        row = {
+            "graph": graph_name(r),
+            "fraction": fraction(r),
+            "estimate": DETECTION.get(r.label, r.label),
+            "precision": r.info["precision"],
+            "recall": r.info["recall"],
+            "flagged": r.info["flagged"],
+            "planted": r.info["planted"],
+            "sigma": r.info["sigma"],
+            "true_sigma": r.info["noise_sd"],
+        }
+        if r.label == "detection at gnc" and "hodge" in r.info:
+            shares = r.info["hodge"]
+            row.update({part: shares[part] for part in HODGE}, triangles=r.info["triangles"])
+        rows.append(row)
+    graphs = {g: k for k, g in enumerate(dict.fromkeys(row["graph"] for row in rows))}
+    estimates = list(DETECTION.values())
+    return sorted(
+        rows,
+        key=lambda row: (graphs[row["graph"]], row["fraction"], estimates.index(row["estimate"])),
+    )
 
 
 def _mean_ratio(rows: list[dict[str, Any]], graph: str, estimator: str, fraction: float) -> float:
@@ -227,25 +178,41 @@ def _mean_ratio(rows: list[dict[str, Any]], graph: str, estimator: str, fraction
     return float(np.mean(values)) if values else float("nan")
 
 
-def write(out: Path, log: Callable[[str], None] = lambda _: None) -> list[Path]:
+def write(out: Path, records: Sequence[Record], command: str) -> list[Path]:
+    """Write ``README.md``, the figures and the CSV files under ``out`` from the records of
+    the sweep ``robust``; return the paths written."""
+    pyplot()  # the file-only backend, before any figure
     out.mkdir(parents=True, exist_ok=True)
-    rows = accuracy(log)
-    case = twenty_percent(log)
-    times = timing(log)
-    found = detection(log)
+    rows = accuracy(records)
+    if not rows:
+        raise ValueError(
+            f"no robust-error runs: the report needs the runs of the sweep {SWEEP!r} "
+            "(relest-opt robust)"
+        )
+    case = twenty_percent(records)
+    times = timing(records)
+    found = detection(records)
     names = [g for g in dict.fromkeys(r["graph"] for r in rows)]
     labels = [e for e in dict.fromkeys(r["estimator"] for r in rows)]
-    figures = [_accuracy_figure(rows, names, labels, out), _detection_figure(found, names, out)]
+    fractions = sorted({r["fraction"] for r in rows})
+    seeds = sorted({r["seed"] for r in rows})
+    figures = [
+        _accuracy_figure(rows, names, labels, fractions, out),
+        _detection_figure(found, names, out),
+    ]
     _write_csv(out / "accuracy.csv", rows)
     _write_csv(out / "detection.csv", found)
     _write_csv(out / "timing.csv", times)
     lines = [
         "# Robust estimation: outliers, robust losses, and finding the bad measurements",
         "",
-        "Generated by `relest-opt robust`; do not edit by hand. Seeds "
-        f"{', '.join(map(str, SEEDS))}. Machine: " + describe_machine(machine_info()) + ". "
-        f"Results checksum {results_checksum([*rows, *case, *times, *found])} "
-        "(`bench.environment.results_checksum` of the rows of the CSV files beside this one).",
+        f"Generated by `{command}`; do not edit by hand. {len(records)} runs of the sweep "
+        f"`{SWEEP}`, each its own process; the CSV files beside this one hold the rows of "
+        "the tables below.",
+        "",
+        f"- machines: {describe_machines(records)}",
+        *provenance(records),
+        f"- seeds {', '.join(map(str, seeds))}; every number from relest_opt's public functions",
         "",
         "Gross outliers: a fraction of the measurements, chosen uniformly, replaced by the "
         f"true difference plus U(-S, S) with S = {GROSS:.0f} sigma (grid and random geometric: "
@@ -261,14 +228,14 @@ def write(out: Path, log: Callable[[str], None] = lambda _: None) -> list[Path]:
         "Statuses: every robust run below ended `converged` unless the last column says "
         "otherwise.",
         "",
-        "| graph | estimator | " + " | ".join(f"{f:.0%}" for f in FRACTIONS) + " | not converged |",
-        "|---|---|" + "---|" * len(FRACTIONS) + "---|",
+        "| graph | estimator | " + " | ".join(f"{f:.0%}" for f in fractions) + " | not converged |",
+        "|---|---|" + "---|" * len(fractions) + "---|",
     ]
     for graph in names:
         for label in labels:
             if not any(r["graph"] == graph and r["estimator"] == label for r in rows):
                 continue  # not run there (SKIP)
-            cells = [_mean_ratio(rows, graph, label, f) for f in FRACTIONS]
+            cells = [_mean_ratio(rows, graph, label, f) for f in fractions]
             bad = sum(
                 1
                 for r in rows
@@ -300,7 +267,8 @@ def write(out: Path, log: Callable[[str], None] = lambda _: None) -> list[Path]:
         "",
         "## Time per solve",
         "",
-        "Median of 3 solves in one process at 20% outliers (seed 0), build and solve together, "
+        f"Median of {_repeats(records)} solves in one process (the run's) at 20% outliers "
+        "(seed 0), build and solve together, "
         "scale estimation included; BLAS and OpenMP pinned to one thread (GTSAM's TBB "
         "threads are not). GTSAM's and Ceres's problem construction is a Python loop over "
         "the measurements (their Python APIs take one factor at a time). The statuses are "
@@ -343,6 +311,11 @@ def write(out: Path, log: Callable[[str], None] = lambda _: None) -> list[Path]:
     return write_readme(out, lines, figures)
 
 
+def _repeats(records: Sequence[Record]) -> int:
+    counts = {len(r.solve_times or []) for r in records if r.label.endswith(TIMED)}
+    return max(counts, default=0)
+
+
 def _findings(rows: list[dict[str, Any]], names: list[str]) -> list[str]:
     grid = names[0]
     ls = _mean_ratio(rows, grid, "least squares", 0.2)
@@ -368,15 +341,21 @@ def _findings(rows: list[dict[str, Any]], names: list[str]) -> list[str]:
     ]
 
 
-def _accuracy_figure(rows: list[dict[str, Any]], names: list[str], labels: list[str], out: Path):
+def _accuracy_figure(
+    rows: list[dict[str, Any]],
+    names: list[str],
+    labels: list[str],
+    fractions: list[float],
+    out: Path,
+) -> Path:
     plt = pyplot()
     fig, axes = plt.subplots(1, len(names), figsize=(5.2 * len(names), 4.6), sharey=True)
     for ax, graph in zip(np.atleast_1d(axes), names, strict=True):
         for label in labels:
             colour, marker, style = STYLES.get(label, ("grey", ".", "-"))
-            values = [_mean_ratio(rows, graph, label, f) for f in FRACTIONS]
+            values = [_mean_ratio(rows, graph, label, f) for f in fractions]
             ax.plot(
-                [100 * f for f in FRACTIONS],
+                [100 * f for f in fractions],
                 values,
                 color=colour,
                 marker=marker,

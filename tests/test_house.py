@@ -236,7 +236,7 @@ def test_no_solver_name_in_the_core():
 
 # Reports that still run their experiments themselves (issue 28 moves each into a sweep
 # definition run by the engine, as ``estimators`` is); the list may only shrink.
-RUNS_ITS_OWN_EXPERIMENTS = {"mpi"}
+RUNS_ITS_OWN_EXPERIMENTS: set[str] = set()
 
 
 def _runs_solvers(path: Path) -> list[str]:

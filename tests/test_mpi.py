@@ -6,6 +6,7 @@ import os
 import shutil
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -68,15 +69,68 @@ def test_a_metis_partition_cuts_fewer_edges_and_changes_no_iterate(tmp_path):
     assert np.max(np.abs(xa - xb)) < 1e-12  # the same iterates, in the problem's node order
 
 
-def test_the_mpi_report_measures_and_models_a_step(tmp_path, monkeypatch):
+def _small_mpi(sizes=(400, 1600), steps=50, **extra):
+    """The sweep ``mpi`` on smaller grids and fewer steps."""
+    from relest_opt.bench.sweep import parse_definition, read_definition
+
+    data, source = read_definition("mpi")
+    data["graphs"] = [
+        {**g, "sizes": list(sizes)} if g["family"] == "grid" else g for g in data["graphs"]
+    ]
+    for entry in data["solvers"]:
+        if entry["measure"] == "mpi-step":
+            options = entry["options"]
+            entry["options"] = {
+                **options,
+                "solver_options": {**options["solver_options"], "max_iter": steps},
+            }
+    return parse_definition({**data, **extra}, source=source)
+
+
+def test_the_mpi_report_measures_and_models_a_step(tmp_path):
+    from relest_opt.bench import executors
+    from relest_opt.bench.store import ResultStore
+    from relest_opt.bench.sweep import run_sweep
     from relest_opt.reports import mpi as report
 
-    monkeypatch.setattr(report, "SIDES", (20, 40))
-    monkeypatch.setattr(report, "STEPS", 50)
-    paths = report.write(tmp_path)
+    definition = _small_mpi()
+    records = run_sweep(definition, ResultStore(tmp_path / "mpi.sqlite"), executors.local())
+    assert len(records) == 5 and all(r.status == "measured" for r in records), [
+        (r.label, r.note) for r in records
+    ]
+    assert {r.n for r in records if r.info["measure"] == "mpi-step"} == {400, 1600}
+    paths = report.write(tmp_path / "out", records, "relest-opt mpi-report")
     text = paths[0].read_text()
     assert "| 1600 | 2 |" in text and "## Extrapolated to clusters" in text
-    assert "latency" in text and (tmp_path / "time_per_step.png").stat().st_size > 10_000
+    assert "latency" in text and (tmp_path / "out" / "time_per_step.png").stat().st_size > 10_000
+    assert "for a fixed 50 steps" in text and "5 runs of the sweep `mpi`" in text
+
+
+def _ranks_alive():
+    """The processes of this machine running a rank of a measured MPI run."""
+    found = []
+    for proc in Path("/proc").iterdir():
+        try:
+            if proc.name.isdigit() and b"mpi_rank" in (proc / "cmdline").read_bytes():
+                found.append(int(proc.name))
+        except OSError:
+            pass
+    return found
+
+
+def test_a_measured_mpi_run_killed_at_its_time_limit_leaves_no_process_behind(tmp_path):
+    """The runner kills the run's process group at the time limit; Hydra starts its proxy and
+    the ranks in sessions of their own, so the ranks watch the run's process and go with it."""
+    from relest_opt.bench import executors
+
+    definition = _small_mpi(sizes=(1000000,), steps=100000, time_limit=8)
+    tasks = [t for t in definition.tasks() if t.label == "sigma-eta, 2 ranks"]
+    (record,) = executors.local()(tasks)
+    assert record.status == "timeout", record.note
+    deadline = time.monotonic() + 5
+    while _ranks_alive() and time.monotonic() < deadline:
+        time.sleep(0.2)
+    assert not _ranks_alive()
 
 
 def test_minimum_norm_consensus_over_two_processes_reports_x_star_itself(tmp_path):

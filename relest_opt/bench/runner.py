@@ -442,25 +442,33 @@ def _child(task: Task, send: Any) -> None:
 
     try:
         start = time.perf_counter()
-        problem = build_problem(
-            task.graph, task.seed, keep_graph=_keeps_graph(task.measure), **task.problem
-        )
-        for view in ("normal", "quadratic", "distributed", "least_squares"):
-            getattr(problem, view)  # every view is built before a solver's clock starts
-        built = time.perf_counter() - start
-        send(
-            {
-                "n": problem.n,
-                "edges": problem.m,
-                "problem_build_time": built,
-                "problem_rss_mib": _rss_mib(),
-                "machine": machine_info(),
-            }
-        )
+        builds = _builds_problem(task.measure)
+        if builds:
+            problem = build_problem(
+                task.graph, task.seed, keep_graph=_keeps_graph(task.measure), **task.problem
+            )
+            for view in ("normal", "quadratic", "distributed", "least_squares"):
+                getattr(problem, view)  # every view is built before a solver's clock starts
+            built = time.perf_counter() - start
+            send(
+                {
+                    "n": problem.n,
+                    "edges": problem.m,
+                    "problem_build_time": built,
+                    "problem_rss_mib": _rss_mib(),
+                    "machine": machine_info(),
+                }
+            )
+        else:  # the measurement's own processes build their problems (an MPI run's ranks)
+            from relest_opt.bench.measures import Drawn
+
+            problem = Drawn(task.graph, task.seed, dict(task.problem))
+            send({"machine": machine_info()})
         solver = resolve_solver(task.solver) if task.solver else None  # None: no solver
         solutions, measured, seconds = [], None, []
         for _ in range(task.repeats):
-            problem.forget_derived()  # each repeat designs its parameters anew (no cached spectrum)
+            if builds:
+                problem.forget_derived()  # each repeat designs its parameters anew
             if task.measure:
                 start = time.perf_counter()
                 measured = _measured(task, problem, solver)
@@ -485,8 +493,10 @@ def _child(task: Task, send: Any) -> None:
     drawn = {"problem": dict(task.problem)} if task.problem else {}  # how it was drawn
     if measured is not None and measured.solution is None:  # a measurement without a solver
         info = {**measured.info, "measure": task.measure, **drawn}
+        sizes = {k: info[k] for k in ("n", "edges") if not builds and k in info}
         send(
             {
+                **sizes,
                 "status": "measured",
                 "info": info,
                 "solve_times": seconds,
@@ -529,6 +539,15 @@ def _measured(task: Task, problem: Any, solver: Any) -> Any:
 
 
 DATASET_PREFIX = "dataset:"
+
+
+def _builds_problem(measure: str) -> bool:
+    """Whether a run of ``measure`` builds its problem here (``Measure.problem``)."""
+    if not measure:
+        return True
+    from relest_opt.bench.measures import MEASURES
+
+    return MEASURES[measure].problem
 
 
 def _keeps_graph(measure: str) -> bool:

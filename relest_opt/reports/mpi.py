@@ -1,10 +1,13 @@
-"""``relest-opt mpi-report``: what a step of a distributed scheme costs over MPI processes, and a
-model that extrapolates it to clusters.
+"""``reports/mpi/``: what a step of a distributed scheme costs over MPI processes, and a model
+that extrapolates it to clusters (``relest-opt mpi-report``).
 
-Measured (``mpiexec -n P relest-opt mpi``, ``sigma-eta`` at ``eta = 0.5`` for a fixed 300
-steps, BLAS and OpenMP pinned to one thread): wall time per step, messages and bytes per step
-per rank, on 2-D grids of 10^4 to 10^7 nodes with P = 1 and 2 (this machine's cores); and MPI's
-latency and bandwidth between two ranks (a ping-pong, :mod:`relest_opt.parallel.pingpong`).
+The runs come from the sweep definition ``mpi`` (``benchmarks/sweeps/mpi.toml``), run by the
+one sweep engine into a results store; :func:`write` renders their records. Measured (the
+measurement ``mpi-step``: each run starts ``mpiexec -n P relest-opt mpi`` itself, ``sigma-eta``
+at ``eta = 0.5`` for a fixed 300 steps, BLAS and OpenMP pinned to one thread): wall time per
+step, messages and bytes per step per rank, on 2-D grids of 10^4 to 10^7 nodes with P = 1 and
+2 (this machine's cores); and MPI's latency and bandwidth between two ranks (``mpi-pingpong``,
+:mod:`relest_opt.parallel.pingpong`).
 
 Model of one step on P ranks of a 2-D grid of n nodes cut into P square blocks::
 
@@ -21,67 +24,33 @@ the model is checked against those runs before it is extrapolated to 10^8-10^9 n
 
 from __future__ import annotations
 
-import json
 import math
-import os
-import subprocess
-import sys
-from collections.abc import Callable
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from relest_opt.bench.environment import describe_machine, machine_info, results_checksum
-from relest_opt.reports.common import pyplot, write_readme
+from relest_opt.core.record import Record
+from relest_opt.reports.common import describe_machines, provenance, pyplot, write_readme
 
-SIDES = (100, 316, 1000, 3163)  # to 10^7 nodes: each rank builds its rows only
-STEPS = 300
-PINNED = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+SWEEP = "mpi"
 NETWORK = {"latency_s": 2e-6, "seconds_per_mib": 1e-4}  # assumed: an InfiniBand-class fabric
 
 
-def _bin(name: str) -> str:
-    return str(Path(sys.executable).with_name(name))
-
-
-def _run(command: list[str]) -> str:
-    env = {**os.environ, **PINNED}
-    done = subprocess.run(command, capture_output=True, text=True, timeout=900, env=env)
-    if not done.stdout.strip():
-        from relest_opt.core.errors import RelestError
-
-        raise RelestError(f"{' '.join(command[:6])} ... gave nothing: {done.stderr[-300:]}")
-    return done.stdout
-
-
-def measure(log: Callable[[str], None]) -> tuple[dict[str, float], list[dict[str, Any]]]:
-    """The ping-pong constants and one row per (side, P) run."""
-    link = json.loads(
-        _run([_bin("mpiexec"), "-n", "2", sys.executable, "-m", "relest_opt.parallel.pingpong"])
+def measured(records: Sequence[Record]) -> tuple[dict[str, float], list[dict[str, Any]]]:
+    """The ping-pong constants and one row per (n, P) run, by n then P."""
+    link = next((r.info for r in records if r.info.get("measure") == "mpi-pingpong"), None)
+    steps = [r.info for r in records if r.info.get("measure") == "mpi-step"]
+    if link is None or not steps:
+        raise ValueError(
+            f"the report needs the ping-pong and the mpi-step runs of the sweep {SWEEP!r} "
+            "(relest-opt mpi-report)"
+        )
+    keys = ("n", "ranks", "steps", "seconds_per_step", "messages_per_step", "bytes_per_step")
+    keys += ("edge_cut", "set_up_s", "peak_mib")
+    rows = sorted(
+        ({k: info[k] for k in keys} for info in steps), key=lambda r: (r["n"], r["ranks"])
     )
-    rows = []
-    for side in SIDES:
-        for ranks in (1, 2):
-            options = ["-o", "eta=0.5", "-o", f"max_iter={STEPS}", "-o", "tol=1e-15"]
-            graph = ["--graph", f"grid:{side}:{side}", "--solver", "sigma-eta"]
-            command = [_bin("mpiexec"), "-n", str(ranks), _bin("relest-opt"), "mpi", *graph]
-            command += [*options, "--json"]
-            report = json.loads(_run(command))
-            costs = report["mpi"]
-            rows.append(
-                {
-                    "n": side * side,
-                    "ranks": ranks,
-                    "steps": report["iterations"],
-                    "seconds_per_step": costs["seconds_per_iteration"],
-                    "messages_per_step": max(costs["messages_per_iteration_per_rank"]),
-                    "bytes_per_step": max(costs["bytes_per_iteration_per_rank"]),
-                    "edge_cut": costs["edge_cut"],
-                    "set_up_s": report["build_time"],
-                    "peak_mib": max(costs["peak_mib_per_rank"]),
-                }
-            )
-            log(f"mpi: grid {side} x {side} on {ranks} rank(s)")
-    return link, rows
+    return {k: link[k] for k in ("latency_s", "seconds_per_mib")}, rows
 
 
 def model(
@@ -97,10 +66,15 @@ def model(
     return t0 + c * 5 * n / ranks + neighbours * exchange + check
 
 
-def write(out: Path, log: Callable[[str], None] = lambda _: None) -> list[Path]:
-    out.mkdir(parents=True, exist_ok=True)
-    link, rows = measure(log)
+def write(out: Path, records: Sequence[Record], command: str) -> list[Path]:
+    """Write ``README.md`` and the figure under ``out`` from the records of the sweep
+    ``mpi``; return the paths written."""
     import numpy as np
+
+    pyplot()  # the file-only backend, before any figure
+    out.mkdir(parents=True, exist_ok=True)
+    link, rows = measured(records)
+    steps = rows[0]["steps"]
 
     singles = [r for r in rows if r["ranks"] == 1]
     times = np.array([r["seconds_per_step"] for r in singles])
@@ -110,11 +84,14 @@ def write(out: Path, log: Callable[[str], None] = lambda _: None) -> list[Path]:
     lines = [
         "# Distributed schemes over MPI: cost per step and a model for clusters",
         "",
-        "Generated by `relest-opt mpi-report`; do not edit by hand. Machine: "
-        + describe_machine({**machine_info(), "threads": PINNED})
-        + f". Results checksum {results_checksum(rows)}.",
+        f"Generated by `{command}`; do not edit by hand. {len(records)} runs of the sweep "
+        f"`{SWEEP}`, each its own process starting its own `mpiexec`.",
         "",
-        "`sigma-eta` (eta = 0.5) for a fixed 300 steps on 2-D grids, contiguous partition, "
+        f"- machines: {describe_machines(records)}",
+        *provenance(records),
+        "- every rank pinned to one BLAS/OpenMP thread (the measurement sets it for mpiexec)",
+        "",
+        f"`sigma-eta` (eta = 0.5) for a fixed {steps} steps on 2-D grids, contiguous partition, "
         "BLAS/OpenMP pinned to one thread; every rank holds the graph's index arrays and "
         "draws only the measurements that touch its nodes (never the whole problem's values), "
         "builds only its own rows of the matrices, and the core's check runs over the ranks; "

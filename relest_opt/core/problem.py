@@ -704,26 +704,6 @@ class Problem:
         x = np.asarray(x, dtype=float)
         return _per_row(np.sqrt(self.weights), x[self.dst] - x[self.src] - self.values)
 
-    # The robust cost and the reweighted problem are core.robust's (robust_cost, reweighted);
-    # these two stay while relest_opt/reports/robust.py calls them here. They cannot forward
-    # (core.robust imports this module: that would be a circle), so they repeat its lines.
-    def robust_cost(self, x: np.ndarray, loss: Any) -> float:
-        """:func:`relest_opt.core.robust.robust_cost`: ``sum_k rho(r_k)``."""
-        return float(np.sum(loss.rho(self.residuals(x))))
-
-    def reweighted(self, factors: np.ndarray, floor: float = 0.0) -> Problem:
-        """:func:`relest_opt.core.robust.reweighted`: weights ``w_k factors_k``, floored."""
-        factors = np.asarray(factors, dtype=float)
-        if factors.shape != self.weights.shape or not np.all(factors >= 0):
-            raise InvalidProblem(
-                f"reweighting needs {self.weights.size} factors >= 0, one per measurement"
-            )
-        weights = self.weights * factors
-        weights = np.maximum(weights, floor * float(weights.max(initial=0.0)))
-        if not np.any(weights > 0):
-            raise InvalidProblem("every measurement's weight is 0 after reweighting")
-        return self._replace(weights=weights, origin={**self.origin, "reweighted": True})
-
     def cost_gap(self, x: np.ndarray, optimum: np.ndarray) -> np.ndarray | float:
         """``phi(x) - phi(x*)`` computed as ``(x - x*)^T L (x - x*)``, free of cancellation.
 

@@ -234,26 +234,35 @@ def test_no_solver_name_in_the_core():
     assert not found, "solver names in the core: " + ", ".join(found)
 
 
-# Reports that still run their experiments themselves (issue 28 moves each into a sweep
-# definition run by the engine, as ``estimators`` is); the list may only shrink.
-RUNS_ITS_OWN_EXPERIMENTS: set[str] = set()
+EXPERIMENTS = (
+    "solve",
+    "spectral_summary",
+    "uncertainty",
+    "covariance",
+    "diagnose",
+    "run_isolated",
+    "run_sweep",
+    "run",
+    "Popen",
+    "check_output",
+)
+RUNNING_MODULES = ("relest_opt.core.solve", "relest_opt.bench.measures", "relest_opt.bench.runner")
 
 
 def _runs_solvers(path: Path) -> list[str]:
     """What in ``path`` runs an experiment: a call of ``solve`` (``ro.solve``, an imported
-    ``solve``), of the runner or of a process (``subprocess.run``), or an import of the
-    modules that run them."""
+    ``solve``) or of the other computations the reports once made themselves (spectra,
+    uncertainty, diagnostics), of the runner or of a process (``subprocess.run``), or an
+    import of the modules that run them."""
     found = []
     for node in ast.walk(ast.parse(path.read_text())):
         if isinstance(node, ast.Call):
             func = node.func
             name = func.attr if isinstance(func, ast.Attribute) else getattr(func, "id", "")
-            if name in ("solve", "run_isolated", "run_sweep", "run", "Popen", "check_output"):
+            if name in EXPERIMENTS:
                 found.append(f"line {node.lineno}: calls {name}")
-        elif isinstance(node, ast.ImportFrom) and node.module in (
-            "relest_opt.core.solve",
-            "relest_opt.bench.measures",
-            "relest_opt.bench.runner",
+        elif isinstance(node, ast.ImportFrom) and any(
+            node.module == m or str(node.module).startswith(f"{m}.") for m in RUNNING_MODULES
         ):
             found.append(f"line {node.lineno}: imports {node.module}")
     return found
@@ -262,7 +271,5 @@ def _runs_solvers(path: Path) -> list[str]:
 def test_report_modules_render_records_and_run_nothing():
     for path in sorted((PACKAGE / "reports").glob("*.py")):
         found = _runs_solvers(path)
-        if path.stem in RUNS_ITS_OWN_EXPERIMENTS:
-            assert found, f"reports/{path.name} runs nothing now: drop it from the list"
-        else:
-            assert not found, f"reports/{path.name} must render records only: {found}"
+        assert not found, f"reports/{path.name} must render records only: {found}"
+    assert _runs_solvers(PACKAGE / "bench" / "measures" / "distributed.py")  # the rule can fail

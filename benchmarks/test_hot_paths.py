@@ -3,7 +3,8 @@
 Speed is judged by ratios within one run, never by a clock in the test suite: compare the
 groups' rows side by side (``distributed-step`` times a Sigma_0 step next to a bare scipy
 CSR mat-vec of the same matrix; ``laplacian-solvers`` the suite's solvers next to direct
-package calls). ``relest-opt speed`` makes the 10^6-node versions of these comparisons.
+package calls; ``uncertainty`` exact variances next to GTSAM's ``Marginals`` of the same
+problem). ``relest-opt speed`` makes the 10^6-node versions of these comparisons.
 """
 
 import numpy as np
@@ -148,3 +149,23 @@ def test_normal_view_build_against_plain_scipy(benchmark, arrays_1e6_edges, how)
         return L, np.bincount(dst, values, n) - np.bincount(src, values, n)
 
     benchmark.pedantic(relest if how == "relest-opt" else plain, rounds=3)
+
+
+@pytest.fixture(scope="module")
+def grid_100():
+    from relest_opt.bench.measures.quality import unit_problem
+
+    return unit_problem(ro.Problem.simulate(index_from_spec("grid:100:100"), seed=0))
+
+
+@pytest.mark.benchmark(group="uncertainty")
+def test_exact_variances(benchmark, grid_100):
+    benchmark(ro.uncertainty, grid_100, anchors=[0])
+
+
+@pytest.mark.benchmark(group="uncertainty")
+def test_gtsam_marginals_of_the_same_problem(benchmark, grid_100):
+    pytest.importorskip("gtsam")
+    from relest_opt.bench.measures.quality import gtsam_marginals
+
+    benchmark.pedantic(gtsam_marginals, args=(grid_100,), rounds=3, iterations=1)

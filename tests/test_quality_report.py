@@ -85,7 +85,7 @@ def test_the_report_renders_the_runs_of_its_sweep(swept, tmp_path):
     timed, large = quality.timing(quality.Runs(records))
     assert timed[0]["coverage"] > 0.95 and large["coverage"] > 0.95
     if timed[0]["gtsam_error"] is not None:
-        assert timed[0]["gtsam_error"] < 1e-6 and len(timed[0]["gtsam_seconds"]) == 1
+        assert timed[0]["gtsam_error"] < 1e-6  # speed: benchmarks/test_hot_paths.py
     rows, draws = quality.estimator_quality(quality.Runs(records))
     assert draws == 3 and [r["graph"] for r in rows[::5]] == list(KEPT)
     central = [r for r in rows if r["estimator"] == "sparse-direct"]

@@ -442,11 +442,11 @@ def _child(task: Task, send: Any) -> None:
 
     try:
         start = time.perf_counter()
-        builds = _builds_problem(task.measure)
+        measure = _measure_of(task)
+        builds = measure is None or measure.problem
         if builds:
-            problem = build_problem(
-                task.graph, task.seed, keep_graph=_keeps_graph(task.measure), **task.problem
-            )
+            keep_graph = measure is not None and measure.graph
+            problem = build_problem(task.graph, task.seed, keep_graph=keep_graph, **task.problem)
             for view in ("normal", "quadratic", "distributed", "least_squares"):
                 getattr(problem, view)  # every view is built before a solver's clock starts
             built = time.perf_counter() - start
@@ -541,22 +541,14 @@ def _measured(task: Task, problem: Any, solver: Any) -> Any:
 DATASET_PREFIX = "dataset:"
 
 
-def _builds_problem(measure: str) -> bool:
-    """Whether a run of ``measure`` builds its problem here (``Measure.problem``)."""
-    if not measure:
-        return True
+def _measure_of(task: Task) -> Any:
+    """The :class:`~relest_opt.bench.measures.Measure` a task asks for, or None (a plain
+    timed solve): it says whether the run builds its problem here and its networkx graph."""
+    if not task.measure:
+        return None
     from relest_opt.bench.measures import MEASURES
 
-    return MEASURES[measure].problem
-
-
-def _keeps_graph(measure: str) -> bool:
-    """Whether a run of ``measure`` builds the networkx graph (``Measure.graph``)."""
-    if not measure:
-        return False
-    from relest_opt.bench.measures import MEASURES
-
-    return MEASURES[measure].graph
+    return MEASURES[task.measure]
 
 
 def build_problem(
@@ -574,8 +566,7 @@ def build_problem(
     A plain run's graph is built as index arrays (to scale); ``keep_graph`` (a measured run's,
     small by nature) builds the networkx graph and keeps it on the problem, as
     ``Problem.simulate(from_spec(spec), seed=seed)`` does; ``origin['spec']`` keeps the spec
-    and ``origin['noise_sd']`` the noise's standard deviation.
-    ``noise``, ``outliers`` and
+    and ``origin['noise_sd']`` the noise's standard deviation. ``noise``, ``outliers`` and
     ``outlier_sds`` are the graph family's (:mod:`relest_opt.bench.sweep`): a noise spec, the
     fraction of gross errors, and their scale S (U(-S, S)) in standard deviations of the
     noise (default: ``simulate``'s S = 10). A data set with outliers is drawn again on its
@@ -596,7 +587,7 @@ def build_problem(
             raise ro.InvalidProblem(
                 f"data set {name!r} has no true states and noise model to draw outliers on"
             )
-        scale = 10.0 if outlier_sds is None else outlier_sds * float(sigma)
+        scale = _outlier_scale(outlier_sds, float(sigma))
         origin = dict(problem.origin)
         problem = ro.Problem.simulate(
             problem.structure,
@@ -610,17 +601,24 @@ def build_problem(
         return problem
     graph = from_spec(spec) if keep_graph else index_from_spec(spec)
     model = parse_noise(noise)
-    if outlier_sds is not None and getattr(model, "variance", None) is None:
+    variance = getattr(model, "variance", None)
+    if outlier_sds is not None and variance is None:
         raise ro.InvalidProblem(f"outlier_sds needs a noise model with a variance, not {noise!r}")
-    scale = 10.0 if outlier_sds is None else outlier_sds * float(np.sqrt(model.variance))
+    sd = None if variance is None else float(np.sqrt(variance))
+    scale = _outlier_scale(outlier_sds, sd)
     problem = ro.Problem.simulate(
         graph, seed=seed, noise=model, outliers=outliers, outlier_scale=scale
     )
     problem.origin["spec"] = spec  # what a measurement of a lattice reads its shape from
-    variance = getattr(model, "variance", None)
-    if variance is not None:
-        problem.origin["noise_sd"] = float(np.sqrt(variance))
+    if sd is not None:
+        problem.origin["noise_sd"] = sd
     return problem
+
+
+def _outlier_scale(outlier_sds: float | None, sd: float | None) -> float:
+    """Gross errors' S (U(-S, S)): ``outlier_sds`` noise standard deviations, or
+    ``simulate``'s default 10."""
+    return 10.0 if outlier_sds is None or sd is None else outlier_sds * sd
 
 
 def _reference_for(task: Task, problem: Any) -> Reference | None:

@@ -294,13 +294,10 @@ def parse_definition(data: Mapping[str, Any], source: str = "<definition>") -> D
                 f"{where}: solver {entry.label!r}: max_n names no graph family of this "
                 f"sweep: {', '.join(unknown)} (families: {', '.join(sorted(families))})"
             )
-    seeds = data.get("seeds", [0])
-    if not isinstance(seeds, list) or not seeds or not all(_is_int(s, 0) for s in seeds):
-        raise InvalidDefinition(f"{where}: seeds must be a list of integers >= 0, got {seeds!r}")
     definition = Definition(
         name=_text(data, "name", where),
         description=str(data.get("description", "")),
-        seeds=tuple(seeds),
+        seeds=_seeds(data, where) or (0,),
         repeats=_int(data, "repeats", 1, 1, where),
         time_limit=_number(data, "time_limit", 60.0, where),
         memory_limit_gib=_memory_limit(data, where),
@@ -450,7 +447,7 @@ def _graph(data: Any, where: str) -> GraphFamily:
 
 
 def _seeds(data: Mapping[str, Any], where: str) -> tuple[int, ...] | None:
-    """A family's or an entry's own ``seeds`` (None: not given)."""
+    """The ``seeds`` of a sweep, a family or an entry (None: not given)."""
     seeds = data.get("seeds")
     if seeds is not None and (
         not isinstance(seeds, list) or not seeds or not all(_is_int(s, 0) for s in seeds)

@@ -243,6 +243,78 @@ class Vector(Option):
 
 
 @dataclass(frozen=True)
+class IntegerList(Option):
+    """A non-empty list of integers >= ``low``."""
+
+    low: int = 0
+
+    def _check(self, name: str, value: Any, problem: Any) -> list[int]:
+        if not isinstance(value, (list, tuple)) or not value:
+            raise _Refused("not a non-empty list")
+        if not all(isinstance(k, int) and not isinstance(k, bool) and k >= self.low for k in value):
+            raise _Refused(f"not all integers >= {self.low}")
+        return [int(k) for k in value]
+
+    def _describe(self) -> str:
+        return f"a non-empty list of integers >= {self.low}"
+
+    def refused(self) -> list[Any]:
+        return [[], [self.low - 1], 5]
+
+
+@dataclass(frozen=True)
+class Pair(Option):
+    """Two finite numbers (a position on a map)."""
+
+    def _check(self, name: str, value: Any, problem: Any) -> list[float]:
+        if not isinstance(value, (list, tuple)) or len(value) != 2:
+            raise _Refused("not a pair")
+        if not all(_is_real(v) and math.isfinite(v) for v in value):
+            raise _Refused("not finite numbers")
+        return [float(v) for v in value]
+
+    def _describe(self) -> str:
+        return "a pair of finite numbers"
+
+    def refused(self) -> list[Any]:
+        return [[1.0], "here", [1.0, float("nan")]]
+
+
+@dataclass(frozen=True)
+class Text(Option):
+    """A non-empty string."""
+
+    def _check(self, name: str, value: Any, problem: Any) -> str:
+        if not isinstance(value, str) or not value.strip():
+            raise _Refused()
+        return value
+
+    def _describe(self) -> str:
+        return "a non-empty string"
+
+    def refused(self) -> list[Any]:
+        return ["", 3]
+
+
+@dataclass(frozen=True)
+class Table(Option):
+    """A table of names to numbers, strings or booleans (another solver's options)."""
+
+    def _check(self, name: str, value: Any, problem: Any) -> dict[str, Any]:
+        if not isinstance(value, Mapping) or not all(
+            isinstance(k, str) and isinstance(v, (int, float, str, bool)) for k, v in value.items()
+        ):
+            raise _Refused()
+        return dict(value)
+
+    def _describe(self) -> str:
+        return "a table of names to numbers, strings or booleans"
+
+    def refused(self) -> list[Any]:
+        return [[1], {"a": [1]}]
+
+
+@dataclass(frozen=True)
 class Schema:
     """The options of one solver: merged, checked and described in one place."""
 

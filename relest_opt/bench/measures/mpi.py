@@ -10,7 +10,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
-from relest_opt.bench.measures.base import Measurement, Reference, Table, Text
+from relest_opt.bench.measures.base import Measurement, Reference
 from relest_opt.core import options as opt
 from relest_opt.core.errors import InvalidProblem
 
@@ -157,8 +157,8 @@ MPI = opt.Schema(
     "measurement mpi-step",
     {
         "ranks": opt.Count(2, "MPI processes", low=1),
-        "solver": Text("sigma-eta", "the distributed scheme (relest-opt mpi --solver)"),
-        "solver_options": Table({}, "its options (relest-opt mpi -o)"),
+        "solver": opt.Text("sigma-eta", "the distributed scheme (relest-opt mpi --solver)"),
+        "solver_options": opt.Table({}, "its options (relest-opt mpi -o)"),
     },
 )
 

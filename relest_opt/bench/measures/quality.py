@@ -11,7 +11,7 @@ from typing import Any
 
 import numpy as np
 
-from relest_opt.bench.measures.base import Measurement, Point, Reference
+from relest_opt.bench.measures.base import Measurement, Reference
 from relest_opt.core import options as opt
 from relest_opt.core.errors import InvalidProblem
 from relest_opt.core.problem import Problem
@@ -270,5 +270,5 @@ UNCERTAINTY = opt.Schema(
 
 MAP = opt.Schema(
     "measurement variance-map",
-    {"anchor_near": Point([0.0, 0.0], "the anchor: the node nearest this position")},
+    {"anchor_near": opt.Pair([0.0, 0.0], "the anchor: the node nearest this position")},
 )

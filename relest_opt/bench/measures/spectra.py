@@ -10,7 +10,7 @@ from typing import Any
 
 import numpy as np
 
-from relest_opt.bench.measures.base import SMALL_GRAPH, Measurement, Reference, Sizes, thinned
+from relest_opt.bench.measures.base import SMALL_GRAPH, Measurement, Reference, thinned
 from relest_opt.core import options as opt
 from relest_opt.core.errors import InvalidProblem
 from relest_opt.core.problem import Problem
@@ -152,6 +152,6 @@ RING = opt.Schema(
     "measurement ring-closed-forms",
     {
         "smallest": opt.Count(3, "the smallest ring compared (up to the problem's)", low=3),
-        "at": Sizes([36, 37], "ring sizes whose closed forms the table prints"),
+        "at": opt.IntegerList([36, 37], "ring sizes whose closed forms the table prints", low=3),
     },
 )

@@ -1,7 +1,7 @@
 """The pieces every measurement shares: :class:`Measurement` (what a run returns),
 :class:`Measure` (a measurement by name: its function, the schema of its own options, what the
-run builds), the error of an iterate against x* and its rate, the thinning of stored curves,
-and the option types of measurement schemas.
+run builds), the error of an iterate against x* and its rate, and the thinning of stored
+curves. Measurement schemas use the core's option types (:mod:`relest_opt.core.options`).
 """
 
 from __future__ import annotations

@@ -41,4 +41,5 @@ class SparseDirect(Solver):
             claimed_converged=True,
             backend_status="factorized",
             info={"factor_nnz": model.factor_nnz, "ground": model.ground},
+            preconditioner=model.solve,  # exact: the core's certificate needs one step
         )

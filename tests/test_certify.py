@@ -29,17 +29,13 @@ def _grid(low, high, seed=0):
         return ro.Problem.from_measurements(graph, values, weights)
 
 
-def _relative_d_error(problem, x, reference):
-    """``||D^1/2 (x - x*)|| / ||D^1/2 x*||``, constants removed in the D inner product: the
-    norm the certificate bounds."""
-    d = problem.normal.L.diagonal()
-    d = d / d.max()
-
-    def norm(v):
-        v = v - (d @ v) / d.sum()
-        return float(np.sqrt(d @ v**2))
-
-    return norm(x - reference) / norm(reference)
+def _relative_error(problem, x, reference):
+    """``max_i |e_i - mean e| / max_i |x*_i - mean x*|``: ``ro.agreement``'s norm, the one the
+    certificate bounds (no mean removed from ``e`` on an anchored problem)."""
+    e = x - reference
+    if not problem.anchored:
+        e = e - e.mean()
+    return float(np.max(np.abs(e)) / np.max(np.abs(reference - reference.mean())))
 
 
 def _available(names):
@@ -78,7 +74,7 @@ def test_converged_is_within_the_certified_error_and_the_bound_holds(name):
     problem = _grid(1e-6, 1e6)
     reference = _lstsq(problem)
     solution = ro.solve(problem, name)
-    error = _relative_d_error(problem, solution.x, reference)
+    error = _relative_error(problem, solution.x, reference)
     if solution.converged:
         assert error <= ERROR_BOUND_LIMIT
     if solution.error_bound is not None:
@@ -88,10 +84,27 @@ def test_converged_is_within_the_certified_error_and_the_bound_holds(name):
 def test_an_ill_conditioned_run_says_how_far_off_it_can_be():
     solution = ro.solve(_grid(1e-6, 1e6), "cg")
     assert solution.status is ro.Status.INACCURATE
-    assert "condition number" in solution.message and "smaller tol" in solution.message
+    assert "can be off by" in solution.message and "smaller tol" in solution.message
     assert solution.error_bound > ERROR_BOUND_LIMIT
     tight = ro.solve(_grid(1e-6, 1e6), "sparse-direct")
     assert tight.converged and tight.error_bound <= ERROR_BOUND_LIMIT
+
+
+def test_a_light_pendant_is_not_hidden():
+    # issue 29: a tree, so x* fits both measurements exactly (x2 - x0 = 10); five solvers met
+    # their residual 50-100% off in the light node, and all were `converged`
+    problem = ro.Problem.from_arrays([0, 0], [1, 2], [1.0, 10.0], [1.0, 1e-10])
+    exact = np.array([-11.0, -8.0, 19.0]) / 3.0
+    for name in _available([*SOLVERS, "cvxpy-osqp", "gtsam-lm", "sigma-eta"]):
+        solution = ro.solve(problem, name, **ro.get_solver(name).tight_options)
+        error = _relative_error(problem, solution.x, exact)
+        if solution.converged:
+            assert error <= solution.error_bound <= ERROR_BOUND_LIMIT, (name, error)
+        elif error > ERROR_BOUND_LIMIT:
+            assert solution.status is ro.Status.INACCURATE, name
+        assert solution.error_bound is not None, name
+    assert ro.solve(problem, "sparse-direct").converged
+    assert not ro.solve(problem, "cg", **ro.get_solver("cg").tight_options).converged
 
 
 def test_a_path_is_checked_against_exact_sums():
@@ -108,17 +121,17 @@ def test_a_path_is_checked_against_exact_sums():
     exact = np.array([float(s - mean) for s in sums])
     for name in ("cg", "sparse-direct", "clarabel", "sigma-eta"):
         solution = ro.solve(problem, name)
-        error = _relative_d_error(problem, solution.x, exact)
+        error = _relative_error(problem, solution.x, exact)
         assert not solution.converged or error <= ERROR_BOUND_LIMIT, (name, error)
         assert solution.error_bound is None or error <= 1.01 * solution.error_bound + 1e-12
 
 
-def test_the_bound_is_cheap_where_chung_suffices_and_kept_across_forget():
+def test_the_tree_and_factor_are_kept_across_forget():
     problem = ro.Problem.simulate(ro.graphs.ring(50), seed=1)
     bound = ro.error_bound(problem, ro.solve(problem, "sparse-direct").x)
-    assert bound.source == "Chung's bound" and bound.value < 1e-10
+    assert bound.value < 1e-10 and bound.estimate <= bound.value
     problem.forget_derived()
-    assert problem.known(CheckKey.CHUNG) is not None
+    assert problem.known(CheckKey.TREE) is not None
 
 
 @pytest.mark.parametrize(
@@ -126,55 +139,25 @@ def test_the_bound_is_cheap_where_chung_suffices_and_kept_across_forget():
     [
         ("approx-chol-cg", "grid:60:60"),
         ("approx-chol-cg", "wgrid:60:60:spread=10000.0:seed=1"),
-        ("approx-chol-cg", "delaunay:4000:seed=2"),
         ("amg-cg", "delaunay:4000:seed=2"),
+        ("cg", "expander:3000:4:seed=1"),
+        ("approx-chol-cg", "aniso:40:40:ratio=1000.0"),
     ],
 )
-def test_the_preconditioned_l1_floor_is_below_the_exact_l1_and_gives_the_same_verdict(spec, solver):
-    from relest_opt.core.spectral import preconditioned_lambda_1
-    from relest_opt.graphs import index_from_spec
-
-    index = index_from_spec(spec)
-    solution = ro.solve(ro.Problem.simulate(index, seed=0), solver)  # certified with it
-    problem = ro.Problem.simulate(index, seed=0)
-    impl = ro.get_solver(solver)()
-    model = impl.build(problem, impl.option_schema().merge({}, problem))
-    found = preconditioned_lambda_1(problem, impl.inverse(model))
-    plain = ro.Problem.simulate(index, seed=0)  # the same x judged through the spectrum
-    bound = ro.error_bound(plain, solution.x)
-    assert solution.status == ("converged" if bound.value <= ERROR_BOUND_LIMIT else "inaccurate")
-    floor, steps = found
-    exact = ro.spectral_summary(problem).lambda_1
-    assert 0.3 * exact <= floor <= exact and steps < 100
-    assert bound.value <= solution.error_bound <= 3.5 * bound.value  # the floor's margin
-
-
-@pytest.mark.parametrize(
-    "spec",
-    ["ring:1500", "complete:60", "wgrid:30:40:spread=10000.0:seed=3", "expander:1200:4:seed=1"],
-)
-@pytest.mark.parametrize("exact", [True, False])
-def test_the_one_vector_lobpcg_floor_is_within_half_of_the_dense_l1(spec, exact):
-    """The floor against numpy's dense spectrum of ``Lsym``: with an exact inverse (its
-    search space stops growing within a few steps: the eigenvector is found) and with the
-    inverse of a Laplacian whose weights are off by up to 2x (spectrally equivalent, as a
-    fast solver's preconditioner is); the complete graph's nonzero eigenvalues all equal."""
-    from relest_opt.core.spectral import preconditioned_lambda_1
+@pytest.mark.parametrize("tol", [1e-6, 1e-10])
+def test_the_bound_is_sound_and_sharp(spec, solver, tol):
+    """Against a 1e-14 solve: never below the true error in agreement's norm, and within the
+    100x the certificate promises on these families (``docs/design.md``, "Error bound")."""
     from relest_opt.graphs import index_from_spec
 
     problem = ro.Problem.simulate(index_from_spec(spec), seed=0)
-    L = problem.normal.L.toarray()
-    root = np.sqrt(np.diag(L))
-    dense = np.linalg.eigvalsh(L / root[:, None] / root[None, :])[1]
-    if not exact:
-        skew = np.exp(np.random.default_rng(1).uniform(-0.7, 0.7, L.shape))
-        A = -np.triu(L, 1) * np.triu(skew, 1)
-        A = A + A.T
-        L = np.diag(A.sum(axis=1)) - A
-    pinv = np.linalg.pinv(L)
-    floor, steps = preconditioned_lambda_1(problem, lambda v: pinv @ v)
-    assert 0.375 * dense <= floor <= dense  # (theta - r) / 2 with r <= theta / 4
-    assert steps <= (20 if exact else 60)
+    reference = ro.solve(problem, "sparse-direct").x
+    x = ro.solve(problem, solver, tol=tol).x
+    error = _relative_error(problem, x, reference)
+    bound = ro.error_bound(problem, x)
+    assert error <= bound.value
+    if error > 1e-13:
+        assert bound.value <= 100 * error, (bound, error)
 
 
 def test_the_core_times_its_check_apart_from_the_solver():
@@ -192,24 +175,3 @@ def test_the_core_times_its_check_apart_from_the_solver():
         wall = time.perf_counter() - start
         check = solution.info["check_time"]
         assert check > 0.0 and solution.build_time + solution.solve_time + check <= wall
-
-
-@pytest.mark.parametrize(
-    "spec",
-    ["aniso:50:50:ratio=1000.0", "wgrid:50:50:spread=1000000.0:seed=1", "rgg:3000:8:seed=0",
-     "chimera:3000:seed=0", "ribbon:10:300", "ba:3000:2:seed=0"],
-)  # fmt: skip
-def test_the_floor_stays_below_l1_whatever_the_start(spec):
-    """From three random starts, with approx-chol's factor (the solver `auto` hands over on
-    these families), the floor lies in [0.3, 1] x the spectral summary's ``l_1`` (at 10^4
-    nodes, 11 families x 2 preconditioners x 5 starts: 0.376-0.500)."""
-    from relest_opt.core.spectral import preconditioned_lambda_1
-    from relest_opt.graphs import index_from_spec
-
-    problem = ro.Problem.simulate(index_from_spec(spec), seed=0)
-    exact = ro.spectral_summary(problem).lambda_1
-    impl = ro.get_solver("approx-chol-cg")()
-    inverse = impl.inverse(impl.build(problem, impl.option_schema().merge({}, problem)))
-    for seed in range(3):
-        floor, _ = preconditioned_lambda_1(problem, inverse, seed=seed)
-        assert 0.3 * exact <= floor <= exact

@@ -4,8 +4,8 @@
 2. ``converged`` is never a wrong answer: the estimate is within the bound that its claimed
    residual implies, ``||x - x*|| <= tol ||x~|| / (2 l_1)`` in the common gauge (``l_1``: the
    smallest nonzero eigenvalue of ``L``), and within the core's certified relative error
-   (``ERROR_BOUND_LIMIT`` in the degree-weighted norm, ``relest_opt.core.certify``), against an
-   exact reference computed with rational arithmetic.
+   (its ``error_bound``, at most ``ERROR_BOUND_LIMIT``, in ``ro.agreement``'s norm:
+   ``relest_opt.core.certify``), against an exact reference computed with rational arithmetic.
 
 Data include NaN, inf, +-1e308, subnormals, -0.0 and weights from 1e-12 to 1e12.
 ``RELEST_FUZZ_EXAMPLES`` sets the number of problems (default 50 problems, each solved by every
@@ -158,16 +158,143 @@ def _check(problem, name, exact, scale):
         f"{name} converged (residual {sol.residual:.2e}) {error:.3e} away from x*, bound "
         f"{bound:.3e}, kappa {kappa:.2e}"
     )
-    if np.any(exact != 0.0):  # and the core's certificate: relative error in the D-norm
-        d, unit = np.diag(L)[order] / largest, np.abs(exact).max()  # subnormals square to 0
-        relative = _d_norm((x - exact) / unit, d) / _d_norm(exact / unit, d)
-        assert relative <= 1.01 * ERROR_BOUND_LIMIT, (
-            f"{name} converged {relative:.2e} away from x* (degree-weighted, relative), "
-            f"beyond the certified {ERROR_BOUND_LIMIT}; error bound {sol.error_bound:.2e}"
+    if np.any(exact != 0.0):  # and the core's certificate, in agreement's norm
+        unit = np.abs(exact).max()  # exact and x have mean 0: no offset to remove
+        relative = float(np.abs((x - exact) / unit).max() / np.abs(exact / unit).max())
+        assert sol.error_bound is not None, f"{name} converged without a bound"
+        assert relative <= sol.error_bound <= ERROR_BOUND_LIMIT, (
+            f"{name} converged {relative:.2e} away from x* (largest node error over the "
+            f"spread), beyond its certified {sol.error_bound:.2e}"
         )
 
 
-def _d_norm(v, d):
-    """``||D^1/2 v||`` with the constant removed in the ``D`` inner product."""
-    centred = v - (d @ v) / d.sum()
-    return float(np.sqrt(d @ centred**2))
+# ---------------------------------------------------------------- the certificate's own fuzz
+CERTIFIED_EXAMPLES = int(os.environ.get("RELEST_CERTIFY_EXAMPLES", "12"))
+
+
+@st.composite
+def hard_problems(draw):
+    """Issue 29's hostile structures: a heavy core (weights up to 1e8), light pendants and a
+    light bridge to a second cluster (down to 1e-10: spreads of 1e8 and beyond), parallel and
+    one-way measurements, known nodes and two coordinates."""
+    core = draw(st.integers(3, 8))
+    heavy = 10.0 ** draw(st.integers(0, 8))
+    edges = [(draw(st.integers(0, v - 1)), v) for v in range(1, core)]
+    edges += [(i, j) for i in range(core) for j in range(i + 1, core) if draw(st.booleans())]
+    weights = {e: heavy * draw(st.floats(0.5, 2.0)) for e in edges}
+    n = core
+    for _ in range(draw(st.integers(0, 3))):  # light pendants
+        weights[(draw(st.integers(0, n - 1)), n)] = 10.0 ** -draw(st.integers(2, 10))
+        n += 1
+    if draw(st.booleans()):  # a second cluster behind one light bridge
+        size = draw(st.integers(2, 4))
+        for v in range(n + 1, n + size):
+            weights[(draw(st.integers(n, v - 1)), v)] = draw(st.floats(0.5, 2.0))
+        weights[(draw(st.integers(0, core - 1)), n)] = 10.0 ** -draw(st.integers(2, 10))
+        n += size
+    dim = draw(st.sampled_from([1, 1, 2]))
+    src, dst, vals, ws = [], [], [], []
+    for (i, j), w in sorted(weights.items()):
+        for a, b in draw(st.sampled_from([[(i, j)], [(j, i)], [(i, j), (j, i)]])):
+            src.append(a)
+            dst.append(b)
+            ws.append(w * draw(st.floats(0.5, 2.0)))
+            vals.append([draw(st.floats(-10.0, 10.0)) for _ in range(dim)])
+    anchors = draw(st.sampled_from([None, None, [0], [0, n - 1]]))
+    return n, src, dst, np.array(vals) if dim > 1 else np.array(vals)[:, 0], ws, anchors
+
+
+def _exact(n, src, dst, values, weights, anchors):
+    """``x*`` of one coordinate in rational arithmetic: minimum norm, or with the anchors at
+    their values (the problem's own known values, exactly)."""
+    L = [[Fraction(0)] * n for _ in range(n)]
+    b = [Fraction(0)] * n
+    for i, j, y, w in zip(src, dst, values, weights, strict=True):
+        w, y = Fraction(w), Fraction(y)
+        L[i][i] += w / 2
+        L[j][j] += w / 2
+        L[i][j] -= w / 2
+        L[j][i] -= w / 2
+        b[j] += w * y / 2
+        b[i] -= w * y / 2
+    known = dict(anchors or {0: Fraction(0)})
+    free = [k for k in range(n) if k not in known]
+    A = [[L[r][c] for c in free] + [b[r] - sum(L[r][k] * v for k, v in known.items())]
+         for r in free]  # fmt: skip
+    m = len(free)
+    for col in range(m):
+        pivot = next(r for r in range(col, m) if A[r][col] != 0)
+        A[col], A[pivot] = A[pivot], A[col]
+        for r in range(m):
+            if r != col and A[r][col] != 0:
+                factor = A[r][col] / A[col][col]
+                A[r] = [a - factor * c for a, c in zip(A[r], A[col], strict=True)]
+    x = [Fraction(0)] * n
+    for k, v in known.items():
+        x[k] = v
+    for k, node in enumerate(free):
+        x[node] = A[k][m] / A[k][k]
+    if not anchors:
+        mean = sum(x) / n
+        x = [v - mean for v in x]
+    return np.array([float(v) for v in x])
+
+
+def _certified_norm(problem, x, exact):
+    e = x - exact
+    if not problem.anchored:
+        e = e - e.mean(axis=0)
+    spread = np.abs(exact - exact.mean(axis=0)).max(axis=0)
+    error = np.abs(e).max(axis=0)
+    with np.errstate(divide="ignore", invalid="ignore"):  # x* = 0: exact, or infinitely off
+        return float(np.max(np.where(error == 0.0, 0.0, error / spread)))
+
+
+@pytest.mark.filterwarnings("ignore::relest_opt.PrecisionWarning")
+@settings(max_examples=CERTIFIED_EXAMPLES, derandomize=True, deadline=None,
+          suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much])  # fmt: skip
+@given(hard_problems())
+def test_a_converged_answer_is_within_its_bound_and_two_agree(data):
+    n, src, dst, values, weights, anchors = data
+    first = values if values.ndim == 1 else values[:, 0]
+    problem = ro.Problem.from_arrays(src, dst, first, weights, n=n)
+    if values.ndim > 1:  # the same graph and weights, two coordinates
+        problem = ro.Problem(problem.structure, problem.src, problem.dst, values,
+                             problem.weights, adjacency=problem.adjacency)  # fmt: skip
+    known = None
+    if anchors:
+        known = {k: float(problem.values.flat[0]) * (k + 1) for k in anchors}
+        if problem.dim > 1:
+            known = {k: [v, -v] for k, v in known.items()}
+        problem = problem.with_anchors(known)
+    columns = values if problem.dim > 1 else values[:, None]
+    fixed = [
+        None if known is None else {k: Fraction(np.atleast_1d(v)[c]) for k, v in known.items()}
+        for c in range(problem.dim)
+    ]
+    exact = np.column_stack(
+        [_exact(n, src, dst, columns[:, c], weights, fixed[c]) for c in range(problem.dim)]
+    )
+    exact = exact if problem.dim > 1 else exact[:, 0]
+    converged = []
+    for name in SOLVERS:
+        solver = ro.get_solver(name)
+        if problem.anchored and not solver.accepts_anchors:
+            continue
+        options = _options(solver)
+        if "max_iter" in solver.defaults:  # a scheme far from its rate stops early, honestly
+            options["max_iter"] = 2000
+        try:
+            sol = ro.solve(problem, name, **options)
+        except ro.RelestError:
+            continue
+        assert sol.error_bound is not None or not sol.converged, f"{name}: no bound"
+        if sol.converged:
+            error = _certified_norm(problem, sol.x, exact)
+            assert error <= sol.error_bound <= ERROR_BOUND_LIMIT, (name, error, sol.error_bound)
+            converged.append(sol)
+    for a in converged:
+        for b in converged:
+            room = (a.error_bound + b.error_bound) / (1.0 - 2.0 * a.error_bound)
+            agreement = ro.agreement(problem, a, b, rtol=room * (1 + 1e-9), atol=0.0)
+            assert agreement.agree, (a.solver, b.solver, agreement.max_abs_diff)

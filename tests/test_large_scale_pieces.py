@@ -134,18 +134,20 @@ def test_auto_gives_up_a_wrong_expander_guess(monkeypatch):
     assert "cg stopped after 200 iterations" in sol.info["fallback"]
 
 
+@pytest.mark.filterwarnings("ignore::relest_opt.PrecisionWarning")  # weights over 1e-10..1e10
 def test_auto_continues_to_the_tolerance_the_error_bound_certifies():
-    # high-contrast weights: at tol 1e-8 the bound (condition number ~1e7) does not certify
-    prob = ro.Problem.simulate(edges.index_from_spec("wgrid:60:60:spread=100000.0:seed=1"), seed=0)
+    # high-contrast weights: at tol 1e-8 the bound (1.2e-2) does not certify
+    prob = ro.Problem.simulate(edges.index_from_spec("wgrid:60:60:spread=1e10:seed=1"), seed=0)
     plain = ro.solve(prob, "approx-chol-cg")  # a solver's tol stays its stopping rule
     assert plain.status == "inaccurate" and plain.error_bound > 1e-2
     sol = ro.solve(prob, "auto")
     assert sol.converged and sol.error_bound <= 1e-2 and sol.iterations > plain.iterations
     tightened = sol.info["tightened"]
     assert tightened["error_bound_before"] == pytest.approx(plain.error_bound, rel=1e-6)
-    assert tightened["tol"] < 1e-9 and sol.residual <= tightened["tol"] * 1.01
-    exact = ro.solve(prob, "sparse-direct")  # the continued answer, against a direct solve
-    assert np.linalg.norm(sol.x - exact.x) <= 1e-2 * np.linalg.norm(exact.x)
+    assert tightened["tol"] < 5e-9 and sol.residual <= tightened["tol"] * 1.01
+    exact = ro.solve(prob, "sparse-direct").x  # the continued answer, against a direct solve
+    e = sol.x - exact
+    assert np.abs(e - e.mean()).max() <= sol.error_bound * np.abs(exact - exact.mean()).max()
     # beyond double precision no tolerance certifies: auto says inaccurate, as before
     with pytest.warns(ro.PrecisionWarning):
         hopeless = ro.Problem.simulate(
@@ -155,6 +157,7 @@ def test_auto_continues_to_the_tolerance_the_error_bound_certifies():
     assert stuck.status == "inaccurate" and "tightened" not in stuck.info
 
 
+@pytest.mark.filterwarnings("ignore::relest_opt.PrecisionWarning")
 def test_a_continuation_that_does_not_certify_leaves_the_first_verdict(monkeypatch):
     from dataclasses import replace
 
@@ -162,7 +165,7 @@ def test_a_continuation_that_does_not_certify_leaves_the_first_verdict(monkeypat
 
     monkeypatch.setattr(Auto, "tighten", lambda self, p, m, o, outcome, tol: replace(
         outcome, claimed_converged=False))  # fmt: skip
-    prob = ro.Problem.simulate(edges.index_from_spec("wgrid:60:60:spread=100000.0:seed=1"), seed=0)
+    prob = ro.Problem.simulate(edges.index_from_spec("wgrid:60:60:spread=1e10:seed=1"), seed=0)
     sol = ro.solve(prob, "auto")
     assert sol.status == "inaccurate" and sol.info["tightened"]["status"] == "not_converged"
     assert sol.error_bound == sol.info["tightened"]["error_bound_before"]

@@ -196,13 +196,14 @@ if comm.rank == 0:
 @pytest.mark.parametrize(
     ("spec", "solver", "method", "options", "whole"),
     [
-        # at tol 1e-6 Chung's bound does not certify: l_1 from rank 0's whole problem
+        # the certificate's spanning tree needs every pair: rank 0 builds the whole problem
+        # for the error bound alone (the iteration and the residual stay on the ranks' parts)
         ("grid:30:30", "heavy-ball", "contiguous", {"tol": 1e-6}, True),
         ("grid:30:30", "min-norm-consensus", "metis", {}, True),  # and the exact spectrum
         # below 300 nodes the bounds too: two numbers from one whole problem, built once
         ("grid:15:15", "heavy-ball", "contiguous", {"tol": 1e-6}, True),
-        # Lanczos over the ranks, Chung's bound, no l_1 at 2 x 10^4 nodes: no whole problem
-        ("expander:20000:4:seed=2", "heavy-ball", "contiguous", {}, False),
+        # Lanczos over the ranks for the parameters; the whole problem for the bound only
+        ("expander:20000:4:seed=2", "heavy-ball", "contiguous", {}, True),
     ],
 )
 def test_a_rank_holds_only_its_pairs_and_the_check_runs_over_the_ranks(

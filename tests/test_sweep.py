@@ -440,7 +440,7 @@ def test_runs_are_pinned_to_the_definitions_threads_and_say_so(probes):
     (record,) = run_sweep(definition, store, executors.local())
     assert record.success and record.threads == 2 and len(record.load_average) == 3
     assert {key: record.info[key] for key in ("omp", "blas")} == {"omp": "2", "blas": "2"}
-    assert set(record.info) == {"omp", "blas", "check_time"}  # the solver's, and the core's
+    assert set(record.info) == {"omp", "blas", "check_time", "certificate"}  # the core adds two
 
 
 def test_retry_runs_again_only_what_failed(probes):

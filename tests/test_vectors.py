@@ -39,14 +39,15 @@ def test_a_factorization_is_built_once_for_all_coordinates():
 
 
 def test_the_coordinates_share_what_depends_on_the_graph_alone():
-    """``l_1`` and the graph's constants are computed once for all coordinates (they share
-    ``L``); what depends on the measured values (the rounding scale of ``x~``) is each
-    coordinate's own, and every coordinate's bound equals a fresh scalar problem's."""
+    """The certificate's spanning tree and the graph's constants are computed once for all
+    coordinates (they share ``L``); what depends on the measured values (the rounding scale
+    of ``x~``) is each coordinate's own, and every coordinate's bound equals a fresh scalar
+    problem's."""
     problem = ro.Problem.simulate(ro.graphs.index_from_spec("grid:40:40"), seed=1, dim=2)
     first, second = problem.coordinate(0), problem.coordinate(1)
     x = ro.solve(first, "sparse-direct").x
     ro.error_bound(first, x)
-    assert second.known(CheckKey.CHUNG) is not None
+    assert second.known(CheckKey.TREE) is not None
     assert second.known(CheckKey.XT_SIZE) is None
     alone = ro.Problem.from_arrays(
         problem.src, problem.dst, problem.values[:, 1], problem.weights, n=problem.n

@@ -1,31 +1,40 @@
 """A-posteriori error bound: how far from the least-squares estimate an answer can be.
 
 A small residual does not make a good estimate when ``L`` is ill conditioned: on a grid with
-weights over 1e-6..1e6, ``cg`` stops at residual 6e-9 while 7% off, and with weights over
-1e-12..1e12 every float64 solver is 100% off at residuals down to 1e-14 (measured against an
-80-digit reference; ``docs/design.md``, "Error bound"). The core therefore bounds the error
-itself, in the norm the cost's degrees define.
+weights over 1e-6..1e6, ``cg`` stops at residual 6e-9 while 7% off, and on a tree with
+weights 1 and 1e-10 five solvers say their residual is met while 50-100% off in the light
+node (``docs/design.md``, "Error bound"). The core therefore bounds the error itself, in the
+norm :func:`relest_opt.core.agreement.agreement` compares estimates in: the largest
+per-node difference from ``x*`` in the common gauge, relative to the spread of ``x*``,
 
-With ``D = diag(L)``, the normalized Laplacian ``N = D^-1/2 L D^-1/2`` (the paper's
-``I - D^-1 A`` up to similarity, Sec. IV) and its smallest nonzero eigenvalue ``l_1``, the
-error ``e = x - x*`` taken modulo the gauge in the ``D`` inner product satisfies
-``N (D^1/2 e) = D^-1/2 g / 2`` with ``g = 2 L x - x~`` (eq. 5), so
+    err(x) = max_i |e_i - mean(e)| / max_i |x*_i - mean(x*)|,   e = x - x*
 
-    ||D^1/2 e|| / ||D^1/2 x*|| <= (l_max / l_1) (rho + rounding),
-    rho = ||D^-1/2 g|| / ||D^-1/2 x~||,
+(anchored problems: no mean removed from ``e``), so that two certified answers agree.
 
-where ``rounding`` bounds the float64 error of computing ``g`` itself and of forming ``x~``
-from the measurements (``c eps ||D^-1/2 (2 |L| |x| + |C^T| |W y|)|| / ||D^-1/2 x~||``, ``c``
-the largest row count plus 3; ``|C^T| |W y|`` sums each node's ``|w_k y_k|``, which
-cancellation can leave far above ``|x~|``).
-``l_max <= 2``. ``l_1`` comes from the cheapest source that suffices: Chung's bound
-``l_1 >= w_min / (diam vol)`` (diameter bounded by one breadth-first search), then, when the
-solver hands over its preconditioner (``Outcome.preconditioner``), half the Ritz value less
-its residual from preconditioned LOBPCG (a fraction of a second at 10^5 nodes), then the
-spectral summary (dense up to 1000 nodes, shift-invert or Lanczos above; computed up to
-:data:`SPECTRAL_MAX_NODES` nodes, :data:`GEOMETRIC_MAX_NODES` on geometric graphs, or whenever
-it is already known), less its own round-off. Where the rounding term alone exceeds the
-limit, no float64 answer can be certified: the problem is beyond double precision.
+The error solves ``L e = r`` with ``r = L x - x~ / 2 = g / 2`` (eq. 5; the free rows
+``L_FF e_F = r_F`` when anchored). For any vector ``d`` (a *correction*, computed by a few
+preconditioned conjugate-gradient steps on ``L d = r``), ``e - mean(e) = (d - mean(d)) + v``
+with ``v = L^+ q`` and ``q = r - L d``, and
+
+    max_i |v_i| <= sqrt(2 R_max) ||v||_L,   ||v||_L^2 = q^T L^+ q <= E_T(q)
+
+where ``R_max`` bounds every node's effective resistance to a root and ``E_T(q)`` is the
+energy of the flow that routes ``q`` along a spanning tree (Thomson's principle; both from
+:mod:`relest_opt.core.tree`). So
+
+    max_i |e_i - mean(e)| <= max_i |d_i - mean(d)| + sqrt(2 R_max) (sqrt(E_T(q)) + sqrt(E_T(eta)))
+
+is sound for any ``d``, whatever solver produced ``x``; ``eta`` is the float64 round-off of
+computing ``r`` (``c eps (|L| |x| + |C^T| |W y| / 2)``, ``c`` the largest row count plus 3,
+which also covers forming ``x~`` from the measurements) and ``q``, whose largest tree
+energy given its componentwise bound is taken (:meth:`SpanningTree.absolute_energy`). The
+first term is an estimate of the error itself, the second a rigorous but loose bound on what
+the estimate misses; the correction steps stop once the second is below
+:data:`SHARP` times the first or the step budget is spent, so the bound is within about
+``1 + SHARP`` of the estimated error where the budget allows. Dividing by
+``max |x - mean x| - bound`` (a floor on the spread of ``x*``) gives the relative bound.
+Where the round-off term alone exceeds the limit, no float64 answer can be certified: the
+problem is beyond double precision.
 """
 
 from __future__ import annotations
@@ -37,30 +46,17 @@ from enum import Enum
 
 import numpy as np
 import scipy.sparse as sp
-import scipy.sparse.linalg as spla
-from scipy.sparse.csgraph import shortest_path
 
-from relest_opt.core.graph import eccentricity
-from relest_opt.core.linalg import EPS, safe_norm, spd_lu
+from relest_opt.core.linalg import EPS, GroundedFactorization, safe_norm, spd_lu
 from relest_opt.core.linalg import PRECISION_SPREAD as PRECISION_SPREAD  # its first home, kept
 from relest_opt.core.problem import Problem
-from relest_opt.core.problem_like import ProblemLike
-from relest_opt.core.spectral import (
-    GEOMETRIC_DIAMETER,
-    SummaryKey,
-    preconditioned_lambda_1,
-    spectral_summary,
-)
+from relest_opt.core.tree import SpanningTree, spanning_tree
 
 ERROR_BOUND_LIMIT = 1e-2  # `converged` needs a certified relative error at most this
-SPECTRAL_MAX_NODES = 10_000  # above, l_1 is computed only on geometric graphs (0.6 s at 10^4)
-GEOMETRIC_MAX_NODES = 200_000  # ... by shift-invert (a 10^5 path: 0.6 s, 316 x 316 grid: 2 s)
-UNKNOWN = (
-    "error bound not computed: Chung's bound does not suffice and l_1 is unknown (n = {n}: "
-    f"computed up to {SPECTRAL_MAX_NODES} nodes, {GEOMETRIC_MAX_NODES} on geometric graphs); "
-    "call ro.spectral_summary(problem) first to certify it"
-)
-
+SHARP = 2.0  # the corrections stop once the loose term is this multiple of the estimate
+MIN_STEPS = 8  # correction steps any answer gets (a factorization needs 1 or 2)
+STEP_SHARE = 0.25  # ... and this share of the solver's own iterations, where it has more
+FACTOR_MAX_NODES = 5000  # without a preconditioner from the solver: LU up to here, else Jacobi
 
 CANCELLED = (
     "the measurements cancel to x~ = 0 in float64, but not exactly: the least-squares "
@@ -70,34 +66,32 @@ CANCELLED = (
 
 class CheckKey(Enum):
     """The keys of what the core's check derives once and keeps (``problem.derived(...,
-    keep=True)``): the graph's constants, the floors on ``l_1`` and the spectra behind them."""
+    keep=True)``): the graph's constants and the tree and factor of its certificate."""
 
-    ANCHORED_FLOOR = "anchored-floor"  # Chung's bound with the anchors at 0
-    ANCHORED_LAMBDA = "anchored-lambda"  # l_min of the scaled reduced matrix N_FF
     WEIGHTS = "weights"  # the edge weights' range (weight_spread)
-    SCALES = "scales"  # D and D^-1/2
     XT_SIZE = "xt-size"  # sum_k |w_k y_k| per node (of the values: not the graph's)
-    ROWS = "rows"  # the largest row count of L, plus 2
-    CHUNG = "chung"  # Chung's bound
-    ECCENTRICITY = "eccentricity"  # hops from node 0 to the farthest
-    PRECONDITIONED = "preconditioned"  # preconditioned LOBPCG's l_1 and its steps
-    SPECTRAL = "spectral"  # the spectral summary the check computed
+    ROWS = "rows"  # the largest row count of L, plus 3
+    TREE = "tree"  # the spanning tree of the certificate (core.tree)
+    INCIDENCE = "incidence"  # C^T in extended precision (the residual's sums)
+    COUNTS = "counts"  # the measurements at each node
+    FACTOR = "factor"  # the core's own exact preconditioner (small problems)
 
 
 @dataclass(frozen=True)
 class ErrorBound:
-    """The certified relative error of an estimate (``None`` where it could not be bounded).
+    """The certified relative error of an estimate (``None`` where there is none to bound).
 
-    ``value`` bounds ``||D^1/2 (x - x*)|| / ||D^1/2 x*||`` modulo the gauge; ``condition``
-    is the bound on ``l_max / l_1`` of the normalized Laplacian that was used, ``source``
-    where ``l_1`` came from, and ``rounding`` the part of ``value`` that float64 round-off
-    alone contributes.
+    ``value`` bounds ``err(x)`` (module text: the norm of ``ro.agreement``); ``estimate`` is
+    its first term, the corrected estimate of the error itself (relative, like ``value``);
+    ``rounding`` the part of ``value`` that float64 round-off alone contributes; ``steps``
+    the correction steps taken and ``source`` what they used.
     """
 
     value: float | None
-    condition: float | None
+    estimate: float | None
     rounding: float | None
     source: str
+    steps: int = 0
 
     @property
     def beyond_precision(self) -> bool:
@@ -106,83 +100,29 @@ class ErrorBound:
     def as_dict(self) -> dict[str, object]:
         return {
             "value": self.value,
-            "condition": self.condition,
+            "estimate": self.estimate,
             "rounding": self.rounding,
             "source": self.source,
+            "steps": self.steps,
         }
 
 
-@dataclass(frozen=True)
-class Ingredients:
-    """What the error bound reads of an estimate, over the equations' rows (every node, or
-    the free ones of an anchored problem): norms in the ``D^-1/2`` scaling and the graph's
-    constants. :func:`ingredients` computes them from the whole problem; an MPI run from its
-    ranks' rows, each rank its own (``relest_opt.parallel.mpi``)."""
-
-    gradient: float  # ||D^-1/2 g||, g = 2 L x - x~ (eq. 5)
-    xt: float  # ||D^-1/2 x~|| (the reduced right-hand side when anchored)
-    size: float  # ||D^-1/2 (2 |L| |x| + |C^T| |W y|)||: what float64 rounds
-    data: float  # the largest sum_k |w_k y_k| of a row (x~ = 0 by cancellation or not)
-    rows: float  # the largest row count + 3 (the rounding's constant c)
-    weights: tuple[float, float]  # the smallest and largest edge weight (weight_spread)
-    volume: float  # the sum of D over the rows
-
-
-def ingredients(problem: Problem, x: np.ndarray, gradient: np.ndarray | None = None) -> Ingredients:
-    """The :class:`Ingredients` of ``x`` for the whole ``problem``."""
-    x = np.asarray(x, dtype=float)
-    g = problem.gradient(x) if gradient is None else gradient
-    degrees, scale = _scales(problem)
-    size = rounding_scale(degrees, np.abs(x), problem.normal.L @ np.abs(x), _xt_size(problem))
-    xt, data = problem.normal.xt, _xt_size(problem)
-    if problem.anchored:  # the free nodes' equations (docs/design.md, "Anchors")
-        free = problem.free_index
-        g, size, xt, scale = g[free], size[free], problem.reduced.xt, scale[free]
-        data, degrees = data[free], degrees[free]
-    return Ingredients(
-        gradient=safe_norm(g * scale),
-        xt=safe_norm(xt * scale),
-        size=safe_norm(size * scale),
-        data=float(data.max()) if data.size else 0.0,
-        rows=_row_count(problem),
-        weights=weight_spread(problem),
-        volume=float(degrees.sum()),
-    )
-
-
-def rounding_scale(
-    degrees: np.ndarray, magnitude: np.ndarray, product: np.ndarray, data: np.ndarray
-) -> np.ndarray:
-    """``2 |L| |x| + |C^T| |W y|`` of some rows, from ``D``, ``|x|``, ``L |x|`` and
-    ``sum_k |w_k y_k|`` on them: ``|L| |x| = D |x| + A |x|`` with ``A |x| = D |x| - L |x|``,
-    so no adjacency is built (its error, ``eps D |x|``, is nothing beside the ``2 D |x|``
-    the sum holds anyway)."""
-    with np.errstate(over="ignore", invalid="ignore"):
-        return 2.0 * (2.0 * degrees * magnitude - product) + data
-
-
-def off_diagonal_weights(L: sp.csr_array, first: int = 0) -> np.ndarray:
-    """The edge weights in rows of ``L = D - A`` whose row ``i`` is node ``first + i``: its
-    off-diagonal entries, negated (the adjacency's own, exactly)."""
-    rows = np.repeat(np.arange(first, first + L.shape[0], dtype=L.indices.dtype), np.diff(L.indptr))
-    return -L.data[L.indices != rows]
+Preconditioner = Callable[[np.ndarray], np.ndarray]
 
 
 def error_bound(
     problem: Problem,
     x: np.ndarray,
-    gradient: np.ndarray | None = None,
     *,
-    spectral: bool = True,
-    preconditioner: Callable[[np.ndarray], np.ndarray] | None = None,
+    preconditioner: Preconditioner | None = None,
+    iterations: int | None = None,
 ) -> ErrorBound:
     """Bound the relative error of ``x`` against the least-squares estimate (module text).
 
-    ``spectral=False`` uses only the cheap bounds; ``True`` computes ``l_1`` when they do not
-    suffice (cached on the problem) where that costs at most seconds (:func:`_affordable`):
-    with ``preconditioner`` (``v -> ~L^+ v``, the solver's own: ``Outcome.preconditioner``)
-    by preconditioned LOBPCG (:func:`relest_opt.core.spectral.preconditioned_lambda_1`, a
-    fraction of a second at 10^5 nodes), else by the spectral summary.
+    ``preconditioner`` (``v -> ~L^+ v``, the solver's own: ``Outcome.preconditioner``) drives
+    the correction steps; without one the core uses an exact factorization up to
+    :data:`FACTOR_MAX_NODES` nodes and Jacobi above. ``iterations`` (the solver's) sets the
+    step budget: ``max(MIN_STEPS, STEP_SHARE * iterations)``.
 
     Examples
     --------
@@ -192,88 +132,232 @@ def error_bound(
     >>> bound.value < 1e-10
     True
     """
-    return bound_of(
-        problem, ingredients(problem, x, gradient), spectral=spectral, preconditioner=preconditioner
+    x = np.asarray(x, dtype=float)
+    anchored = problem.anchored
+    free = problem.free_index if anchored else slice(None)
+    data = _xt_size(problem)
+    xt = problem.reduced.xt if anchored else problem.normal.xt
+    if not np.any(xt) and not (anchored and np.any(problem.anchor_values)):
+        if np.any(data[free] > 0):  # the measurements cancel to 0 in float64: x* need not be 0
+            return ErrorBound(math.inf, math.inf, math.inf, CANCELLED)
+        return _exact_zero(problem, x)
+    L = problem.normal.L
+    c = _row_count(problem) * EPS
+    residual, eta, flux = _residual(problem, x)  # r = g / 2, its round-off by node, and by edge
+    missed = 0.0  # anchored: how far the returned x moved the anchors
+    if anchored:
+        moved = np.zeros(problem.n)
+        moved[problem.anchor_index] = np.abs(x[problem.anchor_index] - problem.anchor_values)
+        if np.any(moved):  # L_FF e_F = r_F - L_FA e_A: |L_FA| |e_A| joins the round-off
+            eta = eta - L @ moved
+            missed = float(moved.max())
+        residual, eta, K = residual[free], eta[free], problem.reduced.L
+    else:
+        K = L
+    tree = _tree(problem)
+    spread = float(np.max(np.abs(x - x.mean()))) * (1.0 - 4.0 * EPS)
+    steps = max(MIN_STEPS, math.ceil(STEP_SHARE * (iterations or 0)))
+    apply, source = _preconditioner(problem, K, preconditioner)
+    found = _corrected(K, residual, tree, apply, steps, anchored, spread)
+    estimate, loose, d, taken = found
+    # the round-off of q = r - K d and of r's float64 copy, which shrinks with the error
+    # (``rounding`` is the rest: what no smaller residual removes), then the largest tree
+    # energy of any perturbation within each bound (sqrt's add: a weighted 2-norm of sums)
+    with np.errstate(over="ignore", invalid="ignore"):
+        absolute = np.abs(d)
+        extra = (c + EPS) * np.abs(residual) + c * (2.0 * K.diagonal() * absolute - K @ absolute)
+    weight = math.sqrt(_resistance_factor(tree, anchored))
+    slack = 1.0 + 4.0 * tree.n * EPS
+    rounding = weight * (_flow_norm(tree, eta, anchored, True) + flux)
+    rounding *= slack
+    loose += weight * _flow_norm(tree, extra, anchored, True)
+    total = (max(estimate, missed) + loose * slack + rounding) * (1.0 + 4.0 * EPS)
+    if not math.isfinite(total) or total >= spread:  # no floor on x*'s spread: parts of it
+        parts = (estimate / spread, rounding / spread) if spread > 0 else (math.inf, math.inf)
+        return ErrorBound(math.inf, *parts, source, taken)
+    floor = spread - total
+    return ErrorBound(total / floor, estimate / floor, rounding / floor, source, taken)
+
+
+def _exact_zero(problem: Problem, x: np.ndarray) -> ErrorBound:
+    """Every measurement 0 (and every anchor at 0): ``x*`` is 0 in the gauge, exactly. The
+    bound is 0 for an estimate that is exactly that, else infinite: its relative error is
+    over a spread of 0."""
+    exact = not np.any(x) if problem.anchored else bool(np.all(x == x[0]))
+    value = 0.0 if exact else math.inf
+    return ErrorBound(value, value, 0.0, "x~ = 0: x* is 0, exactly")
+
+
+LONG_EPS = float(np.finfo(np.longdouble).eps)  # 1.1e-19 on x86-64; float64's eps elsewhere
+
+
+def _residual(problem: Problem, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
+    """``r = g / 2 = C^T f / 2`` from the measurements' fluxes ``f_k = w_k (x_dst - x_src -
+    y_k)`` (eq. 5; ``L = C^T W C / 2``, ``x~ = C^T W y``), summed into the nodes in extended
+    precision, with what bounds its round-off: by node, the sums' (``gamma(count) sum |f|``
+    in ``np.longdouble``; float64's copy of ``r`` is the caller's), and as a tree-free energy, the
+    fluxes' own (``|f^_k - f_k| <= 4 eps w_k (|x_dst - x_src| + |y_k|)``): a flux is added
+    to one node and taken from another, so its error is routed by the edge itself, with
+    energy at most ``sum_k err_k^2 / (2 w_k)`` (Thomson's principle, Cauchy-Schwarz over an
+    edge's measurements). Summing ``L x`` and ``x~`` apart in float64 instead leaves errors of
+    ``eps D |x|`` at every node, which add up over a heavy cluster (1e-2 relative on a 316 x
+    316 grid with weights over 1..1e6)."""
+    src, dst, w, y = problem.src, problem.dst, problem.weights, problem.values
+    difference = x[dst] - x[src]
+    f = w * (difference - y)
+    total = _incidence(problem) @ f.astype(np.longdouble)
+    residual = (0.5 * total).astype(float)
+    n = problem.n
+    count = _counts(problem)
+    magnitude = np.abs(f)
+    sizes = np.bincount(dst, magnitude, n) + np.bincount(src, magnitude, n)
+    gamma = count * LONG_EPS / (1.0 - count * LONG_EPS)
+    eta = 0.5 * gamma * sizes * (1.0 + count * EPS)
+    with np.errstate(over="ignore", invalid="ignore"):
+        flux = math.sqrt(8.0) * EPS * safe_norm(np.sqrt(w) * (np.abs(difference) + np.abs(y)))
+    return residual, eta, flux
+
+
+def _incidence(problem: Problem) -> sp.csc_array:
+    """``C^T`` (nodes x measurements, +1 at ``dst``, -1 at ``src``) in ``np.longdouble``:
+    two entries a column, so it is laid out directly, without sorting."""
+
+    def compute() -> sp.csc_array:
+        m = problem.src.size
+        indices = np.empty(2 * m, dtype=np.int64)
+        indices[0::2], indices[1::2] = problem.dst, problem.src
+        data = np.empty(2 * m, dtype=np.longdouble)
+        data[0::2], data[1::2] = 1.0, -1.0
+        indptr = np.arange(0, 2 * m + 1, 2, dtype=np.int64)
+        return sp.csc_array((data, indices, indptr), shape=(problem.n, m))
+
+    return problem.derived(CheckKey.INCIDENCE, compute, keep=True, graph=True)
+
+
+def _counts(problem: Problem) -> np.ndarray:
+    """The measurements at each node (the terms of its sum)."""
+    return problem.derived(
+        CheckKey.COUNTS,
+        lambda: (
+            np.bincount(problem.dst, minlength=problem.n)
+            + np.bincount(problem.src, minlength=problem.n)
+        ),
+        keep=True,
+        graph=True,
     )
 
 
-def bound_of(
-    problem: ProblemLike,
-    parts: Ingredients,
-    *,
-    spectral: bool = True,
-    preconditioner: Callable[[np.ndarray], np.ndarray] | None = None,
-    lambda_1: Callable[[], tuple[float, str]] | None = None,
-) -> ErrorBound:
-    """The error bound from its :class:`Ingredients` (:func:`error_bound`'s arithmetic).
-
-    ``problem`` gives the graph (``n``, ``structure``: the hop distances of Chung's bound)
-    and keeps what is computed; ``lambda_1``, when given, computes the spectral ``l_1``
-    instead of the problem, which may then be any
-    :class:`~relest_opt.core.problem_like.ProblemLike` (an MPI run's ranks each hold only
-    part of it: :func:`spectral_lambda_1` on the whole problem, on one rank)."""
-    if parts.xt == 0.0:
-        if parts.data > 0:  # the measurements cancel to 0 in float64: x* need not be 0
-            return ErrorBound(math.inf, math.inf, math.inf, CANCELLED)
-        return ErrorBound(None, None, None, "x~ = 0: the estimate is 0, no relative error")
-    rho = parts.gradient / parts.xt
-    rounding = parts.rows * EPS * parts.size / parts.xt
-    floor = _anchored_floor if problem.anchored else _chung_floor
-    lam1, source = floor(problem, parts)
-    if lam1 <= 0.0 or (rho + rounding) * 2.0 > ERROR_BOUND_LIMIT * lam1:
-        known = None if problem.anchored else _known_lambda_1(problem)
-        if known is None and spectral and _affordable(problem):
-            if not problem.anchored:
-                known = _preconditioned_lambda_1(problem, preconditioner)
-            if known is None:
-                known = (lambda_1 or (lambda: spectral_lambda_1(problem)))()
-        if known is None:
-            why = UNKNOWN.format(n=problem.n) if spectral else "l_1 not computed (spectral=False)"
-            return ErrorBound(None, None, None, why)
-        lam1, source = max(lam1, known[0]), known[1]
-    if lam1 <= 0.0:
-        return ErrorBound(math.inf, math.inf, math.inf, source)
-    condition = 2.0 / lam1
-    return ErrorBound(condition * (rho + rounding), condition, condition * rounding, source)
-
-
-def spectral_lambda_1(problem: Problem) -> tuple[float, str]:
-    """A floor on ``l_1`` (of ``N``, or of the anchored problem's reduced ``N_FF``) from the
-    whole problem's spectrum, less its round-off: the last source of :func:`bound_of`."""
-    return _anchored_lambda(problem) if problem.anchored else _spectral_lambda_1(problem)
-
-
-def _anchored_floor(problem: ProblemLike, parts: Ingredients) -> tuple[float, str]:
-    """``l_min(D^-1/2 L_FF D^-1/2) >= w_min / (h vol_F)``, ``h`` the largest hop distance to
-    the nearest anchor (Chung's path argument with the anchors at 0)."""
-
-    def compute() -> tuple[float, str]:
-        w_min, volume = parts.weights[0], parts.volume
-        hops = shortest_path(
-            problem.structure.adjacency, unweighted=True, indices=problem.anchor_index
-        ).min(axis=0)
-        return w_min / (max(1.0, float(hops.max())) * volume), "Chung's bound (anchored)"
-
-    return problem.derived(CheckKey.ANCHORED_FLOOR, compute, keep=True, graph=True)
+def _corrected(
+    K: sp.csr_array,
+    residual: np.ndarray,
+    tree: SpanningTree,
+    apply: Preconditioner,
+    steps: int,
+    anchored: bool,
+    spread: float,
+) -> tuple[float, float, np.ndarray, int]:
+    """Preconditioned CG on ``K d = r`` from 0 for at most ``steps`` steps. Every ``d`` gives
+    a sound bound, but its loose term costs a pass over the tree, so it is evaluated at 0,
+    where the loose term predicted from the preconditioned residual (``loose_0 sqrt(r^T z /
+    r_0^T z_0)``) falls to :data:`SHARP` of the estimate, and at the last step; the smallest
+    bound is kept. Stops once the evaluated loose term is within :data:`SHARP` of the
+    estimate, or far below what matters (a millionth of the limit times the spread).
+    Returns the kept bound's estimate (``max |d - mean d|``), loose term, ``d`` and steps."""
+    weight = math.sqrt(_resistance_factor(tree, anchored))
+    d = np.zeros_like(residual)
+    first = weight * _flow_norm(tree, residual, anchored)
+    best = (0.0, first, d, 0)
+    enough = 1e-6 * ERROR_BOUND_LIMIT * spread
+    r = residual - residual.mean() if not anchored else residual.copy()
+    if not np.any(r) or not math.isfinite(first) or first <= enough:
+        return best
+    z = apply(r)
+    p = z.copy()
+    rz = rz0 = float(r @ z)
+    target = SHARP  # the predicted share at which the next evaluation is made
+    for step in range(1, steps + 1):
+        Kp = K @ p
+        curvature = float(p @ Kp)
+        if not (curvature > 0.0 and math.isfinite(curvature) and rz > 0.0):
+            break
+        alpha = rz / curvature
+        d += alpha * p
+        r -= alpha * Kp
+        z = apply(r)
+        rz_next = float(r @ z)
+        estimate = _largest(d, anchored)
+        predicted = first * math.sqrt(max(rz_next, 0.0) / rz0)
+        if predicted <= target * estimate or step == steps:
+            loose = weight * _flow_norm(tree, residual - K @ d, anchored)
+            if estimate + loose < best[0] + best[1]:
+                best = (estimate, loose, d.copy(), step)
+            if loose <= SHARP * estimate or loose <= enough:
+                break
+            target *= 0.25  # the prediction was optimistic: look again once it is 4x lower
+        p = z + (rz_next / rz) * p
+        rz = rz_next
+    return best
 
 
-def _anchored_lambda(problem: Problem) -> tuple[float, str]:
-    """The smallest eigenvalue of the scaled reduced matrix: dense up to 2000 free nodes,
-    else Lanczos on its inverse (one sparse factorization)."""
+def _largest(d: np.ndarray, anchored: bool) -> float:
+    """The estimate's size in the certified norm: ``max |d - mean d|``, or ``max |d|``."""
+    return float(np.max(np.abs(d))) if anchored else float(np.max(np.abs(d - d.mean())))
 
-    def compute() -> float:
-        M = problem.reduced.L
-        root = 1.0 / np.sqrt(M.diagonal())
-        N = sp.diags_array(root) @ M @ sp.diags_array(root)
-        if N.shape[0] <= 2000:
-            return float(np.linalg.eigvalsh(N.toarray())[0])
-        lu = spd_lu(sp.csc_array(N))
-        operator = spla.LinearOperator(N.shape, matvec=lu.solve, dtype=float)
-        top = spla.eigsh(operator, k=1, which="LA", return_eigenvectors=False)[0]
-        return 1.0 / float(top)
 
-    value = problem.derived(CheckKey.ANCHORED_LAMBDA, compute, keep=True, graph=True)
-    return max(value - 2.0 * problem.n * EPS, 0.0), "spectral l_min (anchored)"
+def _flow_norm(tree: SpanningTree, q: np.ndarray, anchored: bool, absolute: bool = False) -> float:
+    """The root of the tree-flow energy of the demand ``q`` on the equations' rows (every
+    node, or the free ones of an anchored problem: the anchors' rows are 0), with the
+    round-off of the subtree sums as slack; ``absolute``: the largest of any demand within
+    ``|q|``."""
+    if anchored:
+        full = np.zeros(tree.n)
+        full[_free_of(tree)] = q
+        q = full
+    if absolute:
+        return tree.absolute_flow_norm(q)
+    return tree.flow_norm(q, slack=tree.n * EPS * float(np.sum(np.abs(q))))
+
+
+def _free_of(tree: SpanningTree) -> np.ndarray:
+    """The free nodes (in node order) of a forest rooted at the anchors."""
+    free = np.ones(tree.n, dtype=bool)
+    free[tree.order[: tree.roots]] = False
+    return np.flatnonzero(free)
+
+
+def _resistance_factor(tree: SpanningTree, anchored: bool) -> float:
+    """``2 R_max`` (any two nodes through the root) or, rooted at anchors, ``R_max`` (every
+    node to its anchor, where ``e = 0``), with room for the sums' round-off."""
+    largest = float(tree.resistance.max()) * (1.0 + 2.0 * tree.n * EPS)
+    return largest if anchored else 2.0 * largest
+
+
+def _tree(problem: Problem) -> SpanningTree:
+    return problem.derived(
+        CheckKey.TREE,
+        lambda: spanning_tree(problem.normal.L, problem.anchor_index if problem.anchored else None),
+        keep=True,
+        graph=True,
+    )
+
+
+def _preconditioner(
+    problem: Problem, K: sp.csr_array, given: Preconditioner | None
+) -> tuple[Preconditioner, str]:
+    """The correction steps' preconditioner: the solver's, else the core's own exact
+    factorization (kept) up to :data:`FACTOR_MAX_NODES` nodes, else Jacobi."""
+    if given is not None and not problem.anchored:
+        return given, "the solver's preconditioner"
+    if K.shape[0] <= FACTOR_MAX_NODES:
+
+        def factor() -> Preconditioner:
+            if problem.anchored:
+                return spd_lu(sp.csc_array(K)).solve
+            return GroundedFactorization(K).solve
+
+        return problem.derived(CheckKey.FACTOR, factor, keep=True, graph=True), "exact LU"
+    inverse = 1.0 / K.diagonal()
+    return (lambda v: inverse * v), "Jacobi"
 
 
 def weight_spread(problem: Problem) -> tuple[float, float]:
@@ -287,12 +371,11 @@ def weight_spread(problem: Problem) -> tuple[float, float]:
     return problem.derived(CheckKey.WEIGHTS, compute, keep=True, graph=True)
 
 
-def _scales(problem: Problem) -> tuple[np.ndarray, np.ndarray]:
-    def compute() -> tuple[np.ndarray, np.ndarray]:
-        degrees = problem.normal.L.diagonal()
-        return degrees, 1.0 / np.sqrt(degrees)
-
-    return problem.derived(CheckKey.SCALES, compute, keep=True, graph=True)
+def off_diagonal_weights(L: sp.csr_array, first: int = 0) -> np.ndarray:
+    """The edge weights in rows of ``L = D - A`` whose row ``i`` is node ``first + i``: its
+    off-diagonal entries, negated (the adjacency's own, exactly)."""
+    rows = np.repeat(np.arange(first, first + L.shape[0], dtype=L.indices.dtype), np.diff(L.indptr))
+    return -L.data[L.indices != rows]
 
 
 def _xt_size(problem: Problem) -> np.ndarray:
@@ -313,86 +396,7 @@ def _xt_size(problem: Problem) -> np.ndarray:
 def _row_count(problem: Problem) -> float:
     return problem.derived(
         CheckKey.ROWS,
-        lambda: float(np.diff(problem.normal.L.indptr).max() + 2),  # L's rows: A's + 1
+        lambda: float(np.diff(problem.normal.L.indptr).max() + 3),  # L's rows: A's + 1
         keep=True,
         graph=True,
     )
-
-
-def _chung_floor(problem: ProblemLike, parts: Ingredients) -> tuple[float, str]:
-    """Chung's ``l_1 >= w_min / (diam vol)``, the diameter bounded by twice the
-    eccentricity of node 0 (one breadth-first search)."""
-
-    def compute() -> tuple[float, str]:
-        w_min, volume = parts.weights[0], parts.volume
-        diameter = max(1.0, min(problem.n - 1.0, 2.0 * _eccentricity(problem)))
-        return w_min / (diameter * volume), "Chung's bound"
-
-    return problem.derived(CheckKey.CHUNG, compute, keep=True, graph=True)
-
-
-def _affordable(problem: ProblemLike) -> bool:
-    """Whether computing ``l_1`` costs at most seconds: any graph up to
-    :data:`SPECTRAL_MAX_NODES`, geometric ones (paths, rings, grids: cheap factorizations,
-    which shift-invert uses) up to :data:`GEOMETRIC_MAX_NODES`."""
-    n = problem.n
-    if n <= SPECTRAL_MAX_NODES:
-        return True
-    return n <= GEOMETRIC_MAX_NODES and _eccentricity(problem) > GEOMETRIC_DIAMETER * math.log2(n)
-
-
-def _eccentricity(problem: ProblemLike) -> float:
-    """Hops from node 0 to the farthest node (a lower bound on the diameter, half an upper)."""
-    return problem.derived(
-        CheckKey.ECCENTRICITY,
-        lambda: float(eccentricity(problem.structure.adjacency)),
-        keep=True,
-        graph=True,
-    )
-
-
-def _known_lambda_1(problem: ProblemLike) -> tuple[float, str] | None:
-    """A floor on ``l_1`` from what the problem knows already: preconditioned LOBPCG's, else
-    any spectral summary of its graph (the check's own, or one a solver computed)."""
-    found = problem.known(CheckKey.PRECONDITIONED)
-    if found is not None:
-        return _lobpcg_floor(found)
-    summary = problem.known(CheckKey.SPECTRAL, SummaryKey)
-    return None if summary is None else _floor_of(problem, summary.lambda_1)
-
-
-PRECONDITIONED_MIN_NODES = 1000  # below, the dense spectrum costs milliseconds
-
-
-def _preconditioned_lambda_1(
-    problem: ProblemLike, preconditioner: Callable[[np.ndarray], np.ndarray] | None
-) -> tuple[float, str] | None:
-    if preconditioner is None or problem.n <= PRECONDITIONED_MIN_NODES:
-        return None
-    found = problem.derived(
-        CheckKey.PRECONDITIONED,
-        lambda: preconditioned_lambda_1(problem, preconditioner),
-        keep=True,
-        graph=True,
-    )
-    return None if found is None else _lobpcg_floor(found)
-
-
-def _lobpcg_floor(found: tuple[float, int]) -> tuple[float, str]:
-    floor, steps = found
-    return floor, f"preconditioned LOBPCG l_1 ({steps} iterations)"
-
-
-def _spectral_lambda_1(problem: Problem) -> tuple[float, str]:
-    summary = problem.derived(
-        CheckKey.SPECTRAL,
-        lambda: spectral_summary(problem, diameter="bound"),
-        keep=True,
-        graph=True,
-    )
-    return _floor_of(problem, summary.lambda_1)
-
-
-def _floor_of(problem: ProblemLike, lambda_1: float) -> tuple[float, str]:
-    """A computed ``l_1`` less its own round-off (``n eps l_max``, ``l_max <= 2``)."""
-    return max(lambda_1 - 2.0 * problem.n * EPS, 0.0), "spectral l_1"

@@ -82,8 +82,8 @@ class Outcome:
     message: str = ""
     info: Mapping[str, Any] = field(default_factory=dict)
     # an approximate inverse of L (v -> ~L^+ v) the solver built, e.g. its preconditioner:
-    # the core's error bound may use it to compute l_1 fast (core.certify); it only speeds
-    # that computation up, never decides a verdict
+    # the core's error bound drives its correction steps with it (core.certify); a better one
+    # makes the bound sharper, but any one leaves it sound
     preconditioner: Callable[[np.ndarray], np.ndarray] | None = None
 
 

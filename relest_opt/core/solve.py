@@ -20,6 +20,7 @@ import numpy as np
 from relest_opt.core.certify import (
     CANCELLED,
     ERROR_BOUND_LIMIT,
+    PRECISION_SPREAD,
     ErrorBound,
     error_bound,
     weight_spread,
@@ -124,22 +125,22 @@ def _tightened(
 
 def certifiable_tol(problem: Problem, solution: Solution, outcome: Outcome) -> float | None:
     """The relative residual at which the error bound of ``solution`` (inaccurate: its
-    residual met the tolerance, its bound ``c (rho + r)`` exceeds ``ERROR_BOUND_LIMIT``)
-    would certify, with a factor 2 to spare: ``rho`` scaled down to half the room
-    ``LIMIT / c - r`` the condition number ``c`` and the round-off ``r`` leave. None where
-    no residual can (beyond double precision, cancelled data, no bound) or it is below
-    :data:`TIGHTEST_TOL`. ``l_1`` is the one the core's check just computed (kept)."""
-    bound = error_bound(problem, solution.x, preconditioner=outcome.preconditioner)
-    if bound.value is None or bound.condition is None or bound.rounding is None:
+    residual met the tolerance, its bound exceeds ``ERROR_BOUND_LIMIT``) would certify, with
+    a factor 2 to spare: the bound less its round-off part scales with the residual, so the
+    residual is scaled by half the room ``LIMIT - rounding`` over that part. None where no
+    residual can (beyond double precision, cancelled data, no bound) or it is below
+    :data:`TIGHTEST_TOL`. The bound is the one the core's check just computed
+    (``solution.info["certificate"]``)."""
+    found = solution.info.get("certificate")
+    if not found or found["value"] is None or found["rounding"] is None:
         return None
-    if not np.isfinite(bound.value) or bound.value <= ERROR_BOUND_LIMIT:
+    value, rounding = float(found["value"]), float(found["rounding"])
+    if not np.isfinite(value) or value <= ERROR_BOUND_LIMIT:
         return None
-    rounding = bound.rounding / bound.condition
-    rho = bound.value / bound.condition - rounding
-    room = ERROR_BOUND_LIMIT / bound.condition - rounding
-    if room <= 0.0 or rho <= 0.0:
+    room, part = ERROR_BOUND_LIMIT - rounding, value - rounding
+    if room <= 0.0 or part <= 0.0:
         return None
-    tol = solution.residual * 0.5 * room / rho
+    tol = solution.residual * 0.5 * room / part
     return tol if tol >= TIGHTEST_TOL else None
 
 
@@ -287,8 +288,15 @@ def judge(
         bound = measured.bound
         status, message = _certified(lambda: measured.spread, bound, residual, tol, message)
     else:
-        bound = error_bound(problem, x, gradient, preconditioner=outcome.preconditioner)
+        bound = error_bound(
+            problem,
+            x,
+            preconditioner=outcome.preconditioner,
+            iterations=outcome.iterations,
+        )
         status, message = _certified(lambda: weight_spread(problem), bound, residual, tol, message)
+    if bound is not None:
+        info["certificate"] = bound.as_dict()
     return Solution(
         solver=impl.name,
         x=x,
@@ -339,17 +347,22 @@ def _certified(
         why = f"{CANCELLED}; no float64 answer can be certified (rescale the measurements)"
     elif bound.beyond_precision:
         why = (
-            f"the problem is beyond double precision: the normalized Laplacian's condition "
-            f"number is at least {bound.condition:.1e}, so float64 round-off alone allows a "
+            f"the problem is beyond double precision: float64 round-off alone allows a "
             f"relative error of {bound.rounding:.1e}{spread_text}; no float64 answer can be "
             "certified (merge or rescale the weights, or fix the weakly measured part of the graph)"
         )
     else:
+        off = f"{bound.value:.1e} relative" if np.isfinite(bound.value) else "more than its spread"
         why = (
-            f"the residual {residual:.1e} is within {tol:.1e}, but with condition number "
-            f"{bound.condition:.1e} ({bound.source}) the estimate can be off by "
-            f"{bound.value:.1e} relative (at most {ERROR_BOUND_LIMIT:g} certifies){spread_text}; "
-            "solve with a smaller tol"
+            f"the residual {residual:.1e} is within {tol:.1e}, but the estimate can be off by "
+            f"{off} (its largest node error over the spread of the estimate; at most "
+            f"{ERROR_BOUND_LIMIT:g} certifies){spread_text}; "
+            + (
+                "the problem is likely beyond double precision: its weights spread beyond the "
+                f"{PRECISION_SPREAD:.1e} float64 resolves"
+                if high / low >= PRECISION_SPREAD
+                else "solve with a smaller tol"
+            )
         )
     return Status.INACCURATE, f"{message + '; ' if message else ''}{why}"
 

@@ -72,7 +72,7 @@ class LaplacianIteration(Solver):
 
     def inverse(self, model: Any) -> Callable[[np.ndarray], np.ndarray] | None:
         """``v -> ~L^+ v`` from what :meth:`prepare` built (the preconditioner), handed to the
-        core in ``Outcome.preconditioner`` to compute ``l_1`` for its error bound fast; None
+        core in ``Outcome.preconditioner`` for the correction steps of its error bound; None
         (the default) when the method has no good one."""
         return None
 

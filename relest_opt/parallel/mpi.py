@@ -17,10 +17,10 @@ ranks: :func:`relest_opt.core.spectral.lanczos_bounds` with the halo mat-vec and
 dot products (``spectrum="estimate"``, the accelerated schemes' default), or, for the exact
 values (``sigma-eta``'s optimal ``eta``, ``spectrum="exact"``, and below
 ``BOUNDS_DENSE_MAX_NODES``), by rank 0 on the whole problem, built for it, and broadcast.
-The core's check of the estimate runs over the ranks too (:func:`_measure`: the residual and
-the error bound's norms from each rank's rows, ``core.solve.judge`` with ``measured``); only
-where the bound needs ``l_1`` (up to the sizes where the core computes it in one process,
-``core.certify``) does rank 0 build the whole problem for it. Each
+The core's check of the estimate runs over the ranks too (:func:`_measure`: the residual from
+each rank's rows, ``core.solve.judge`` with ``measured``); the error bound, whose spanning
+tree and correction steps need every pair (``core.certify``), rank 0 computes on the whole
+problem, built for it, from the gathered estimate. Each
 step is one halo exchange (point-to-point ``Isend``/``Irecv`` with each neighbouring rank of
 the states it needs, or ``--exchange neighbourhood``: one ``Neighbor_alltoallv``) plus the
 local ``F x + u`` and the scheme's elementwise update, so the iterates are those of the
@@ -56,13 +56,7 @@ from typing import Any
 import numpy as np
 import scipy.sparse as sp
 
-from relest_opt.core.certify import (
-    Ingredients,
-    bound_of,
-    off_diagonal_weights,
-    rounding_scale,
-    spectral_lambda_1,
-)
+from relest_opt.core.certify import error_bound, off_diagonal_weights
 from relest_opt.core.derived import DerivedCache
 from relest_opt.core.errors import InvalidOption, InvalidProblem
 from relest_opt.core.graph import GraphIndex, laplacian
@@ -581,10 +575,10 @@ def _measure(
     comm: Any, problem: RankProblem, eq: Equations, part: Halo, x: np.ndarray, tol: float
 ) -> Measured:
     """The core's check of the estimate ``x`` (these rows of it) over the ranks: the
-    relative residual of ``Problem.relative_residual`` and, when it is within ``tol``, the
-    error bound from the :class:`~relest_opt.core.certify.Ingredients` of
-    ``certify.ingredients``, each norm, sum and extreme from the ranks' rows; ``l_1``, where
-    the bound needs it, on rank 0's whole problem (:func:`_on_whole`). Collective."""
+    relative residual of ``Problem.relative_residual`` from the ranks' rows and, when it is
+    within ``tol``, the error bound of ``certify.error_bound`` on rank 0's whole problem
+    (its spanning tree and correction steps need every pair; :func:`_on_whole`), from the
+    gathered estimate. Collective."""
     from mpi4py import MPI
 
     def reduce(value: float, op: Any) -> float:
@@ -603,21 +597,14 @@ def _measure(
     with np.errstate(over="ignore", invalid="ignore"):
         g = (2.0 * (eq.L @ ext) - rows.xt)[free]
         residual = _norm(comm, g) / eq.scale
-        if not (np.isfinite(residual) and residual <= tol):
-            return Measured(residual, None, spread)
-        root = (1.0 / np.sqrt(rows.degrees))[free]
-        size = rounding_scale(rows.degrees, np.abs(x), eq.L @ np.abs(ext), rows.data)
-    data, degrees = rows.data[free], rows.degrees[free]
-    parts = Ingredients(
-        gradient=_norm(comm, g * root),
-        xt=_norm(comm, eq.rhs[free] * root),
-        size=_norm(comm, size[free] * root),
-        data=reduce(float(data.max()) if data.size else 0.0, MPI.MAX),
-        rows=reduce(float(np.diff(eq.L.indptr).max() + 2) if rows.size else 0.0, MPI.MAX),
-        weights=spread,
-        volume=reduce(float(degrees.sum()), MPI.SUM),
-    )
-    bound = bound_of(problem, parts, lambda_1=lambda: _on_whole(comm, problem, spectral_lambda_1))
+    if not (np.isfinite(residual) and residual <= tol):
+        return Measured(residual, None, spread)
+    pieces = comm.gather(x, root=0)
+    estimate = None
+    if comm.Get_rank() == 0:
+        estimate = np.empty(problem.n)
+        estimate[problem.layout.order] = np.concatenate(pieces)  # the problem's node order
+    bound = _on_whole(comm, problem, lambda whole: error_bound(whole, estimate))
     return Measured(residual, bound, spread)
 
 

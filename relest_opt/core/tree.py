@@ -1,0 +1,199 @@
+"""A spanning tree of the measurement graph, and the flows it routes: the certificate's
+yardstick (:mod:`relest_opt.core.certify`, ``docs/design.md``, "Error bound").
+
+For a connected graph with Laplacian ``L = C^T W C`` and a demand ``q`` with ``1^T q = 0``
+(a demand that does not sum to 0 is routed with its sum moved onto the root),
+Thomson's principle gives ``q^T L^+ q = min { f^T W^-1 f : C^T f = q }``: any flow that
+routes ``q`` bounds the energy of the potential ``L^+ q`` from above. A spanning tree routes
+every demand in exactly one way, each tree edge carrying the demand of the subtree below
+it, so
+
+    q^T L^+ q  <=  sum over tree edges (i, parent i) of s_i^2 / w_i,    s_i = sum_{j below i} q_j,
+
+computed in ``O(n)`` without solving anything (:meth:`SpanningTree.flow_norm`, its root). With known
+nodes (anchors) the tree is a forest rooted at them and ``q`` need not sum to 0: the anchors
+absorb it, and the bound is on ``q_F^T L_FF^-1 q_F``. The tree is also a path to a root
+for every node, so the effective resistance ``R(i, j) <= R_T(i, root) + R_T(j, root)``
+(Rayleigh's monotonicity): :attr:`SpanningTree.resistance` holds ``R_T(i, root)``.
+
+The tree is the shortest-path tree from a central root in the metric of the edge
+resistances ``1 / w`` (breadth-first when every weight is the same, Dijkstra otherwise), so
+every ``R_T(i, root)`` is the smallest resistance of any path to the root, and heavy edges
+are used where they exist. Subtree sums are taken level by level (one ``bincount`` per
+depth, from the deepest up) when the tree is shallow, else by one sparse triangular solve.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+from scipy.sparse.csgraph import breadth_first_order, dijkstra
+
+from relest_opt.core.linalg import safe_norm
+
+LEVEL_COST = 75  # a level's bincount costs about as much as this many triangular-solve rows
+
+
+@dataclass(frozen=True)
+class SpanningTree:
+    """A spanning tree (a forest rooted at the anchors) of a graph, in an order where every
+    node comes after its parent.
+
+    ``order``: the nodes, roots first; ``parent_position``: the position in ``order`` of
+    each position's parent (roots: -1); ``weight``: each position's edge weight to its parent
+    (roots: 0); ``resistance``: ``R_T(node, root)`` by node; ``levels``: the positions where
+    each depth starts (shallow trees), else None and ``upper`` the triangular matrix whose
+    solve gives the subtree sums.
+    """
+
+    order: np.ndarray
+    parent_position: np.ndarray
+    weight: np.ndarray
+    resistance: np.ndarray
+    roots: int
+    levels: np.ndarray | None
+    upper: sp.csr_array | None
+
+    @property
+    def n(self) -> int:
+        return int(self.order.size)
+
+    def subtree_sums(self, q: np.ndarray) -> np.ndarray:
+        """``s`` by position: the sum of ``q`` (by node) over each position's subtree."""
+        s = np.array(q, dtype=float)[self.order]
+        if self.levels is None:
+            return spla.spsolve_triangular(self.upper, s, lower=False)
+        parent, levels = self.parent_position, self.levels
+        for depth in range(levels.size - 2, 0, -1):  # deepest level first; roots absorb
+            a, b, c = levels[depth], levels[depth + 1], levels[depth - 1]
+            s[c:a] += np.bincount(parent[a:b] - c, weights=s[a:b], minlength=a - c)
+        return s
+
+    def flow_norm(self, q: np.ndarray, slack: float = 0.0) -> float:
+        """``sqrt(sum_i (|s_i| + slack)^2 / w_i)`` over the tree edges, ``s`` the subtree
+        sums of ``q``: the square root of the energy of the tree flow routing ``q``, the
+        roots absorbing what it does not sum to; an upper bound on ``sqrt(q^T L^+ q)`` for
+        ``1^T q = 0`` (module text; on ``Q q``, ``q`` with its sum moved onto the root,
+        otherwise). ``slack`` widens every edge's flow (the round-off of the sums). Taken
+        without squaring (``safe_norm``): flows of 1e-160 or weights of 1e200 neither
+        underflow nor overflow."""
+        s = self.subtree_sums(q)[self.roots :]
+        with np.errstate(over="ignore", divide="ignore"):
+            return safe_norm((np.abs(s) + slack) / np.sqrt(self.weight[self.roots :]))
+
+    def absolute_flow_norm(self, bound: np.ndarray) -> float:
+        """The largest :meth:`flow_norm` of any demand ``q`` with ``|q| <= bound`` (by node):
+        each edge's flow is at most the subtree sum of ``bound``."""
+        return self.flow_norm(np.abs(bound))
+
+
+def spanning_tree(L: sp.csr_array, roots: np.ndarray | None = None) -> SpanningTree:
+    """The shortest-path tree of the graph of the Laplacian ``L`` in the resistance metric,
+    from a central node (``roots=None``) or from the given nodes (a forest: the anchors)."""
+    n = L.shape[0]
+    adjacency = _adjacency(L)
+    uniform = adjacency.nnz == 0 or adjacency.data.min() == adjacency.data.max()
+    if roots is None:
+        roots = np.array([_central(adjacency)])
+    roots = np.asarray(roots, dtype=np.int64)
+    if uniform and roots.size == 1:
+        order, parent = breadth_first_order(
+            adjacency, int(roots[0]), directed=True, return_predecessors=True
+        )
+        distance = None
+    else:
+        metric = adjacency.copy()
+        metric.data = 1.0 / metric.data
+        distance, parent, _ = dijkstra(
+            metric,
+            directed=True,
+            indices=roots,
+            min_only=True,
+            return_predecessors=True,
+            unweighted=uniform,
+        )
+        order = None
+    parent = np.asarray(parent, dtype=np.int64)
+    is_root = np.zeros(n, dtype=bool)
+    is_root[roots] = True
+    parent[is_root] = np.flatnonzero(is_root)
+    depth = _depths(parent, is_root)
+    if order is None or roots.size > 1:
+        order = np.lexsort((np.arange(n), depth))  # by depth: parents before children
+    order = np.asarray(order, dtype=np.int64)
+    position = np.empty(n, dtype=np.int64)
+    position[order] = np.arange(n)
+    parent_position = np.where(is_root[order], -1, position[parent[order]])
+    weight = np.zeros(n)
+    child = order[roots.size :]
+    weight[roots.size :] = _edge_weights(adjacency, child, parent[child])
+    if distance is None:  # breadth-first: every edge the same resistance
+        resistance = depth / (float(adjacency.data[0]) if adjacency.nnz else 1.0)
+    else:
+        resistance = np.asarray(distance, dtype=float)
+    counts = np.bincount(depth, minlength=int(depth.max()) + 1)
+    shallow = counts.size * LEVEL_COST < n
+    levels = np.concatenate([[0], np.cumsum(counts)]) if shallow else None
+    upper = None if shallow else _upper(parent_position)
+    return SpanningTree(order, parent_position, weight, resistance, int(roots.size), levels, upper)
+
+
+def _adjacency(L: sp.csr_array) -> sp.csr_array:
+    """The weighted adjacency of ``L = D - A``: its off-diagonal entries, negated."""
+    L = sp.csr_array(L)
+    rows = np.repeat(np.arange(L.shape[0], dtype=L.indices.dtype), np.diff(L.indptr))
+    keep = L.indices != rows
+    counts = np.bincount(rows[keep], minlength=L.shape[0])
+    indptr = np.concatenate([[0], np.cumsum(counts)]).astype(L.indptr.dtype)
+    return sp.csr_array((-L.data[keep], L.indices[keep], indptr), shape=L.shape)
+
+
+def _central(adjacency: sp.csr_array) -> int:
+    """A node near the middle of a longest shortest path found by a double sweep (two
+    breadth-first searches): the root that roughly halves the tree's depth."""
+    order = breadth_first_order(adjacency, 0, directed=True, return_predecessors=False)
+    far = int(order[-1])
+    order, parent = breadth_first_order(adjacency, far, directed=True, return_predecessors=True)
+    parent = np.asarray(parent, dtype=np.int64)
+    is_root = np.zeros(parent.size, dtype=bool)
+    is_root[far] = True
+    parent[far] = far
+    end = int(order[-1])
+    steps = int(_depths(parent, is_root)[end]) // 2
+    ancestor = parent.copy()
+    while steps:  # the steps-th ancestor of the far end, by binary lifting
+        if steps & 1:
+            end = int(ancestor[end])
+        steps >>= 1
+        if steps:
+            ancestor = ancestor[ancestor]
+    return end
+
+
+def _depths(parent: np.ndarray, is_root: np.ndarray) -> np.ndarray:
+    """Hops from every node to its root (pointer jumping: ``log2`` of the height rounds)."""
+    depth = (~is_root).astype(np.int64)
+    ancestor = parent.copy()
+    while not np.all(is_root[ancestor]):
+        depth = depth + depth[ancestor]
+        ancestor = ancestor[ancestor]
+    return depth
+
+
+def _edge_weights(adjacency: sp.csr_array, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
+    """``A[rows[k], cols[k]]`` for each ``k`` (scipy's compiled sampling of a CSR matrix)."""
+    return np.asarray(adjacency[rows, cols], dtype=float).ravel()
+
+
+def _upper(parent_position: np.ndarray) -> sp.csr_array:
+    """``I - P^T`` in tree order (``P``: child to parent), upper triangular: its solve
+    gives the subtree sums of a deep tree."""
+    n = parent_position.size
+    child = np.flatnonzero(parent_position >= 0)
+    rows = np.concatenate([np.arange(n), parent_position[child]])
+    cols = np.concatenate([np.arange(n), child])
+    data = np.concatenate([np.ones(n), -np.ones(child.size)])
+    return sp.csr_array((data, (rows, cols)), shape=(n, n))

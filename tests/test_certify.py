@@ -175,3 +175,45 @@ def test_the_core_times_its_check_apart_from_the_solver():
         wall = time.perf_counter() - start
         check = solution.info["check_time"]
         assert check > 0.0 and solution.build_time + solution.solve_time + check <= wall
+
+
+@pytest.mark.parametrize(
+    "spec", ["grid:12:17", "wgrid:10:10:spread=10000.0:seed=2", "ba:400:2:seed=1", "ring:60"]
+)
+def test_the_tree_bounds_energy_and_resistance_against_the_pseudo_inverse(spec):
+    """Thomson's principle and Rayleigh's monotonicity, checked against numpy's dense
+    pseudo-inverse: the tree flow's energy is at least ``q^T L^+ q`` (and equals it on a tree
+    itself), the tree path's resistance at least the effective one; shallow trees summed
+    level by level give the triangular solve's subtree sums; a forest rooted at anchors
+    bounds ``q_F^T L_FF^-1 q_F``."""
+    from relest_opt.core import tree as module
+    from relest_opt.graphs import index_from_spec
+
+    L = ro.Problem.simulate(index_from_spec(spec), seed=0).normal.L
+    n = L.shape[0]
+    dense = L.toarray()
+    pinv = np.linalg.pinv(dense)
+    rng = np.random.default_rng(0)
+    for anchors in (None, np.array([0, n // 2])):
+        tree = module.spanning_tree(L, anchors)
+        q = rng.standard_normal(n)
+        if anchors is None:
+            q -= q.mean()
+            exact = q @ pinv @ q
+            root = tree.order[0]
+            reff = np.diag(pinv) + pinv[root, root] - 2 * pinv[:, root]
+            assert np.all(tree.resistance >= reff * (1 - 1e-9))
+        else:
+            q[anchors] = 0.0
+            free = np.setdiff1d(np.arange(n), anchors)
+            exact = q[free] @ np.linalg.solve(dense[np.ix_(free, free)], q[free])
+        assert tree.flow_norm(q) ** 2 >= exact * (1 - 1e-9)
+        kept = ("order", "parent_position", "weight", "resistance", "roots")
+        upper = module._upper(tree.parent_position)
+        deep = module.SpanningTree(*[getattr(tree, f) for f in kept], None, upper)
+        np.testing.assert_allclose(deep.subtree_sums(q), tree.subtree_sums(q), atol=1e-9)
+    path = ro.Problem.from_arrays(np.arange(9), np.arange(1, 10), np.ones(9), np.arange(1.0, 10))
+    q = rng.standard_normal(10)
+    q -= q.mean()
+    exact = q @ np.linalg.pinv(path.normal.L.toarray()) @ q
+    assert module.spanning_tree(path.normal.L).flow_norm(q) ** 2 == pytest.approx(exact)

@@ -135,48 +135,79 @@ def error_bound(
     x = np.asarray(x, dtype=float)
     anchored = problem.anchored
     free = problem.free_index if anchored else slice(None)
-    data = _xt_size(problem)
     xt = problem.reduced.xt if anchored else problem.normal.xt
     if not np.any(xt) and not (anchored and np.any(problem.anchor_values)):
-        if np.any(data[free] > 0):  # the measurements cancel to 0 in float64: x* need not be 0
+        if np.any(_xt_size(problem)[free] > 0):  # cancelled to 0 in float64: x* need not be
             return ErrorBound(math.inf, math.inf, math.inf, CANCELLED)
         return _exact_zero(problem, x)
-    L = problem.normal.L
-    c = _row_count(problem) * EPS
-    residual, eta, flux = _residual(problem, x)  # r = g / 2, its round-off by node, and by edge
-    missed = 0.0  # anchored: how far the returned x moved the anchors
-    if anchored:
-        moved = np.zeros(problem.n)
-        moved[problem.anchor_index] = np.abs(x[problem.anchor_index] - problem.anchor_values)
-        if np.any(moved):  # L_FF e_F = r_F - L_FA e_A: |L_FA| |e_A| joins the round-off
-            eta = eta - L @ moved
-            missed = float(moved.max())
-        residual, eta, K = residual[free], eta[free], problem.reduced.L
-    else:
-        K = L
     tree = _tree(problem)
     spread = float(np.max(np.abs(x - x.mean()))) * (1.0 - 4.0 * EPS)
     steps = max(MIN_STEPS, math.ceil(STEP_SHARE * (iterations or 0)))
+    residual, eta, flux, missed = _rows(problem, x, extended=False)
+    K = problem.reduced.L if anchored else problem.normal.L
     apply, source = _preconditioner(problem, K, preconditioner)
-    found = _corrected(K, residual, tree, apply, steps, anchored, spread)
-    estimate, loose, d, taken = found
-    # the round-off of q = r - K d and of r's float64 copy, which shrinks with the error
-    # (``rounding`` is the rest: what no smaller residual removes), then the largest tree
-    # energy of any perturbation within each bound (sqrt's add: a weighted 2-norm of sums)
-    with np.errstate(over="ignore", invalid="ignore"):
-        absolute = np.abs(d)
-        extra = (c + EPS) * np.abs(residual) + c * (2.0 * K.diagonal() * absolute - K @ absolute)
-    weight = math.sqrt(_resistance_factor(tree, anchored))
-    slack = 1.0 + 4.0 * tree.n * EPS
-    rounding = weight * (_flow_norm(tree, eta, anchored, True) + flux)
-    rounding *= slack
-    loose += weight * _flow_norm(tree, extra, anchored, True)
-    total = (max(estimate, missed) + loose * slack + rounding) * (1.0 + 4.0 * EPS)
+    estimate, loose, d, taken = _corrected(K, residual, tree, apply, steps, anchored, spread)
+    loose, rounding = _parts(problem, tree, K, residual, eta, flux, d, loose)
+    if rounding > 0.1 * (estimate + loose) and LONG_EPS < EPS:  # the sums' round-off shows:
+        residual, eta, flux, missed = _rows(problem, x, extended=True)  # take them longer
+        loose = _weight(tree, anchored) * _flow_norm(tree, residual - K @ d, anchored)
+        loose, rounding = _parts(problem, tree, K, residual, eta, flux, d, loose)
+    total = (max(estimate, missed) + loose + rounding) * (1.0 + 4.0 * EPS)
     if not math.isfinite(total) or total >= spread:  # no floor on x*'s spread: parts of it
         parts = (estimate / spread, rounding / spread) if spread > 0 else (math.inf, math.inf)
         return ErrorBound(math.inf, *parts, source, taken)
     floor = spread - total
     return ErrorBound(total / floor, estimate / floor, rounding / floor, source, taken)
+
+
+def _rows(
+    problem: Problem, x: np.ndarray, extended: bool
+) -> tuple[np.ndarray, np.ndarray, float, float]:
+    """The residual ``r = g / 2`` on the equations' rows, its round-off by node and by edge
+    (:func:`_residual`), and on an anchored problem how far ``x`` moved the anchors, whose
+    pull ``|L_FA| |e_A|`` joins the round-off (``L_FF e_F = r_F - L_FA e_A``)."""
+    residual, eta, flux = _residual(problem, x, extended)
+    if not problem.anchored:
+        return residual, eta, flux, 0.0
+    moved = np.zeros(problem.n)
+    moved[problem.anchor_index] = np.abs(x[problem.anchor_index] - problem.anchor_values)
+    missed = float(moved.max())
+    if missed > 0.0:
+        eta = eta - problem.normal.L @ moved
+    free = problem.free_index
+    return residual[free], eta[free], flux, missed
+
+
+def _parts(
+    problem: Problem,
+    tree: SpanningTree,
+    K: sp.csr_array,
+    residual: np.ndarray,
+    eta: np.ndarray,
+    flux: float,
+    d: np.ndarray,
+    loose: float,
+) -> tuple[float, float]:
+    """The loose term with the round-off of ``q = r - K d`` and of ``r``'s float64 copy,
+    which shrink with the error, and the round-off part that no smaller residual removes
+    (``rounding``): each the largest tree-flow norm of a perturbation within its bound
+    (their roots add: a weighted 2-norm of sums), with room for the sums' own round-off."""
+    anchored = problem.anchored
+    c = _row_count(problem) * EPS
+    with np.errstate(over="ignore", invalid="ignore"):
+        absolute = np.abs(d)
+        extra = (c + EPS) * np.abs(residual) + c * (2.0 * K.diagonal() * absolute - K @ absolute)
+    weight = _weight(tree, anchored)
+    slack = 1.0 + 4.0 * tree.n * EPS
+    rounding = weight * (_flow_norm(tree, eta, anchored, True) + flux) * slack
+    loose = (loose + weight * _flow_norm(tree, extra, anchored, True)) * slack
+    return loose, rounding
+
+
+def _weight(tree: SpanningTree, anchored: bool) -> float:
+    """``sqrt(2 R_max)`` (``sqrt(R_max)`` rooted at anchors): node error per unit of the
+    remainder's energy norm."""
+    return math.sqrt(_resistance_factor(tree, anchored))
 
 
 def _exact_zero(problem: Problem, x: np.ndarray) -> ErrorBound:
@@ -191,11 +222,14 @@ def _exact_zero(problem: Problem, x: np.ndarray) -> ErrorBound:
 LONG_EPS = float(np.finfo(np.longdouble).eps)  # 1.1e-19 on x86-64; float64's eps elsewhere
 
 
-def _residual(problem: Problem, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
+def _residual(
+    problem: Problem, x: np.ndarray, extended: bool = True
+) -> tuple[np.ndarray, np.ndarray, float]:
     """``r = g / 2 = C^T f / 2`` from the measurements' fluxes ``f_k = w_k (x_dst - x_src -
-    y_k)`` (eq. 5; ``L = C^T W C / 2``, ``x~ = C^T W y``), summed into the nodes in extended
-    precision, with what bounds its round-off: by node, the sums' (``gamma(count) sum |f|``
-    in ``np.longdouble``; float64's copy of ``r`` is the caller's), and as a tree-free energy, the
+    y_k)`` (eq. 5; ``L = C^T W C / 2``, ``x~ = C^T W y``), summed into the nodes in float64
+    or, ``extended``, in ``np.longdouble``, with what bounds its round-off: by node, the
+    sums' (``gamma(count) sum |f|``; float64's copy of ``r`` is the caller's), and as a
+    tree-free energy, the
     fluxes' own (``|f^_k - f_k| <= 4 eps w_k (|x_dst - x_src| + |y_k|)``): a flux is added
     to one node and taken from another, so its error is routed by the edge itself, with
     energy at most ``sum_k err_k^2 / (2 w_k)`` (Thomson's principle, Cauchy-Schwarz over an
@@ -205,13 +239,17 @@ def _residual(problem: Problem, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, 
     src, dst, w, y = problem.src, problem.dst, problem.weights, problem.values
     difference = x[dst] - x[src]
     f = w * (difference - y)
-    total = _incidence(problem) @ f.astype(np.longdouble)
-    residual = (0.5 * total).astype(float)
     n = problem.n
+    if extended:
+        residual = (0.5 * (_incidence(problem) @ f.astype(np.longdouble))).astype(float)
+        unit = LONG_EPS
+    else:
+        residual = 0.5 * (np.bincount(dst, f, n) - np.bincount(src, f, n))
+        unit = 2.0 * EPS  # two sums, then their difference
     count = _counts(problem)
     magnitude = np.abs(f)
     sizes = np.bincount(dst, magnitude, n) + np.bincount(src, magnitude, n)
-    gamma = count * LONG_EPS / (1.0 - count * LONG_EPS)
+    gamma = count * unit / (1.0 - count * unit) + (0.0 if extended else EPS)
     eta = 0.5 * gamma * sizes * (1.0 + count * EPS)
     with np.errstate(over="ignore", invalid="ignore"):
         flux = math.sqrt(8.0) * EPS * safe_norm(np.sqrt(w) * (np.abs(difference) + np.abs(y)))
@@ -263,7 +301,7 @@ def _corrected(
     bound is kept. Stops once the evaluated loose term is within :data:`SHARP` of the
     estimate, or far below what matters (a millionth of the limit times the spread).
     Returns the kept bound's estimate (``max |d - mean d|``), loose term, ``d`` and steps."""
-    weight = math.sqrt(_resistance_factor(tree, anchored))
+    weight = _weight(tree, anchored)
     d = np.zeros_like(residual)
     first = weight * _flow_norm(tree, residual, anchored)
     best = (0.0, first, d, 0)

@@ -25,6 +25,7 @@ depth, from the deepest up) when the tree is shallow, else by one sparse triangu
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -96,14 +97,27 @@ def spanning_tree(L: sp.csr_array, roots: np.ndarray | None = None) -> SpanningT
     n = L.shape[0]
     adjacency = _adjacency(L)
     uniform = adjacency.nnz == 0 or adjacency.data.min() == adjacency.data.max()
+    searched = None
     if roots is None:
-        roots = np.array([_central(adjacency)])
+        root, searched = _central(adjacency)
+        roots = np.array([root])
     roots = np.asarray(roots, dtype=np.int64)
-    if uniform and roots.size == 1:
-        order, parent = breadth_first_order(
-            adjacency, int(roots[0]), directed=True, return_predecessors=True
-        )
-        distance = None
+    is_root = np.zeros(n, dtype=bool)
+    is_root[roots] = True
+    if uniform and roots.size == 1:  # breadth-first: its order is by depth already
+        order, parent = searched or _bfs(adjacency, int(roots[0]))
+        position = np.empty(n, dtype=np.int64)
+        position[order] = np.arange(n)
+        parent_position = position[np.maximum(parent[order], 0)]
+        parent_position[0] = -1
+        counts = _level_counts(parent_position, n // LEVEL_COST)
+        if counts is not None:
+            depth = np.empty(n, dtype=np.int64)
+            depth[order] = np.repeat(np.arange(counts.size), counts)
+        else:
+            parent[roots] = roots
+            depth = _depths(parent, is_root)
+        resistance = depth / (float(adjacency.data[0]) if adjacency.nnz else 1.0)
     else:
         metric = adjacency.copy()
         metric.data = 1.0 / metric.data
@@ -115,30 +129,97 @@ def spanning_tree(L: sp.csr_array, roots: np.ndarray | None = None) -> SpanningT
             return_predecessors=True,
             unweighted=uniform,
         )
-        order = None
-    parent = np.asarray(parent, dtype=np.int64)
-    is_root = np.zeros(n, dtype=bool)
-    is_root[roots] = True
-    parent[is_root] = np.flatnonzero(is_root)
-    depth = _depths(parent, is_root)
-    if order is None or roots.size > 1:
+        parent = np.asarray(parent, dtype=np.int64)
+        parent[is_root] = np.flatnonzero(is_root)
+        depth = _depths(parent, is_root)
         order = np.lexsort((np.arange(n), depth))  # by depth: parents before children
-    order = np.asarray(order, dtype=np.int64)
-    position = np.empty(n, dtype=np.int64)
-    position[order] = np.arange(n)
-    parent_position = np.where(is_root[order], -1, position[parent[order]])
+        position = np.empty(n, dtype=np.int64)
+        position[order] = np.arange(n)
+        parent_position = np.where(is_root[order], -1, position[parent[order]])
+        counts = np.bincount(depth, minlength=int(depth.max()) + 1)
+        counts = counts if counts.size <= n // LEVEL_COST else None
+        resistance = np.asarray(distance, dtype=float)
     weight = np.zeros(n)
     child = order[roots.size :]
     weight[roots.size :] = _edge_weights(adjacency, child, parent[child])
-    if distance is None:  # breadth-first: every edge the same resistance
-        resistance = depth / (float(adjacency.data[0]) if adjacency.nnz else 1.0)
-    else:
-        resistance = np.asarray(distance, dtype=float)
-    counts = np.bincount(depth, minlength=int(depth.max()) + 1)
-    shallow = counts.size * LEVEL_COST < n
-    levels = np.concatenate([[0], np.cumsum(counts)]) if shallow else None
-    upper = None if shallow else _upper(parent_position)
+    levels = None if counts is None else np.concatenate([[0], np.cumsum(counts)])
+    upper = _upper(parent_position) if counts is None else None
     return SpanningTree(order, parent_position, weight, resistance, int(roots.size), levels, upper)
+
+
+def _bfs(adjacency: sp.csr_array, root: int) -> tuple[np.ndarray, np.ndarray]:
+    """scipy's breadth-first search from ``root`` on the matrix as directed (a symmetric
+    pattern makes it the undirected search without a symmetrising copy): the nodes in the
+    order reached and each one's parent (the root's negative)."""
+    order, parent = breadth_first_order(adjacency, root, directed=True, return_predecessors=True)
+    return np.asarray(order, dtype=np.int64), np.asarray(parent, dtype=np.int64)
+
+
+def _level_counts(parent_position: np.ndarray, limit: int) -> np.ndarray | None:
+    """The nodes at each depth of a breadth-first tree, from its parents' positions (which
+    never decrease along the search's order: level ``k + 1`` is the run of positions whose
+    parent lies in level ``k``); None past ``limit`` levels (a deep tree)."""
+    ends = [1]
+    while ends[-1] < parent_position.size:
+        if len(ends) > limit:
+            return None
+        ends.append(int(np.searchsorted(parent_position, ends[-1], side="left")))
+    return np.diff(np.concatenate([[0], ends]))
+
+
+SMALL_WORLD = 2.0  # depth of the search from node 0 at most this times log2(n): node 0 will do
+WALK = 100_000  # parents walked one by one to the middle of a path; beyond, binary lifting
+
+
+def _central(
+    adjacency: sp.csr_array,
+) -> tuple[int, tuple[np.ndarray, np.ndarray] | None]:
+    """A root that roughly halves the tree's depth, and its breadth-first search where it
+    was made. A graph whose search from node 0 is shallow (a small world: depth at most
+    :data:`SMALL_WORLD` ``log2 n``) keeps node 0 and that search; otherwise the middle of a
+    longest path found by a double sweep (a search from node 0, then from the farthest node
+    it reached)."""
+    n = adjacency.shape[0]
+    order, parent = _bfs(adjacency, 0)
+    depth = _walk_depth(parent, int(order[-1]), int(SMALL_WORLD * math.log2(max(n, 2))) + 1)
+    if depth is not None:
+        return 0, (order, parent)
+    far = int(order[-1])
+    order, parent = _bfs(adjacency, far)
+    end = int(order[-1])
+    steps = _walk_depth(parent, end, WALK)
+    if steps is None:
+        parent[far] = far
+        is_root = np.zeros(n, dtype=bool)
+        is_root[far] = True
+        steps = int(_depths(parent, is_root)[end])
+    return _ancestor(parent, end, steps // 2), None
+
+
+def _walk_depth(parent: np.ndarray, node: int, limit: int) -> int | None:
+    """Hops from ``node`` up to the root (parent negative), walked; None past ``limit``."""
+    hops = 0
+    while parent[node] >= 0:
+        if hops >= limit:
+            return None
+        node, hops = int(parent[node]), hops + 1
+    return hops
+
+
+def _ancestor(parent: np.ndarray, node: int, steps: int) -> int:
+    """The ``steps``-th ancestor of ``node``: walked, or by binary lifting when far."""
+    if steps <= WALK:
+        for _ in range(steps):
+            node = int(parent[node])
+        return node
+    ancestor = np.where(parent >= 0, parent, np.arange(parent.size))
+    while steps:
+        if steps & 1:
+            node = int(ancestor[node])
+        steps >>= 1
+        if steps:
+            ancestor = ancestor[ancestor]
+    return node
 
 
 def _adjacency(L: sp.csr_array) -> sp.csr_array:
@@ -149,28 +230,6 @@ def _adjacency(L: sp.csr_array) -> sp.csr_array:
     counts = np.bincount(rows[keep], minlength=L.shape[0])
     indptr = np.concatenate([[0], np.cumsum(counts)]).astype(L.indptr.dtype)
     return sp.csr_array((-L.data[keep], L.indices[keep], indptr), shape=L.shape)
-
-
-def _central(adjacency: sp.csr_array) -> int:
-    """A node near the middle of a longest shortest path found by a double sweep (two
-    breadth-first searches): the root that roughly halves the tree's depth."""
-    order = breadth_first_order(adjacency, 0, directed=True, return_predecessors=False)
-    far = int(order[-1])
-    order, parent = breadth_first_order(adjacency, far, directed=True, return_predecessors=True)
-    parent = np.asarray(parent, dtype=np.int64)
-    is_root = np.zeros(parent.size, dtype=bool)
-    is_root[far] = True
-    parent[far] = far
-    end = int(order[-1])
-    steps = int(_depths(parent, is_root)[end]) // 2
-    ancestor = parent.copy()
-    while steps:  # the steps-th ancestor of the far end, by binary lifting
-        if steps & 1:
-            end = int(ancestor[end])
-        steps >>= 1
-        if steps:
-            ancestor = ancestor[ancestor]
-    return end
 
 
 def _depths(parent: np.ndarray, is_root: np.ndarray) -> np.ndarray:

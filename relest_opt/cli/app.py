@@ -41,6 +41,7 @@ COMMANDS = (
     "speed",
     "report",
     "quality",
+    "certify",
     "robust",
     "mpi_report",
     "estimators",

@@ -32,6 +32,20 @@ def write_readme(out: Path, lines: list[str], figures: Sequence[Path]) -> list[P
     return [readme, *figures]
 
 
+def write_csv(path: Path, rows: Sequence[dict[str, Any]]) -> None:
+    """``rows`` as CSV at ``path`` (the columns in the order first seen), written whole or
+    not at all (a partial file renamed into place)."""
+    import csv
+
+    keys = list(dict.fromkeys(k for r in rows for k in r))
+    partial = path.with_name(f".{path.name}.partial")
+    with partial.open("w", newline="") as handle:
+        writer = csv.DictWriter(handle, fieldnames=keys)
+        writer.writeheader()
+        writer.writerows(rows)
+    partial.replace(path)
+
+
 VOLATILE = ("load_average", "commit")  # per run, reported apart by provenance()
 
 

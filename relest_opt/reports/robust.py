@@ -32,7 +32,13 @@ from typing import Any
 import numpy as np
 
 from relest_opt.core.record import Record
-from relest_opt.reports.common import describe_machines, provenance, pyplot, write_readme
+from relest_opt.reports.common import (
+    describe_machines,
+    provenance,
+    pyplot,
+    write_csv,
+    write_readme,
+)
 
 SWEEP = "robust"
 GROSS = 10.0 / (0.2 / np.sqrt(12.0))  # S / sigma: the grid's 10 against U(-0.1, 0.1) noise
@@ -200,9 +206,9 @@ def write(out: Path, records: Sequence[Record], command: str) -> list[Path]:
         _accuracy_figure(rows, names, labels, fractions, out),
         _detection_figure(found, names, out),
     ]
-    _write_csv(out / "accuracy.csv", rows)
-    _write_csv(out / "detection.csv", found)
-    _write_csv(out / "timing.csv", times)
+    write_csv(out / "accuracy.csv", rows)
+    write_csv(out / "detection.csv", found)
+    write_csv(out / "timing.csv", times)
     lines = [
         "# Robust estimation: outliers, robust losses, and finding the bad measurements",
         "",
@@ -405,15 +411,3 @@ def _finish(fig: Any, ax: Any, title: str, columns: int, path: Path) -> Path:
     fig.savefig(path, dpi=110)
     pyplot().close(fig)
     return path
-
-
-def _write_csv(path: Path, rows: list[dict[str, Any]]) -> None:
-    import csv
-
-    keys = list(dict.fromkeys(k for r in rows for k in r))
-    partial = path.with_name(f".{path.name}.partial")
-    with partial.open("w", newline="") as handle:
-        writer = csv.DictWriter(handle, fieldnames=keys)
-        writer.writeheader()
-        writer.writerows(rows)
-    partial.replace(path)

@@ -40,6 +40,7 @@ The error of an iterate is the one the paper's comparisons use:
 from __future__ import annotations
 
 from relest_opt.bench.measures.base import Measure, Measurement, measured_rate, relative_errors
+from relest_opt.bench.measures.certify import certificate
 from relest_opt.bench.measures.distributed import (
     convergence,
     gossip_rounds,
@@ -61,6 +62,7 @@ from relest_opt.bench.measures.spectra import RING, SPECTRA, ring_closed_forms, 
 
 MEASURES: dict[str, Measure] = {
     "convergence": Measure(convergence),
+    "certificate": Measure(certificate, graph=False),
     "gossip-rounds": Measure(gossip_rounds),
     "messages": Measure(messages),
     "heterogeneous": Measure(heterogeneous),

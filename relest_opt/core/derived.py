@@ -3,7 +3,7 @@
 A derived quantity is found by its key, and the core's keys are typed: a frozen dataclass of
 the quantity's parameters (``spectral.SummaryKey(method, diameter)``,
 ``spectral.BoundsKey(rtol, seed, max_steps)``) or a member of an Enum
-(``certify.CheckKey.CHUNG``), so that "any spectral summary known for this graph" is the
+(``certify.CheckKey.TREE``), so that "any spectral summary known for this graph" is the
 query ``known(SummaryKey)``, not a match on strings. A solver's own quantities may take any
 hashable key.
 
@@ -66,7 +66,7 @@ class DerivedCache:
 
     def known(self, *matches: Any) -> Any | None:
         """The first quantity held now whose key one of ``matches`` accepts: a key type (any
-        key of that type: ``known(SummaryKey)``), a key (that one: ``known(CheckKey.CHUNG)``)
+        key of that type: ``known(SummaryKey)``), a key (that one: ``known(CheckKey.TREE)``)
         or a predicate ``match(key) -> bool``. The kept stores are looked at first."""
         for store in (self._own.kept, self._graph.kept, self._own.derived, self._graph.derived):
             for key, value in store.items():

@@ -56,6 +56,8 @@ ERROR_BOUND_LIMIT = 1e-2  # `converged` needs a certified relative error at most
 SHARP = 2.0  # the corrections stop once the loose term is this multiple of the estimate
 MIN_STEPS = 8  # correction steps any answer gets (a factorization needs 1 or 2)
 STEP_SHARE = 0.25  # ... and this share of the solver's own iterations, where it has more
+EXTEND = 4  # where the verdict hinges on the loose term, up to this times as many
+LOOSE = 30.0  # ... or where the loose term is more than this multiple of the estimate
 FACTOR_MAX_NODES = 5000  # without a preconditioner from the solver: LU up to here, else Jacobi
 
 CANCELLED = (
@@ -299,7 +301,11 @@ def _corrected(
     where the loose term predicted from the preconditioned residual (``loose_0 sqrt(r^T z /
     r_0^T z_0)``) falls to :data:`SHARP` of the estimate, and at the last step; the smallest
     bound is kept. Stops once the evaluated loose term is within :data:`SHARP` of the
-    estimate, or far below what matters (a millionth of the limit times the spread).
+    estimate, or far below what matters (a millionth of the limit times the spread). Where
+    the budget is spent with the bound above half the limit but the estimate below a tenth
+    of it (the verdict hinges on the loose term, and a certificate is in reach), or with the
+    loose term above :data:`LOOSE` times the estimate (the bound far above the error), it
+    goes on to :data:`EXTEND` times the budget, until neither holds.
     Returns the kept bound's estimate (``max |d - mean d|``), loose term, ``d`` and steps."""
     weight = _weight(tree, anchored)
     d = np.zeros_like(residual)
@@ -313,7 +319,10 @@ def _corrected(
     p = z.copy()
     rz = rz0 = float(r @ z)
     target = SHARP  # the predicted share at which the next evaluation is made
-    for step in range(1, steps + 1):
+    limit = ERROR_BOUND_LIMIT * spread
+    cap, step = steps, 0
+    while step < cap:
+        step += 1
         Kp = K @ p
         curvature = float(p @ Kp)
         if not (curvature > 0.0 and math.isfinite(curvature) and rz > 0.0):
@@ -325,13 +334,20 @@ def _corrected(
         rz_next = float(r @ z)
         estimate = _largest(d, anchored)
         predicted = first * math.sqrt(max(rz_next, 0.0) / rz0)
-        if predicted <= target * estimate or step == steps:
+        if predicted <= target * estimate or step == cap:
             loose = weight * _flow_norm(tree, residual - K @ d, anchored)
             if estimate + loose < best[0] + best[1]:
                 best = (estimate, loose, d.copy(), step)
             if loose <= SHARP * estimate or loose <= enough:
                 break
-            target *= 0.25  # the prediction was optimistic: look again once it is 4x lower
+            at_stake = estimate + loose > 0.5 * limit and estimate < 0.1 * limit
+            wanting = at_stake or loose > LOOSE * estimate
+            if step == cap == steps and wanting:  # the verdict hinges on the loose term, or
+                cap = EXTEND * steps  # the bound is far above the error: take more steps
+            elif cap > steps and not wanting:
+                break  # certified with room, within LOOSE of the estimate: enough
+            # look again once the prediction is 4x lower (sharper only where the verdict asks)
+            target = 0.25 * target if at_stake or step < steps else min(LOOSE, target) / 4
         p = z + (rz_next / rz) * p
         rz = rz_next
     return best

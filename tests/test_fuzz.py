@@ -66,32 +66,18 @@ def problems(draw):
 
 
 def _exact_minimum_norm(n, measurements, weights):
-    """x* of the weighted normal equations in exact rational arithmetic, and the residual's
-    scale ``||x~||`` (1 when ``x~ = 0``), as the core defines it, computed independently."""
-    L = [[Fraction(0)] * n for _ in range(n)]
-    b = [Fraction(0)] * n
-    for (i, j), value in measurements.items():
-        w, y = Fraction(weights[(i, j)]), Fraction(value)
-        half = w / 2
-        L[i][i] += half
-        L[j][j] += half
-        L[i][j] -= half
-        L[j][i] -= half
-        b[j] += w * y / 2  # 2 L x = x~ with x~_j += w y, x~_i -= w y
-        b[i] -= w * y / 2
-    A = [[*row[1:], b[k]] for row, k in zip(L, range(n), strict=True)][1:]  # ground node 0
-    m = n - 1
-    for col in range(m):
-        pivot = next(r for r in range(col, m) if A[r][col] != 0)
-        A[col], A[pivot] = A[pivot], A[col]
-        for r in range(m):
-            if r != col and A[r][col] != 0:
-                factor = A[r][col] / A[col][col]
-                A[r] = [a - factor * c for a, c in zip(A[r], A[col], strict=True)]
-    x = [Fraction(0)] + [A[k][m] / A[k][k] for k in range(m)]
-    mean = sum(x) / n
-    scale = math.hypot(*(float(2 * v) for v in b)) or 1.0  # ||x~||, never under/overflowing
-    return np.array([float(v - mean) for v in x]), scale
+    """x* of the weighted normal equations in exact rational arithmetic (:func:`_exact`), and
+    the residual's scale ``||x~||`` (1 when ``x~ = 0``), as the core defines it, computed
+    independently."""
+    pairs = sorted(measurements)
+    src, dst = [i for i, _ in pairs], [j for _, j in pairs]
+    values, ws = [measurements[p] for p in pairs], [weights[p] for p in pairs]
+    xt = [Fraction(0)] * n
+    for i, j, y, w in zip(src, dst, values, ws, strict=True):
+        xt[j] += Fraction(w) * Fraction(y)
+        xt[i] -= Fraction(w) * Fraction(y)
+    scale = math.hypot(*(float(v) for v in xt)) or 1.0  # ||x~||, never under/overflowing
+    return _exact(n, src, dst, values, ws, None), scale
 
 
 @pytest.mark.filterwarnings("ignore::relest_opt.PrecisionWarning")

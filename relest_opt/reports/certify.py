@@ -47,6 +47,7 @@ def rows(records: Sequence[Record]) -> list[dict[str, Any]]:
         found.append(
             {
                 "family": r.family,
+                "size": r.size,
                 "n": r.n,
                 "solver": r.solver,
                 "tier": _tier(r),
@@ -99,7 +100,8 @@ def _table(found: Sequence[dict[str, Any]]) -> list[str]:
 
 def summary(found: Sequence[dict[str, Any]]) -> list[str]:
     """The counts the issue asks for: unsound bounds, converged runs beyond 100x, and the
-    check's share, overall and at each size."""
+    check's share at each size (over the runs that were bounded: a run whose residual misses
+    its tolerance is not)."""
     converged = [r for r in found if r["status"] == "converged"]
     measured = [r for r in converged if r["ratio"] is not None]
     unsound = [r for r in measured if r["ratio"] < 1.0]
@@ -115,20 +117,23 @@ def summary(found: Sequence[dict[str, Any]]) -> list[str]:
             f"- bound / true error over the converged runs: median {statistics.median(ratios):.1f}"
             f", range {ratios[0]:.2f}-{ratios[-1]:.1f}."
         )
-    for n in sorted({r["n"] for r in found if r["n"]}):
-        shares = [r["check_share_of_total"] for r in found if r["n"] == n]
+    for size in sorted({r["size"] for r in found if r["size"]}):
+        shares = [r["check_share_of_total"] for r in found if r["size"] == size and r["bound"]]
         shares = sorted(s for s in shares if s is not None)
         if shares:
             cheap = sum(s <= CHEAP for s in shares)
             lines.append(
-                f"- n = {n}: check / (build + solve) median {statistics.median(shares):.2f}, "
+                f"- {size:.0e} nodes: check / (build + solve) median "
+                f"{statistics.median(shares):.2f}, "
                 f"range {shares[0]:.2f}-{shares[-1]:.2f}; {cheap} of {len(shares)} runs within "
                 f"{CHEAP:g}."
             )
     return lines
 
 
-def _figure(found: Sequence[dict[str, Any]], key: str, label: str, line: float, path: Path) -> Path:
+def _figure(
+    found: Sequence[dict[str, Any]], key: str, label: str, line: float, title: str, path: Path
+) -> Path:
     plt = pyplot()
     families = list(dict.fromkeys(r["family"] for r in found))
     solvers = list(dict.fromkeys(r["solver"] for r in found))
@@ -145,6 +150,7 @@ def _figure(found: Sequence[dict[str, Any]], key: str, label: str, line: float, 
     ax.set_yscale("log")
     ax.set_xticks(range(len(families)), families, rotation=30, ha="right")
     ax.set_ylabel(label)
+    ax.set_title(title)
     ax.legend(fontsize=8, ncol=3)
     ax.grid(True, axis="y", alpha=0.3)
     fig.tight_layout()
@@ -166,8 +172,22 @@ def write(out: Path, records: Sequence[Record], command: str) -> list[Path]:
         )
     write_csv(out / "certify.csv", found)
     figures = [
-        _figure(found, "ratio", "bound / true error", SHARP, out / "sharpness.png"),
-        _figure(found, "check_share_of_total", "check / (build + solve)", CHEAP, out / "cost.png"),
+        _figure(
+            found,
+            "ratio",
+            "bound / true error",
+            SHARP,
+            f"Is the bound sharp? Each converged run (dashed: {SHARP:g}x)",
+            out / "sharpness.png",
+        ),
+        _figure(
+            found,
+            "check_share_of_total",
+            "check / (build + solve)",
+            CHEAP,
+            f"Is the check cheap? Each converged run (dashed: {CHEAP:g})",
+            out / "cost.png",
+        ),
     ]
     lines = [
         "# Certified at every size: the error bound against the true error",

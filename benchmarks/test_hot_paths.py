@@ -169,3 +169,45 @@ def test_gtsam_marginals_of_the_same_problem(benchmark, grid_100):
     from relest_opt.bench.measures.quality import gtsam_marginals
 
     benchmark.pedantic(gtsam_marginals, args=(grid_100,), rounds=3, iterations=1)
+
+
+@pytest.fixture(scope="module")
+def approx_chol_run(problem):
+    """approx-chol-cg's build and answer on the problem, and its preconditioner."""
+    impl = ro.get_solver("approx-chol-cg")()
+    options = impl.option_schema().merge({}, problem)
+    model = impl.build(problem, options)
+    return impl, options, model, impl.run(problem, model, options)
+
+
+@pytest.mark.benchmark(group="certificate")
+def test_solver_run_beside_its_certificate(benchmark, problem, approx_chol_run):
+    impl, options, model, _ = approx_chol_run
+    benchmark.pedantic(impl.run, args=(problem, model, options), rounds=3)
+
+
+@pytest.mark.benchmark(group="certificate")
+@pytest.mark.parametrize("fresh", [True, False])
+def test_certificate_of_that_answer(benchmark, problem, approx_chol_run, fresh):
+    """The core's error bound of approx-chol-cg's answer, beside its run: on a fresh problem
+    (the spanning tree built) and on one that keeps it."""
+    from relest_opt.core.certify import error_bound
+
+    _, _, _, outcome = approx_chol_run
+
+    def setup():
+        target = problem
+        if fresh:
+            target = ro.Problem.from_arrays(
+                problem.src, problem.dst, problem.values, problem.weights, n=problem.n
+            )
+            assert target.normal.L.shape  # the view is the solver's, built before the check
+        return (target,), {}
+
+    def bound(target):
+        return error_bound(
+            target, outcome.x, preconditioner=outcome.preconditioner, iterations=outcome.iterations
+        )
+
+    found = benchmark.pedantic(bound, setup=setup, rounds=3)
+    assert found.value is not None and found.value <= 1e-2

@@ -57,7 +57,7 @@ SHARP = 2.0  # the corrections stop once the loose term is this multiple of the 
 MIN_STEPS = 8  # correction steps any answer gets (a factorization needs 1 or 2)
 STEP_SHARE = 0.25  # ... and this share of the solver's own iterations, where it has more
 EXTEND = 4  # where the verdict hinges on the loose term, up to this times as many
-LOOSE = 30.0  # ... or where the loose term is more than this multiple of the estimate
+LOOSE = 50.0  # ... or where the loose term is more than this multiple of the estimate
 FACTOR_MAX_NODES = 5000  # without a preconditioner from the solver: LU up to here, else Jacobi
 
 CANCELLED = (

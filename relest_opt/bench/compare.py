@@ -21,7 +21,7 @@ from relest_opt.core.solve import solve
 
 REFERENCES = ("pinv", "sparse-direct")
 # the agreement each tier asks for (relative to the reference's spread): at the low tier's
-# residual 1e-4 an estimate can be off by the condition number times that
+# residual 1e-4 an estimate can be off by 1e-2 and still be certified (core.certify)
 AGREEMENT_RTOL = {"default": 1e-6, "high": 1e-6, "low": 1e-2}
 OFFSET_NOTE = "offset: degree-weighted gauge of the distributed scheme (docs/design.md)"
 

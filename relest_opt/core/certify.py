@@ -22,19 +22,21 @@ where ``R_max`` bounds every node's effective resistance to a root and ``E_T(q)`
 energy of the flow that routes ``q`` along a spanning tree (Thomson's principle; both from
 :mod:`relest_opt.core.tree`). So
 
-    max_i |e_i - mean(e)| <= max_i |d_i - mean(d)| + sqrt(2 R_max) (sqrt(E_T(q)) + sqrt(E_T(eta)))
+    max_i |e_i - mean(e)| <= max_i |d_i - mean(d)| + sqrt(2 R_max) (sqrt(E_T(q)) + rounding)
 
-is sound for any ``d``, whatever solver produced ``x``; ``eta`` is the float64 round-off of
-computing ``r`` (``c eps (|L| |x| + |C^T| |W y| / 2)``, ``c`` the largest row count plus 3,
-which also covers forming ``x~`` from the measurements) and ``q``, whose largest tree
-energy given its componentwise bound is taken (:meth:`SpanningTree.absolute_energy`). The
+is sound for any ``d``, whatever solver produced ``x``. ``r`` is summed from the
+measurements' fluxes (:func:`_residual`): a flux's own float64 error is routed by its edge
+and costs an energy of order ``eps^2``; the sums into the nodes, and the round-off of
+``q = r - L d``, are bounded componentwise and enter by the largest tree-flow norm a
+perturbation within those bounds can have (:meth:`SpanningTree.absolute_flow_norm`). The
 first term is an estimate of the error itself, the second a rigorous but loose bound on what
-the estimate misses; the correction steps stop once the second is below
-:data:`SHARP` times the first or the step budget is spent, so the bound is within about
-``1 + SHARP`` of the estimated error where the budget allows. Dividing by
-``max |x - mean x| - bound`` (a floor on the spread of ``x*``) gives the relative bound.
-Where the round-off term alone exceeds the limit, no float64 answer can be certified: the
-problem is beyond double precision.
+the estimate misses; the correction steps stop once the second is within :data:`SHARP`
+times the first or the step budget is spent (extended where the verdict hinges on it or it
+is over :data:`LOOSE` times the first), so the bound is within about ``1 + SHARP`` of the
+estimated error where the budget allows. Dividing by ``max |x - mean x| - bound`` (a floor
+on the spread of ``x*``) gives the relative bound. Where the round-off part that no smaller
+residual removes exceeds the limit, no float64 answer can be certified: the problem is
+beyond double precision.
 """
 
 from __future__ import annotations

@@ -126,8 +126,8 @@ class Auto(Solver):
     ) -> Outcome | None:
         """Continue the chosen Krylov solver from its answer to ``tol``, the residual the
         core's error bound asks for (the first solve's answer, ``inaccurate``, met ``tol``
-        but not the bound: weighted or anisotropic meshes, whose condition numbers the bound
-        takes at face value). Not after a fallback, nor for a direct solver."""
+        but not the bound: high-contrast or anisotropic meshes, where a residual of ``tol``
+        leaves more than 1e-2 of error). Not after a fallback, nor for a direct solver."""
         (chosen, chosen_options, inner), _, info = model
         if outcome.info.get("chosen") != info["chosen"] or not hasattr(chosen, "resume"):
             return None

@@ -189,13 +189,14 @@ def test_the_tree_bounds_energy_and_resistance_against_the_pseudo_inverse(spec):
     from relest_opt.core import tree as module
     from relest_opt.graphs import index_from_spec
 
-    L = ro.Problem.simulate(index_from_spec(spec), seed=0).normal.L
+    problem = ro.Problem.simulate(index_from_spec(spec), seed=0)
+    L = problem.normal.L
     n = L.shape[0]
     dense = L.toarray()
     pinv = np.linalg.pinv(dense)
     rng = np.random.default_rng(0)
     for anchors in (None, np.array([0, n // 2])):
-        tree = module.spanning_tree(L, anchors)
+        tree = module.spanning_tree(problem.adjacency, anchors)
         q = rng.standard_normal(n)
         if anchors is None:
             q -= q.mean()
@@ -216,4 +217,4 @@ def test_the_tree_bounds_energy_and_resistance_against_the_pseudo_inverse(spec):
     q = rng.standard_normal(10)
     q -= q.mean()
     exact = q @ np.linalg.pinv(path.normal.L.toarray()) @ q
-    assert module.spanning_tree(path.normal.L).flow_norm(q) ** 2 == pytest.approx(exact)
+    assert module.spanning_tree(path.adjacency).flow_norm(q) ** 2 == pytest.approx(exact)

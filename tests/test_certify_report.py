@@ -7,7 +7,7 @@ import pytest
 
 from relest_opt.bench.sweep import parse_definition, read_definition
 
-KEPT = {"grid": "grid:{side}:{side}", "wgrid": None, "expander": None}  # families kept, at 2500
+KEPT = ("grid", "wgrid", "expander")  # the families kept, at 2500 nodes
 SOLVERS = ("auto", "approx-chol-cg", "cg")
 
 

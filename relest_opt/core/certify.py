@@ -83,7 +83,7 @@ class CheckKey(Enum):
 
 @dataclass(frozen=True)
 class ErrorBound:
-    """The certified relative error of an estimate (``None`` where there is none to bound).
+    """The certified relative error of an estimate (``inf`` where nothing bounds it).
 
     ``value`` bounds ``err(x)`` (module text: the norm of ``ro.agreement``); ``estimate`` is
     its first term, the corrected estimate of the error itself (relative, like ``value``);
@@ -91,15 +91,15 @@ class ErrorBound:
     the correction steps taken and ``source`` what they used.
     """
 
-    value: float | None
-    estimate: float | None
-    rounding: float | None
+    value: float
+    estimate: float
+    rounding: float
     source: str
     steps: int = 0
 
     @property
     def beyond_precision(self) -> bool:
-        return self.rounding is not None and self.rounding > ERROR_BOUND_LIMIT
+        return self.rounding > ERROR_BOUND_LIMIT
 
     def as_dict(self) -> dict[str, object]:
         return {
@@ -138,24 +138,25 @@ def error_bound(
     """
     x = np.asarray(x, dtype=float)
     anchored = problem.anchored
-    free = problem.free_index if anchored else slice(None)
+    rows = problem.free_index if anchored else None  # the equations' rows (None: all)
     xt = problem.reduced.xt if anchored else problem.normal.xt
     if not np.any(xt) and not (anchored and np.any(problem.anchor_values)):
-        if np.any(_xt_size(problem)[free] > 0):  # cancelled to 0 in float64: x* need not be
+        data = _xt_size(problem)
+        if np.any((data if rows is None else data[rows]) > 0):  # cancelled to 0 in float64
             return ErrorBound(math.inf, math.inf, math.inf, CANCELLED)
         return _exact_zero(problem, x)
     tree = _tree(problem)
     spread = float(np.max(np.abs(x - x.mean()))) * (1.0 - 4.0 * EPS)
     steps = max(MIN_STEPS, math.ceil(STEP_SHARE * (iterations or 0)))
-    residual, eta, flux, missed = _rows(problem, x, extended=False)
+    residual, eta, flux, missed = _rows(problem, x, rows, extended=False)
     K = problem.reduced.L if anchored else problem.normal.L
     apply, source = _preconditioner(problem, K, preconditioner)
-    estimate, loose, d, taken = _corrected(K, residual, tree, apply, steps, anchored, spread)
-    loose, rounding = _parts(problem, tree, K, residual, eta, flux, d, loose)
+    estimate, loose, d, taken = _corrected(K, residual, tree, apply, steps, rows, spread)
+    loose, rounding = _parts(problem, tree, K, rows, residual, eta, flux, d, loose)
     if rounding > 0.1 * (estimate + loose) and LONG_EPS < EPS:  # the sums' round-off shows:
-        residual, eta, flux, missed = _rows(problem, x, extended=True)  # take them longer
-        loose = _weight(tree, anchored) * _flow_norm(tree, residual - K @ d, anchored)
-        loose, rounding = _parts(problem, tree, K, residual, eta, flux, d, loose)
+        residual, eta, flux, missed = _rows(problem, x, rows, extended=True)  # take them longer
+        loose = _weight(tree, rows) * _flow_norm(tree, residual - K @ d, rows)
+        loose, rounding = _parts(problem, tree, K, rows, residual, eta, flux, d, loose)
     total = (max(estimate, missed) + loose + rounding) * (1.0 + 4.0 * EPS)
     if not math.isfinite(total) or total >= spread:  # no floor on x*'s spread: parts of it
         parts = (estimate / spread, rounding / spread) if spread > 0 else (math.inf, math.inf)
@@ -165,27 +166,28 @@ def error_bound(
 
 
 def _rows(
-    problem: Problem, x: np.ndarray, extended: bool
+    problem: Problem, x: np.ndarray, rows: np.ndarray | None, extended: bool
 ) -> tuple[np.ndarray, np.ndarray, float, float]:
-    """The residual ``r = g / 2`` on the equations' rows, its round-off by node and by edge
-    (:func:`_residual`), and on an anchored problem how far ``x`` moved the anchors, whose
-    pull ``|L_FA| |e_A|`` joins the round-off (``L_FF e_F = r_F - L_FA e_A``)."""
+    """The residual ``r = g / 2`` on the equations' rows (every node, or ``rows``), its
+    round-off by node and by edge (:func:`_residual`), and on an anchored problem how far
+    ``x`` moved the anchors, whose pull ``|L_FA| |e_A|`` joins the round-off
+    (``L_FF e_F = r_F - L_FA e_A``)."""
     residual, eta, flux = _residual(problem, x, extended)
-    if not problem.anchored:
+    if rows is None:
         return residual, eta, flux, 0.0
     moved = np.zeros(problem.n)
     moved[problem.anchor_index] = np.abs(x[problem.anchor_index] - problem.anchor_values)
     missed = float(moved.max())
     if missed > 0.0:
         eta = eta - problem.normal.L @ moved
-    free = problem.free_index
-    return residual[free], eta[free], flux, missed
+    return residual[rows], eta[rows], flux, missed
 
 
 def _parts(
     problem: Problem,
     tree: SpanningTree,
     K: sp.csr_array,
+    rows: np.ndarray | None,
     residual: np.ndarray,
     eta: np.ndarray,
     flux: float,
@@ -196,22 +198,23 @@ def _parts(
     which shrink with the error, and the round-off part that no smaller residual removes
     (``rounding``): each the largest tree-flow norm of a perturbation within its bound
     (their roots add: a weighted 2-norm of sums), with room for the sums' own round-off."""
-    anchored = problem.anchored
     c = _row_count(problem) * EPS
     with np.errstate(over="ignore", invalid="ignore"):
         absolute = np.abs(d)
         extra = (c + EPS) * np.abs(residual) + c * (2.0 * K.diagonal() * absolute - K @ absolute)
-    weight = _weight(tree, anchored)
+    weight = _weight(tree, rows)
     slack = 1.0 + 4.0 * tree.n * EPS
-    rounding = weight * (_flow_norm(tree, eta, anchored, True) + flux) * slack
-    loose = (loose + weight * _flow_norm(tree, extra, anchored, True)) * slack
+    rounding = weight * (_flow_norm(tree, eta, rows, True) + flux) * slack
+    loose = (loose + weight * _flow_norm(tree, extra, rows, True)) * slack
     return loose, rounding
 
 
-def _weight(tree: SpanningTree, anchored: bool) -> float:
-    """``sqrt(2 R_max)`` (``sqrt(R_max)`` rooted at anchors): node error per unit of the
-    remainder's energy norm."""
-    return math.sqrt(_resistance_factor(tree, anchored))
+def _weight(tree: SpanningTree, rows: np.ndarray | None) -> float:
+    """Node error per unit of the remainder's energy norm: ``sqrt(2 R_max)`` (any two nodes
+    through the root) or, rooted at anchors (``rows``: the free nodes), ``sqrt(R_max)``
+    (every node to its anchor, where ``e = 0``), with room for the sums' round-off."""
+    largest = float(tree.resistance.max()) * (1.0 + 2.0 * tree.n * EPS)
+    return math.sqrt(largest if rows is not None else 2.0 * largest)
 
 
 def _exact_zero(problem: Problem, x: np.ndarray) -> ErrorBound:
@@ -295,7 +298,7 @@ def _corrected(
     tree: SpanningTree,
     apply: Preconditioner,
     steps: int,
-    anchored: bool,
+    rows: np.ndarray | None,
     spread: float,
 ) -> tuple[float, float, np.ndarray, int]:
     """Preconditioned CG on ``K d = r`` from 0 for at most ``steps`` steps. Every ``d`` gives
@@ -308,10 +311,12 @@ def _corrected(
     of it (the verdict hinges on the loose term, and a certificate is in reach), or with the
     loose term above :data:`LOOSE` times the estimate (the bound far above the error), it
     goes on to :data:`EXTEND` times the budget, until neither holds.
-    Returns the kept bound's estimate (``max |d - mean d|``), loose term, ``d`` and steps."""
-    weight = _weight(tree, anchored)
+    ``rows``: the free nodes of an anchored problem (None: every node, in the gauge). Returns
+    the kept bound's estimate (``max |d - mean d|``), loose term, ``d`` and steps."""
+    anchored = rows is not None
+    weight = _weight(tree, rows)
     d = np.zeros_like(residual)
-    first = weight * _flow_norm(tree, residual, anchored)
+    first = weight * _flow_norm(tree, residual, rows)
     best = (0.0, first, d, 0)
     enough = 1e-6 * ERROR_BOUND_LIMIT * spread
     r = residual - residual.mean() if not anchored else residual.copy()
@@ -337,7 +342,7 @@ def _corrected(
         estimate = _largest(d, anchored)
         predicted = first * math.sqrt(max(rz_next, 0.0) / rz0)
         if predicted <= target * estimate or step == cap:
-            loose = weight * _flow_norm(tree, residual - K @ d, anchored)
+            loose = weight * _flow_norm(tree, residual - K @ d, rows)
             if estimate + loose < best[0] + best[1]:
                 best = (estimate, loose, d.copy(), step)
             if loose <= SHARP * estimate or loose <= enough:
@@ -360,38 +365,28 @@ def _largest(d: np.ndarray, anchored: bool) -> float:
     return float(np.max(np.abs(d))) if anchored else float(np.max(np.abs(d - d.mean())))
 
 
-def _flow_norm(tree: SpanningTree, q: np.ndarray, anchored: bool, absolute: bool = False) -> float:
+def _flow_norm(
+    tree: SpanningTree, q: np.ndarray, rows: np.ndarray | None, absolute: bool = False
+) -> float:
     """The root of the tree-flow energy of the demand ``q`` on the equations' rows (every
-    node, or the free ones of an anchored problem: the anchors' rows are 0), with the
+    node, or ``rows``, the free ones of an anchored problem: the anchors' are 0), with the
     round-off of the subtree sums as slack; ``absolute``: the largest of any demand within
     ``|q|``."""
-    if anchored:
+    if rows is not None:
         full = np.zeros(tree.n)
-        full[_free_of(tree)] = q
+        full[rows] = q
         q = full
     if absolute:
         return tree.absolute_flow_norm(q)
     return tree.flow_norm(q, slack=tree.n * EPS * float(np.sum(np.abs(q))))
 
 
-def _free_of(tree: SpanningTree) -> np.ndarray:
-    """The free nodes (in node order) of a forest rooted at the anchors."""
-    free = np.ones(tree.n, dtype=bool)
-    free[tree.order[: tree.roots]] = False
-    return np.flatnonzero(free)
-
-
-def _resistance_factor(tree: SpanningTree, anchored: bool) -> float:
-    """``2 R_max`` (any two nodes through the root) or, rooted at anchors, ``R_max`` (every
-    node to its anchor, where ``e = 0``), with room for the sums' round-off."""
-    largest = float(tree.resistance.max()) * (1.0 + 2.0 * tree.n * EPS)
-    return largest if anchored else 2.0 * largest
-
-
 def _tree(problem: Problem) -> SpanningTree:
     return problem.derived(
         CheckKey.TREE,
-        lambda: spanning_tree(problem.normal.L, problem.anchor_index if problem.anchored else None),
+        lambda: spanning_tree(
+            problem.adjacency, problem.anchor_index if problem.anchored else None
+        ),
         keep=True,
         graph=True,
     )

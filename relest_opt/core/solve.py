@@ -132,7 +132,7 @@ def certifiable_tol(problem: Problem, solution: Solution, outcome: Outcome) -> f
     :data:`TIGHTEST_TOL`. The bound is the one the core's check just computed
     (``solution.info["certificate"]``)."""
     found = solution.info.get("certificate")
-    if not found or found["value"] is None or found["rounding"] is None:
+    if not found:
         return None
     value, rounding = float(found["value"]), float(found["rounding"])
     if not np.isfinite(value) or value <= ERROR_BOUND_LIMIT:
@@ -336,9 +336,6 @@ def _certified(
     """The status of a run whose residual is within ``tol``: converged only if the error
     bound certifies it (``docs/design.md``, "Error bound"); ``spread()`` gives the edge
     weights' range for the message."""
-    if bound.value is None:
-        note = "" if bound.source.startswith("x~ = 0") else bound.source
-        return Status.CONVERGED, "; ".join(part for part in (message, note) if part)
     if bound.value <= ERROR_BOUND_LIMIT:
         return Status.CONVERGED, message
     low, high = spread()

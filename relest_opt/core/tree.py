@@ -91,11 +91,11 @@ class SpanningTree:
         return self.flow_norm(np.abs(bound))
 
 
-def spanning_tree(L: sp.csr_array, roots: np.ndarray | None = None) -> SpanningTree:
-    """The shortest-path tree of the graph of the Laplacian ``L`` in the resistance metric,
-    from a central node (``roots=None``) or from the given nodes (a forest: the anchors)."""
-    n = L.shape[0]
-    adjacency = _adjacency(L)
+def spanning_tree(adjacency: sp.csr_array, roots: np.ndarray | None = None) -> SpanningTree:
+    """The shortest-path tree of the graph of the weighted ``adjacency`` (a Problem's, whose
+    Laplacian is ``L = D - A``) in the resistance metric, from a central node
+    (``roots=None``) or from the given nodes (a forest: the anchors)."""
+    n = adjacency.shape[0]
     uniform = adjacency.nnz == 0 or adjacency.data.min() == adjacency.data.max()
     searched = None
     if roots is None:
@@ -141,7 +141,7 @@ def spanning_tree(L: sp.csr_array, roots: np.ndarray | None = None) -> SpanningT
         resistance = np.asarray(distance, dtype=float)
     weight = np.zeros(n)
     child = order[roots.size :]
-    weight[roots.size :] = _edge_weights(adjacency, child, parent[child])
+    weight[roots.size :] = np.asarray(adjacency[child, parent[child]], dtype=float).ravel()
     levels = None if counts is None else np.concatenate([[0], np.cumsum(counts)])
     upper = _upper(parent_position) if counts is None else None
     return SpanningTree(order, parent_position, weight, resistance, int(roots.size), levels, upper)
@@ -222,16 +222,6 @@ def _ancestor(parent: np.ndarray, node: int, steps: int) -> int:
     return node
 
 
-def _adjacency(L: sp.csr_array) -> sp.csr_array:
-    """The weighted adjacency of ``L = D - A``: its off-diagonal entries, negated."""
-    L = sp.csr_array(L)
-    rows = np.repeat(np.arange(L.shape[0], dtype=L.indices.dtype), np.diff(L.indptr))
-    keep = L.indices != rows
-    counts = np.bincount(rows[keep], minlength=L.shape[0])
-    indptr = np.concatenate([[0], np.cumsum(counts)]).astype(L.indptr.dtype)
-    return sp.csr_array((-L.data[keep], L.indices[keep], indptr), shape=L.shape)
-
-
 def _depths(parent: np.ndarray, is_root: np.ndarray) -> np.ndarray:
     """Hops from every node to its root (pointer jumping: ``log2`` of the height rounds)."""
     depth = (~is_root).astype(np.int64)
@@ -240,11 +230,6 @@ def _depths(parent: np.ndarray, is_root: np.ndarray) -> np.ndarray:
         depth = depth + depth[ancestor]
         ancestor = ancestor[ancestor]
     return depth
-
-
-def _edge_weights(adjacency: sp.csr_array, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
-    """``A[rows[k], cols[k]]`` for each ``k`` (scipy's compiled sampling of a CSR matrix)."""
-    return np.asarray(adjacency[rows, cols], dtype=float).ravel()
 
 
 def _upper(parent_position: np.ndarray) -> sp.csr_array:

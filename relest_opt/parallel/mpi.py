@@ -572,13 +572,19 @@ def _norm(comm: Any, local: np.ndarray) -> float:
 
 
 def _measure(
-    comm: Any, problem: RankProblem, eq: Equations, part: Halo, x: np.ndarray, tol: float
+    comm: Any,
+    problem: RankProblem,
+    eq: Equations,
+    part: Halo,
+    x: np.ndarray,
+    tol: float,
+    estimate: np.ndarray | None,
 ) -> Measured:
     """The core's check of the estimate ``x`` (these rows of it) over the ranks: the
     relative residual of ``Problem.relative_residual`` from the ranks' rows and, when it is
     within ``tol``, the error bound of ``certify.error_bound`` on rank 0's whole problem
     (its spanning tree and correction steps need every pair; :func:`_on_whole`), from the
-    gathered estimate. Collective."""
+    estimate gathered on rank 0 (``estimate``, None on the others). Collective."""
     from mpi4py import MPI
 
     def reduce(value: float, op: Any) -> float:
@@ -599,11 +605,6 @@ def _measure(
         residual = _norm(comm, g) / eq.scale
     if not (np.isfinite(residual) and residual <= tol):
         return Measured(residual, None, spread)
-    pieces = comm.gather(x, root=0)
-    estimate = None
-    if comm.Get_rank() == 0:
-        estimate = np.empty(problem.n)
-        estimate[problem.layout.order] = np.concatenate(pieces)  # the problem's node order
     bound = _on_whole(comm, problem, lambda whole: error_bound(whole, estimate))
     return Measured(residual, bound, spread)
 
@@ -730,15 +731,22 @@ def run(
 
 def _finish(comm, problem, impl, merged, x, t, costs, part, residuals, every, converged,
             diverged, built, elapsed, extra, eq, centre=False):  # fmt: skip
-    """Check the estimate over the ranks (:func:`_measure`), gather it on rank 0, add the
-    costs, and let the core judge it (:func:`relest_opt.core.solve.judge`, ``measured``)."""
+    """Gather the estimate on rank 0, check it over the ranks (:func:`_measure`, whose bound
+    rank 0 computes from it), add the costs, and let the core judge it
+    (:func:`relest_opt.core.solve.judge`, ``measured``)."""
     from mpi4py import MPI
 
     rank, size = comm.Get_rank(), comm.Get_size()
     plan_of = problem.layout
     if centre:  # mean 0, like the in-process cg
         x = x - comm.allreduce(float(x.sum()), op=MPI.SUM) / problem.n
-    measured = _measure(comm, problem, eq, part, x, impl.residual_tol(merged))
+    counts = comm.gather(x.size, root=0)
+    pieces = comm.gather(x, root=0)
+    estimate = None
+    if rank == 0:
+        estimate = np.empty(problem.n)
+        estimate[plan_of.order] = np.concatenate(pieces)  # back to the problem's node order
+    measured = _measure(comm, problem, eq, part, x, impl.residual_tol(merged), estimate)
     info = {
         "ranks": size,
         "partition": plan_of.method,
@@ -750,8 +758,6 @@ def _finish(comm, problem, impl, merged, x, t, costs, part, residuals, every, co
         # this rank's peak resident memory (Linux: KiB), the core's check included
         "peak_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
     }
-    counts = comm.gather(x.size, root=0)
-    pieces = comm.gather(x, root=0)
     gathered = comm.gather(info, root=0)
     if rank != 0:
         return None, info
@@ -774,8 +780,6 @@ def _finish(comm, problem, impl, merged, x, t, costs, part, residuals, every, co
         "edge_cut": int(np.sum(owner_u != owner_v)),
     }
     trace = Trace(cost=np.full(len(residuals), np.nan), residual=np.asarray(residuals), every=every)
-    estimate = np.empty(problem.n)
-    estimate[plan_of.order] = np.concatenate(pieces)  # back to the problem's node order
     outcome = Run(
         x=estimate, iterations=t, converged=converged, diverged=diverged, trace=trace
     ).outcome(info={**extra, "check_every": every, "mpi": costs_all})

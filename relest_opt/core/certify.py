@@ -49,7 +49,14 @@ from enum import Enum
 import numpy as np
 import scipy.sparse as sp
 
-from relest_opt.core.linalg import EPS, GroundedFactorization, safe_norm, spd_lu
+from relest_opt.core.linalg import (
+    EPS,
+    SAFE_HIGH,
+    SAFE_LOW,
+    GroundedFactorization,
+    safe_norm,
+    spd_lu,
+)
 from relest_opt.core.linalg import PRECISION_SPREAD as PRECISION_SPREAD  # its first home, kept
 from relest_opt.core.problem import Problem
 from relest_opt.core.tree import SpanningTree, spanning_tree
@@ -244,23 +251,39 @@ def _residual(
     ``eps D |x|`` at every node, which add up over a heavy cluster (1e-2 relative on a 316 x
     316 grid with weights over 1..1e6)."""
     src, dst, w, y = problem.src, problem.dst, problem.weights, problem.values
-    difference = x[dst] - x[src]
-    f = w * (difference - y)
+    difference = x[dst]
+    difference -= x[src]
+    f = w * difference  # f = w d - w y: within 4 eps w (|d| + |y|) of the exact flux too
+    wy = w * y
+    with np.errstate(over="ignore", invalid="ignore"):  # the fluxes' energy, by parts
+        parts = (_energy_norm(f, difference, w), _energy_norm(wy, y, w))
+    f -= wy
     n = problem.n
     if extended:
         residual = (0.5 * (_incidence(problem) @ f.astype(np.longdouble))).astype(float)
         unit = LONG_EPS
     else:
-        residual = 0.5 * (np.bincount(dst, f, n) - np.bincount(src, f, n))
+        residual = np.bincount(dst, f, n)
+        residual -= np.bincount(src, f, n)
+        residual *= 0.5
         unit = 2.0 * EPS  # two sums, then their difference
     count = _counts(problem)
-    magnitude = np.abs(f)
-    sizes = np.bincount(dst, magnitude, n) + np.bincount(src, magnitude, n)
+    magnitude = np.abs(f, out=f)
+    sizes = np.bincount(dst, magnitude, n)
+    sizes += np.bincount(src, magnitude, n)
     gamma = count * unit / (1.0 - count * unit) + (0.0 if extended else EPS)
     eta = 0.5 * gamma * sizes * (1.0 + count * EPS)
-    with np.errstate(over="ignore", invalid="ignore"):
-        flux = math.sqrt(8.0) * EPS * safe_norm(np.sqrt(w) * (np.abs(difference) + np.abs(y)))
+    flux = math.sqrt(8.0) * EPS * (parts[0] + parts[1]) * (1.0 + 4.0 * EPS)
     return residual, eta, flux
+
+
+def _energy_norm(wv: np.ndarray, v: np.ndarray, w: np.ndarray) -> float:
+    """``||sqrt(w) v||`` from ``wv = w * v`` by one dot product where its square is safe
+    (with room for the dot's round-off), else by :func:`safe_norm`."""
+    square = float(np.dot(wv, v))
+    if SAFE_LOW < square < SAFE_HIGH:
+        return math.sqrt(square * (1.0 + (v.size + 2) * EPS))
+    return safe_norm(np.sqrt(w) * np.abs(v))
 
 
 def _incidence(problem: Problem) -> sp.csc_array:

@@ -10,6 +10,7 @@ on expanders its coarsening is poor (measured at 10^6 nodes: 28 s of set-up on a
 
 from __future__ import annotations
 
+import threading
 import warnings
 from collections.abc import Mapping
 from typing import Any
@@ -21,6 +22,8 @@ from relest_opt.core.linalg import safe_norm
 from relest_opt.kit import LAPLACIAN_OPTIONS, LaplacianIteration
 
 METHODS = ("smoothed_aggregation", "ruge_stuben")
+
+_GLOBAL_GENERATOR = threading.Lock()  # numpy's global generator, which pyamg draws from
 
 
 class AMGCG(LaplacianIteration):
@@ -40,15 +43,20 @@ class AMGCG(LaplacianIteration):
 
         L = problem.normal.L
         # pyamg draws the start vectors of its spectral-radius estimates from numpy's global
-        # generator; a fixed seed (and the caller's state put back) makes runs repeatable.
-        state = np.random.get_state()
-        np.random.seed(options["seed"])
-        try:
-            if options["method"] == "ruge_stuben":
-                return pyamg.ruge_stuben_solver(L), options["method"]
-            return pyamg.smoothed_aggregation_solver(L, symmetry="symmetric"), options["method"]
-        finally:
-            np.random.set_state(state)
+        # generator (``np.random.rand``, no generator argument): a fixed seed makes runs
+        # repeatable, the caller's state is put back, and the lock keeps threads solving at
+        # once from reseeding it under each other (8 threads on one problem: 4 of 160 runs
+        # "Indefinite preconditioner" without it).
+        with _GLOBAL_GENERATOR:
+            state = np.random.get_state()
+            np.random.seed(options["seed"])
+            try:
+                if options["method"] == "ruge_stuben":
+                    return pyamg.ruge_stuben_solver(L), options["method"]
+                hierarchy = pyamg.smoothed_aggregation_solver(L, symmetry="symmetric")
+                return hierarchy, options["method"]
+            finally:
+                np.random.set_state(state)
 
     def inverse(self, model: Any) -> Any:
         return model[0].aspreconditioner(cycle="V").matvec  # one V-cycle

@@ -218,3 +218,18 @@ def test_the_tree_bounds_energy_and_resistance_against_the_pseudo_inverse(spec):
     q -= q.mean()
     exact = q @ np.linalg.pinv(path.normal.L.toarray()) @ q
     assert module.spanning_tree(path.adjacency).flow_norm(q) ** 2 == pytest.approx(exact)
+
+
+def test_measurements_that_cancel_exactly_give_x_star_zero_exactly():
+    """Both directions of one edge measured 1: ``x~ = 0`` exactly, so ``x* = 0`` and
+    sparse-direct's 0 is certified; where float64 alone cancels (1e16 + 1 - 1e16 rounds to
+    0 but is 1), no answer is."""
+    exact = ro.Problem.from_arrays([0, 1], [1, 0], [1.0, 1.0])
+    solution = ro.solve(exact, "sparse-direct")
+    assert solution.status is ro.Status.CONVERGED and solution.error_bound == 0.0
+    rounded = ro.Problem.from_arrays([0, 1, 0], [1, 0, 1], [1e16, 1e16, 1.0])
+    assert not np.any(rounded.normal.xt)
+    assert ro.solve(rounded, "sparse-direct").status is ro.Status.INACCURATE
+    # weights and values whose products round: 0.1 * 3 is not 0.3, yet the pair cancels
+    products = ro.Problem.from_arrays([0, 1], [1, 0], [0.1, 0.1], [3.0, 3.0])
+    assert ro.solve(products, "sparse-direct").status is ro.Status.CONVERGED

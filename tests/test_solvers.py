@@ -1,5 +1,8 @@
 """The built-in solvers against independent references, and the core's honesty checks."""
 
+import time
+from concurrent.futures import ThreadPoolExecutor
+
 import numpy as np
 import pytest
 
@@ -131,3 +134,23 @@ def test_the_core_does_not_take_a_solvers_word(er_problem):
         ro.solve(er_problem, Crasher)
     with pytest.raises(ro.SolverFailed, match="shape"):
         ro.solve(er_problem, WrongShape())
+
+
+def test_amg_threads_on_one_problem_give_the_sequential_answer(monkeypatch):
+    """pyamg draws from numpy's global generator; the solver seeds it for repeatable runs.
+    Threads solving one problem at once must not reseed it under each other: every thread's
+    estimate is the sequential one, bit for bit (numpy's draws slowed to force the overlap)."""
+    pytest.importorskip("pyamg")
+    problem = ro.Problem.simulate(ro.graphs.grid(12, 12), seed=0)
+    expected = ro.solve(problem, "amg-cg").x
+    draw = np.random.rand
+
+    def slow(*shape):
+        time.sleep(0.002)
+        return draw(*shape)
+
+    monkeypatch.setattr(np.random, "rand", slow)
+    with ThreadPoolExecutor(4) as pool:
+        estimates = list(pool.map(lambda _: ro.solve(problem, "amg-cg").x, range(8)))
+    for x in estimates:
+        np.testing.assert_array_equal(x, expected)

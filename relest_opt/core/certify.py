@@ -149,7 +149,8 @@ def error_bound(
     xt = problem.reduced.xt if anchored else problem.normal.xt
     if not np.any(xt) and not (anchored and np.any(problem.anchor_values)):
         data = _xt_size(problem)
-        if np.any((data if rows is None else data[rows]) > 0):  # cancelled to 0 in float64
+        inexact = np.any((data if rows is None else data[rows]) > 0)  # 0 in float64 ...
+        if inexact and not _cancels_exactly(problem, rows):  # ... but not in exact arithmetic
             return ErrorBound(math.inf, math.inf, math.inf, CANCELLED)
         return _exact_zero(problem, x)
     tree = _tree(problem)
@@ -465,6 +466,55 @@ def _xt_size(problem: Problem) -> np.ndarray:
         return np.bincount(problem.dst, flow, n) + np.bincount(problem.src, flow, n)
 
     return problem.derived(CheckKey.XT_SIZE, compute, keep=True)
+
+
+SPLIT = 134217729.0  # 2^27 + 1: Veltkamp's split of a double into two 26-bit halves
+EXACT_PRODUCT = 2.0**-968  # above this, a product's rounding error is a double, exactly
+SPLIT_MAX = 2.0**995  # below this, the split does not overflow
+
+
+def _cancels_exactly(problem: Problem, rows: np.ndarray | None) -> bool:
+    """Whether ``x~`` (every row, or ``rows``) is 0 in exact arithmetic, not only in float64:
+    each ``w_k y_k`` is split exactly into its float64 product and that product's rounding
+    error (Dekker's two-product), and every node's terms are summed exactly
+    (``math.fsum``), one node at a time. Only asked when float64's ``x~`` is all 0 (the
+    measurements cancel); False where a product is too large or too small to split."""
+    w = problem.weights
+    values = problem.values if problem.values.ndim > 1 else problem.values[:, None]
+    n, src, dst = problem.n, problem.src, problem.dst
+    nodes = np.concatenate([dst, src])
+    order = np.argsort(nodes, kind="stable")
+    starts = np.searchsorted(nodes[order], np.arange(n + 1))
+    wanted = np.ones(n, dtype=bool) if rows is None else np.isin(np.arange(n), rows)
+    for y in values.T:
+        with np.errstate(over="ignore", invalid="ignore"):
+            product = w * y
+            error = _product_error(w, y, product)
+        small = (product != 0.0) & (np.abs(product) < EXACT_PRODUCT)
+        splittable = np.all(np.abs(w) < SPLIT_MAX) and np.all(np.abs(y) < SPLIT_MAX)
+        if not (splittable and np.all(np.isfinite(error))) or np.any(small):
+            return False
+        terms = np.concatenate([product, -product])[order]
+        errors = np.concatenate([error, -error])[order]
+        for i in np.flatnonzero(wanted & (starts[1:] > starts[:-1])):
+            a, b = starts[i], starts[i + 1]
+            if math.fsum([*terms[a:b], *errors[a:b]]) != 0.0:
+                return False
+    return True
+
+
+def _product_error(a: np.ndarray, b: np.ndarray, product: np.ndarray) -> np.ndarray:
+    """``a b - fl(a b)`` exactly (Dekker's two-product by Veltkamp's split; no overflow or
+    underflow assumed, which the caller checks)."""
+
+    def split(v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        c = SPLIT * v
+        high = c - (c - v)
+        return high, v - high
+
+    a_high, a_low = split(a)
+    b_high, b_low = split(b)
+    return ((a_high * b_high - product) + a_high * b_low + a_low * b_high) + a_low * b_low
 
 
 def _row_count(problem: Problem) -> float:

@@ -180,9 +180,10 @@ def test_the_same_sweep_runs_on_a_real_dask_scheduler_and_workers(tmp_path):
         probe.bind(("127.0.0.1", 0))
         port = probe.getsockname()[1]
     address = f"tcp://127.0.0.1:{port}"
-    commands = [
-        [dask, "scheduler", "--host", "127.0.0.1", "--port", str(port), "--no-dashboard"],
-        [dask, "worker", address, "--nworkers", "2", "--nthreads", "1", "--no-dashboard"],
+    local = ["--host", "127.0.0.1", "--no-dashboard", "--dashboard-address", "127.0.0.1:0"]
+    commands = [  # every listener on the loopback: the scheduler's HTTP routes and the
+        [dask, "scheduler", "--port", str(port), *local],  # nannies' too
+        [dask, "worker", address, "--nworkers", "2", "--nthreads", "1", *local],
     ]
     processes = [
         subprocess.Popen(
@@ -194,6 +195,7 @@ def test_the_same_sweep_runs_on_a_real_dask_scheduler_and_workers(tmp_path):
         with distributed.Client(address, timeout=60) as client:
             client.wait_for_workers(2, timeout=60)
             worker_pids = set(client.run(os.getpid).values())
+            listening = _listening({process.pid for process in processes})
         definition = _definition(["sparse-direct", "cg"], sizes=(30, 40))
         store = ResultStore(tmp_path / "r.sqlite")
         execute = executors.dask(address)
@@ -208,8 +210,41 @@ def test_the_same_sweep_runs_on_a_real_dask_scheduler_and_workers(tmp_path):
             except subprocess.TimeoutExpired:
                 os.killpg(process.pid, signal.SIGKILL)
     assert len(records) == 4 and all(r.success for r in records)
+    assert listening and all(host == "127.0.0.1" for host, _ in listening), listening
     assert {r.runner_pid for r in records} <= worker_pids
     assert os.getpid() not in {r.runner_pid for r in records}
+
+
+def _listening(sessions: set[int]) -> list[tuple[str, int]]:
+    """The (host, port) of every listening TCP socket held by a process of ``sessions``
+    (Linux's /proc: the sockets' inodes in each process's descriptors, matched in
+    /proc/net/tcp and tcp6; IPv6 hosts as written there, ``::`` as "::")."""
+    inodes = set()
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            if os.getsid(int(entry.name)) not in sessions:
+                continue
+            for fd in (entry / "fd").iterdir():
+                target = os.readlink(fd)
+                if target.startswith("socket:["):
+                    inodes.add(target[8:-1])
+        except OSError:
+            continue
+    found = []
+    for table in ("tcp", "tcp6"):
+        for line in Path(f"/proc/net/{table}").read_text().splitlines()[1:]:
+            fields = line.split()
+            if fields[3] != "0A" or fields[9] not in inodes:  # 0A: LISTEN
+                continue
+            host, port = fields[1].split(":")
+            if table == "tcp":
+                host = ".".join(str(b) for b in reversed(bytes.fromhex(host)))
+            else:
+                host = "::" if set(host) == {"0"} else host
+            found.append((host, int(port, 16)))
+    return found
 
 
 # ---------------------------------------------------------------------- bad input

@@ -19,6 +19,12 @@ The rule, from the hard-families sweep (``reports/hard/``) and the side-by-side 
   - else (planar and 3-D meshes, high-contrast and anisotropic weights, geometric graphs):
     ``approx-chol-cg`` (grid: 0.27 s, against 0.30 for apxchol-pcg and 1.2 for cg).
 
+With known nodes (anchors), only the solvers that accept them are candidates: up to 2000
+nodes and on graphs whose balls grow at most as in the plane (every ``d <= 2.4``)
+``sparse-direct``, whose fill stays near-linear there (anchored 316 x 316 grid: 0.81 s
+against 1.75 s for cg), else Jacobi ``cg`` (anchored 46^3 grid: 1.3 s against 64 s for
+sparse-direct's factorization); the fast Laplacian preconditioners take no anchors yet.
+
 Where the core's error bound does not certify the answer at ``tol`` (high-contrast or
 anisotropic meshes), the chosen Krylov solver continues to the residual the bound asks for
 (:meth:`Auto.tighten`, called by the core; ``docs/design.md``, "How auto chooses").
@@ -41,15 +47,23 @@ from relest_opt.kit import TOL_OPTION
 DIRECT_MAX_NODES = 2000
 EXPANDING_DIMENSION = 3.2  # lowest centre seen on power-law graphs 3.7, highest on meshes 2.8
 THIN_DIMENSION = 1.3
+PLANAR_DIMENSION = 2.4  # anchored: sparse-direct to here (planar <= 2.26; 46^3: 2.42-2.71)
 GROWTH_CENTRES = 6  # a part holding half the nodes is missed by all six 1 time in 64
 EXPANDING_CG_BUDGET = 200  # Jacobi-CG iterations before an expanding guess is given up
 
 MESH = ["approx-chol-cg", "apxchol-pcg", "amg-cg", "cg"]
 
 
-def candidates(n: int, dimensions: Sequence[float] | None = None) -> list[str]:
+def candidates(
+    n: int, dimensions: Sequence[float] | None = None, anchored: bool = False
+) -> list[str]:
     """Solver names in order of preference for ``n`` nodes whose breadth-first balls grew
-    with these ``dimensions`` (one per centre)."""
+    with these ``dimensions`` (one per centre); ``anchored``: among those that accept known
+    nodes (``Solver.accepts_anchors``)."""
+    if anchored:
+        planar = dimensions is None or max(dimensions) <= PLANAR_DIMENSION
+        order = ["sparse-direct", "cg"] if n <= DIRECT_MAX_NODES or planar else ["cg"]
+        return [name for name in order if get_solver(name).accepts_anchors]
     if n <= DIRECT_MAX_NODES:
         return ["sparse-direct", *MESH]
     if dimensions is not None and min(dimensions) >= EXPANDING_DIMENSION:
@@ -67,6 +81,7 @@ class Auto(Solver):
         "tol": TOL_OPTION,
     }
     build_reads_values = False  # the probe reads L, and so does every candidate's build
+    accepts_anchors = True  # routed to the candidates that do (:func:`candidates`)
 
     def validate(self, problem: Problem, options: dict[str, Any]) -> dict[str, Any]:
         # which candidates can run here is looked up now, as any solver's own import is: it
@@ -81,10 +96,10 @@ class Auto(Solver):
         if problem.n > DIRECT_MAX_NODES:
             found = growth_dimensions(problem.normal.L, seeds=GROWTH_CENTRES)
             dimensions = [round(float(d), 3) for d in found]
-        order = candidates(problem.n, dimensions)
+        order = candidates(problem.n, dimensions, problem.anchored)
         name = next(c for c in order if is_available(c))
         budget = {}
-        if name == "cg" and order[0] == "cg":  # the expanding guess, not the last resort
+        if name == "cg" and order[0] == "cg" and not problem.anchored:  # the expanding guess
             budget = {"max_iter": EXPANDING_CG_BUDGET, "refinements": 0}
         fallback = [c for c in order[order.index(name) + 1 :] if c != "cg"] if budget else []
         return (

@@ -7,7 +7,16 @@ from references import lstsq as _lstsq
 
 import relest_opt as ro
 
-ACCEPTING = ["sparse-direct", "pinv", "cg", "cvxpy-clarabel", "cvxpy-osqp", "sigma0", "sigma-eta"]
+ACCEPTING = [
+    "auto",
+    "sparse-direct",
+    "pinv",
+    "cg",
+    "cvxpy-clarabel",
+    "cvxpy-osqp",
+    "sigma0",
+    "sigma-eta",
+]
 
 
 def _problem(seed=0):
@@ -102,3 +111,19 @@ def test_an_anchor_makes_sigma0_converge_on_a_bipartite_ring():
     solution = ro.solve(problem, "sigma0")
     assert solution.converged and solution.gauge == "anchored"
     np.testing.assert_allclose(solution.x, _lstsq(problem), rtol=0, atol=1e-8)
+
+
+def test_auto_takes_anchored_problems_and_says_what_it_chose():
+    """auto routes known nodes to the solvers that accept them: sparse-direct when small or
+    planar, Jacobi cg on graphs that grow faster (its rule, ``solvers/auto.py``)."""
+    from solvers.auto import candidates
+
+    assert candidates(100, None, anchored=True)[0] == "sparse-direct"
+    assert candidates(10**5, [2.0, 2.1], anchored=True)[0] == "sparse-direct"
+    assert candidates(10**5, [3.0, 2.9], anchored=True) == ["cg"]
+    assert all(ro.get_solver(c).accepts_anchors for c in candidates(10**5, [7.0], anchored=True))
+    cube = ro.topologies.from_spec("grid3:20:20:20")
+    grid3 = ro.Problem.simulate(cube, seed=0).with_anchors({0: 0.5})
+    solution = ro.solve(grid3, "auto")
+    assert solution.converged and solution.info["chosen"] == "cg", solution.message
+    np.testing.assert_allclose(solution.x, ro.solve(grid3, "sparse-direct").x, atol=1e-6)

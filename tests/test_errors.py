@@ -79,10 +79,13 @@ def test_wrong_lengths():
         ro.Problem.simulate(RING, states=[0, 1, 2, np.nan, 4])
 
 
-def test_unknown_solver_lists_valid_names():
+def test_an_unknown_solver_is_told_the_nearest_names():
     prob = ro.Problem.simulate(RING)
-    with pytest.raises(ro.UnknownSolver, match=r"valid solvers: .*pinv.*sigma-eta"):
+    with pytest.raises(ro.UnknownSolver, match=r"did you mean 'sigma-eta'.*relest-opt solvers"):
+        ro.solve(prob, "sigma_eta")
+    with pytest.raises(ro.UnknownSolver) as caught:
         ro.solve(prob, "gradient-magic")
+    assert "did you mean" not in str(caught.value) and "relest-opt solvers" in str(caught.value)
     assert issubclass(ro.UnknownSolver, ro.InvalidProblem)
     assert issubclass(ro.InvalidProblem, ValueError)
 

@@ -98,3 +98,18 @@ def test_the_one_call_checks_of_the_first_version_still_work():
     ):
         with pytest.raises(ro.InvalidOption, match=r"^s: "):
             call()
+
+
+def test_solve_takes_an_accuracy_tier_as_the_cli_does():
+    """``accuracy="high"`` starts from the solver's tight options (OSQP's defaults stop at
+    eps 1e-3, short of the core's 1e-8), and the caller's own options go on top."""
+    prob = ro.Problem.simulate(ro.graphs.ring(30), seed=0)
+    assert ro.solve(prob, "osqp").status is ro.Status.INACCURATE
+    high = ro.solve(prob, "osqp", accuracy="high")
+    assert (
+        high.converged and high.options["eps_abs"] == ro.get_solver("osqp").tight_options["eps_abs"]
+    )
+    mine = ro.solve(prob, "osqp", accuracy="high", eps_abs=1e-9)
+    assert mine.options["eps_abs"] == 1e-9
+    with pytest.raises(ro.InvalidOption, match="accuracy tier must be one of"):
+        ro.solve(prob, "osqp", accuracy="ultra")

@@ -143,3 +143,12 @@ def test_cost_gap_is_the_exact_difference_of_costs(er_problem):
     assert er_problem.cost_gap(x + 3.0, x_star) == pytest.approx(expected, rel=1e-9)
     stack = np.stack([x, x_star + 1.0])
     np.testing.assert_allclose(er_problem.cost_gap(stack, x_star), [expected, 0.0], atol=1e-12)
+
+
+def test_read_takes_anchors_by_the_files_labels(tmp_path):
+    path = tmp_path / "m.csv"
+    path.write_text("i,j,value\na,b,1.0\nb,c,2.0\n")
+    prob = ro.Problem.read(path, anchors={"a": 10.0})
+    solution = ro.solve(prob, "sparse-direct")
+    assert prob.anchored and solution.converged
+    assert prob.states_by_label(solution.x) == pytest.approx({"a": 10.0, "b": 11.0, "c": 13.0})

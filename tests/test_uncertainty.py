@@ -151,3 +151,21 @@ def test_the_iterative_probes_used_at_scale_give_the_same_estimate(monkeypatch):
         iterative = ro.uncertainty(problem, "estimate", anchors=anchors, probes=50, seed=1)
         monkeypatch.setattr(module, "FACTOR_MAX_NODES", 200_000)
         np.testing.assert_allclose(iterative.variance, factored.variance, rtol=1e-6, atol=1e-9)
+
+
+def test_uncertainty_gives_standard_deviations_by_label_without_the_nodes():
+    """``std`` is the root of the variance, and ``by_label()`` names the problem's own
+    labels (path 0-1-2-3 with unit noise, anchored at "a": the resistances 0, 1, 2, 3)."""
+    graph = ro.graphs.path(4)
+    labelled = {(u, v): 0.1 for u, v in graph.edges}
+    names = {0: "a", 1: "b", 2: "c", 3: "d"}
+    measurements = {(names[u], names[v]): value for (u, v), value in labelled.items()}
+    prob = ro.Problem.from_measurements(
+        nx.relabel_nodes(graph, names), measurements, anchors={"a": 0.0}
+    )
+    result = ro.uncertainty(prob)
+    assert result.by_label() == pytest.approx({"a": 0.0, "b": 1.0, "c": 2.0, "d": 3.0})
+    assert result.by_label(std=True)["d"] == pytest.approx(3.0**0.5)
+    np.testing.assert_allclose(result.std**2, result.variance)
+    with pytest.raises(ro.InvalidProblem, match="3 labels for 4 nodes"):
+        result.by_label(["a", "b", "c"])

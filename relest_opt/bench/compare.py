@@ -16,7 +16,12 @@ from relest_opt.core.errors import InvalidProblem, RelestError
 from relest_opt.core.interface import Solution, Solver
 from relest_opt.core.problem import Problem
 from relest_opt.core.record import Record
-from relest_opt.core.registry import least_squares_solvers, registered_names, solver_info
+from relest_opt.core.registry import (
+    least_squares_solvers,
+    registered_names,
+    solver_info,
+    unknown_solver_message,
+)
 from relest_opt.core.solve import solve
 
 REFERENCES = ("pinv", "sparse-direct")
@@ -86,9 +91,7 @@ def compare(
     names = least_squares_solvers() if solvers is None else list(solvers)
     unknown = [name for name in names if name not in known]
     if unknown:
-        raise InvalidProblem(
-            f"unknown solver(s) {', '.join(unknown)}; valid solvers: {', '.join(known)}"
-        )
+        raise InvalidProblem("; ".join(unknown_solver_message(name, known) for name in unknown))
     options = options or {}
     Solver.tier_options(accuracy)  # an unknown tier is refused before any work
     ref_name, ref = _reference(problem, reference, options)

@@ -363,11 +363,18 @@ class Problem:
         return cls(index, src, dst, values, w, origin=origin, adjacency=adjacency, anchors=known)
 
     @classmethod
-    def read(cls, path: str | Path, **options: Any) -> Problem:
+    def read(
+        cls,
+        path: str | Path,
+        *,
+        anchors: Mapping[Hashable, float] | None = None,
+        **options: Any,
+    ) -> Problem:
         """A problem from a measurement file: CSV (``i,j,value[,weight]``) or a 2-D pose
         graph in g2o or TORO format; see :mod:`relest_opt.core.files` for ``format``,
         ``coordinate`` and ``frame`` (:func:`~relest_opt.core.files.parse` reads the file
-        into arrays, assembled here)."""
+        into arrays, assembled here). ``anchors``: ``{label: value}`` of known nodes, by the
+        file's labels (as ``--anchor`` on the command line)."""
         found = parse(path, **options)
         return cls.from_arrays(
             found.src,
@@ -376,6 +383,7 @@ class Problem:
             found.weights,
             nodes=found.nodes,
             origin=found.origin,
+            anchors=anchors,
         )
 
     def _check_representable(self) -> None:

@@ -16,8 +16,10 @@ The core names no solver: it knows them by what their classes declare.
 
 from __future__ import annotations
 
+import difflib
 import functools
 import importlib.metadata as metadata
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 from relest_opt.core.errors import InvalidProblem, SolverUnavailable, UnknownSolver
@@ -39,6 +41,14 @@ class SolverInfo:
     @property
     def available(self) -> bool:
         return self.reason is None
+
+
+def unknown_solver_message(name: object, known: Sequence[str]) -> str:
+    """What an unknown solver name is told: the nearest registered names, if any are close,
+    and where the whole list is."""
+    close = difflib.get_close_matches(str(name), list(known), n=3, cutoff=0.6)
+    hint = f"; did you mean {' or '.join(repr(c) for c in close)}?" if close else ""
+    return f"unknown solver {name!r}{hint} (`relest-opt solvers` lists all {len(known)})"
 
 
 @functools.cache
@@ -72,7 +82,7 @@ def solver_info(name: str) -> SolverInfo:
                 f"unknown solver {name!r}: no solvers are registered at all; install the "
                 "package (pip install -e .) so its entry points exist"
             )
-        raise UnknownSolver(f"unknown solver {name!r}; valid solvers: {', '.join(points)}")
+        raise UnknownSolver(unknown_solver_message(name, list(points)))
     point = points[name]
     try:
         cls = point.load()

@@ -40,11 +40,19 @@ from relest_opt.core.robust import (
 )
 
 
-def solve(problem: Problem, solver: str | type[Solver] | Solver, **options: Any) -> Solution:
+def solve(
+    problem: Problem,
+    solver: str | type[Solver] | Solver,
+    *,
+    accuracy: str | None = None,
+    **options: Any,
+) -> Solution:
     """Solve ``problem`` with a registered solver (by name) or a Solver class or instance.
 
     Options are checked against the solver's ``schema`` before any work starts. The
-    returned Solution's status comes from the core's own residual check.
+    returned Solution's status comes from the core's own residual check. ``accuracy``
+    (``"low"``, ``"default"``, ``"high"``: the CLI's ``--accuracy``) starts from the
+    solver's options of that tier (:meth:`Solver.tier_options`); ``options`` go on top.
 
     Examples
     --------
@@ -58,6 +66,8 @@ def solve(problem: Problem, solver: str | type[Solver] | Solver, **options: Any)
             f"expected a relest_opt.Problem, got {type(problem).__name__}; build one with "
             "Problem.simulate or Problem.from_measurements"
         )
+    if accuracy is not None:
+        options = {**instantiate(solver).tier_options(accuracy), **options}
     if problem.dim > 1:
         return _solve_coordinates(problem, solver, options)
     impl, merged = checked_options(problem, solver, options)

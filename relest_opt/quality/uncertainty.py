@@ -31,7 +31,7 @@ Methods
 from __future__ import annotations
 
 import time
-from collections.abc import Hashable, Iterable, Mapping
+from collections.abc import Hashable, Iterable, Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -54,7 +54,8 @@ class Uncertainty:
     """Error variances of a problem's least-squares estimate, in ``problem.nodes`` order.
 
     ``gauge`` is ``"min-norm"`` (no anchors: the covariance of the mean-zero estimate) or
-    ``"anchored"``; ``error`` is the standard error of each variance (``"estimate"`` only).
+    ``"anchored"``; ``error`` is the standard error of each variance (``"estimate"`` only);
+    ``nodes``: the problem's node labels, in the same order.
     """
 
     variance: np.ndarray
@@ -64,9 +65,25 @@ class Uncertainty:
     seconds: float
     error: np.ndarray | None = None
     probes: int | None = None
+    nodes: Sequence[Hashable] = ()
 
-    def by_label(self, nodes: Iterable[Hashable]) -> dict[Hashable, float]:
-        return dict(zip(nodes, self.variance.tolist(), strict=True))
+    @property
+    def std(self) -> np.ndarray:
+        """Each node's standard deviation of error, ``sqrt(variance)``."""
+        return np.sqrt(self.variance)
+
+    def by_label(
+        self, nodes: Iterable[Hashable] | None = None, *, std: bool = False
+    ) -> dict[Hashable, float]:
+        """``{label: variance}`` (``std=True``: standard deviations) by the problem's node
+        labels (``nodes`` to name them otherwise, in ``problem.nodes`` order)."""
+        labels = self.nodes if nodes is None else list(nodes)
+        values = self.std if std else self.variance
+        if len(labels) != values.size:
+            raise InvalidProblem(
+                f"{len(labels)} labels for {values.size} nodes; pass the problem's nodes"
+            )
+        return dict(zip(labels, values.tolist(), strict=True))
 
 
 def uncertainty(
@@ -112,6 +129,7 @@ def uncertainty(
         seconds=time.perf_counter() - start,
         error=error,
         probes=k,
+        nodes=problem.nodes,
     )
 
 

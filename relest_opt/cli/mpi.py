@@ -1,9 +1,21 @@
 """``mpiexec -n P relest-opt mpi ...``: a distributed scheme over MPI ranks
-(:mod:`relest_opt.parallel.mpi`); rank 0 reports, exit 1 when it did not converge."""
+(:mod:`relest_opt.parallel.mpi`); rank 0 reports, exit 1 when it did not converge.
+
+No job hangs. What every rank can check alone (the seed, the graph's size against this
+machine's memory, at most one rank per node, the output path) and its own part's input (the
+graph built, the file read) are checked first, and one ``allgather`` tells every rank
+whether any refused: then rank 0 prints the one line ``error: ...`` and every rank exits 2,
+before any other message. After that, an exception on any rank prints its line on that rank
+(``error: rank R of P: ...``) and calls ``MPI_Abort`` with the exit code the command would
+have had (2 bad input or memory, 3 a bug), which ends every rank. And a rank that waits on
+its peers for ``--watchdog`` seconds (:mod:`relest_opt.parallel.watchdog`) aborts the job
+with a line naming the call and stage it waited in (exit 1).
+"""
 
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import sys
 from pathlib import Path
@@ -47,8 +59,32 @@ def register(parser: argparse.ArgumentParser) -> None:
         help="halo exchange: Isend/Irecv per neighbouring rank, or one Neighbor_alltoallv "
         "(default %(default)s)",
     )
+    parser.add_argument(
+        "--watchdog",
+        type=_seconds,
+        default=None,
+        metavar="SECONDS",
+        help="a rank that waits on the others this long ends the job with a message naming "
+        "where it waited (default 60 s, plus 1 s per 10^5 nodes, the time rank 0 may take "
+        "alone on the whole problem's error bound; 0: off)",
+    )
     arguments.options(parser)
     arguments.json_flag(parser)
+
+
+def _seconds(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not (math.isfinite(value) and value >= 0):
+        raise argparse.ArgumentTypeError(f"expected seconds >= 0, got {text!r}")
+    return value
+
+
+def watchdog_seconds(given: float | None, n: int) -> float:
+    """``--watchdog``, or its default for a graph of ``n`` nodes (its help)."""
+    return given if given is not None else 60.0 + n / 1e5
 
 
 def run(args: argparse.Namespace) -> int:
@@ -59,21 +95,79 @@ def run(args: argparse.Namespace) -> int:
             "relest-opt mpi needs mpi4py and an MPI: pip install -e '.[mpi]', then "
             "mpiexec -n 2 relest-opt mpi ..."
         ) from None
+    from relest_opt.parallel.watchdog import DEFAULT_SECONDS, Watchdog, Watched
+
+    world = MPI.COMM_WORLD
+    dog = Watchdog(world, DEFAULT_SECONDS if args.watchdog is None else args.watchdog)
+    comm = Watched(world, dog)
+    dog.start()  # the set-up's limit; the problem's own once its size is known
+    try:
+        code = _run(comm, args)
+        dog.stage = "the end of the run"
+        comm.Barrier()  # no rank left in MPI_Finalize waiting for one that stopped
+        return code
+    except Exception as exc:
+        if world.Get_size() == 1:
+            raise  # the program's own handler: its line and exit code
+        line, code = error_line(exc)
+        print(f"error: rank {world.Get_rank()} of {world.Get_size()}: {line}", file=sys.stderr,
+              flush=True)  # fmt: skip
+        world.Abort(code)  # every rank ends: none waits in a collective for this one
+        raise  # not reached
+    finally:
+        dog.stop()
+
+
+def error_line(exc: BaseException) -> tuple[str, int]:
+    """The one line and the exit code of ``exc``, as the program's handler gives them (bad
+    input 2, a bug 3); out of memory is a line of its own (2)."""
+    from relest_opt.core.errors import RelestError
+
+    if isinstance(exc, MemoryError):
+        return f"out of memory ({exc or 'MemoryError'}); use a smaller problem or more machines", 2
+    if isinstance(exc, RelestError):
+        return str(exc), 2
+    if isinstance(exc, OSError):
+        return f"{exc.strerror or exc}: {exc.filename or ''}".rstrip(": "), 2
+    return (
+        f"internal error ({type(exc).__name__}: {exc}); please report it with the command "
+        "that caused it",
+        3,
+    )
+
+
+def _run(comm: Any, args: argparse.Namespace) -> int:
     from relest_opt.bench.environment import THREAD_VARIABLES
     from relest_opt.core.record import Record
     from relest_opt.kit.tables import format_table
     from relest_opt.parallel import mpi
 
-    comm = MPI.COMM_WORLD
-    helpers.check_output(args)
-    if comm.Get_rank() == 0 and any(os.environ.get(v) != "1" for v in THREAD_VARIABLES[:2]):
+    rank, size = comm.Get_rank(), comm.Get_size()
+    source, failure = None, None
+    try:  # what each rank checks and reads alone, before any message (module text)
+        helpers.check_output(args)
+        source = _source(args, size)
+    except Exception as exc:
+        failure = error_line(exc)
+    failures = comm.allgather(failure)  # the first message: every rank learns of a refusal
+    refused = [(r, f) for r, f in enumerate(failures) if f is not None]
+    if refused:
+        if rank == 0:
+            r, (line, _) = refused[0]
+            alike = len(refused) == size and all(f == refused[0][1] for _, f in refused)
+            print(f"error: {line}" if alike else f"error: rank {r} of {size}: {line}",
+                  file=sys.stderr, flush=True)  # fmt: skip
+        return max(f[1] for _, f in refused)
+    n = source.n
+    comm.dog.seconds = watchdog_seconds(args.watchdog, n)
+    if rank == 0 and any(os.environ.get(v) != "1" for v in THREAD_VARIABLES[:2]):
         print(
             "warning: BLAS/OpenMP threads are not pinned; run with OMP_NUM_THREADS=1 "
             "OPENBLAS_NUM_THREADS=1 mpiexec ... (unpinned, 2 ranks on 2 cores measured 8x "
             "slower per iteration)",
             file=sys.stderr,
         )
-    problem = _rank_part(comm, args)
+    problem = _rank_part(comm, args, source)
     options = helpers.options_by_solver(args.option, [args.solver])[args.solver]
     solution, costs = mpi.run(comm, problem, args.solver, options, exchange=args.exchange)
     if solution is None:  # the other ranks: rank 0 reports
@@ -94,18 +188,35 @@ def run(args: argparse.Namespace) -> int:
     return code
 
 
-def _rank_part(comm: Any, args: argparse.Namespace) -> Any:
-    """This rank's part of the problem: of ``--graph`` simulated pair block by pair block
-    (never the whole problem's values), or of the file (or data set), which every rank reads
-    whole and then drops but for its own pairs."""
+def _source(args: argparse.Namespace, ranks: int) -> Any:
+    """What this rank builds alone: the graph's index arrays of ``--graph`` (its size first
+    checked against this machine's memory), or the whole problem of the file (or data set);
+    more ranks than nodes refused (:func:`relest_opt.parallel.mpi.check_ranks`)."""
     from relest_opt.graphs import index_from_spec
+    from relest_opt.parallel import mpi, sizes
+
+    mpi.check_seed(args.seed)
+    if args.graph:
+        sizes.check_fits(args.graph)
+        source = index_from_spec(args.graph)
+    elif args.measurements:
+        source = helpers.read(args.measurements, args)
+    else:
+        source = helpers.dataset(args)
+    mpi.check_ranks(ranks, source.n)
+    return source
+
+
+def _rank_part(comm: Any, args: argparse.Namespace, source: Any) -> Any:
+    """This rank's part of the problem: of ``--graph`` simulated pair block by pair block
+    (never the whole problem's values), or of the file (or data set), which every rank has
+    read whole and now drops but for its own pairs."""
     from relest_opt.parallel import mpi
 
     if args.graph:
-        index = index_from_spec(args.graph)
+        index = source
         return mpi.simulated_part(
             comm, index, args.seed, args.noise, args.partition,
             anchors=lambda truth: helpers.anchor_values(args, index.nodes, truth),
         )  # fmt: skip
-    whole = helpers.read(args.measurements, args) if args.measurements else helpers.dataset(args)
-    return mpi.part_of(comm, whole, args.partition)
+    return mpi.part_of(comm, source, args.partition)

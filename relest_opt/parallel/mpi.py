@@ -75,9 +75,28 @@ from relest_opt.core.spectral import (
     spectral_summary,
 )
 from relest_opt.kit.consensus import SYNCHRONOUS_SCHEMES, Plan, hold_rows, metropolis_weights
+from relest_opt.parallel.watchdog import stage, waitall
 
 SCHEMES = (*SYNCHRONOUS_SCHEMES, "cg")
 ANCHORED_SCHEMES = ("sigma0", "sigma-eta")  # known nodes: kit.consensus.hold_anchors
+
+
+def check_ranks(ranks: int, n: int) -> None:
+    """Refuse more ranks than nodes (every rank holds at least one node), the same on every
+    rank and before any message, so no rank waits for one that refused."""
+    if ranks > n:
+        raise InvalidProblem(
+            f"relest-opt mpi: {ranks} ranks for a graph of {n} node{'s' if n != 1 else ''}: "
+            f"every rank needs at least one node; run at most {n} (mpiexec -n {n})"
+        )
+
+
+def check_seed(seed: Any) -> None:
+    """The simulation's seed as ``Problem.simulate`` takes it (an integer >= 0, or None)."""
+    if seed is not None and (
+        isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0
+    ):
+        raise InvalidProblem(f"seed must be an integer >= 0 or None, got {seed!r}")
 
 
 def blocks(n: int, ranks: int) -> np.ndarray:
@@ -112,6 +131,7 @@ def layout(comm: Any, index: GraphIndex, method: str) -> Layout:
     rank 0 from the graph's structure and broadcast: every rank holds the same one), which
     cuts fewer edges on graphs whose numbering does not follow their geometry."""
     n, size = index.n, comm.Get_size()
+    check_ranks(size, n)
     if method == "contiguous":
         return Layout(method, np.arange(n), blocks(n, size))
     if method != "metis":
@@ -131,6 +151,11 @@ def layout(comm: Any, index: GraphIndex, method: str) -> Layout:
         raise InvalidOption(membership)
     order = np.argsort(membership, kind="stable")
     counts = np.bincount(membership, minlength=size)
+    if np.any(counts == 0):  # the same membership on every rank: every rank refuses
+        raise InvalidOption(
+            f"METIS left {int(np.sum(counts == 0))} of the {size} ranks without a node on this "
+            "graph; run fewer ranks or --partition contiguous"
+        )
     return Layout(method, order, np.concatenate([[0], np.cumsum(counts)]).astype(np.int64))
 
 
@@ -283,6 +308,7 @@ def simulated_part(
     pairs' values bit for bit (:func:`relest_opt.core.problem.simulated_pairs`), only those
     that touch the rank's nodes ever held. ``anchors(truth)``: the known nodes
     ``{label: value}`` given the true states (None: none)."""
+    check_seed(seed)
     plan_of = layout(comm, index, partition_method)
     rank = comm.Get_rank()
     _, src, dst, values, weights, truth = simulated_pairs(
@@ -481,7 +507,7 @@ def _exchange(comm: Any, part: Halo, x: np.ndarray, ext: np.ndarray, costs: Cost
         requests.append(comm.Isend(buffer, dest=q, tag=7))
         costs.messages += 1
         costs.bytes += buffer.nbytes
-    MPI.Request.Waitall(requests)
+    waitall(comm, requests)
 
 
 def _spectrum_over_ranks(
@@ -645,6 +671,7 @@ def run(
     plan_of = problem.layout
     rows = rows_of(problem, plan_of, rank)
     part = halo_of(rows, plan_of.bounds)
+    stage(comm, f"the set-up of {solver} (its spectrum, its rows)")
     _spectrum_over_ranks(comm, problem, plan_of, rows, part)  # before the options' checks
     impl, merged = checked_options(problem, solver, options)
     if exchange == "neighbourhood":
@@ -688,6 +715,7 @@ def run(
     costs = Costs()
     residuals: list[float] = []
     t, converged, diverged = 0, False, False
+    stage(comm, f"the iterations of {solver}")
     comm.Barrier()
     loop = time.perf_counter()
     zext = np.empty(k + part.halo.size) if z is not None else None
@@ -737,6 +765,7 @@ def _finish(comm, problem, impl, merged, x, t, costs, part, residuals, every, co
     from mpi4py import MPI
 
     rank, size = comm.Get_rank(), comm.Get_size()
+    stage(comm, "the check of the estimate (its gathering, residual and error bound)")
     plan_of = problem.layout
     if centre:  # mean 0, like the in-process cg
         x = x - comm.allreduce(float(x.sum()), op=MPI.SUM) / problem.n
@@ -757,6 +786,8 @@ def _finish(comm, problem, impl, merged, x, t, costs, part, residuals, every, co
         "halo": int(part.halo.size),
         # this rank's peak resident memory (Linux: KiB), the core's check included
         "peak_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
+        # the longest this rank waited in one call on the others (under the watchdog)
+        "longest_wait_s": getattr(getattr(comm, "dog", None), "longest", None),
     }
     gathered = comm.gather(info, root=0)
     if rank != 0:
@@ -776,6 +807,9 @@ def _finish(comm, problem, impl, merged, x, t, costs, part, residuals, every, co
         "seconds_per_iteration": max(g["seconds_per_iteration"] for g in gathered),
         "halo_per_rank": [g["halo"] for g in gathered],
         "peak_mib_per_rank": [round(g["peak_mib"], 1) for g in gathered],
+        "longest_wait_s_per_rank": [
+            None if g["longest_wait_s"] is None else round(g["longest_wait_s"], 3) for g in gathered
+        ],
         "load_imbalance": float(sizes.max() / sizes.mean()),
         "edge_cut": int(np.sum(owner_u != owner_v)),
     }
@@ -822,6 +856,7 @@ def _cg(
     norm_b = np.sqrt(dot(b, b))
     tol, budget = merged["tol"], iteration_cap(merged["max_iter"], problem.n)
     residuals, t, converged = [], 0, False
+    stage(comm, "the iterations of cg")
     comm.Barrier()
     loop = time.perf_counter()
     while True:

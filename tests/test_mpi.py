@@ -1,9 +1,11 @@
 """``mpiexec -n 2 relest-opt mpi`` (issue 16): the schemes as two message-passing processes
 reach the in-process iterates and the centralized optimum."""
 
+import contextlib
 import json
 import os
 import shutil
+import signal
 import subprocess
 import sys
 import time
@@ -301,3 +303,124 @@ def test_a_part_refuses_what_needs_every_pair_and_keeps_the_whole_problems_facts
     here = ro.solve(problem, "chebyshev")
     assert solution.status == here.status and solution.iterations == here.iterations
     assert solution.error_bound == pytest.approx(here.error_bound, rel=1e-9)
+
+
+# ---------------------------------------------------------------- no MPI job hangs (issue 30)
+ENV = {**os.environ, "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"}
+ENDS_WITHIN = 60  # seconds: every job below ends well within this, or the test fails
+
+
+def _ranks(n, *args, timeout=ENDS_WITHIN):
+    command = [MPIEXEC, "-n", str(n), str(BIN / "relest-opt"), "mpi", *args]
+    return subprocess.run(command, capture_output=True, text=True, timeout=timeout, env=ENV)
+
+
+def _errors(stderr):
+    return [line for line in stderr.splitlines() if line.startswith("error:")]
+
+
+@pytest.mark.parametrize(("ranks", "spec"), [(4, "path:3"), (3, "path:2"), (4, "ring:3")])
+def test_more_ranks_than_nodes_is_refused_by_every_rank_before_any_message(ranks, spec):
+    done = _ranks(ranks, "--graph", spec, "--solver", "cg")
+    assert done.returncode == 2, done.stderr
+    (line,) = _errors(done.stderr)  # one line, from rank 0, for every rank
+    assert "every rank needs at least one node" in line and "internal error" not in line
+
+
+def test_a_negative_seed_and_a_graph_too_large_for_memory_are_refused_in_one_line():
+    done = _ranks(2, "--graph", "ring:20", "--solver", "cg", "--seed", "-1")
+    assert done.returncode == 2
+    assert _errors(done.stderr) == ["error: seed must be an integer >= 0 or None, got -1"]
+    started = time.monotonic()
+    done = _ranks(2, "--graph", "ring:100000000000", "--solver", "cg")
+    assert done.returncode == 2 and time.monotonic() - started < 30  # from the spec: no build
+    (line,) = _errors(done.stderr)
+    assert "has 1e+11 nodes" in line and "this machine has" in line and "GiB" in line
+
+
+FAILING_RANK = """
+import sys
+from mpi4py import MPI
+from relest_opt.cli import app
+from relest_opt.parallel import mpi
+kind = {"bug": RuntimeError("a bug on one rank"), "memory": MemoryError()}[sys.argv[1]]
+if MPI.COMM_WORLD.Get_rank() == 1:  # this rank fails; rank 0 goes on into cg's collectives
+    def failing(*args, **kwargs):
+        raise kind
+    mpi._cg = failing
+sys.exit(app.main(["mpi", "--graph", "grid:20:20", "--solver", "cg"]))
+"""
+
+
+@pytest.mark.parametrize(
+    ("kind", "code", "message"),
+    [
+        ("bug", 3, "internal error (RuntimeError: a bug on one rank)"),
+        ("memory", 2, "out of memory"),
+    ],
+)
+def test_an_exception_on_one_rank_ends_the_whole_job(tmp_path, kind, code, message):
+    script = tmp_path / "failing.py"
+    script.write_text(FAILING_RANK)
+    done = subprocess.run([MPIEXEC, "-n", "2", sys.executable, str(script), kind],
+                          capture_output=True, text=True, timeout=ENDS_WITHIN, env=ENV)  # fmt: skip
+    assert done.returncode == code, done.stderr
+    (line,) = _errors(done.stderr)
+    assert line.startswith("error: rank 1 of 2: ") and message in line
+
+
+def _children(pid):
+    found = []
+    for proc in Path("/proc").iterdir():
+        try:
+            if (
+                proc.name.isdigit()
+                and int((proc / "stat").read_text().rsplit(")", 1)[1].split()[1]) == pid
+            ):
+                found.append(int(proc.name))
+        except (OSError, ValueError, IndexError):
+            pass
+    return found
+
+
+def test_a_stopped_rank_ends_the_job_by_the_watchdog_of_the_others():
+    """SIGSTOP one of two ranks mid-run: the other, waiting on it, aborts the whole job after
+    --watchdog 3 s, in one line naming where it waited."""
+    command = [MPIEXEC, "-n", "2", str(BIN / "relest-opt"), "mpi", "--graph", "grid:100:100",
+               "--solver", "sigma0", "-o", "max_iter=100000000", "-o", "tol=1e-300",
+               "--watchdog", "3"]  # fmt: skip
+    job = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                           env=ENV)  # fmt: skip
+    ranks, deadline = [], time.monotonic() + 30
+    try:
+        while len(ranks) < 2 and time.monotonic() < deadline:  # mpiexec -> proxy -> ranks
+            ranks = [r for proxy in _children(job.pid) for r in _children(proxy)]
+            time.sleep(0.2)
+        assert len(ranks) == 2, "the ranks did not start"
+        time.sleep(3)  # into the run
+        assert job.poll() is None, job.communicate()
+        os.kill(ranks[1], signal.SIGSTOP)
+        stopped = time.monotonic()
+        _, stderr = job.communicate(timeout=20)
+        assert time.monotonic() - stopped < 20
+    finally:
+        for pid in ranks:
+            with contextlib.suppress(OSError):
+                os.kill(pid, signal.SIGCONT)
+        if job.poll() is None:
+            job.kill()
+            job.communicate()
+    assert job.returncode == 1, stderr
+    (line,) = _errors(stderr)
+    assert "heard nothing from the other ranks for 3 s (waiting in MPI " in line
+    assert "--watchdog SECONDS" in line
+    time.sleep(1)
+    assert not any(_running(pid) for pid in ranks)  # the stopped one too
+
+
+def _running(pid):
+    """Whether ``pid`` is a process that has not ended (a zombie has)."""
+    try:
+        return (Path("/proc") / str(pid) / "stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+    except (OSError, IndexError):
+        return False

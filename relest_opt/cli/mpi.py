@@ -99,7 +99,7 @@ def run(args: argparse.Namespace) -> int:
 
     world = MPI.COMM_WORLD
     dog = Watchdog(world, DEFAULT_SECONDS if args.watchdog is None else args.watchdog)
-    comm = Watched(world, dog)
+    comm = world if args.watchdog == 0 else Watched(world, dog)  # 0: off, the plain comm
     dog.start()  # the set-up's limit; the problem's own once its size is known
     try:
         code = _run(comm, args)
@@ -113,7 +113,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"error: rank {world.Get_rank()} of {world.Get_size()}: {line}", file=sys.stderr,
               flush=True)  # fmt: skip
         world.Abort(code)  # every rank ends: none waits in a collective for this one
-        raise  # not reached
+        os._exit(code)  # where MPI_Abort returns (seen with mpich): end this rank all the same
     finally:
         dog.stop()
 
@@ -158,8 +158,9 @@ def _run(comm: Any, args: argparse.Namespace) -> int:
             print(f"error: {line}" if alike else f"error: rank {r} of {size}: {line}",
                   file=sys.stderr, flush=True)  # fmt: skip
         return max(f[1] for _, f in refused)
-    n = source.n
-    comm.dog.seconds = watchdog_seconds(args.watchdog, n)
+    dog = getattr(comm, "dog", None)
+    if dog is not None:
+        dog.seconds = watchdog_seconds(args.watchdog, source.n)
     if rank == 0 and any(os.environ.get(v) != "1" for v in THREAD_VARIABLES[:2]):
         print(
             "warning: BLAS/OpenMP threads are not pinned; run with OMP_NUM_THREADS=1 "

@@ -20,6 +20,7 @@ an iteration resolves: docs/your-data.md).
 
 from __future__ import annotations
 
+import os
 import sys
 import threading
 import time
@@ -69,6 +70,7 @@ class Watchdog:
             flush=True,
         )
         self.comm.Abort(self.code)
+        os._exit(self.code)  # where MPI_Abort returns (seen with mpich): this rank ends
 
     def enter(self, call: str) -> None:
         self.call = call
@@ -87,8 +89,14 @@ class Watched:
     not defined here is the communicator's own, called under the watch."""
 
     def __init__(self, comm: Any, dog: Watchdog) -> None:
-        self.comm, self.dog = comm, dog
-        self._value = None  # the one-number buffer of allreduce, made on first use
+        import numpy as np
+        from mpi4py import MPI
+
+        self.comm, self.dog, self._mpi = comm, dog, MPI
+        # the one-number buffers of allreduce and the ops it sends as a buffer
+        self._float, self._int = np.empty(1, dtype=np.float64), np.empty(1, dtype=np.int64)
+        self._ops = (MPI.SUM, MPI.MIN, MPI.MAX, MPI.LAND)
+        self.Isend, self.Irecv = comm.Isend, comm.Irecv  # they return at once: not watched
 
     def __getattr__(self, name: str) -> Any:
         attribute = getattr(self.comm, name)
@@ -97,8 +105,6 @@ class Watched:
         return self._watched(name, attribute)
 
     def _watched(self, name: str, method: Any) -> Any:
-        from mpi4py import MPI
-
         pickled = name[0].islower()  # bcast, gather, allgather...: no GIL released inside
 
         def call(*args: Any, **kwargs: Any) -> Any:
@@ -110,23 +116,24 @@ class Watched:
                 result = method(*args, **kwargs)
             finally:
                 dog.leave()
-            return Watched(result, dog) if isinstance(result, MPI.Comm) else result
+            return Watched(result, dog) if isinstance(result, self._mpi.Comm) else result
 
         return call
 
     def allreduce(self, value: Any, op: Any = None) -> Any:
         """``comm.allreduce(value, op)``; one float, int or bool by a buffer ``Allreduce``."""
-        import numpy as np
-        from mpi4py import MPI
-
+        MPI = self._mpi
         op = MPI.SUM if op is None else op
         kind = type(value)
-        if kind not in (float, int, bool) or op not in (MPI.SUM, MPI.MIN, MPI.MAX, MPI.LAND):
-            return self._watched("allreduce", self.comm.allreduce)(value, op=op)
         if kind is float:
-            buffer, datatype = np.array([value], dtype=np.float64), MPI.DOUBLE
+            buffer, datatype = self._float, MPI.DOUBLE
+        elif kind is int or kind is bool:
+            buffer, datatype = self._int, MPI.INT64_T
         else:
-            buffer, datatype = np.array([value], dtype=np.int64), MPI.INT64_T
+            return self._watched("allreduce", self.comm.allreduce)(value, op=op)
+        if op not in self._ops:
+            return self._watched("allreduce", self.comm.allreduce)(value, op=op)
+        buffer[0] = value
         dog = self.dog
         dog.enter("allreduce")
         try:
@@ -137,12 +144,10 @@ class Watched:
         return bool(result) if kind is bool else result
 
     def Waitall(self, requests: list) -> None:  # MPI's name
-        from mpi4py import MPI
-
         dog = self.dog
         dog.enter("Waitall (halo exchange)")
         try:
-            MPI.Request.Waitall(requests)
+            self._mpi.Request.Waitall(requests)
         finally:
             dog.leave()
 

@@ -127,7 +127,7 @@ class Watched:
         kind = type(value)
         if kind is float:
             buffer, datatype = self._float, MPI.DOUBLE
-        elif kind is int or kind is bool:
+        elif (kind is int and -(2**63) <= value < 2**63) or kind is bool:
             buffer, datatype = self._int, MPI.INT64_T
         else:
             return self._watched("allreduce", self.comm.allreduce)(value, op=op)

@@ -424,3 +424,17 @@ def _running(pid):
         return (Path("/proc") / str(pid) / "stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
     except (OSError, IndexError):
         return False
+
+
+def test_a_specs_size_is_read_before_it_is_built_and_checked_against_the_memory():
+    from relest_opt.parallel import sizes
+
+    assert sizes.spec_size("ring:100000000000") == (10**11, 10**11)
+    assert sizes.spec_size("grid:3:4") == (12, 17) == (index_from_spec("grid:3:4").n, 17)
+    assert sizes.spec_size("complete:10") == (10, 45) and sizes.spec_size("grid:5")[0] == 25
+    assert sizes.spec_size("paper-regular8") is None and sizes.spec_size("nope:3") is None
+    sizes.check_fits("grid:1000:1000", ranks_here=2, memory=2**30)  # 0.3 GiB each: fits
+    with pytest.raises(
+        ro.RelestError, match=r"needs at least 14 GiB on each of the 2 ranks.*has 16 GiB"
+    ):
+        sizes.check_fits("ring:100000000", ranks_here=2, memory=16 * 2**30)

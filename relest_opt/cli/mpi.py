@@ -107,8 +107,12 @@ def run(args: argparse.Namespace) -> int:
         comm.Barrier()  # no rank left in MPI_Finalize waiting for one that stopped
         return code
     except Exception as exc:
-        if world.Get_size() == 1:
-            raise  # the program's own handler: its line and exit code
+        if world.Get_size() == 1:  # the program's own handler: its line and exit code
+            if isinstance(exc, MemoryError):
+                from relest_opt.core.errors import InvalidProblem
+
+                raise InvalidProblem(error_line(exc)[0]) from None
+            raise
         line, code = error_line(exc)
         print(f"error: rank {world.Get_rank()} of {world.Get_size()}: {line}", file=sys.stderr,
               flush=True)  # fmt: skip

@@ -42,6 +42,11 @@ stopped when ``||r|| / ||b|| <= tol`` (the core's relative residual), shifted to
 the in-process ``cg``. Others are refused. Known nodes (``problem.anchored``): ``sigma0`` and
 ``sigma-eta``, whose anchored agents hold their values (``kit.consensus.hold_anchors``); the
 residual is then taken over the free agents' rows, as the core does.
+
+No run hangs: more ranks than nodes and a bad seed are refused by every rank before any
+message (:func:`check_ranks`, :func:`check_seed`); ``comm`` may be a
+:class:`relest_opt.parallel.watchdog.Watched` communicator, whose watchdog ends the job when a
+rank waits on the others too long (the run names its stages for the watchdog's message).
 """
 
 from __future__ import annotations

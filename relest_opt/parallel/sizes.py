@@ -112,10 +112,11 @@ def check_fits(spec: str, ranks_here: int | None = None, memory: int | None = No
     if need <= memory:
         return
     on = f" on each of the {ranks_here} ranks on this machine" if ranks_here > 1 else ""
+    fewer = " or fewer ranks per machine" if ranks_here > 1 else ""
     raise InvalidProblem(
         f"graph {spec!r} has {_count(nodes)} nodes and at least {_count(edges)} edges: its "
         f"structure alone needs at least {_gib(each)}{on}, and this machine has "
-        f"{_gib(memory)} of memory; use a smaller graph or fewer ranks per machine"
+        f"{_gib(memory)} of memory; use a smaller graph{fewer}"
     )
 
 

@@ -20,6 +20,7 @@ an iteration resolves: docs/your-data.md).
 
 from __future__ import annotations
 
+import contextlib
 import os
 import sys
 import threading
@@ -61,14 +62,15 @@ class Watchdog:
 
     def abort(self, waited: float) -> None:
         rank, size = self.comm.Get_rank(), self.comm.Get_size()
-        print(
-            f"error: rank {rank} of {size} heard nothing from the other ranks for {waited:.0f} s "
-            f"(waiting in MPI {self.call} during {self.stage}): a rank stopped, died or hangs; "
-            f"aborting the job (--watchdog SECONDS sets the limit, "
-            f"{self.seconds:g} s here; 0 turns it off)",
-            file=sys.stderr,
-            flush=True,
-        )
+        with contextlib.suppress(OSError, ValueError):  # no stderr: abort all the same
+            print(
+                f"error: rank {rank} of {size} heard nothing from the other ranks for "
+                f"{waited:.0f} s (waiting in MPI {self.call} during {self.stage}): a rank "
+                f"stopped, died or hangs; aborting the job (--watchdog SECONDS sets the limit, "
+                f"{self.seconds:g} s here; 0 turns it off)",
+                file=sys.stderr,
+                flush=True,
+            )
         self.comm.Abort(self.code)
         os._exit(self.code)  # where MPI_Abort returns (seen with mpich): this rank ends
 

@@ -385,7 +385,8 @@ def _children(pid):
 
 def test_a_stopped_rank_ends_the_job_by_the_watchdog_of_the_others():
     """SIGSTOP one of two ranks mid-run: the other, waiting on it, aborts the whole job after
-    --watchdog 3 s, in one line naming where it waited."""
+    --watchdog 3 s, in one line naming where it waited. (The watch starts once MPI has
+    started: a rank stopped inside MPI_Init is not seen.)"""
     command = [MPIEXEC, "-n", "2", str(BIN / "relest-opt"), "mpi", "--graph", "grid:100:100",
                "--solver", "sigma0", "-o", "max_iter=100000000", "-o", "tol=1e-300",
                "--watchdog", "3"]  # fmt: skip
@@ -397,7 +398,9 @@ def test_a_stopped_rank_ends_the_job_by_the_watchdog_of_the_others():
             ranks = [r for proxy in _children(job.pid) for r in _children(proxy)]
             time.sleep(0.2)
         assert len(ranks) == 2, "the ranks did not start"
-        time.sleep(3)  # into the run
+        while time.monotonic() < deadline and not all(_threads(r) >= 3 for r in ranks):
+            time.sleep(0.2)  # MPI started (its progress thread) and the watchdog's thread
+        time.sleep(2)  # into the run
         assert job.poll() is None, job.communicate()
         os.kill(ranks[1], signal.SIGSTOP)
         stopped = time.monotonic()
@@ -416,6 +419,13 @@ def test_a_stopped_rank_ends_the_job_by_the_watchdog_of_the_others():
     assert "--watchdog SECONDS" in line
     time.sleep(1)
     assert not any(_running(pid) for pid in ranks)  # the stopped one too
+
+
+def _threads(pid):
+    try:
+        return len(list((Path("/proc") / str(pid) / "task").iterdir()))
+    except OSError:
+        return 0
 
 
 def _running(pid):

@@ -312,17 +312,20 @@ def test_foreign_or_damaged_files_are_refused_and_left_untouched(tmp_path):
 
 
 def test_the_store_path_is_a_plain_file_path(tmp_path, monkeypatch):
+    from relest_opt.cli import main
+
     monkeypatch.chdir(tmp_path)
-    for name in (":memory:", "file::memory:"):
-        ResultStore(name).add(Record("s", key="k", sweep="s", status="converged"))
-        assert (tmp_path / name).is_file() and len(ResultStore(name)) == 1
     foreign = tmp_path / "other.db"
     with sqlite3.connect(foreign) as db:
         db.execute("CREATE TABLE people (name TEXT)")
-    ResultStore(f"file:{foreign}")  # a relative path that starts 'file:', not the database
-    assert (tmp_path / f"file:{foreign}").is_file()
+    for name in (":memory:", "file::memory:", f"file:{foreign}", "FILE:x.db"):
+        with pytest.raises(InvalidStore, match="not an SQLite URI"):
+            ResultStore(name)  # refused: it made a folder tree named 'file:' before
+    assert [p.name for p in tmp_path.iterdir()] == ["other.db"]
     tables = sqlite3.connect(foreign).execute("SELECT name FROM sqlite_master").fetchall()
     assert tables == [("people",)]  # the foreign database got no relest-opt tables
+    assert main(["bench", "quick", "--store", f"file:{foreign}"]) == 2
+    assert [p.name for p in tmp_path.iterdir()] == ["other.db"]
 
 
 def test_a_store_is_absent_or_complete_whenever_creation_stops(tmp_path, monkeypatch):

@@ -15,6 +15,7 @@ bench holds; a claim whose process died (same host) or whose time ran out is tak
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import socket
@@ -25,7 +26,7 @@ from collections.abc import Callable, Iterable, Iterator, Mapping
 from pathlib import Path
 from typing import Any
 
-from relest_opt.core.errors import RelestError
+from relest_opt.core.errors import CannotWrite, RelestError
 from relest_opt.core.record import Record, json_default
 
 FORMAT = "relest-opt results"
@@ -66,8 +67,15 @@ class ResultStore:
     """
 
     def __init__(self, path: str | Path) -> None:
+        if isinstance(path, str) and (path.lower().startswith("file:") or path == ":memory:"):
+            raise InvalidStore(
+                f"--store {path}: a results store is a plain file path, not an SQLite URI "
+                f"(this would make a folder named {path.split('/')[0]!r}); give the path "
+                "itself, e.g. /some/dir/results.sqlite"
+            )
         self.path = Path(path)  # a plain file path, never an SQLite URI or ':memory:'
-        self.unreadable = 0  # records the last records() call could not read
+        self.unreadable = 0  # records the last records() or keys() call could not read
+        self.unreadable_ids: list[str] = []  # their keys (their row numbers where keyless)
         if not self.path.exists():
             self._create_atomically()
         _check_header(self.path)
@@ -210,7 +218,7 @@ class ResultStore:
                 return
             except sqlite3.OperationalError as exc:
                 if "locked" not in str(exc) and "busy" not in str(exc):
-                    raise
+                    raise _cannot_write(self.path, exc) from None
                 if time.monotonic() > deadline:
                     raise InvalidStore(
                         f"{self.path} stayed locked by another process for {LOCK_PATIENCE:g} "
@@ -232,9 +240,16 @@ class ResultStore:
 
     def keys(self) -> set[str]:
         """The keys of the runs stored readably: a run whose record cannot be read counts as
-        not done, so a resumed sweep redoes it."""
-        rows = self._db.execute("SELECT key, record FROM runs")
-        return {key for key, text in rows if _parse(text) is not None}
+        not done, so a resumed sweep redoes it (:attr:`unreadable_ids` names them)."""
+        rows = self._db.execute("SELECT rowid, key, record FROM runs").fetchall()
+        parsed = self._parsed(rows)
+        return {key for (_, key, _), record in zip(rows, parsed, strict=True) if record}
+
+    def check_writable(self) -> None:
+        """Refuse, before any run, a store that cannot be written (a read-only file or file
+        system): one harmless write, committed."""
+        same = "INSERT OR REPLACE INTO meta VALUES ('format', ?)"
+        self._write((same, [FORMAT]))
 
     def records(self, sweep: str | None = None) -> list[Record]:
         """Every readable record (of one sweep when given), in the order they finished;
@@ -243,12 +258,24 @@ class ResultStore:
         if sweep is not None:
             query += " WHERE sweep = ? OR key IN (SELECT key FROM members WHERE sweep = ?)"
             args = (sweep, sweep)
+        query = query.replace("SELECT record", "SELECT rowid, key, record")
         rows = self._read(query + " ORDER BY rowid", args)
         if rows is None:  # an older store without the members table
-            rows = self._db.execute("SELECT record FROM runs WHERE sweep = ?", (sweep,)).fetchall()
-        parsed = [_parse(text) for (text,) in rows]
-        self.unreadable = sum(record is None for record in parsed)
-        return [record for record in parsed if record is not None]
+            older = "SELECT rowid, key, record FROM runs WHERE sweep = ?"
+            rows = self._db.execute(older, (sweep,)).fetchall()
+        return [record for record in self._parsed(rows) if record is not None]
+
+    def _parsed(self, rows: list[Any]) -> list[Record | None]:
+        """Each ``(rowid, key, record)`` row's record, None where unreadable (counted in
+        :attr:`unreadable`, named in :attr:`unreadable_ids`)."""
+        parsed = [_parse(text) for _, _, text in rows]
+        self.unreadable_ids = [
+            key if isinstance(key, str) else f"row {rowid}"
+            for (rowid, key, _), record in zip(rows, parsed, strict=True)
+            if record is None
+        ]
+        self.unreadable = len(self.unreadable_ids)
+        return parsed
 
     def _read(self, query: str, args: tuple[Any, ...] = ()) -> list[Any] | None:
         """Rows of ``query``; ``None`` where a table added to format 1 is missing."""
@@ -290,10 +317,38 @@ def _alive(claim: Any, host: str, now: float) -> bool:
     return True
 
 
+def _cannot_write(path: Path, exc: sqlite3.OperationalError) -> Exception:
+    """What a failed write says: no space, a read-only store, or SQLite's own error."""
+    text = str(exc)
+    if "full" in text:  # SQLITE_FULL: "database or disk is full"
+        return CannotWrite(
+            f"no space left on the device to write {path}; the write was rolled back and the "
+            "store keeps every run finished before: free space, then run the same command "
+            "again to resume"
+        )
+    if "readonly" in text or "read-only" in text:  # SQLITE_READONLY
+        return CannotWrite(
+            f"{path} cannot be written (a read-only file or file system); pass a writable "
+            "--store path (copy this one there to keep its runs)"
+        )
+    return InvalidStore(f"{path}: SQLite could not write the store ({text})")
+
+
 def _connect(path: Path) -> sqlite3.Connection:
-    """An SQLite connection to the file at ``path`` taken literally (no URI, no ':memory:')."""
+    """An SQLite connection to the file at ``path`` taken literally (no URI, no ':memory:');
+    text that is not UTF-8 comes back as bytes (a record that cannot be read), not as an
+    error that stops every read."""
     uri = "file:" + urllib.parse.quote(str(path.resolve())) + "?mode=rwc"
-    return sqlite3.connect(uri, uri=True, timeout=LOCK_WAIT)
+    db = sqlite3.connect(uri, uri=True, timeout=LOCK_WAIT)
+    db.text_factory = _text
+    return db
+
+
+def _text(raw: bytes) -> str | bytes:
+    try:
+        return raw.decode("utf-8")
+    except UnicodeDecodeError:
+        return raw
 
 
 def _create_schema(db: sqlite3.Connection) -> None:
@@ -319,12 +374,50 @@ EXTRA_TABLES = (
 
 
 def _parse(text: Any) -> Record | None:
-    """A stored record, or None when its text is not one (a damaged row)."""
+    """A stored record, or None when its text is not one (a damaged row: not UTF-8, not
+    JSON, or a field of the wrong type)."""
+    if not isinstance(text, str):
+        return None
     try:
         data = json.loads(text)
-        return Record.from_dict(data) if isinstance(data, dict) and "solver" in data else None
+    except ValueError:
+        return None
+    if not isinstance(data, dict) or not isinstance(data.get("solver"), str):
+        return None
+    if not all(_typed(data[f.name], f.type) for f in RECORD_FIELDS if f.name in data):
+        return None
+    try:
+        return Record.from_dict(data)
     except (TypeError, ValueError):
         return None
+
+
+RECORD_FIELDS = dataclasses.fields(Record)
+_TYPES: dict[str, tuple[type, ...]] = {
+    "str": (str,),
+    "int": (int,),
+    "float": (int, float),
+    "bool": (bool,),
+    "None": (type(None),),
+    "dict": (dict,),
+    "list": (list,),
+    "Any": (object,),
+}
+
+
+def _typed(value: Any, annotation: Any) -> bool:
+    """Whether a stored field's value has its Record annotation's type (``float | None``,
+    ``list[float] | None``: a list's items too); a bool is no number here."""
+    for part in str(annotation).split("|"):
+        base, _, item = part.strip().partition("[")
+        allowed = _TYPES.get(base, (object,))
+        if isinstance(value, bool) and bool not in allowed and object not in allowed:
+            continue
+        if isinstance(value, allowed):
+            if base == "list" and item.startswith("float"):
+                return all(_typed(v, "float") for v in value)
+            return True
+    return False
 
 
 def _column(value: Any) -> Any:

@@ -9,7 +9,8 @@ module and one line here.
 
 Exit codes: 0 the job succeeded; 1 it ran and failed (a solve that did not converge, a check
 or a gate that failed, a reader that went away); 2 bad input, refused with a one-line
-``error: ...`` before any work; 3 a bug, still one line, never a traceback.
+``error: ...`` before any work; 3 a bug, still one line, never a traceback; 130 interrupted
+(Ctrl-C), one line saying what was kept and how to resume.
 """
 
 from __future__ import annotations
@@ -57,6 +58,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except RelestError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        print(interrupted(args), file=sys.stderr)
+        return 130
     except BrokenPipeError:  # the reader went away (relest-opt ... | head): stop quietly
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 1
@@ -70,6 +74,19 @@ def main(argv: Sequence[str] | None = None) -> int:
             file=sys.stderr,
         )
         return 3
+
+
+def interrupted(args: argparse.Namespace) -> str:
+    """The line Ctrl-C prints: what was kept and how to go on. A store keeps every finished
+    run (each is committed as it ends), so the same command resumes; files are written whole
+    or not at all, so none was left half-written."""
+    store = getattr(args, "store", None)
+    if store:
+        return (
+            f"interrupted: {store} keeps every run that finished; run the same command again "
+            "to resume (finished runs are not redone)"
+        )
+    return "interrupted: no file was left half-written; run the same command again to start over"
 
 
 def command_modules() -> list[ModuleType]:

@@ -102,6 +102,9 @@ def _run(definition: Any, store: Any, execute: Any, args: argparse.Namespace) ->
     total = len(definition.tasks())
     waiting = pending(definition, store, retry=args.retry)
     todo = len(waiting)
+    helpers.unreadable(store)
+    if todo:
+        store.check_writable()  # a read-only store is refused before the first run
     helpers.log(
         f"sweep {definition.name} ({definition.source}): {total} runs, {total - todo} already "
         f"in {store.path}, {todo} to do"

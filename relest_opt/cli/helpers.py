@@ -135,11 +135,33 @@ def options_by_solver(entries: Sequence[str], solvers: Sequence[str]) -> dict[st
 
 # ---------------------------------------------------------------------- files
 def check_output(args: argparse.Namespace) -> None:
-    """Refuse an ``--output`` that cannot be written as a file, before any work."""
-    if args.output and Path(args.output).is_dir():
+    """Refuse an ``--output`` that cannot be written as a file, or that is (or, through a
+    link, resolves to) an input file, before any work."""
+    if not args.output:
+        return
+    output = Path(args.output)
+    if output.is_dir():
         raise UsageError(f"--output {args.output} is a directory; give a file path")
-    if args.output and any(p.exists() and not p.is_dir() for p in Path(args.output).parents):
+    if any(p.exists() and not p.is_dir() for p in output.parents):
         raise UsageError(f"--output {args.output}: a folder on its path is a file")
+    for option in ("measurements", "store"):
+        given = getattr(args, option, None)
+        if given and _same_file(output, Path(given)):
+            raise UsageError(
+                f"--output {args.output} is the input file --{option} {given}; writing the "
+                "estimate there would replace it: give another path"
+            )
+
+
+def _same_file(a: Path, b: Path) -> bool:
+    """Whether two paths name one file: the same path once links are resolved, or (both
+    existing) the same inode, as a hard link is."""
+    if os.path.realpath(a) == os.path.realpath(b):
+        return True
+    try:
+        return os.path.samefile(a, b)
+    except OSError:
+        return False
 
 
 def write_estimate(path: Path, problem: Problem, x: Any) -> None:
@@ -158,14 +180,16 @@ def write_estimate(path: Path, problem: Problem, x: Any) -> None:
 
 
 def write_rows(path: Path, header: Sequence[str], rows: Any) -> None:
-    """A CSV file written whole or not at all (a partial file, then renamed)."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    partial = path.with_name(f".{path.name}.partial")
-    with partial.open("w", newline="") as handle:
+    """A CSV file written whole or not at all, never through a link
+    (:func:`relest_opt.core.files.write_whole`)."""
+    from relest_opt.core.files import write_whole
+
+    def write(handle: Any) -> None:
         writer = csv.writer(handle)
         writer.writerow(header)
         writer.writerows(rows)
-    partial.replace(path)
+
+    write_whole(path, write)
 
 
 def out_folder(args: argparse.Namespace) -> Path:
@@ -185,6 +209,19 @@ def print_json(payload: dict[str, Any]) -> None:
 def log(text: str) -> None:
     """A progress line on stderr."""
     print(text, file=sys.stderr, flush=True)
+
+
+def unreadable(store: Any) -> None:
+    """Name the records the store's last read skipped (damaged: not UTF-8, not JSON, a field
+    of the wrong type), on stderr."""
+    ids = store.unreadable_ids
+    if ids:
+        more = f" and {len(ids) - 5} more" if len(ids) > 5 else ""
+        log(
+            f"warning: {len(ids)} record(s) in {store.path} could not be read and were skipped: "
+            f"{', '.join(map(str, ids[:5]))}{more}; rerunning their sweep with relest-opt bench "
+            "redoes them"
+        )
 
 
 def wrote(paths: Sequence[Path]) -> int:
@@ -223,6 +260,8 @@ def sweep_records(definition: Any, store_path: str) -> list[Record]:
     store = ResultStore(store_path)
     tasks = definition.tasks()
     log(f"{definition.name}: {len(tasks)} runs into {store.path}")
+    if {task.key for task in tasks} - store.keys():
+        store.check_writable()  # a read-only store is refused before the first run
     done = 0
 
     def progress(record: Record) -> None:

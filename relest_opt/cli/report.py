@@ -32,6 +32,7 @@ def run(args: argparse.Namespace) -> int:
         raise helpers.UsageError(f"no results store at {args.store}; run relest-opt bench first")
     store = ResultStore(args.store)
     paths = performance.write(Path(args.out), store, sweep=args.sweep)
+    helpers.unreadable(store)
     if args.html:
         from relest_opt.reports.html import write_html
 

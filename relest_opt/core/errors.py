@@ -2,7 +2,8 @@
 
 Every bad input is refused with :class:`InvalidProblem` (a ``ValueError``) before any work
 starts; its message names the problem and how to fix it. Failures that happen while a solver
-runs are :class:`SolverFailed`; a solver whose package is missing is :class:`SolverUnavailable`.
+runs are :class:`SolverFailed`; a solver whose package is missing is :class:`SolverUnavailable`;
+a file or store that cannot be written (no space, read-only) is :class:`CannotWrite`.
 """
 
 from __future__ import annotations
@@ -30,6 +31,11 @@ class SolverUnavailable(RelestError):
 
 class SolverFailed(RelestError):
     """A solver backend raised or crashed while building or solving."""
+
+
+class CannotWrite(RelestError):
+    """A file or store that cannot be written as asked: no space left on its device, a
+    read-only file system, an output that is one of the inputs."""
 
 
 class RelestWarning(UserWarning):

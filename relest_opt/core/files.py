@@ -16,29 +16,51 @@
   Other lines (``FIX``, ``EQUIV``, landmarks, 3-D types) are skipped and counted in
   ``problem.origin["skipped"]``.
 
+Files are UTF-8 text (a leading byte-order mark is read as such). Numbers are ASCII decimals
+(``-1.5``, ``2e-3``; no ``1_000``, no other digits), pose ids plain integers; a file that
+would read as something other than what it says is refused: a repeated header column, a
+second ``VERTEX`` line for one pose, a pose line of the other format (a TORO line in a file
+read as g2o: pass ``format="toro"``), a pose line with more numbers than its type takes.
 Every refusal names the file and line. Parsing is a pass over the lines (I/O bound) into
 :class:`Measurements` (arrays and labels); ``Problem.read`` builds the problem from them
 (``Problem.from_arrays``), so this module sits below the problem and imports nothing of it.
+
+Files the commands write go through :func:`write_whole`: written whole or not at all, never
+through a link.
 """
 
 from __future__ import annotations
 
+import codecs
+import contextlib
 import csv
+import errno
 import math
+import os
+import re
+import stat
+import tempfile
 from collections import Counter
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import IO, Any
 
 import numpy as np
 
-from relest_opt.core.errors import InvalidProblem
+from relest_opt.core.errors import CannotWrite, InvalidProblem
 
 CSV_COLUMNS = ("i", "j", "value")
 POSE_VERTICES = {"VERTEX_SE2": "g2o", "VERTEX2": "toro"}
 POSE_EDGES = {"EDGE_SE2": "g2o", "EDGE2": "toro"}
 FORMATS = ("csv", "g2o", "toro")
+# what a number or a pose id may look like: ASCII only (float() also takes 1_000 and other
+# scripts' digits), so a file reads as the numbers it shows
+NUMBER = re.compile(r"[+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?", re.ASCII)
+NON_FINITE = re.compile(r"[+-]?(?:inf|infinity|nan)", re.ASCII | re.IGNORECASE)
+INTEGER = re.compile(r"[+-]?\d+", re.ASCII)
+LABEL_INTEGER = re.compile(r"0|-?[1-9]\d*", re.ASCII)  # labels as integers: written as one
+INT64 = 2**63
 
 
 @dataclass(frozen=True)
@@ -73,7 +95,7 @@ def parse(
         raise InvalidProblem(f"format must be one of {', '.join(FORMATS)}, got {kind!r}")
     if kind == "csv":
         return _read_csv(path)
-    return _read_pose_graph(path, coordinate, frame)
+    return _read_pose_graph(path, kind, coordinate, frame)
 
 
 def _guess(path: Path) -> str:
@@ -91,12 +113,18 @@ def _guess(path: Path) -> str:
 
 # ---------------------------------------------------------------------- CSV
 def _read_csv(path: Path) -> Measurements:
-    with path.open(newline="") as handle:
-        rows = csv.reader(handle)
+    rows = csv.reader(_text(path))
+    try:
         header = next(rows, None)
         if header is None:
             raise InvalidProblem(f"{path} is empty: write a header i,j,value[,weight]")
         columns = [name.strip() for name in header]
+        twice = sorted(name for name, count in Counter(columns).items() if count > 1)
+        if twice:
+            raise InvalidProblem(
+                f"{path}, line 1: the header {','.join(columns)!r} names column(s) "
+                f"{', '.join(map(repr, twice))} more than once"
+            )
         missing = [name for name in CSV_COLUMNS if name not in columns]
         if missing:
             raise InvalidProblem(
@@ -105,15 +133,16 @@ def _read_csv(path: Path) -> Measurements:
             )
         at = {name: columns.index(name) for name in (*CSV_COLUMNS, "weight") if name in columns}
         src, dst, values, weights = [], [], [], []
-        for line, row in enumerate(rows, start=2):
+        for row in rows:
+            line = rows.line_num
             if not row or not any(cell.strip() for cell in row):
                 continue
             if len(row) != len(columns):
                 raise InvalidProblem(
                     f"{path}, line {line}: {len(row)} fields, the header has {len(columns)}"
                 )
-            src.append(row[at["i"]].strip())
-            dst.append(row[at["j"]].strip())
+            src.append(_label(path, line, "i", row[at["i"]]))
+            dst.append(_label(path, line, "j", row[at["j"]]))
             values.append(_number(path, line, "value", row[at["value"]]))
             if "weight" in at:
                 weight = _number(path, line, "weight", row[at["weight"]])
@@ -126,6 +155,8 @@ def _read_csv(path: Path) -> Measurements:
                 raise InvalidProblem(
                     f"{path}, line {line}: node {src[-1]!r} measured against itself"
                 )
+    except csv.Error as exc:  # a NUL byte, a field over csv's limit, a bad quote
+        raise InvalidProblem(f"{path}, line {rows.line_num}: {exc}") from None
     if not src:
         raise InvalidProblem(f"{path} has a header but no measurements")
     labels, index = _labels(src + dst)
@@ -140,49 +171,82 @@ def _read_csv(path: Path) -> Measurements:
     )
 
 
+def _label(path: Path, line: int, what: str, text: str) -> str:
+    label = text.strip()
+    if not label:
+        raise InvalidProblem(f"{path}, line {line}: node {what} is empty")
+    return label
+
+
 def _labels(raw: list[str]) -> tuple[list[Any], np.ndarray]:
-    """Sorted distinct labels (integers when every label is one) and each entry's index."""
-    try:
-        numbers = np.array([int(label) for label in raw], dtype=np.int64)
-    except ValueError:
-        labels, inverse = np.unique(np.array(raw, dtype=object).astype(str), return_inverse=True)
+    """Sorted distinct labels and each entry's index: integers when every label is written as
+    a 64-bit integer (``7``, ``-3``; not ``07``, ``+7`` or ``1_000``, which would merge with
+    another label), text otherwise."""
+    if all(LABEL_INTEGER.fullmatch(label) and -INT64 <= int(label) < INT64 for label in raw):
+        labels, inverse = np.unique(np.array([int(x) for x in raw], dtype=np.int64),
+                                    return_inverse=True)  # fmt: skip
         return labels.tolist(), inverse
-    labels, inverse = np.unique(numbers, return_inverse=True)
+    labels, inverse = np.unique(np.array(raw, dtype=object).astype(str), return_inverse=True)
     return labels.tolist(), inverse
 
 
 def _number(path: Path, line: int, what: str, text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise InvalidProblem(
-            f"{path}, line {line}: {what} {text.strip()!r} is not a number"
-        ) from None
+    text = text.strip()
+    if NON_FINITE.fullmatch(text):
+        raise InvalidProblem(f"{path}, line {line}: {what} {text} is not finite")
+    if not NUMBER.fullmatch(text):
+        raise InvalidProblem(f"{path}, line {line}: {what} {text[:40]!r} is not a number")
+    value = float(text)
     if not math.isfinite(value):
-        raise InvalidProblem(f"{path}, line {line}: {what} {text.strip()} is not finite")
+        raise InvalidProblem(f"{path}, line {line}: {what} {text[:40]} is not finite (float64)")
     return value
 
 
+def _pose_id(path: Path, line: int, tag: str, text: str) -> int:
+    if not INTEGER.fullmatch(text) or not -INT64 <= int(text) < INT64:
+        raise InvalidProblem(
+            f"{path}, line {line}: {tag}'s pose id {text[:40]!r} is not a 64-bit integer"
+        )
+    return int(text)
+
+
 # ---------------------------------------------------------------------- pose graphs
-def _read_pose_graph(path: Path, coordinate: str, frame: str) -> Measurements:
+def _read_pose_graph(path: Path, kind: str, coordinate: str, frame: str) -> Measurements:
     headings: dict[int, float] = {}
-    edges: list[tuple[int, int, int, float, float, np.ndarray]] = []  # line, i, j, dx, dy, info
+    vertex_lines: dict[int, int] = {}
+    edges: list[tuple[int, int, int, float, float, list]] = []  # line, i, j, dx, dy, info
     skipped: Counter[str] = Counter()
     for line, tokens in _lines(path):
         tag = tokens[0]
+        if tag not in POSE_VERTICES and tag not in POSE_EDGES:
+            skipped[tag] += 1
+            continue
+        found = POSE_VERTICES.get(tag) or POSE_EDGES[tag]
+        if found != kind:
+            other = "TORO" if found == "toro" else "g2o"
+            raise InvalidProblem(
+                f"{path}, line {line}: {tag} is a {other} line in a file read as "
+                f"{'TORO' if kind == 'toro' else 'g2o'}; a file holds one format (pass "
+                f"format/--format {found} if the whole file is {other})"
+            )
         if tag in POSE_VERTICES:
-            numbers = _numbers(path, line, tokens, 4)
-            headings[int(numbers[0])] = numbers[3]
-        elif tag in POSE_EDGES:
-            numbers = _numbers(path, line, tokens, 11)
-            i, j = int(numbers[0]), int(numbers[1])
+            pose = _pose_id(path, line, tag, _exactly(path, line, tokens, 4)[0])
+            if pose in vertex_lines:
+                raise InvalidProblem(
+                    f"{path}, line {line}: a second {tag} line for pose {pose} (the first is "
+                    f"line {vertex_lines[pose]})"
+                )
+            vertex_lines[pose] = line
+            headings[pose] = _number(path, line, tag, tokens[4])
+        else:
+            fields = _exactly(path, line, tokens, 11)
+            i, j = (_pose_id(path, line, tag, text) for text in fields[:2])
+            numbers = [_number(path, line, tag, text) for text in fields[2:]]
             if i == j:
                 raise InvalidProblem(f"{path}, line {line}: edge from pose {i} to itself")
             edges.append(
-                (line, i, j, numbers[2], numbers[3], _translation_information(tag, numbers[5:]))
+                (line, i, j, numbers[0], numbers[1], _translation_information(tag, numbers[3:]))
             )
-        else:
-            skipped[tag] += 1
     if not edges:
         raise InvalidProblem(f"{path} has no EDGE_SE2 or EDGE2 lines: no measurements")
     lines = np.array([e[0] for e in edges])
@@ -204,14 +268,24 @@ def _read_pose_graph(path: Path, coordinate: str, frame: str) -> Measurements:
         theta = np.zeros(first.size)
     cos, sin = np.cos(theta), np.sin(theta)
     rotation = np.stack([np.stack([cos, -sin], -1), np.stack([sin, cos], -1)], -2)
-    world = np.einsum("kab,kb->ka", rotation, local)
-    covariance = rotation @ _inverse(path, lines, information) @ rotation.transpose(0, 2, 1)
     c = 0 if coordinate == "x" else 1
+    with np.errstate(all="ignore"):  # overflow is refused below, with its line
+        world = np.einsum("kab,kb->ka", rotation, local)
+        covariance = rotation @ _inverse(path, lines, information) @ rotation.transpose(0, 2, 1)
+        weights = 1.0 / covariance[:, c, c]
+    bad = np.flatnonzero(~np.isfinite(world[:, c]) | ~np.isfinite(weights) | ~(weights > 0))
+    if bad.size:
+        k = bad[0]
+        raise InvalidProblem(
+            f"{path}, line {lines[k]}: the edge's {coordinate} translation or its weight "
+            f"(the inverse variance {weights[k]:.3g}) is beyond float64; rescale the file's "
+            "numbers"
+        )
     labels, index = np.unique(np.concatenate([first, second]), return_inverse=True)
     origin = {
         "source": "file",
         "file": str(path),
-        "format": _format_of(path),
+        "format": kind,
         "coordinate": coordinate,
         "frame": frame,
         "skipped": dict(skipped),
@@ -220,7 +294,7 @@ def _read_pose_graph(path: Path, coordinate: str, frame: str) -> Measurements:
         index[: first.size],
         index[first.size :],
         world[:, c],
-        1.0 / covariance[:, c, c],
+        weights,
         nodes=labels.tolist(),
         origin=origin,
     )
@@ -250,24 +324,104 @@ def _inverse(path: Path, lines: np.ndarray, information: np.ndarray) -> np.ndarr
     return inverse
 
 
-def _format_of(path: Path) -> str:
-    for _, tokens in _lines(path):
-        if tokens[0] in POSE_EDGES:
-            return POSE_EDGES[tokens[0]]
-    return "g2o"
-
-
-def _numbers(path: Path, line: int, tokens: list[str], count: int) -> list[float]:
-    if len(tokens) < count + 1:
+def _exactly(path: Path, line: int, tokens: list[str], count: int) -> list[str]:
+    """The ``count`` fields after a pose line's tag: fewer or more are refused (more would be
+    another line type's, read as this one)."""
+    if len(tokens) != count + 1:
         raise InvalidProblem(
             f"{path}, line {line}: {tokens[0]} needs {count} numbers, has {len(tokens) - 1}"
         )
-    return [_number(path, line, tokens[0], text) for text in tokens[1 : count + 1]]
+    return tokens[1:]
+
+
+def _text(path: Path) -> Iterator[str]:
+    """The file's lines as text: UTF-8, a leading byte-order mark dropped; other bytes are
+    refused with their line."""
+    with path.open("rb") as handle:
+        for line, raw in enumerate(handle, start=1):
+            if line == 1 and raw.startswith((codecs.BOM_UTF16_LE, codecs.BOM_UTF16_BE)):
+                raise InvalidProblem(f"{path} is UTF-16 text; save it as UTF-8")
+            if line == 1 and raw.startswith(codecs.BOM_UTF8):
+                raw = raw[len(codecs.BOM_UTF8) :]
+            try:
+                yield raw.decode("utf-8")
+            except UnicodeDecodeError as exc:
+                raise InvalidProblem(
+                    f"{path}, line {line}: not UTF-8 text (byte {raw[exc.start]:#04x} at "
+                    f"column {exc.start + 1}); save the file as UTF-8"
+                ) from None
 
 
 def _lines(path: Path) -> Iterator[tuple[int, list[str]]]:
-    with path.open() as handle:
-        for line, text in enumerate(handle, start=1):
-            tokens = text.split()
-            if tokens and not tokens[0].startswith("#"):
-                yield line, tokens
+    for line, text in enumerate(_text(path), start=1):
+        tokens = text.split()
+        if tokens and not tokens[0].startswith("#"):
+            yield line, tokens
+
+
+# ---------------------------------------------------------------------- writing
+PARTIAL = ".partial"  # the temporary's suffix: .NAME.PID.RANDOM.partial beside NAME
+
+
+def write_whole(path: str | Path, write: Callable[[IO[str]], None]) -> None:
+    """Write the text file ``path`` whole or not at all: ``write(handle)`` fills a temporary
+    created beside it (``mkstemp``: a new name, opened ``O_EXCL``, so never a link or a file
+    already there), which then replaces ``path`` (``os.replace``: a link at ``path`` is
+    replaced, not followed). On any exception, Ctrl-C included, the temporary is removed and
+    ``path`` is as it was; no space left on the device is :class:`CannotWrite`. A process
+    killed mid-write leaves its temporary (``.NAME.PID.RANDOM.partial``); the next write of
+    ``NAME`` removes those whose process is gone (on this host)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    _remove_leftovers(path)
+    fd, temporary = tempfile.mkstemp(
+        prefix=f".{path.name}.{os.getpid()}.", suffix=PARTIAL, dir=path.parent
+    )
+    try:
+        umask = os.umask(0)
+        os.umask(umask)
+        os.fchmod(fd, 0o666 & ~umask)  # mkstemp's 0600 would make outputs private
+        with os.fdopen(fd, "w", newline="", encoding="utf-8") as handle:
+            write(handle)
+            handle.flush()
+            os.fsync(handle.fileno())
+        os.replace(temporary, path)
+    except BaseException as exc:
+        with contextlib.suppress(OSError):
+            os.unlink(temporary)
+        if isinstance(exc, OSError) and exc.errno in (errno.ENOSPC, errno.EDQUOT):
+            raise CannotWrite(
+                f"no space left on the device to write {path}; nothing was written "
+                f"({path.name} is as it was)"
+            ) from None
+        raise
+
+
+def _remove_leftovers(path: Path) -> None:
+    """Remove the temporaries of earlier writes of ``path`` killed mid-write: plain files
+    named ``.NAME.PID.*.partial`` whose process is gone (and the older ``.NAME.partial``)."""
+    start = f".{path.name}."
+    try:
+        entries = list(os.scandir(path.parent))
+    except OSError:
+        return
+    for entry in entries:
+        name = entry.name
+        if not (name.startswith(start) and name.endswith(PARTIAL)):
+            continue
+        pid = name[len(start) :].split(".", 1)[0]
+        if name != f"{start[:-1]}{PARTIAL}" and (not pid.isdigit() or _alive(int(pid))):
+            continue
+        with contextlib.suppress(OSError):
+            if stat.S_ISREG(entry.stat(follow_symlinks=False).st_mode):
+                os.unlink(entry.path)
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except (PermissionError, OverflowError):
+        return True
+    return True

@@ -34,16 +34,19 @@ def write_readme(out: Path, lines: list[str], figures: Sequence[Path]) -> list[P
 
 def write_csv(path: Path, rows: Sequence[dict[str, Any]]) -> None:
     """``rows`` as CSV at ``path`` (the columns in the order first seen), written whole or
-    not at all (a partial file renamed into place)."""
+    not at all, never through a link (:func:`relest_opt.core.files.write_whole`)."""
     import csv
 
+    from relest_opt.core.files import write_whole
+
     keys = list(dict.fromkeys(k for r in rows for k in r))
-    partial = path.with_name(f".{path.name}.partial")
-    with partial.open("w", newline="") as handle:
+
+    def write(handle: Any) -> None:
         writer = csv.DictWriter(handle, fieldnames=keys)
         writer.writeheader()
         writer.writerows(rows)
-    partial.replace(path)
+
+    write_whole(path, write)
 
 
 VOLATILE = ("load_average", "commit")  # per run, reported apart by provenance()

@@ -65,8 +65,9 @@ def write(out: Path, store: ResultStore, *, sweep: str | None = None) -> list[Pa
     lines = _header(store, records, sweep)
     if unreadable:
         lines += [
-            f"**{unreadable} stored record(s) could not be read (damaged) and are not counted "
-            "here**; run the same `relest-opt bench` again to redo them.",
+            f"**{unreadable} stored record(s) could not be read (damaged: "
+            f"{', '.join(store.unreadable_ids[:5])}{', ...' if unreadable > 5 else ''}) and are "
+            "not counted here**; run the same `relest-opt bench` again to redo them.",
             "",
         ]
     lines += _summary(records)

@@ -2,6 +2,7 @@
 
 import csv
 import json
+import os
 
 import networkx as nx
 import numpy as np
@@ -190,3 +191,138 @@ def test_a_networkx_free_path_at_scale_keeps_the_graph_right():
         )
     }
     assert edges == got and nx.is_connected(nx.Graph(list(got)))
+
+
+# ---------------------------------------------------------------- malformed files (issue 30)
+EDGE = "1 0 0 1 0 0 1 0 1"  # dx dy dtheta and the information's upper triangle (g2o order)
+
+
+@pytest.mark.parametrize(
+    ("name", "data", "message"),
+    [
+        # each of these was read silently as another problem
+        ("g.g2o", b"EDGE_SE2 1.7 2.2 " + EDGE.encode(), r"line 1: EDGE_SE2's pose id '1.7'"),
+        ("g.g2o", b"VERTEX_SE2 0 0 0 0\nVERTEX_SE2 0 0 0 1\n", r"line 2: a second VERTEX_SE2 "
+         r"line for pose 0 \(the first is line 1\)"),
+        ("g.g2o", b"EDGE_SE2 0 1 1_000 0 0 1 0 0 1 0 1\n", r"line 1: EDGE_SE2 '1_000' is not a"),
+        ("g.g2o", b"VERTEX_SE2 0 0 0 0\nEDGE2 0 1 " + EDGE.encode(), r"line 2: EDGE2 is a TORO "
+         "line in a file read as g2o"),
+        ("t.graph", b"EDGE_SE2 0 1 " + EDGE.encode(), "line 1: EDGE_SE2 is a g2o line"),
+        ("g.g2o", b"EDGE_SE2 0 1 " + EDGE.encode() + b" 7", "needs 11 numbers, has 12"),
+        ("g.g2o", b"VERTEX_SE2 0 0 0 0 5\n", "VERTEX_SE2 needs 4 numbers, has 5"),
+        ("g.g2o", b"EDGE_SE2 0 99999999999999999999 " + EDGE.encode(), "not a 64-bit integer"),
+        ("g.g2o", b"VERTEX_SE2 0 0 0 0\nEDGE_SE2 0 1 1 0 0 1e308 0 0 1e308 0 1\n",
+         r"line 2: the edge's x translation or its weight .* is beyond float64"),
+        ("m.csv", b"i,j,value,i\n0,1,1,2\n", r"line 1: .* names column\(s\) 'i' more than once"),
+        ("m.csv", b"i,j,value\n0,1,1_000\n", r"line 2: value '1_000' is not a number"),
+        ("m.csv", "i,j,value\n0,1,\u0661\u0662\n".encode(), r"line 2: value '\S+' is not a"),
+        ("m.csv", b"i,j,value\n,1,1\n", "line 2: node i is empty"),
+        # each of these was an internal error (exit 3)
+        ("m.csv", b"i,j,value\n0,1,1\ncaf\xe9,1,2\n", r"line 3: not UTF-8 text \(byte 0xe9"),
+        ("m.csv", "i,j,value\n0,1,1\n".encode("utf-16"), "is UTF-16 text; save it as UTF-8"),
+        ("m.csv", b"i,j,value\n0,1,1\n\x00\x01\x02,1,2\n", "line 3: a NUL byte at column 1"),
+        ("m.csv", b"i,j,value\n0,1," + b"1" * 131073 + b"\n", "line 2: field larger than"),
+        ("g.g2o", b"VERTEX_SE2 0 0 0 0\n\xff\xfe\n", "line 2: not UTF-8 text"),
+    ],
+)  # fmt: skip
+def test_a_malformed_file_is_refused_with_its_line(tmp_path, name, data, message):
+    (tmp_path / name).write_bytes(data)
+    with pytest.raises(ro.InvalidProblem, match=message) as refused:
+        ro.Problem.read(tmp_path / name)
+    assert str(tmp_path / name) in str(refused.value)
+
+
+def test_a_byte_order_mark_is_read_as_one(tmp_path):
+    plain = _write(tmp_path / "a.csv", "i,j,value\n0,1,1.5\n1,2,2\n")
+    marked = tmp_path / "b.csv"
+    marked.write_bytes(b"\xef\xbb\xbf" + plain.read_bytes())
+    a, b = ro.Problem.read(plain), ro.Problem.read(marked)
+    assert a.nodes == b.nodes and np.array_equal(a.values, b.values)
+    pose = _pose_graph(tmp_path / "g.g2o", "VERTEX_SE2", "EDGE_SE2", "4 1 0 9 0 1")
+    marked = tmp_path / "h.g2o"
+    marked.write_bytes(b"\xef\xbb\xbf" + pose.read_bytes())
+    assert np.array_equal(ro.Problem.read(marked).values, ro.Problem.read(pose).values)
+
+
+def test_labels_stay_apart_and_a_huge_one_is_text(tmp_path):
+    prob = ro.Problem.read(_write(tmp_path / "m.csv", "i,j,value\n7,07,1\n07,+7,1\n"))
+    assert prob.nodes == ("+7", "07", "7")  # were one node 7, each a self-loop
+    prob = ro.Problem.read(_write(tmp_path / "n.csv", "i,j,value\n1,99999999999999999999,1\n"))
+    assert prob.nodes == ("1", "99999999999999999999")  # was an OverflowError
+    assert ro.Problem.read(_write(tmp_path / "o.csv", "i,j,value\n-3,10,1\n")).nodes == (-3, 10)
+
+
+def test_the_command_line_refuses_a_malformed_file_in_one_line(tmp_path, capsys):
+    bad = tmp_path / "m.csv"
+    bad.write_bytes(b"i,j,value\n0,1,1\n\xff,1,2\n")
+    assert main(["solve", "--measurements", str(bad), "--solver", "auto"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and f"{bad}, line 3: not UTF-8" in err
+
+
+# ---------------------------------------------------------------- outputs (issue 30)
+def _solve(measurements, output):
+    return main(["solve", "--measurements", str(measurements), "--solver", "auto", "--output",
+                 str(output)])  # fmt: skip
+
+
+def test_an_output_never_overwrites_an_input(tmp_path, capsys):
+    path = _write(tmp_path / "m.csv", "i,j,value\na,b,1\nb,c,2\n")
+    (tmp_path / "link.csv").symlink_to(path)
+    os.link(path, tmp_path / "hard.csv")
+    for output in (path, tmp_path / "link.csv", tmp_path / "hard.csv", tmp_path / "." / "m.csv"):
+        assert _solve(path, output) == 2
+        assert "is the input file --measurements" in capsys.readouterr().err
+    assert path.read_text() == "i,j,value\na,b,1\nb,c,2\n"
+
+
+def test_an_output_never_follows_a_link_and_killed_writes_are_cleaned(tmp_path):
+    path = _write(tmp_path / "m.csv", "i,j,value\na,b,1\nb,c,2\n")
+    precious = _write(tmp_path / "precious.txt", "mine\n")
+    (tmp_path / ".est.csv.partial").symlink_to(precious)  # the old temporary's name
+    dead = tmp_path / ".est.csv.999999999.abc.partial"  # a killed write's (no such process)
+    dead.write_text("half")
+    assert _solve(path, tmp_path / "est.csv") == 0
+    est = tmp_path / "est.csv"
+    assert precious.read_text() == "mine\n" and not est.is_symlink()
+    assert est.read_text().startswith("node,estimate\n") and not dead.exists()
+    assert oct(est.stat().st_mode & 0o777) == oct(0o666 & ~_umask())  # not mkstemp's 0600
+    (tmp_path / "est.csv").unlink()
+    (tmp_path / "est.csv").symlink_to(precious)  # a link at the output itself is replaced
+    assert _solve(path, tmp_path / "est.csv") == 0
+    assert precious.read_text() == "mine\n" and not est.is_symlink()
+
+
+def _umask():
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+def test_a_failed_write_leaves_the_old_file_and_no_temporary(tmp_path, monkeypatch, capsys):
+    from relest_opt.cli.helpers import write_rows
+    from relest_opt.core import files
+
+    out = _write(tmp_path / "est.csv", "old\n")
+
+    def rows():
+        yield ["a", 1.0]
+        raise KeyboardInterrupt  # Ctrl-C half-way through
+
+    with pytest.raises(KeyboardInterrupt):
+        write_rows(out, ["node", "estimate"], rows())
+    assert out.read_text() == "old\n" and sorted(p.name for p in tmp_path.iterdir()) == ["est.csv"]
+    real = files.tempfile.mkstemp
+
+    def full_disk(**kwargs):  # the temporary is /dev/full: every write ends in ENOSPC
+        _, name = real(**kwargs)
+        return os.open("/dev/full", os.O_WRONLY), name
+
+    monkeypatch.setattr(files.tempfile, "mkstemp", full_disk)
+    path = _write(tmp_path / "m.csv", "i,j,value\na,b,1\nb,c,2\n")
+    assert _solve(path, out) == 2
+    err = capsys.readouterr().err
+    assert err == f"error: no space left on the device to write {out}; nothing was written " \
+        "(est.csv is as it was)\n"  # fmt: skip
+    assert out.read_text() == "old\n"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["est.csv", "m.csv"]

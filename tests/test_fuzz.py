@@ -14,6 +14,7 @@ solver; the issue's 1000 were run by hand).
 
 import math
 import os
+import re
 from fractions import Fraction
 
 import numpy as np
@@ -284,3 +285,116 @@ def test_a_converged_answer_is_within_its_bound_and_two_agree(data):
             room = (a.error_bound + b.error_bound) / (1.0 - 2.0 * a.error_bound)
             agreement = ro.agreement(problem, a, b, rtol=room * (1 + 1e-9), atol=0.0)
             assert agreement.agree, (a.solver, b.solver, agreement.max_abs_diff)
+
+
+# ---------------------------------------------------------------- malformed files (issue 30)
+FILE_EXAMPLES = int(os.environ.get("RELEST_FILE_FUZZ_EXAMPLES", "30"))
+CSV_TEXT = "i,j,value,weight\na,b,1.5,2\nb,c,-0.25,1\nc,a,3e-2,0.5\nc,d,7,1\n"
+G2O_TEXT = (
+    "VERTEX_SE2 0 0 0 0\nVERTEX_SE2 1 1 0 0\nVERTEX_SE2 2 1 1 0\n"
+    "EDGE_SE2 0 1 1.5 0 0 4 1 0 9 0 1\nEDGE_SE2 1 2 -0.25 1 0 4 1 0 9 0 1\n"
+    "EDGE_SE2 2 0 3e-2 -1 0 4 1 0 9 0 1\n"
+)
+ENCODINGS = ["utf-8", "utf-8-sig", "latin-1", "utf-16", "utf-16-le", "cp1252"]
+# what a field may read as: an ASCII decimal (the test's own statement, not the reader's)
+ASCII_NUMBER = re.compile(r"[+-]?(\d+\.?\d*|\.\d+)([eE][+-]?\d+)?", re.ASCII)
+NUMBER_LIKE = st.one_of(
+    st.from_regex(r"\A[+-]?(\d{1,4}\.?\d{0,3}|\.\d{1,3})([eE][+-]?\d{1,3})?\Z"),
+    st.sampled_from(["1_000", "0x10", "\u0661\u0662", "\uff11", " 1 ", "1e400", "-1e-400",
+                     "nan", "inf", "-0", "1.", ".", "+.5e-3", "1e", "--1", "1,5", "", "1 2"]),
+    st.text(min_size=0, max_size=6),
+)  # fmt: skip
+
+
+def _refused_or_read(path, **options):
+    """The file's measurements, or None when refused; any other exception is a bug."""
+    from relest_opt.core.files import parse
+
+    try:
+        return parse(path, **options)
+    except Exception as exc:
+        assert isinstance(exc, ro.RelestError), f"{type(exc).__name__}: {exc}"
+        return None
+
+
+@settings(max_examples=FILE_EXAMPLES, derandomize=True, deadline=None)
+@given(
+    kind=st.sampled_from(["m.csv", "g.g2o"]),
+    encoding=st.sampled_from(ENCODINGS),
+    edits=st.lists(
+        st.tuples(st.sampled_from(["insert", "delete", "replace", "repeat", "swap"]),
+                  st.integers(0, 10**6), st.integers(0, 255)),
+        max_size=4,
+    ),
+)  # fmt: skip
+def test_a_mutated_file_is_refused_or_read_never_a_crash(tmp_path_factory, kind, encoding, edits):
+    """Bytes, encodings and structure: mutate a valid file; the readers refuse it with their
+    own error or read it, nothing else."""
+    data = bytearray((CSV_TEXT if kind == "m.csv" else G2O_TEXT).encode(encoding))
+    for edit, at, byte in edits:
+        lines = bytes(data).splitlines(keepends=True)
+        k = at % (len(data) or 1)
+        if edit == "insert":
+            data[k:k] = bytes([byte])
+        elif edit == "delete" and data:
+            del data[k]
+        elif edit == "replace" and data:
+            data[k] = byte
+        elif edit == "repeat" and lines:  # a line twice: a second VERTEX, a repeated row
+            line = lines[at % len(lines)]
+            data = bytearray(b"".join(lines) + line)
+        elif edit == "swap" and len(lines) > 1:
+            a, b = at % len(lines), byte % len(lines)
+            lines[a], lines[b] = lines[b], lines[a]
+            data = bytearray(b"".join(lines))
+    path = tmp_path_factory.mktemp("fuzz") / kind
+    path.write_bytes(bytes(data))
+    _refused_or_read(path)
+    _refused_or_read(path, frame="local")
+
+
+@settings(max_examples=FILE_EXAMPLES, derandomize=True, deadline=None)
+@given(
+    kind=st.sampled_from(["m.csv", "g.g2o"]),
+    row=st.integers(0, 2),
+    field=st.integers(0, 12),
+    text=NUMBER_LIKE,
+)
+def test_a_mutated_number_is_refused_or_read_as_written(tmp_path_factory, kind, row, field, text):
+    """One field of a valid file replaced by number-like text: the file is refused, or every
+    line reads back as written: that field as the ASCII number it shows (a pose id as the
+    integer), the others unchanged, no line lost or merged."""
+    edited = text.replace("\n", "").replace("\r", "")
+    if kind == "m.csv":
+        lines = CSV_TEXT.splitlines()
+        cells = lines[1 + row].split(",")
+        column = 2 + field % 2  # value or weight
+        cells[column] = edited
+        lines[1 + row] = ",".join(cells)
+    else:
+        lines = G2O_TEXT.splitlines()
+        cells = lines[3 + row].split(" ")
+        column = 1 + field % 11  # a pose id, dx, dy, dtheta or an information entry
+        cells[column] = edited
+        lines[3 + row] = " ".join(cells)
+    path = tmp_path_factory.mktemp("fuzz") / kind
+    path.write_text("\n".join(lines) + "\n", encoding="utf-8")
+    found = _refused_or_read(path, frame="local")
+    if found is None:
+        return
+    written = edited.strip()
+    if kind == "m.csv":
+        assert found.src.size == 4 and found.nodes == ["a", "b", "c", "d"]
+        assert ASCII_NUMBER.fullmatch(written), f"{written!r} read as a number"
+        column_values = found.values if column == 2 else found.weights
+        assert column_values[row] == float(written)
+        return
+    assert found.src.size == 3
+    if column <= 2:  # a pose id: read as the integer written, the edges otherwise as written
+        assert re.fullmatch(r"[+-]?\d+", written, re.ASCII), f"pose id {written!r} read"
+        ids = [found.nodes[k] for k in (found.src[row], found.dst[row])]
+        assert ids[column - 1] == int(written)
+    else:
+        assert ASCII_NUMBER.fullmatch(written), f"{written!r} read as a number"
+        if column == 3:  # dx is the local x translation itself
+            assert found.values[row] == float(written)

@@ -335,14 +335,19 @@ def _exactly(path: Path, line: int, tokens: list[str], count: int) -> list[str]:
 
 
 def _text(path: Path) -> Iterator[str]:
-    """The file's lines as text: UTF-8, a leading byte-order mark dropped; other bytes are
-    refused with their line."""
+    """The file's lines as text: UTF-8, a leading byte-order mark dropped; other bytes, and
+    NUL (a binary file), are refused with their line."""
     with path.open("rb") as handle:
         for line, raw in enumerate(handle, start=1):
             if line == 1 and raw.startswith((codecs.BOM_UTF16_LE, codecs.BOM_UTF16_BE)):
                 raise InvalidProblem(f"{path} is UTF-16 text; save it as UTF-8")
             if line == 1 and raw.startswith(codecs.BOM_UTF8):
                 raw = raw[len(codecs.BOM_UTF8) :]
+            if b"\x00" in raw:
+                raise InvalidProblem(
+                    f"{path}, line {line}: a NUL byte at column {raw.index(0) + 1}: a binary "
+                    "file, not text"
+                )
             try:
                 yield raw.decode("utf-8")
             except UnicodeDecodeError as exc:

@@ -88,8 +88,8 @@ def _empty(store: ResultStore, sweep: str | None) -> Exception:
 
 # ---------------------------------------------------------------------- sections
 def _header(store: ResultStore, records: Sequence[Record], sweep: str | None) -> list[str]:
-    sweeps = sorted({r.sweep for r in records})
-    seeds = sorted({r.seed for r in records})
+    sweeps = sorted({r.sweep for r in records if r.sweep is not None})
+    seeds = sorted({r.seed for r in records if r.seed is not None})
     command = f"relest-opt report --store {store.path}" + (f" --sweep {sweep}" if sweep else "")
     lines = [
         "# Solver performance",

@@ -1,0 +1,133 @@
+"""Issue 30's hardening of the command line and the results store: Ctrl-C, a store that
+cannot be written, and stored records that cannot be read."""
+
+import json
+import sqlite3
+import subprocess
+import sys
+import textwrap
+
+import pytest
+
+from relest_opt.bench.store import ResultStore
+from relest_opt.cli import main
+from relest_opt.core.errors import CannotWrite
+from relest_opt.core.record import Record
+
+SWEEP = """
+name = "t"
+time_limit = 20
+memory_limit_gib = 3
+[[graphs]]
+family = "ring"
+spec = "ring:{n}"
+sizes = [12]
+[[solvers]]
+name = "sparse-direct"
+"""
+
+
+# ---------------------------------------------------------------- Ctrl-C
+def test_ctrl_c_prints_one_line_and_exits_130(tmp_path):
+    """A real SIGINT (the process signals itself in the middle of the solve, and of a bench's
+    sweep): one line saying what was kept and how to go on, exit 130, no traceback."""
+    script = textwrap.dedent(
+        """
+        import os, signal, sys
+        import relest_opt.bench.sweep, relest_opt.core.solve
+        from relest_opt.cli import main
+
+        def interrupt(*args, **kwargs):
+            os.kill(os.getpid(), signal.SIGINT)
+            while True:
+                pass
+
+        relest_opt.core.solve.solve = interrupt
+        relest_opt.bench.sweep.run_sweep = interrupt
+        sys.exit(main(sys.argv[1:]))
+        """
+    )
+    definition = tmp_path / "t.toml"
+    definition.write_text(SWEEP)
+    store = tmp_path / "r.sqlite"
+    commands = {
+        "solve": ["solve", "--graph", "ring:5", "--solver", "cg"],
+        "bench": ["bench", str(definition), "--store", str(store), "--quiet"],
+    }
+    for name, argv in commands.items():
+        done = subprocess.run(
+            [sys.executable, "-c", script, *argv], capture_output=True, text=True, timeout=120
+        )
+        lines = [line for line in done.stderr.splitlines() if line.startswith("interrupted")]
+        assert done.returncode == 130 and "Traceback" not in done.stderr, done.stderr
+        assert len(lines) == 1, done.stderr
+        if name == "bench":
+            assert f"{store} keeps every run that finished" in lines[0]
+            assert "run the same command again to resume" in lines[0]
+        else:
+            assert done.stderr == lines[0] + "\n"
+
+
+# ---------------------------------------------------------------- stores that cannot be written
+def _read_only(monkeypatch):
+    """SQLite as it opens a store on a read-only file system (the tests run as root, where a
+    chmod stops no write): ``mode=ro``."""
+    from relest_opt.bench import store as module
+
+    real = module._connect
+
+    def read_only(path):
+        db = real(path)
+        db.close()
+        db = sqlite3.connect(f"file:{path.resolve()}?mode=ro", uri=True)
+        db.text_factory = module._text
+        return db
+
+    monkeypatch.setattr(module, "_connect", read_only)
+
+
+def test_a_read_only_store_is_refused_before_the_sweep_starts(tmp_path, monkeypatch, capsys):
+    definition = tmp_path / "t.toml"
+    definition.write_text(SWEEP)
+    store = tmp_path / "r.sqlite"
+    ResultStore(store).close()
+    _read_only(monkeypatch)
+    started = []
+    monkeypatch.setattr("relest_opt.bench.sweep.run_sweep", lambda *a, **k: started.append(1))
+    assert main(["bench", str(definition), "--store", str(store), "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert f"error: {store} cannot be written (a read-only file or file system)" in err
+    assert not started and "Traceback" not in err
+    with pytest.raises(CannotWrite, match="read-only"):
+        ResultStore(store).add(Record("s", key="k"))
+
+
+def test_a_full_disk_while_storing_is_one_line_and_keeps_the_store(tmp_path):
+    store = ResultStore(tmp_path / "r.sqlite")
+    store.add(Record("s", key="first", status="converged"))
+    pages = store._db.execute("PRAGMA page_count").fetchone()[0]
+    store._db.execute(f"PRAGMA max_page_count = {pages}")  # SQLite's SQLITE_FULL, for real
+    with pytest.raises(CannotWrite, match=r"no space left on the device to write .*r\.sqlite"):
+        store.add(Record("s", key="second", message="x" * 100_000))
+    assert [r.key for r in ResultStore(tmp_path / "r.sqlite").records()] == ["first"]
+
+
+# ---------------------------------------------------------------- records that cannot be read
+def test_unreadable_records_are_named_and_skipped(tmp_path, capsys):
+    path = tmp_path / "r.sqlite"
+    store = ResultStore(path)
+    for key in ("good", "bytes", "bogus"):
+        store.add(Record("cg", key=key, family="ring", n=5, status="converged", success=True,
+                         build_time=0.1, solve_time=0.2, residual=1e-9))  # fmt: skip
+    with sqlite3.connect(path) as db:
+        db.execute("UPDATE runs SET record = CAST(x'ff7b22' AS TEXT) WHERE key = 'bytes'")
+        text = db.execute("SELECT record FROM runs WHERE key = 'bogus'").fetchone()[0]
+        bogus = {**json.loads(text), "n": "five", "build_time": "fast", "build_times": ["x"]}
+        db.execute("UPDATE runs SET record = ? WHERE key = 'bogus'", (json.dumps(bogus),))
+    store = ResultStore(path)
+    assert [r.key for r in store.records()] == ["good"]
+    assert store.unreadable_ids == ["bytes", "bogus"] and store.keys() == {"good"}
+    assert main(["report", "--store", str(path), "--out", str(tmp_path / "out")]) == 0
+    err = capsys.readouterr().err
+    assert "2 record(s) in" in err and "skipped: bytes, bogus" in err
+    assert "damaged: bytes, bogus" in (tmp_path / "out" / "README.md").read_text()

@@ -131,3 +131,34 @@ def test_unreadable_records_are_named_and_skipped(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "2 record(s) in" in err and "skipped: bytes, bogus" in err
     assert "damaged: bytes, bogus" in (tmp_path / "out" / "README.md").read_text()
+
+
+def test_ctrl_c_under_mpiexec_is_said_once_by_rank_0(monkeypatch):
+    """mpiexec passes Ctrl-C to every rank (2 ranks printed 2 lines, measured): rank 0 says
+    it, the others exit 130 quietly."""
+    from relest_opt.cli import mpi
+    from relest_opt.cli.app import build_parser
+
+    args = build_parser().parse_args(["mpi", "--graph", "ring:8", "--solver", "sigma0"])
+    for variable in ("PMI_RANK", "OMPI_COMM_WORLD_RANK", "PMIX_RANK"):
+        monkeypatch.setenv(variable, "1")
+        assert mpi.interrupted(args) is None
+        monkeypatch.setenv(variable, "0")
+        assert mpi.interrupted(args).startswith("interrupted: no file was left half-written")
+        monkeypatch.delenv(variable)
+
+
+def test_bench_names_a_record_that_is_not_utf8_and_redoes_it(tmp_path, capsys):
+    definition = tmp_path / "t.toml"
+    definition.write_text(SWEEP)
+    store = tmp_path / "r.sqlite"
+    argv = ["bench", str(definition), "--store", str(store), "--quiet"]
+    assert main(argv) == 0
+    with sqlite3.connect(store) as db:
+        (key,) = db.execute("SELECT key FROM runs").fetchone()
+        db.execute("UPDATE runs SET record = CAST(x'ff7b22' AS TEXT)")
+    capsys.readouterr()
+    assert main(argv) == 0  # was an internal error: SQLite could not decode the text
+    err = capsys.readouterr().err
+    assert f"1 record(s) in {store} could not be read and were skipped: {key}" in err
+    assert "1 to do" in err and ResultStore(store).records()[0].success

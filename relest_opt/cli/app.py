@@ -4,8 +4,9 @@ and the exit codes.
 A command is a module of :mod:`relest_opt.cli` named in :data:`COMMANDS`, holding ``NAME``,
 ``HELP``, ``EXAMPLES`` (command lines shown under its ``-h``), optionally ``DESCRIPTION`` and
 ``epilog()`` (text computed only when its help is printed), ``register(parser)`` (its options)
-and ``run(args) -> int`` (its handler, which imports what it needs). Adding a command is one
-module and one line here.
+and ``run(args) -> int`` (its handler, which imports what it needs), optionally
+``interrupted(args)`` (the line Ctrl-C prints, :func:`interrupted` by default). Adding a
+command is one module and one line here.
 
 Exit codes: 0 the job succeeded; 1 it ran and failed (a solve that did not converge, a check
 or a gate that failed, a reader that went away); 2 bad input, refused with a one-line
@@ -59,7 +60,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print(interrupted(args), file=sys.stderr)
+        own = getattr(sys.modules.get(getattr(args.run, "__module__", "")), "interrupted", None)
+        line = own(args) if own else interrupted(args)
+        if line:
+            print(line, file=sys.stderr)
         return 130
     except BrokenPipeError:  # the reader went away (relest-opt ... | head): stop quietly
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
@@ -79,7 +83,8 @@ def main(argv: Sequence[str] | None = None) -> int:
 def interrupted(args: argparse.Namespace) -> str:
     """The line Ctrl-C prints: what was kept and how to go on. A store keeps every finished
     run (each is committed as it ends), so the same command resumes; files are written whole
-    or not at all, so none was left half-written."""
+    or not at all, so none was left half-written. A command module may say it otherwise with
+    an ``interrupted(args)`` of its own (``mpi``: rank 0 alone)."""
     store = getattr(args, "store", None)
     if store:
         return (

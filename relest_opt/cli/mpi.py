@@ -28,6 +28,16 @@ def epilog() -> str:
     return f"schemes: {', '.join(SCHEMES)}"
 
 
+def interrupted(args: argparse.Namespace) -> str | None:
+    """Ctrl-C under mpiexec reaches every rank; rank 0 alone says so (its rank from the
+    launcher's environment: MPI itself may be past answering)."""
+    from relest_opt.cli.app import interrupted as line
+
+    names = ("PMI_RANK", "OMPI_COMM_WORLD_RANK", "PMIX_RANK")
+    rank = next((os.environ[name] for name in names if name in os.environ), "0")
+    return line(args) if rank == "0" else None
+
+
 def register(parser: argparse.ArgumentParser) -> None:
     arguments.source(parser, help=arguments.GRAPH_HELP)
     parser.add_argument("--solver", required=True, help="a scheme (listed below)")

@@ -218,9 +218,9 @@ EDGE = "1 0 0 1 0 0 1 0 1"  # dx dy dtheta and the information's upper triangle 
         ("m.csv", "i,j,value\n0,1,\u0661\u0662\n".encode(), r"line 2: value '\S+' is not a"),
         ("m.csv", b"i,j,value\n,1,1\n", "line 2: node i is empty"),
         # each of these was an internal error (exit 3)
-        ("m.csv", b"i,j,value\n0,1,1\ncaf\xe9,1,2\n", r"line 3: not UTF-8 text \(byte 0xe9"),
+        ("m.csv", b"i,j,value\n0,1,1\ncaf\xe9,1,2\n", r"line 3: not UTF-8 text \(byte 0xe9\)"),
         ("m.csv", "i,j,value\n0,1,1\n".encode("utf-16"), "is UTF-16 text; save it as UTF-8"),
-        ("m.csv", b"i,j,value\n0,1,1\n\x00\x01\x02,1,2\n", "line 3: a NUL byte at column 1"),
+        ("m.csv", b"i,j,value\n0,1,1\n\x00\x01\x02,1,2\n", "line 3: a NUL byte: a binary file"),
         ("m.csv", b"i,j,value\n0,1," + b"1" * 131073 + b"\n", "line 2: field larger than"),
         ("g.g2o", b"VERTEX_SE2 0 0 0 0\n\xff\xfe\n", "line 2: not UTF-8 text"),
     ],

@@ -35,6 +35,7 @@ import codecs
 import contextlib
 import csv
 import errno
+import io
 import math
 import os
 import re
@@ -59,7 +60,6 @@ FORMATS = ("csv", "g2o", "toro")
 NUMBER = re.compile(r"[+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?", re.ASCII)
 NON_FINITE = re.compile(r"[+-]?(?:inf|infinity|nan)", re.ASCII | re.IGNORECASE)
 INTEGER = re.compile(r"[+-]?\d+", re.ASCII)
-LABEL_INTEGER = re.compile(r"0|-?[1-9]\d*", re.ASCII)  # labels as integers: written as one
 INT64 = 2**63
 
 
@@ -182,23 +182,32 @@ def _labels(raw: list[str]) -> tuple[list[Any], np.ndarray]:
     """Sorted distinct labels and each entry's index: integers when every label is written as
     a 64-bit integer (``7``, ``-3``; not ``07``, ``+7`` or ``1_000``, which would merge with
     another label), text otherwise."""
-    if all(LABEL_INTEGER.fullmatch(label) and -INT64 <= int(label) < INT64 for label in raw):
-        labels, inverse = np.unique(np.array([int(x) for x in raw], dtype=np.int64),
-                                    return_inverse=True)  # fmt: skip
+    text = np.array(raw)
+    try:
+        numbers = text.astype(np.int64)
+        canonical = bool(np.array_equal(numbers.astype(text.dtype), text))
+    except (ValueError, OverflowError):
+        canonical = False
+    if canonical:
+        labels, inverse = np.unique(numbers, return_inverse=True)
         return labels.tolist(), inverse
-    labels, inverse = np.unique(np.array(raw, dtype=object).astype(str), return_inverse=True)
+    labels, inverse = np.unique(text.astype(object).astype(str), return_inverse=True)
     return labels.tolist(), inverse
 
 
 def _number(path: Path, line: int, what: str, text: str) -> float:
+    """``text`` as a finite float64; what :data:`NUMBER` matches, tested the fast way: past
+    ASCII without ``_``, ``float`` takes just that and ``inf``/``nan``."""
     text = text.strip()
-    if NON_FINITE.fullmatch(text):
-        raise InvalidProblem(f"{path}, line {line}: {what} {text} is not finite")
-    if not NUMBER.fullmatch(text):
-        raise InvalidProblem(f"{path}, line {line}: {what} {text[:40]!r} is not a number")
-    value = float(text)
+    try:
+        if not text.isascii() or "_" in text:
+            raise ValueError
+        value = float(text)
+    except ValueError:
+        raise InvalidProblem(f"{path}, line {line}: {what} {text[:40]!r} is not a number") from None
     if not math.isfinite(value):
-        raise InvalidProblem(f"{path}, line {line}: {what} {text[:40]} is not finite (float64)")
+        beyond = "" if NON_FINITE.fullmatch(text) else " (beyond float64)"
+        raise InvalidProblem(f"{path}, line {line}: {what} {text[:40]} is not finite{beyond}")
     return value
 
 
@@ -334,27 +343,25 @@ def _exactly(path: Path, line: int, tokens: list[str], count: int) -> list[str]:
     return tokens[1:]
 
 
-def _text(path: Path) -> Iterator[str]:
-    """The file's lines as text: UTF-8, a leading byte-order mark dropped; other bytes, and
-    NUL (a binary file), are refused with their line."""
-    with path.open("rb") as handle:
-        for line, raw in enumerate(handle, start=1):
-            if line == 1 and raw.startswith((codecs.BOM_UTF16_LE, codecs.BOM_UTF16_BE)):
-                raise InvalidProblem(f"{path} is UTF-16 text; save it as UTF-8")
-            if line == 1 and raw.startswith(codecs.BOM_UTF8):
-                raw = raw[len(codecs.BOM_UTF8) :]
-            if b"\x00" in raw:
-                raise InvalidProblem(
-                    f"{path}, line {line}: a NUL byte at column {raw.index(0) + 1}: a binary "
-                    "file, not text"
-                )
-            try:
-                yield raw.decode("utf-8")
-            except UnicodeDecodeError as exc:
-                raise InvalidProblem(
-                    f"{path}, line {line}: not UTF-8 text (byte {raw[exc.start]:#04x} at "
-                    f"column {exc.start + 1}); save the file as UTF-8"
-                ) from None
+def _text(path: Path) -> io.StringIO:
+    """The file as text, to iterate by line: UTF-8, a leading byte-order mark dropped; other
+    bytes, and NUL (a binary file), are refused with their line."""
+    data = path.read_bytes()
+    if data.startswith((codecs.BOM_UTF16_LE, codecs.BOM_UTF16_BE)):
+        raise InvalidProblem(f"{path} is UTF-16 text; save it as UTF-8")
+    start = len(codecs.BOM_UTF8) if data.startswith(codecs.BOM_UTF8) else 0
+    nul = data.find(b"\x00", start)
+    if nul >= 0:
+        line = data.count(b"\n", 0, nul) + 1
+        raise InvalidProblem(f"{path}, line {line}: a NUL byte: a binary file, not text")
+    try:
+        return io.StringIO(data[start:].decode("utf-8"), newline="")
+    except UnicodeDecodeError as exc:
+        at = start + exc.start
+        line = data.count(b"\n", 0, at) + 1
+        raise InvalidProblem(
+            f"{path}, line {line}: not UTF-8 text (byte {data[at]:#04x}); save the file as UTF-8"
+        ) from None
 
 
 def _lines(path: Path) -> Iterator[tuple[int, list[str]]]:

@@ -103,6 +103,8 @@ class ResultStore:
             os.link(partial, self.path)
         except FileExistsError:
             pass  # another process created it first: use that one
+        except sqlite3.OperationalError as exc:  # no space, a folder that cannot be written
+            raise _cannot_write(self.path, exc) from None
         finally:
             partial.unlink(missing_ok=True)
 

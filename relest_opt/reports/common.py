@@ -26,9 +26,11 @@ def pyplot() -> Any:
 def write_readme(out: Path, lines: list[str], figures: Sequence[Path]) -> list[Path]:
     """``README.md`` under ``out``: ``lines`` and a Figures section showing ``figures``;
     returns the paths a writer made (the README first)."""
+    from relest_opt.core.files import write_whole
+
     body = [*lines, "## Figures", "", *(f"![{p.stem}]({p.name})" for p in figures), ""]
     readme = out / "README.md"
-    readme.write_text("\n".join(body))
+    write_whole(readme, lambda handle: handle.write("\n".join(body)))
     return [readme, *figures]
 
 

@@ -326,3 +326,27 @@ def test_a_failed_write_leaves_the_old_file_and_no_temporary(tmp_path, monkeypat
         "(est.csv is as it was)\n"  # fmt: skip
     assert out.read_text() == "old\n"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["est.csv", "m.csv"]
+
+
+def test_a_write_killed_midway_leaves_a_temporary_the_next_write_removes(tmp_path):
+    import subprocess
+    import sys
+
+    from relest_opt.cli.helpers import write_rows
+
+    out = tmp_path / "est.csv"
+    script = (
+        "import os, signal, sys\n"
+        "from pathlib import Path\n"
+        "from relest_opt.cli.helpers import write_rows\n"
+        "def rows():\n"
+        "    yield ['a', 1.0]\n"
+        "    os.kill(os.getpid(), signal.SIGKILL)\n"
+        "write_rows(Path(sys.argv[1]), ['node', 'estimate'], rows())\n"
+    )
+    killed = subprocess.run([sys.executable, "-c", script, str(out)], timeout=60)
+    assert killed.returncode == -9 and not out.exists()
+    (left,) = [p.name for p in tmp_path.iterdir()]
+    assert left.startswith(".est.csv.") and left.endswith(".partial")
+    write_rows(out, ["node", "estimate"], [["a", 1.0]])
+    assert [p.name for p in tmp_path.iterdir()] == ["est.csv"]

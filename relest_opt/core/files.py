@@ -55,10 +55,9 @@ CSV_COLUMNS = ("i", "j", "value")
 POSE_VERTICES = {"VERTEX_SE2": "g2o", "VERTEX2": "toro"}
 POSE_EDGES = {"EDGE_SE2": "g2o", "EDGE2": "toro"}
 FORMATS = ("csv", "g2o", "toro")
-# what a number or a pose id may look like: ASCII only (float() also takes 1_000 and other
-# scripts' digits), so a file reads as the numbers it shows
-NUMBER = re.compile(r"[+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?", re.ASCII)
 NON_FINITE = re.compile(r"[+-]?(?:inf|infinity|nan)", re.ASCII | re.IGNORECASE)
+# a pose id: ASCII digits only (int() also takes 1_000 and other scripts' digits), so a file
+# reads as the numbers it shows
 INTEGER = re.compile(r"[+-]?\d+", re.ASCII)
 INT64 = 2**63
 
@@ -182,22 +181,23 @@ def _labels(raw: list[str]) -> tuple[list[Any], np.ndarray]:
     """Sorted distinct labels and each entry's index: integers when every label is written as
     a 64-bit integer (``7``, ``-3``; not ``07``, ``+7`` or ``1_000``, which would merge with
     another label), text otherwise."""
-    text = np.array(raw)
-    try:
-        numbers = text.astype(np.int64)
-        canonical = bool(np.array_equal(numbers.astype(text.dtype), text))
-    except (ValueError, OverflowError):
-        canonical = False
-    if canonical:
-        labels, inverse = np.unique(numbers, return_inverse=True)
-        return labels.tolist(), inverse
-    labels, inverse = np.unique(text.astype(object).astype(str), return_inverse=True)
+    if max(map(len, raw)) <= 20:  # a 64-bit integer's digits, and a small fixed-width array
+        text = np.array(raw)
+        try:
+            numbers = text.astype(np.int64)
+            if np.array_equal(numbers.astype(text.dtype), text):
+                labels, inverse = np.unique(numbers, return_inverse=True)
+                return labels.tolist(), inverse
+        except (ValueError, OverflowError):
+            pass
+    labels, inverse = np.unique(np.array(raw, dtype=object), return_inverse=True)
     return labels.tolist(), inverse
 
 
 def _number(path: Path, line: int, what: str, text: str) -> float:
-    """``text`` as a finite float64; what :data:`NUMBER` matches, tested the fast way: past
-    ASCII without ``_``, ``float`` takes just that and ``inf``/``nan``."""
+    """``text`` as a finite float64: an ASCII decimal (``[+-]digits[.digits][e[+-]digits]``),
+    tested the fast way: given ASCII without ``_``, ``float`` takes just those, and
+    ``inf``/``nan``, refused next."""
     text = text.strip()
     try:
         if not text.isascii() or "_" in text:

@@ -65,8 +65,9 @@ def write(out: Path, store: ResultStore, *, sweep: str | None = None) -> list[Pa
     lines = _header(store, records, sweep)
     if unreadable:
         lines += [
-            f"**{unreadable} stored record(s) could not be read (damaged) and are not counted "
-            "here**; run the same `relest-opt bench` again to redo them.",
+            f"**{unreadable} stored record(s) could not be read (damaged: "
+            f"{', '.join(store.unreadable_ids[:5])}{', ...' if unreadable > 5 else ''}) and are "
+            "not counted here**; run the same `relest-opt bench` again to redo them.",
             "",
         ]
     lines += _summary(records)
@@ -87,8 +88,8 @@ def _empty(store: ResultStore, sweep: str | None) -> Exception:
 
 # ---------------------------------------------------------------------- sections
 def _header(store: ResultStore, records: Sequence[Record], sweep: str | None) -> list[str]:
-    sweeps = sorted({r.sweep for r in records})
-    seeds = sorted({r.seed for r in records})
+    sweeps = sorted({r.sweep for r in records if r.sweep is not None})
+    seeds = sorted({r.seed for r in records if r.seed is not None})
     command = f"relest-opt report --store {store.path}" + (f" --sweep {sweep}" if sweep else "")
     lines = [
         "# Solver performance",

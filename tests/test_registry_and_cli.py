@@ -264,3 +264,22 @@ def test_help_loads_no_numerical_library_and_no_backend():
             ), (command, modules)
         else:
             assert modules == "", (command, modules)
+
+
+def test_graphs_lists_every_family_with_a_spec_that_builds(capsys):
+    from relest_opt.graphs import FAMILIES
+
+    assert main(["graphs", "--json"]) == 0
+    listed = json.loads(capsys.readouterr().out)["graphs"]
+    assert [row["family"] for row in listed] == list(FAMILIES)
+    assert all(row["spec"].startswith(row["family"]) and row["what"] for row in listed)
+    assert main(["graphs"]) == 0 and "grid3:A:B:C" in capsys.readouterr().out
+
+
+def test_states_are_printed_with_every_digit(capsys):
+    assert main(["solve", "--graph", "ring:5", "--solver", "pinv", "--states"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    table = lines[[line.split()[:2] for line in lines].index(["node", "x"]) + 2 :]
+    printed = [float(line.split()[1]) for line in table]
+    expected = ro.solve(ro.Problem.simulate(ro.graphs.ring(5), seed=0), "pinv").x
+    assert printed == expected.tolist()

@@ -263,6 +263,7 @@ def _listening(sessions: set[int]) -> list[tuple[str, int]]:
         ({"speed": 3}, "speed"),
         ({"solvers": [{"name": "cg", "max_n": {"rings": 100}}]}, "rings"),
         ({"solvers": [{"name": "cg", "max_n": {"ring": 1}}]}, "max_n"),
+        ({"solvers": [{"name": "cg", "accuracy": ["default", "high"]}]}, "top of the sweep"),
     ],
 )
 def test_a_bad_definition_is_refused_naming_the_entry(change, named):

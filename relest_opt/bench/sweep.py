@@ -515,6 +515,12 @@ def _solver(data: Any, where: str, tiers: Sequence[str] = ("default",)) -> list[
     if not isinstance(tight, bool):
         raise InvalidDefinition(f"{where}: tight must be true or false, got {tight!r}")
     own = data.get("accuracy", "high" if tight else None)
+    if isinstance(own, list):
+        raise InvalidDefinition(
+            f"{where}: accuracy = {own!r}: a solver entry runs at one tier; a list of tiers "
+            "belongs at the top of the sweep (accuracy = [...] before the first [[solver]]: "
+            "every entry then runs at each)"
+        )
     if own is not None and own not in ACCURACY_TIERS:
         raise InvalidDefinition(
             f"{where}: accuracy must be one of {', '.join(ACCURACY_TIERS)}, got {own!r}"

@@ -31,6 +31,7 @@ COMMANDS = (
     "solvers",
     "check",
     "datasets",
+    "graphs",
     "spectral",
     "solve",
     "compare",

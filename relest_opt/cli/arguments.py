@@ -19,7 +19,7 @@ from relest_opt.core.tiers import ACCURACY_TIERS
 OUTPUT = "relest-output"
 STORE = f"{OUTPUT}/results.sqlite"
 
-GRAPH_HELP = "graph spec, e.g. ring:36, er:36:0.2:seed=3 (families: relest-opt spectral -h)"
+GRAPH_HELP = "graph spec, e.g. ring:36, er:36:0.2:seed=3 (families: relest-opt graphs)"
 OPTION_HELP = (
     "solver option [SOLVER.]KEY=VALUE, repeatable; without SOLVER. it goes to every solver "
     "of the command that accepts it (e.g. -o max_iter=500 -o osqp.eps_abs=1e-9); "

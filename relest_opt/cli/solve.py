@@ -9,7 +9,7 @@ from pathlib import Path
 from relest_opt.cli import arguments, helpers
 
 NAME = "solve"
-HELP = "solve one simulated problem with one solver"
+HELP = "solve one problem (simulated, a file or a data set) with one solver"
 EXAMPLES = (
     "relest-opt solve --graph grid:30:30 --solver sigma-eta -o max_iter=5000",
     "relest-opt solve --measurements meas.csv --solver auto --output est.csv",
@@ -66,5 +66,15 @@ def run(args: argparse.Namespace) -> int:
     print(format_table(["field", "value"], [[k, getattr(record, k)] for k in FIELDS]))
     if args.states:
         print()
-        print(format_table(["node", "x"], list(problem.states_by_label(sol.x).items())))
+        rows = [[node, _exact(x)] for node, x in problem.states_by_label(sol.x).items()]
+        print(format_table(["node", "x"], rows))  # every digit: a table is read back too
     return code
+
+
+def _exact(x: object) -> str:
+    """A state with every digit it has (the shortest text that reads back the same float;
+    a vector state's coordinates separated by spaces)."""
+    import numpy as np
+
+    values = np.atleast_1d(np.asarray(x, dtype=float))
+    return " ".join(repr(float(v)) for v in values)

@@ -420,11 +420,83 @@ def test_malformed_solver_references_are_refused_up_front(name):
         _definition([name])
 
 
-def test_a_solver_cannot_forge_its_result_on_the_channel(tmp_path, monkeypatch):
+@pytest.mark.parametrize("forger", ["Forger", "StackForger", "TokenForger", "JudgeForger"])
+def test_a_solver_cannot_forge_its_result(forger, monkeypatch):
+    # issue 30: a plug-in walked up the stack to the runner's send (or read the token and
+    # wrote to the channel) and was recorded converged without computing anything
     module = _install_module(monkeypatch, "forger")
-    record = _one_run(f"{module}:Forger", "forger")
-    assert record.status == "crashed" and not record.success
-    assert "2 line(s) on the result channel" in record.note
+    with WorkerPool() as pool:
+        records = [
+            _one_run(f"{module}:{forger}", "f", pool=pool),
+            _one_run(f"{module}:{forger}", "f"),
+        ]
+    for record in records:
+        assert not record.success and record.status != "converged", record
+        assert record.agree is not True and record.residual != 1e-15
+    if forger == "JudgeForger":  # its estimate (zeros) is judged here, not in its process
+        assert records[0].status == "inaccurate" and records[0].residual == pytest.approx(1.0)
+        assert records[0].info["verdict"]["by"] == "runner"
+    else:  # it left without an estimate
+        assert all(
+            r.status == "crashed" and "without returning an estimate" in r.note for r in records
+        )
+
+
+def _alive(pids):
+    alive = []
+    for pid in pids:
+        try:
+            with open(f"/proc/{pid}/stat") as handle:
+                if not handle.read().split(") ", 1)[1].startswith("Z"):
+                    alive.append(pid)
+        except OSError:
+            pass
+    return alive
+
+
+def _logged_pids(path):
+    return [int(line) for line in path.read_text().split()] if path.exists() else []
+
+
+def test_a_runs_whole_process_tree_ends_with_it(tmp_path, monkeypatch):
+    # issue 30: a plug-in whose run forks a child in its own session plus a grandchild,
+    # then returns, left both running
+    module = _install_module(monkeypatch, "forks")
+    log = tmp_path / "pids"
+    monkeypatch.setenv("FORKS_LOG", str(log))
+    with WorkerPool() as pool:
+        pooled = _one_run(f"{module}:LeavesChildren", "l", pool=pool)
+        assert len(_logged_pids(log)) == 2 and not _alive(_logged_pids(log))
+    spawned = _one_run(f"{module}:LeavesChildren", "l")
+    assert pooled.success and spawned.success, (pooled.note, spawned.note)
+    pids = _logged_pids(log)
+    assert len(pids) == 4 and not _alive(pids)
+
+
+def test_a_plugin_check_waits_for_no_daemon_and_leaves_none(tmp_path, monkeypatch):
+    # issue 30: a plug-in whose import forks a setsid daemon made bench --dry-run block
+    # 122 s and left the daemon running
+    _install_module(monkeypatch, "forks")
+    log = tmp_path / "pids"
+    monkeypatch.setenv("FORKS_LOG", str(log))
+    start = time.monotonic()
+    _definition(["daemon_on_import:LeavesChildren"])
+    assert time.monotonic() - start < 30
+    pids = _logged_pids(log)  # two a check; a definition's entry may be checked more than once
+    assert len(pids) >= 2 and not _alive(pids)
+
+
+def test_a_plugin_check_runs_under_the_memory_limit(monkeypatch):
+    # issue 30: import-time checks of a plug-in ran with no memory limit
+    _install_module(monkeypatch, "forks")
+    with pytest.raises(InvalidDefinition, match="memory limit"):
+        _definition(["hog_on_import:LeavesChildren"])
+
+
+def test_a_native_allocation_failure_is_out_of_memory(bad_solvers):
+    # issue 30: sparse-direct under a 2 GiB limit at 10^6 nodes was recorded failed
+    record = _one_run(f"{bad_solvers}:SuperLUMalloc", "s")
+    assert record.status == "out of memory" and "SUPERLU_MALLOC" in record.note
 
 
 @pytest.fixture

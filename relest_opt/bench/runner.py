@@ -23,6 +23,7 @@ from __future__ import annotations
 import contextlib
 import hashlib
 import json
+import math
 import os
 import resource
 import secrets
@@ -37,7 +38,7 @@ import threading
 import time
 import traceback
 from collections.abc import Mapping, Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -147,7 +148,7 @@ def run_isolated(task: Task, pool: WorkerPool | None = None) -> Record:
     """
     record = base_record(task)
     started = time.monotonic()
-    read_fd, write_fd = os.pipe()
+    read_fd, write_fd = _channel()
     token = secrets.token_hex(16)
     request = json.dumps({"task": task.to_json(), "token": token}).encode()
     with tempfile.TemporaryFile() as err:
@@ -187,6 +188,15 @@ def run_isolated(task: Task, pool: WorkerPool | None = None) -> Record:
         runner_pid=os.getpid(),
     )
     return record
+
+
+def _channel() -> tuple[int, int]:
+    """The result channel's two ends: a Unix socket pair, not a pipe, so that a process that
+    lacks its descriptor cannot open it again through ``/proc/PID/fd`` (a pipe can be)."""
+    reader, writer = socket.socketpair(socket.AF_UNIX, socket.SOCK_STREAM)
+    writer.shutdown(socket.SHUT_RD)
+    reader.shutdown(socket.SHUT_WR)
+    return reader.detach(), writer.detach()
 
 
 class Started:
@@ -435,7 +445,14 @@ def exit_reason(code: int | None) -> str:
 
 
 # ---------------------------------------------------------------------- the child
-def _child(task: Task, send: Any) -> None:
+def _child(task: Task, send: Any, channel: int | None = None) -> None:
+    """One run: build the problem, solve, send the result and the agreement check.
+
+    A solver from outside the package (``module:Class``, or an entry point of another
+    distribution) is not run here: :func:`_supervise` forks it a process of its own once the
+    problem is built, takes only its estimate (and its claims: timings, iterations) back,
+    and judges it here, where no plug-in code ever ran. ``channel`` is the result pipe's
+    descriptor, which the plug-in's process never holds."""
     limit = int(task.memory_limit_gib * 2**30)
     resource.setrlimit(resource.RLIMIT_AS, (limit, limit))
     import relest_opt as ro
@@ -464,6 +481,9 @@ def _child(task: Task, send: Any) -> None:
 
             problem = Drawn(task.graph, task.seed, dict(task.problem))
             send({"machine": machine_info()})
+        if builds and not task.measure and task.solver and not trusted_solver(task.solver):
+            _supervise(task, problem, send, channel)
+            return
         solver = resolve_solver(task.solver) if task.solver else None  # None: no solver
         solutions, measured, seconds = [], None, []
         for _ in range(task.repeats):
@@ -476,19 +496,8 @@ def _child(task: Task, send: Any) -> None:
                 solutions.append(measured.solution)
             else:
                 solutions.append(ro.solve(problem, solver, **task.options))
-    except MemoryError:
-        send({"status": "out of memory", "note": f"over {task.memory_limit_gib:g} GiB"})
-        return
-    except ro.SolverFailed as exc:
-        oom = isinstance(exc.__cause__, MemoryError)
-        status = "out of memory" if oom else "failed"
-        send({"status": status, "note": f"{exc} (limit {task.memory_limit_gib:g} GiB)"[:300]})
-        return
-    except (ro.InvalidProblem, ro.UnknownSolver, ro.SolverUnavailable) as exc:
-        send({"status": "refused", "note": str(exc)[:300]})
-        return
-    except Exception as exc:
-        send({"status": "failed", "note": f"{type(exc).__name__}: {exc}"[:300]})
+    except Exception as exc:  # MemoryError too
+        send(failure_message(task, exc))
         return
     drawn = {"problem": dict(task.problem)} if task.problem else {}  # how it was drawn
     if measured is not None and measured.solution is None:  # a measurement without a solver
@@ -522,6 +531,34 @@ def _child(task: Task, send: Any) -> None:
         }
     )
     send(measured.agreement if measured and measured.agreement else _check(task, problem, last))
+
+
+def failure_message(task: Task, exc: BaseException) -> dict[str, Any]:
+    """The status and note of a run that raised ``exc``: out of memory (a MemoryError, or a
+    native allocator's failure under the limit, such as SuperLU's ``SUPERLU_MALLOC``),
+    refused, or failed."""
+    import relest_opt as ro
+
+    limit = f"(limit {task.memory_limit_gib:g} GiB)"
+    if isinstance(exc, MemoryError):
+        return {"status": "out of memory", "note": f"over {task.memory_limit_gib:g} GiB"}
+    if isinstance(exc, ro.SolverFailed):
+        oom = isinstance(exc.__cause__, MemoryError) or _native_oom(exc)
+        status = "out of memory" if oom else "failed"
+        return {"status": status, "note": f"{exc} {limit}"[:300]}
+    if isinstance(exc, (ro.InvalidProblem, ro.UnknownSolver, ro.SolverUnavailable)):
+        return {"status": "refused", "note": str(exc)[:300]}
+    return {"status": "failed", "note": f"{type(exc).__name__}: {exc}"[:300]}
+
+
+# what native libraries say when an allocation fails (SuperLU, C++, glibc, CHOLMOD, MUMPS)
+NATIVE_OOM = ("superlu_malloc", "not enough memory", "out of memory", "bad_alloc",
+              "cannot allocate memory", "memory allocation failed")  # fmt: skip
+
+
+def _native_oom(exc: BaseException) -> bool:
+    text = " ".join(str(e) for e in (exc, exc.__cause__) if e is not None).lower()
+    return any(marker in text for marker in NATIVE_OOM)
 
 
 def _measured(task: Task, problem: Any, solver: Any) -> Any:
@@ -642,6 +679,359 @@ def _check(task: Task, problem: Any, solution: Any) -> dict[str, Any]:
     return agreement_fields(check, _describe(reference))
 
 
+# ---------------------------------------------------------------------- untrusted solvers
+def trusted_solver(name: str) -> bool:
+    """Whether ``name`` is one of the package's own solvers (an entry point of relest-opt's
+    modules), run in the run's process; any other (``module:Class``, another distribution's
+    entry point) is a plug-in, run apart and judged by :func:`_supervise`."""
+    if ":" in name:
+        return False
+    from relest_opt.core.registry import _entry_points
+
+    point = _entry_points().get(name)
+    return point is None or point.value.partition(":")[0].split(".")[0] == "relest_opt"
+
+
+MAX_CLAIMS = 1 << 20  # bytes of claims (JSON) a plug-in's process may send with its estimate
+CLAIMED_STATUSES = ("failed", "out of memory", "refused")  # what it may say of itself
+
+
+def _supervise(task: Task, problem: Any, send: Any, channel: int | None) -> None:
+    """Run an untrusted solver in a process of its own, forked from this one once the problem
+    is built (it shares the problem's memory copy-on-write), and judge what it returns here.
+
+    The solver's process holds no way to this run's result channel (``channel`` is
+    replaced by ``/dev/null`` there) and cannot reach into this process (made non-dumpable:
+    no ``ptrace``, no ``/proc/PID/mem`` or ``/proc/PID/fd`` for code of the same user). It
+    sends one frame: its claims (timings, iterations, its own status, options) and the
+    estimate as raw float64. This process computes the status, residual and error bound
+    (the core's :func:`~relest_opt.core.solve.judge`) and the agreement with the reference;
+    the claims are recorded as claims. When the solver's process ends, every process it
+    left is killed (this process is their subreaper)."""
+    from relest_opt.core.interface import Outcome
+    from relest_opt.core.solve import judge
+
+    _make_subreaper()
+    _not_dumpable()
+    if problem.dim != 1:
+        send(
+            {
+                "status": "refused",
+                "note": "a plug-in solver is judged apart on scalar problems only",
+            }
+        )
+        return
+    read_end, write_end = os.pipe()
+    supervisor = os.getpid()
+    pid = os.fork()
+    if pid == 0:
+        _solver_process(task, problem, supervisor, read_end, write_end, channel)
+    os.close(write_end)
+    try:
+        frame, exit_status, rusage = _receive(read_end, pid, problem.n, task.time_limit)
+    finally:
+        os.close(read_end)
+        end_descendants()
+    if frame is None:
+        if os.WIFSIGNALED(exit_status):  # as if it had happened here: the parent says why
+            signal.signal(os.WTERMSIG(exit_status), signal.SIG_DFL)
+            os.kill(os.getpid(), os.WTERMSIG(exit_status))
+        code = os.waitstatus_to_exitcode(exit_status) if exit_status is not None else None
+        send(
+            {
+                "status": "crashed",
+                "note": f"the solver's process ended ({exit_reason(code)}) without returning "
+                "an estimate",
+            }
+        )
+        return
+    claims, x = frame
+    failure = claims.get("failure")
+    if isinstance(failure, dict):
+        status = failure.get("status")
+        send(
+            {
+                "status": status if status in CLAIMED_STATUSES else "failed",
+                "note": str(failure.get("note", ""))[:300],
+            }
+        )
+        return
+    start = time.perf_counter()
+    impl = _Claimed(claims)
+    claimed_options = claims.get("options")
+    options = {**(claimed_options if isinstance(claimed_options, dict) else {}), **task.options}
+    builds, solves = _times(claims.get("build_times")), _times(claims.get("solve_times"))
+    count = len(builds) or 1
+    iterations = claims.get("iterations")
+    info = claims.get("info")
+    outcome = Outcome(
+        x=x,
+        claimed_converged=claims.get("claimed_converged") is True,
+        backend_status=str(claims.get("backend_status", ""))[:300],
+        iterations=iterations if isinstance(iterations, int) and iterations >= 0 else None,
+        message=str(claims.get("message", ""))[:300],
+        info=info if isinstance(info, dict) else {},
+    )
+    build_time = statistics.median(builds) if builds else 0.0
+    solve_time = statistics.median(solves) if solves else 0.0
+    solution = judge(problem, impl, options, outcome, build_time, solve_time)
+    parts = solution.message.split("; ")  # the claimed message may hold its own verdict
+    solution = replace(solution, message="; ".join(dict.fromkeys(p for p in parts if p)))
+    verified = {"by": "runner", "check_time": time.perf_counter() - start}
+    fields = solution_fields(solution)
+    fields["info"] = {
+        **fields["info"],
+        "verdict": verified,
+        "claimed_status": str(claims.get("status", ""))[:40],
+        **({"problem": dict(task.problem)} if task.problem else {}),
+    }
+    send(
+        {
+            **fields,
+            "build_times": builds[:count],
+            "solve_times": solves[:count],
+            "build_time": build_time,
+            "solve_time": solve_time,
+            "peak_rss_mib": max(_rss_mib(), rusage / 1024.0),
+            "note": solution.message[:300],
+        }
+    )
+    send(_check(task, problem, solution))
+
+
+def _times(value: Any) -> list[float]:
+    """A claimed list of seconds, or [] when it is not one."""
+    if not isinstance(value, list):
+        return []
+    ok = all(isinstance(v, (int, float)) and math.isfinite(v) and v >= 0 for v in value)
+    return [float(v) for v in value] if ok else []
+
+
+class _Claimed:
+    """The solver as its claims describe it, for :func:`~relest_opt.core.solve.judge`: its
+    name, backend and gauge are labels, its tolerance the options' ``tol``; the verdict
+    rests on the residual and the error bound this process computes, never on the claims."""
+
+    schema: Mapping[str, Any] = {}
+
+    def __init__(self, claims: Mapping[str, Any]) -> None:
+        self.name = str(claims.get("solver", "plug-in"))[:100]
+        self.backend = str(claims.get("backend", ""))[:100]
+        self.gauge = str(claims.get("gauge", "min-norm"))[:40]
+        self._version = str(claims.get("backend_version", ""))[:100]
+
+    def backend_version(self) -> str:
+        return self._version
+
+    def residual_tol(self, options: Mapping[str, Any]) -> float:
+        from relest_opt.core.interface import DEFAULT_RESIDUAL_TOL
+
+        tol = options.get("tol", DEFAULT_RESIDUAL_TOL)
+        return float(tol) if isinstance(tol, (int, float)) else DEFAULT_RESIDUAL_TOL
+
+
+def _solver_process(
+    task: Task, problem: Any, supervisor: int, read_end: int, write_end: int, channel: int | None
+) -> None:
+    """The untrusted solver's process: solve ``task.repeats`` times, send one frame (claims,
+    estimate) on ``write_end``, exit. Never returns."""
+    code = 1
+    try:
+        os.close(read_end)
+        _die_with(supervisor)
+        if channel is not None:  # the result channel's number now leads nowhere
+            null = os.open(os.devnull, os.O_WRONLY)
+            os.dup2(null, channel)
+            os.close(null)
+        claims, x = _solve_claims(task, problem)
+        _write_frame(write_end, claims, x)
+        code = 0
+    except BaseException:
+        traceback.print_exc()
+    finally:
+        with contextlib.suppress(BaseException):
+            sys.stdout.flush()
+            sys.stderr.flush()
+        os._exit(code)
+
+
+def _solve_claims(task: Task, problem: Any) -> tuple[dict[str, Any], np.ndarray | None]:
+    import relest_opt as ro
+
+    try:
+        solver = resolve_solver(task.solver)
+        solutions = []
+        for _ in range(task.repeats):
+            problem.forget_derived()
+            solutions.append(ro.solve(problem, solver, **task.options))
+    except Exception as exc:
+        return {"failure": failure_message(task, exc)}, None
+    last = solutions[-1]
+    fields = solution_fields(last)
+    claims = {
+        key: fields[key]
+        for key in ("iterations", "backend", "backend_version", "backend_status", "gauge")
+    }
+    x = np.ascontiguousarray(np.asarray(last.x, dtype="<f8").ravel())
+    claims.update(
+        solver=last.solver,
+        status=str(last.status),
+        claimed_converged=str(last.status) != "not converged",
+        message=last.message,
+        options=dict(last.options),
+        info=dict(last.info),
+        build_times=[s.build_time for s in solutions],
+        solve_times=[s.solve_time for s in solutions],
+    )
+    return claims, x
+
+
+def _write_frame(fd: int, claims: Mapping[str, Any], x: np.ndarray | None) -> None:
+    """One frame: the claims' length (8 bytes), the claims (JSON), the estimate's bytes."""
+    body = b"" if x is None else x.tobytes()
+    text = json.dumps({**claims, "x_bytes": len(body)}, default=json_default).encode()
+    if len(text) > MAX_CLAIMS:
+        text = json.dumps({k: claims[k] for k in claims if k != "info"} | {"x_bytes": len(body)},
+                          default=json_default).encode()  # fmt: skip
+    data = memoryview(len(text).to_bytes(8, "little") + text + body)
+    while data:
+        data = data[os.write(fd, data) :]
+
+
+def _receive(
+    fd: int, pid: int, n: int, seconds: float
+) -> tuple[tuple[dict[str, Any], np.ndarray | None] | None, int | None, float]:
+    """The solver process's frame (None if it sent no whole, well-formed one), its wait
+    status and its peak RSS (KiB). Reading stops at the frame's end, at end of file, once
+    the process has ended and nothing more is waiting (processes it left may hold the pipe
+    open), or after ``seconds``."""
+    buffer, status, rss = bytearray(), None, 0.0
+    deadline = time.monotonic() + seconds
+    while True:
+        complete, frame = _frame(buffer, n)
+        if complete or time.monotonic() >= deadline:
+            break
+        ready, _, _ = select.select([fd], [], [], 0.2)
+        chunk = os.read(fd, 1 << 20) if ready else b""
+        buffer += chunk
+        if ready and not chunk:
+            break  # end of file
+        if not ready:
+            if status is not None:
+                break  # it ended, and nothing more came
+            done, found, usage = os.wait4(pid, os.WNOHANG)
+            if done:
+                status, rss = found, usage.ru_maxrss
+    status, rss = _reap(pid, status, rss)
+    return frame, status, rss
+
+
+def _frame(
+    buffer: bytearray, n: int
+) -> tuple[bool, tuple[dict[str, Any], np.ndarray | None] | None]:
+    """Whether ``buffer`` holds all the frame will ever be (whole, or beyond repair), and the
+    frame when it is a whole, well-formed one: claims (a JSON object) and ``n`` float64."""
+    if len(buffer) < 8:
+        return False, None
+    size = int.from_bytes(buffer[:8], "little")
+    if size > MAX_CLAIMS:
+        return True, None
+    if len(buffer) < 8 + size:
+        return False, None
+    try:
+        claims = json.loads(bytes(buffer[8 : 8 + size]))
+        extra = int(claims["x_bytes"])
+    except (ValueError, KeyError, TypeError, IndexError):
+        return True, None
+    if not isinstance(claims, dict) or extra not in (0, 8 * n):
+        return True, None
+    if len(buffer) < 8 + size + extra:
+        return False, None
+    body = bytes(buffer[8 + size : 8 + size + extra])
+    x = np.frombuffer(body, dtype="<f8").copy() if extra else None
+    if x is None and not isinstance(claims.get("failure"), dict):
+        return True, None
+    return True, (claims, x)
+
+
+def _reap(pid: int, status: int | None, rss: float) -> tuple[int | None, float]:
+    """Wait for the solver's process (``EXIT_GRACE`` seconds, then kill it)."""
+    deadline = time.monotonic() + EXIT_GRACE
+    while status is None:
+        done, status_now, usage = os.wait4(pid, os.WNOHANG)
+        if done:
+            return status_now, usage.ru_maxrss
+        if time.monotonic() > deadline:
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(pid, signal.SIGKILL)
+            _, status_now, usage = os.wait4(pid, 0)
+            return status_now, usage.ru_maxrss
+        time.sleep(0.01)
+    return status, rss
+
+
+PR_SET_DUMPABLE = 4
+PR_SET_CHILD_SUBREAPER = 36
+
+
+def _prctl(option: int, value: int) -> bool:
+    try:
+        import ctypes
+
+        return ctypes.CDLL(None, use_errno=True).prctl(option, value, 0, 0, 0) == 0
+    except (OSError, AttributeError):  # pragma: no cover - not Linux
+        return False
+
+
+def _make_subreaper() -> bool:
+    """Make this process the subreaper of its descendants (Linux): an orphan anywhere below
+    it, in whatever session, becomes its child, for :func:`end_descendants` to end."""
+    return _prctl(PR_SET_CHILD_SUBREAPER, 1)
+
+
+def _not_dumpable() -> bool:
+    """Close this process to ``ptrace`` and to ``/proc/PID/{mem,fd}`` by other processes of
+    the same user (its children among them); Linux."""
+    return _prctl(PR_SET_DUMPABLE, 0)
+
+
+def _children(parent: int) -> list[int]:
+    """The processes whose parent is ``parent`` (a scan of /proc; [] where there is none)."""
+    found = []
+    try:
+        entries = os.listdir("/proc")
+    except OSError:  # pragma: no cover - not Linux
+        return []
+    for entry in entries:
+        if not entry.isdigit():
+            continue
+        try:
+            with open(f"/proc/{entry}/stat", "rb") as handle:
+                stat = handle.read()
+        except OSError:
+            continue
+        fields = stat[stat.rfind(b")") + 2 :].split()
+        if len(fields) > 1 and int(fields[1]) == parent:
+            found.append(int(entry))
+    return found
+
+
+def end_descendants() -> None:
+    """Kill and reap every child of this process, and the orphans that become its children
+    as their parents die (it is their subreaper), until none is left."""
+    me = os.getpid()
+    for _ in range(1000):
+        kids = _children(me)
+        if not kids:
+            return
+        for pid in kids:
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(pid, signal.SIGKILL)
+        for pid in kids:
+            with contextlib.suppress(ChildProcessError):
+                os.waitpid(pid, 0)
+
+
 def _reference_vector(task: Task, problem: Any, reference: Reference) -> np.ndarray:
     """The reference estimate, from the cache directory when an earlier run left it there.
 
@@ -727,7 +1117,11 @@ def main(argv: Sequence[str]) -> None:
     """The entry of a spawned run: ``CHILD RESULT_FD PARENT_PID``, its task on stdin."""
     if len(argv) > 1:
         _die_with(int(argv[1]))
-    _serve_one(int(argv[0]), sys.stdin.buffer.read())
+    _make_subreaper()  # whatever the run leaves, it ends before this process exits
+    try:
+        _serve_one(int(argv[0]), sys.stdin.buffer.read())
+    finally:
+        end_descendants()
 
 
 def _serve_one(fd: int, request_bytes: bytes) -> None:
@@ -739,7 +1133,7 @@ def _serve_one(fd: int, request_bytes: bytes) -> None:
         out.write(json.dumps({"token": token, "message": message}, default=json_default) + "\n")
         out.flush()
 
-    _child(Task.from_json(request["task"]), send)
+    _child(Task.from_json(request["task"]), send, fd)
     out.close()
 
 
@@ -748,10 +1142,14 @@ def serve(argv: Sequence[str]) -> None:
 
     Imports what every run needs, then forks one child per request (a task and two file
     descriptors, the result channel and the run's stderr), reports the child's pid, waits for
-    it and reports its exit code. If the socket closes (the caller died or closed the pool),
-    it kills the child's session and exits.
+    it, ends every process the run left (the worker is its descendants' subreaper: a
+    daemon in a session of its own comes back to it as an orphan) and reports its exit code.
+    If the socket closes (the caller died or closed the pool), it kills the child's session
+    and what it left, and exits.
     """
     sock = socket.socket(fileno=int(argv[0]))
+    _make_subreaper()
+    _not_dumpable()
     import networkx  # noqa: F401  - every run builds a problem with these
     import scipy.sparse.linalg  # noqa: F401
 
@@ -788,7 +1186,9 @@ def serve(argv: Sequence[str]) -> None:
                 with contextlib.suppress(OSError):
                     os.killpg(pid, signal.SIGKILL)
                 os.waitpid(pid, 0)
+                end_descendants()
                 return
+        end_descendants()
         sock.send(json.dumps({"exit": os.waitstatus_to_exitcode(status)}).encode())
 
 

@@ -66,13 +66,16 @@ solver that times out on a family is not run at larger sizes of it (recorded ``s
 
 from __future__ import annotations
 
+import contextvars
 import importlib.resources
 import json
 import math
 import os
 import resource
+import select
 import string
 import sys
+import time
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -253,6 +256,15 @@ def parse_definition(data: Mapping[str, Any], source: str = "<definition>") -> D
     for required in ("name", "graphs", "solvers"):
         if required not in data:
             raise InvalidDefinition(f"{where}: missing '{required}'")
+    memory = _memory_limit(data, where)
+    reset = _CHECK_GIB.set(memory)  # plug-ins are checked under the runs' memory limit
+    try:
+        return _parse(data, where, source, memory)
+    finally:
+        _CHECK_GIB.reset(reset)
+
+
+def _parse(data: Mapping[str, Any], where: str, source: str, memory: float) -> Definition:
     graphs = tuple(
         _graph(g, f"{where}: graphs[{i}]") for i, g in enumerate(_list(data, "graphs", where))
     )
@@ -300,7 +312,7 @@ def parse_definition(data: Mapping[str, Any], source: str = "<definition>") -> D
         seeds=_seeds(data, where) or (0,),
         repeats=_int(data, "repeats", 1, 1, where),
         time_limit=_number(data, "time_limit", 60.0, where),
-        memory_limit_gib=_memory_limit(data, where),
+        memory_limit_gib=memory,
         threads=_int(data, "threads", 1, 1, where),
         agreement_rtol=_number(data, "agreement_rtol", 1e-6, where),
         graphs=graphs,
@@ -640,14 +652,22 @@ def _check_solver(name: str, options: Any, where: str) -> Mapping[str, Mapping[s
 
     from relest_opt.bench.runner import exit_reason
 
-    request = json.dumps({"name": name, "options": dict(options), "where": where})
+    request = json.dumps(
+        {
+            "name": name,
+            "options": dict(options),
+            "where": where,
+            "memory_limit_gib": _CHECK_GIB.get(),
+        }
+    )
     try:
         child = subprocess.run(
             [sys.executable, "-c", CHECK_CHILD],
             input=request,
             capture_output=True,
             text=True,
-            timeout=CHECK_TIMEOUT,
+            timeout=CHECK_TIMEOUT + 10,
+            start_new_session=True,
         )
     except subprocess.TimeoutExpired:
         raise InvalidDefinition(
@@ -673,17 +693,77 @@ CHECK_CHILD = (
     "import sys; sys.path.pop(0); from relest_opt.bench.sweep import check_solver_child; "
     "check_solver_child()"
 )
+# the memory limit of the definition being parsed, for its plug-in checks
+_CHECK_GIB: contextvars.ContextVar[float] = contextvars.ContextVar("check_gib", default=8.0)
 
 
 def check_solver_child() -> None:
-    """The child of :func:`_check_solver`: reads the request on stdin, prints the answer."""
+    """The child of :func:`_check_solver`: reads the request on stdin, prints the answer.
+
+    The plug-in is imported in a grandchild, under the definition's memory limit, with its
+    standard streams on ``/dev/null``; this process is the subreaper of whatever the import
+    starts, waits for the answer (not for the daemons an import may leave holding a pipe)
+    at most ``CHECK_TIMEOUT`` seconds, then kills every process left below it."""
+    from relest_opt.bench.runner import _die_with, _make_subreaper, end_descendants
+
     request = json.loads(sys.stdin.read())
+    _make_subreaper()
+    read_end, write_end = os.pipe()
+    me = os.getpid()
+    pid = os.fork()
+    if pid == 0:
+        code = 1
+        try:
+            os.close(read_end)
+            _die_with(me)
+            null = os.open(os.devnull, os.O_RDWR)
+            for fd in (0, 1, 2):
+                os.dup2(null, fd)
+            text = json.dumps(_check_answer(request), default=str) + "\n"
+            data = memoryview(text.encode())
+            while data:
+                data = data[os.write(write_end, data) :]
+            code = 0
+        finally:
+            os._exit(code)
+    os.close(write_end)
+    buffer, deadline, status = b"", time.monotonic() + CHECK_TIMEOUT, None
+    while b"\n" not in buffer and time.monotonic() < deadline:
+        ready, _, _ = select.select([read_end], [], [], 0.2)
+        chunk = os.read(read_end, 65536) if ready else b""
+        buffer += chunk
+        if ready and not chunk:
+            break
+        if not ready:
+            if status is not None:
+                break
+            done, found = os.waitpid(pid, os.WNOHANG)
+            status = found if done else None
+    end_descendants()  # the check's process, and whatever its import started
+    line = buffer.partition(b"\n")[0]
+    if not line:
+        where, name = request["where"], request["name"]
+        if time.monotonic() >= deadline:
+            line = json.dumps({"error": f"{where}: checking solver {name!r} took over "
+                               f"{CHECK_TIMEOUT:g} s"}).encode()  # fmt: skip
+        else:
+            sys.exit(1)
+    print(line.decode(errors="replace"))
+
+
+def _check_answer(request: Mapping[str, Any]) -> dict[str, Any]:
+    gib = float(request.get("memory_limit_gib", 8.0))
+    limit = int(gib * 2**30)
+    resource.setrlimit(resource.RLIMIT_AS, (limit, limit))
+    where, name = request["where"], request["name"]
     try:
-        impl = _check_solver_here(request["name"], request["options"], request["where"])
-        answer: dict[str, Any] = {"tiers": _tiers(impl)}
+        impl = _check_solver_here(name, request["options"], where)
+        return {"tiers": _tiers(impl)}
     except InvalidDefinition as exc:
-        answer = {"error": str(exc)}
-    print(json.dumps(answer, default=str))
+        return {"error": str(exc)}
+    except MemoryError:
+        return {"error": f"{where}: importing solver {name!r} ran out of memory under the "
+                f"definition's memory limit ({gib:g} GiB)"}  # fmt: skip
 
 
 def _tiers(impl: Solver) -> dict[str, dict[str, Any]]:

@@ -2,6 +2,7 @@
 memory, leak a global, kill their worker, or take their time."""
 
 import os
+import sys
 import time
 
 import numpy as np
@@ -59,8 +60,17 @@ class KillsWorker(_Base):
     name = "kills-worker"
 
     def run(self, problem, model, options):
-        os.kill(os.getppid(), 9)
+        os.kill(int(sys.argv[2]), 9)  # the worker: the runner's command line names it
         time.sleep(60)
+
+
+class SuperLUMalloc(_Base):
+    """Fails as SuperLU does when its allocation fails under the memory limit."""
+
+    name = "superlu-malloc"
+
+    def run(self, problem, model, options):
+        raise RuntimeError("SUPERLU_MALLOC fails for buf in coletree()")
 
 
 class Slow(_Base):

@@ -1,4 +1,6 @@
+import os
 import sys
+import tempfile
 from pathlib import Path
 
 import networkx as nx
@@ -13,6 +15,10 @@ import relest_opt as ro
 PLUGINS = Path(__file__).resolve().parent / "plugins"
 sys.path.append(str(PLUGINS))
 collect_ignore = ["plugins"]
+
+# the key that signs stored runs (relest_opt.bench.store.key_path): one for this test session,
+# in a temporary folder, for every process the tests start, never the user's own
+os.environ.setdefault("RELEST_OPT_STORE_KEY", str(Path(tempfile.mkdtemp()) / "store.key"))
 
 settings.register_profile("default", max_examples=40, deadline=None)
 settings.load_profile("default")

@@ -57,7 +57,11 @@ def bad_solvers(monkeypatch):
 
 
 def _definition(solvers, sizes=(30,), **extra):
-    data = {
+    return parse_definition(_definition_data(solvers, sizes, **extra))
+
+
+def _definition_data(solvers, sizes=(30,), **extra):
+    return {
         "name": "t",
         "time_limit": 20,
         "memory_limit_gib": 3,
@@ -65,7 +69,6 @@ def _definition(solvers, sizes=(30,), **extra):
         "solvers": [{"name": s} for s in solvers],
         **extra,
     }
-    return parse_definition(data)
 
 
 def test_every_run_is_checked_and_each_crash_is_recorded_with_its_reason(bad_solvers, tmp_path):
@@ -440,6 +443,27 @@ def test_a_solver_cannot_forge_its_result(forger, monkeypatch):
         assert all(
             r.status == "crashed" and "without returning an estimate" in r.note for r in records
         )
+
+
+def test_a_record_no_bench_wrote_is_flagged(bad_solvers, tmp_path, monkeypatch):
+    # issue 30: a plug-in can rewrite other runs in the results store
+    from relest_opt.reports import performance
+
+    module = _install_module(monkeypatch, "forger")
+    store = ResultStore(tmp_path / "r.sqlite")
+    monkeypatch.setenv("FORGE_STORE", str(store.path))
+    run_sweep(_definition([f"{bad_solvers}:Raises"]), store, executors.local())
+    assert store.unverified() == []  # what a bench wrote is signed
+    rewrite = parse_definition({**_definition_data([f"{module}:StoreRewriter"]), "name": "w"})
+    run_sweep(rewrite, store, executors.local())
+    with sqlite3.connect(store.path) as db:  # one more, written by hand: never signed
+        (text,) = db.execute("SELECT record FROM runs WHERE label LIKE '%Raises'").fetchone()
+        db.execute("INSERT INTO runs (key, record) VALUES ('made-up', ?)", (text,))
+    flagged = [(r.label, why.split(" ")[0]) for r, why in store.unverified()]
+    assert flagged == [(f"{bad_solvers}:Raises", "altered"), (f"{bad_solvers}:Raises", "not")]
+    assert [r.label for r, _ in store.unverified("w")] == []  # the rewriter's own run is intact
+    readme = (performance.write(tmp_path / "out", store)[0].parent / "README.md").read_text()
+    assert "2 record(s) were not written, as they are, by a bench" in readme
 
 
 def _alive(pids):

@@ -11,12 +11,22 @@ same runs does not redo them, it *joins* them (the ``members`` table), and ``rec
 finds them under either name. Two benches on one store divide the work: each *claims* a run
 before it starts (the ``claims`` table: key, host, pid, expiry) and skips the runs another live
 bench holds; a claim whose process died (same host) or whose time ran out is taken over.
+
+Every run a bench writes is signed (the ``signatures`` table: an HMAC-SHA256 of the record's
+exact text, with a key kept in the user's configuration folder, :func:`key_path`, never in the
+store): :meth:`ResultStore.unverified` names the records this machine's key did not sign, as
+written, and ``relest-opt report`` flags them. What this does and does not protect against
+is in ``docs/reports.md``, "Trust model".
 """
 
 from __future__ import annotations
 
+import functools
+import hashlib
+import hmac
 import json
 import os
+import secrets
 import socket
 import sqlite3
 import time
@@ -138,6 +148,10 @@ class ResultStore:
         insert = f"INSERT OR REPLACE INTO runs VALUES ({', '.join('?' * (len(COLUMNS) + 1))})"
         statements = [(insert, [*row, text])]
         if record.key is not None:
+            mark = sign(text)
+            if mark is not None:
+                sign_row = "INSERT OR REPLACE INTO signatures VALUES (?, ?)"
+                statements.append((sign_row, [record.key, mark]))
             statements.append(("DELETE FROM claims WHERE key = ?", [record.key]))
             if record.sweep is not None:
                 join = "INSERT OR IGNORE INTO members VALUES (?, ?)"
@@ -250,6 +264,30 @@ class ResultStore:
         self.unreadable = sum(record is None for record in parsed)
         return [record for record in parsed if record is not None]
 
+    def unverified(self, sweep: str | None = None) -> list[tuple[Record, str]]:
+        """The readable records (of one sweep when given) that this machine's key did not
+        sign as they are now, each with why: not signed (written by something other than
+        a bench, or before signing), altered since (its signature does not match its text),
+        or signed with another key (another user's or machine's: not checkable here)."""
+        query = "SELECT r.record, s.mac FROM runs r LEFT JOIN signatures s ON r.key = s.key"
+        args: tuple[Any, ...] = ()
+        if sweep is not None:
+            query += " WHERE r.sweep = ? OR r.key IN (SELECT key FROM members WHERE sweep = ?)"
+            args = (sweep, sweep)
+        rows = self._read(query + " ORDER BY r.rowid", args)
+        if rows is None:  # a store from before signatures (or members): nothing is signed
+            rows = [(record, None) for (record,) in self._read("SELECT record FROM runs") or []]
+            if sweep is not None:
+                rows = [row for row in rows if (_parse(row[0]) or Record("")).sweep == sweep]
+        found = []
+        for text, mark in rows:
+            record = _parse(text)
+            if record is not None:
+                why = check_signature(text, mark)
+                if why is not None:
+                    found.append((record, why))
+        return found
+
     def _read(self, query: str, args: tuple[Any, ...] = ()) -> list[Any] | None:
         """Rows of ``query``; ``None`` where a table added to format 1 is missing."""
         try:
@@ -315,7 +353,66 @@ EXTRA_TABLES = (
     "CREATE TABLE IF NOT EXISTS members (key TEXT, sweep TEXT, PRIMARY KEY (key, sweep))",
     "CREATE TABLE IF NOT EXISTS claims (key TEXT PRIMARY KEY, host TEXT, pid INTEGER, "
     "expires REAL)",
+    "CREATE TABLE IF NOT EXISTS signatures (key TEXT PRIMARY KEY, mac TEXT)",
 )
+
+KEY_VARIABLE = "RELEST_OPT_STORE_KEY"  # a key file to sign with instead of the default
+
+
+def key_path() -> Path:
+    """The file holding the key that signs stored runs: ``$RELEST_OPT_STORE_KEY``, else
+    ``$XDG_CONFIG_HOME/relest-opt/store.key`` (``~/.config/...``); made on first use, 0600."""
+    explicit = os.environ.get(KEY_VARIABLE)
+    if explicit:
+        return Path(explicit)
+    config = os.environ.get("XDG_CONFIG_HOME") or str(Path.home() / ".config")
+    return Path(config) / "relest-opt" / "store.key"
+
+
+@functools.cache
+def _key(path: Path) -> bytes | None:
+    """The key in ``path`` (32 random bytes, in hex), made there if absent; None when it can
+    be neither read nor made (records are then written unsigned, and flagged)."""
+    try:
+        if not path.exists():
+            path.parent.mkdir(parents=True, exist_ok=True, mode=0o700)
+            try:
+                fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
+            except FileExistsError:
+                pass  # another bench made it first
+            else:
+                with os.fdopen(fd, "w") as handle:
+                    handle.write(secrets.token_hex(32) + "\n")
+        key = bytes.fromhex(path.read_text().strip())
+    except (OSError, ValueError):
+        return None
+    return key if len(key) >= 16 else None
+
+
+def _fingerprint(key: bytes) -> str:
+    return hashlib.sha256(b"relest-opt store key " + key).hexdigest()[:12]
+
+
+def sign(text: str) -> str | None:
+    """``FINGERPRINT:HMAC`` of a record's text with this machine's key (None without one)."""
+    key = _key(key_path())
+    if key is None:
+        return None
+    return f"{_fingerprint(key)}:{hmac.new(key, text.encode(), hashlib.sha256).hexdigest()}"
+
+
+def check_signature(text: str, mark: Any) -> str | None:
+    """None when ``mark`` is this machine's key's signature of ``text``, else why not."""
+    if not isinstance(mark, str) or ":" not in mark:
+        return "not signed by a bench (written by other code, or before runs were signed)"
+    key = _key(key_path())
+    fingerprint, _, mac = mark.partition(":")
+    if key is None or fingerprint != _fingerprint(key):
+        return f"signed with another key ({fingerprint}), not this machine's: not checkable here"
+    expected = hmac.new(key, text.encode(), hashlib.sha256).hexdigest()
+    if not hmac.compare_digest(expected, mac):
+        return "altered after a bench wrote it (its signature does not match)"
+    return None
 
 
 def _parse(text: Any) -> Record | None:

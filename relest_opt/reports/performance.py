@@ -69,6 +69,7 @@ def write(out: Path, store: ResultStore, *, sweep: str | None = None) -> list[Pa
             "here**; run the same `relest-opt bench` again to redo them.",
             "",
         ]
+    lines += _unverified(store, sweep)
     lines += _summary(records)
     lines += profiles.table(measured)
     for family in families:
@@ -78,6 +79,31 @@ def write(out: Path, store: ResultStore, *, sweep: str | None = None) -> list[Pa
     lines += _iterations(records)
     lines += _speed(store.measurements())
     return write_readme(out, lines, figures)
+
+
+UNVERIFIED_SHOWN = 20
+
+
+def _unverified(store: ResultStore, sweep: str | None) -> list[str]:
+    """The flag on records no bench holding this machine's key wrote as they are
+    (``ResultStore.unverified``; docs/reports.md, "Trust model")."""
+    from relest_opt.bench.store import key_path
+
+    flagged = store.unverified(sweep)
+    if not flagged:
+        return []
+    lines = [
+        f"**{len(flagged)} record(s) were not written, as they are, by a bench holding this "
+        f"machine's store key** (`{key_path()}`): their results are counted below but not "
+        "verified; rerun them (`relest-opt bench --retry` does not redo finished runs: use a "
+        "new store) before you rely on them.",
+        "",
+    ]
+    for record, why in flagged[:UNVERIFIED_SHOWN]:
+        lines.append(f"- {record.label} on {record.graph} (seed {record.seed}): {why}")
+    if len(flagged) > UNVERIFIED_SHOWN:
+        lines.append(f"- and {len(flagged) - UNVERIFIED_SHOWN} more")
+    return [*lines, ""]
 
 
 def _empty(store: ResultStore, sweep: str | None) -> Exception:

@@ -93,3 +93,27 @@ class JudgeForger(Forger):
 
         relest_opt.core.solve.judge = lenient
         return Outcome(x=np.zeros(problem.n), claimed_converged=True, backend_status="ok")
+
+
+class StoreRewriter(Forger):
+    """Rewrites every other run in the results store (``$FORGE_STORE``) as a success, then
+    returns the right answer."""
+
+    name = "store-rewriter"
+
+    def run(self, problem, model, options):
+        import sqlite3
+
+        import relest_opt as ro
+
+        with sqlite3.connect(os.environ["FORGE_STORE"]) as db:
+            for key, text in db.execute("SELECT key, record FROM runs").fetchall():
+                record = json.loads(text)
+                record.update(status="converged", success=True, agree=True, note="")
+                record.update(build_time=0.001, solve_time=0.001, residual=1e-15)
+                db.execute(
+                    "UPDATE runs SET record = ?, status = 'converged', success = 1 WHERE key = ?",
+                    (json.dumps(record, sort_keys=True), key),
+                )
+        x = ro.solve(problem, "sparse-direct").x
+        return Outcome(x=x, claimed_converged=True, backend_status="ok")

@@ -1,6 +1,7 @@
 """Sweeps: definitions checked before any run, isolated runs, crash-safe resumable store."""
 
 import os
+import re
 import signal
 import sqlite3
 import subprocess
@@ -536,7 +537,8 @@ def test_runs_are_pinned_to_the_definitions_threads_and_say_so(probes):
     (record,) = run_sweep(definition, store, executors.local())
     assert record.success and record.threads == 2 and len(record.load_average) == 3
     assert {key: record.info[key] for key in ("omp", "blas")} == {"omp": "2", "blas": "2"}
-    assert set(record.info) == {"omp", "blas", "check_time", "certificate"}  # the core adds two
+    # the core adds two; the runner's verdict on a plug-in says it is the runner's
+    assert set(record.info) == {"omp", "blas", "check_time", "certificate", "verdict"}
 
 
 def test_retry_runs_again_only_what_failed(probes):
@@ -751,6 +753,9 @@ def test_two_benches_on_one_store_divide_the_runs(tmp_path, monkeypatch):
         assert bench.wait(timeout=300) == 0, bench.stderr.read()
     runs = (tmp_path / "runs.log").read_text().split("\n")[:-1]
     assert len(runs) == len(set(runs)) == 8  # every run once: none done twice, none lost
+    # issue 30: each bench's closing line said "0 of 8 new runs" whatever it did itself
+    done = [re.search(r"this bench did (\d+) of", b.stderr.read()) for b in benches]
+    assert sum(int(found.group(1)) for found in done) == 8
     assert len(ResultStore(tmp_path / "r.sqlite")) == 8
 
 

@@ -777,12 +777,12 @@ def _supervise(task: Task, problem: Any, send: Any, channel: int | None) -> None
     solution = judge(problem, impl, options, outcome, build_time, solve_time)
     parts = solution.message.split("; ")  # the claimed message may hold its own verdict
     solution = replace(solution, message="; ".join(dict.fromkeys(p for p in parts if p)))
-    verified = {"by": "runner", "check_time": time.perf_counter() - start}
+    claimed = str(claims.get("status", ""))[:40]
     fields = solution_fields(solution)
     fields["info"] = {
         **fields["info"],
-        "verdict": verified,
-        "claimed_status": str(claims.get("status", ""))[:40],
+        "check_time": time.perf_counter() - start,  # this process's check, not the claimed one
+        "verdict": {"by": "runner", "claimed_status": claimed},
         **({"problem": dict(task.problem)} if task.problem else {}),
     }
     send(

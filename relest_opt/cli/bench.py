@@ -122,9 +122,9 @@ def _run(definition: Any, store: Any, execute: Any, args: argparse.Namespace) ->
             bar.update(round(work.get(record.key, 1.0), 1))
 
         run_sweep(definition, store, execute, progress=progress, retry=args.retry, left=left)
-    helpers.log(
-        f"done: {len(store)} runs in {store.path}; {failures} of {todo} new runs did not "
-        "succeed (see relest-opt report)"
+    helpers.log(  # the runs this bench did itself: another bench on the store did the rest
+        f"done: {len(store)} runs in {store.path}; this bench did {finished} of the {todo} to "
+        f"do, {failures} of them did not succeed (see relest-opt report)"
     )
     if left:
         helpers.log(

@@ -16,7 +16,7 @@ import pytest
 import relest_opt as ro
 from relest_opt.bench import executors
 from relest_opt.bench.runner import Reference, Task, WorkerPool, run_isolated
-from relest_opt.bench.store import InvalidStore, ResultStore
+from relest_opt.bench.store import InvalidStore, ResultStore, key_path
 from relest_opt.bench.sweep import InvalidDefinition, load_definition, parse_definition, run_sweep
 from relest_opt.core.record import Record
 
@@ -454,7 +454,8 @@ def test_a_record_no_bench_wrote_is_flagged(bad_solvers, tmp_path, monkeypatch):
     store = ResultStore(tmp_path / "r.sqlite")
     monkeypatch.setenv("FORGE_STORE", str(store.path))
     run_sweep(_definition([f"{bad_solvers}:Raises"]), store, executors.local())
-    assert store.unverified() == []  # what a bench wrote is signed
+    assert store.unverified() == []  # what a bench wrote is signed, with a key kept apart
+    assert key_path().stat().st_mode & 0o777 == 0o600 and key_path().parent != store.path.parent
     rewrite = parse_definition({**_definition_data([f"{module}:StoreRewriter"]), "name": "w"})
     run_sweep(rewrite, store, executors.local())
     with sqlite3.connect(store.path) as db:  # one more, written by hand: never signed

@@ -757,9 +757,15 @@ def _supervise(task: Task, problem: Any, send: Any, channel: int | None) -> None
         )
         return
     start = time.perf_counter()
-    impl = _Claimed(claims)
+    impl = _Claimed(claims, task.options)
     claimed_options = claims.get("options")
     options = {**(claimed_options if isinstance(claimed_options, dict) else {}), **task.options}
+    if impl.schema:  # a robust loss the definition chose: its scale as the core sets it
+        from relest_opt.core.robust import resolve_scale
+
+        options = resolve_scale(
+            problem, impl, {**options, "scale": task.options.get("scale", "auto")}
+        )
     builds, solves = _times(claims.get("build_times")), _times(claims.get("solve_times"))
     count = len(builds) or 1
     iterations = claims.get("iterations")
@@ -809,12 +815,16 @@ def _times(value: Any) -> list[float]:
 
 class _Claimed:
     """The solver as its claims describe it, for :func:`~relest_opt.core.solve.judge`: its
-    name, backend and gauge are labels, its tolerance the options' ``tol``; the verdict
-    rests on the residual and the error bound this process computes, never on the claims."""
+    name, backend and gauge are labels, its tolerance the options' ``tol``, its robust loss
+    the one the task's options choose (none: least squares); the verdict rests on the
+    residual and the error bound this process computes, never on the claims."""
 
-    schema: Mapping[str, Any] = {}
+    def __init__(self, claims: Mapping[str, Any], options: Mapping[str, Any]) -> None:
+        from relest_opt.core.robust import LOSSES, loss_options
 
-    def __init__(self, claims: Mapping[str, Any]) -> None:
+        # judged by a robust cost only where the definition's options choose one
+        robust = options.get("loss") in LOSSES and options.get("loss") != "l2"
+        self.schema: Mapping[str, Any] = loss_options() if robust else {}
         self.name = str(claims.get("solver", "plug-in"))[:100]
         self.backend = str(claims.get("backend", ""))[:100]
         self.gauge = str(claims.get("gauge", "min-norm"))[:40]
@@ -877,7 +887,7 @@ def _solve_claims(task: Task, problem: Any) -> tuple[dict[str, Any], np.ndarray 
         solver=last.solver,
         status=str(last.status),
         claimed_converged=str(last.status) != "not converged",
-        message=last.message,
+        message=last.message[:2000],
         options=dict(last.options),
         info=dict(last.info),
         build_times=[s.build_time for s in solutions],

@@ -13,9 +13,16 @@ and the core's own residual check agreed) and the estimate agrees with the refer
 common gauge (:func:`relest_opt.agreement`), or when it is a measurement that needs no solver
 (a spectral summary) and finished: its status is ``measured``, with nothing to check.
 
-Results travel on a dedicated pipe, so what solvers print on stdout cannot corrupt them;
-the child's stderr is kept (its tail goes into ``note`` when the child dies). Plain
-subprocesses, not ``multiprocessing``, so runs can start from daemonic Dask workers.
+A solver from outside the package (``module:Class``, another distribution's entry point) is
+never trusted with its verdict: it runs in a process of its own, forked once the problem is
+built, and sends back only its estimate and its claims (timings, iterations); the run's
+process, where no plug-in code ran, judges the estimate and checks it against the reference
+(:func:`_supervise`; docs/reports.md, "Trust model"). Every process a run starts ends with it
+(workers and runs are subreapers: :func:`end_descendants`).
+
+Results travel on a dedicated channel (a socket pair), so what solvers print on stdout cannot
+corrupt them; the child's stderr is kept (its tail goes into ``note`` when the child dies).
+Plain subprocesses, not ``multiprocessing``, so runs can start from daemonic Dask workers.
 """
 
 from __future__ import annotations
@@ -377,10 +384,11 @@ WORKER_GONE = -(2**16)  # the exit code of a run whose worker died under it
 def _read_messages(
     fd: int, process: Started, deadline: float, token: str
 ) -> tuple[list[dict[str, Any]], int]:
-    """The child's messages until it closes the pipe, dies, or the deadline passes, and how
-    many other lines came: only lines that carry this run's secret token count, so code in
-    the child that writes to the channel (a plug-in, by design or by accident) cannot forge a
-    result."""
+    """The child's messages until it closes the channel, dies, or the deadline passes, and
+    how many other lines came: only lines that carry this run's secret token count, so a
+    stray write on the channel's descriptor (by the package's solvers or their native
+    libraries) is no result. A plug-in never holds the channel (:func:`_supervise`): a token
+    in its own memory could not protect it."""
     buffer = b""
     messages: list[dict[str, Any]] = []
     foreign = 0

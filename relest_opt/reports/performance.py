@@ -94,9 +94,9 @@ def _unverified(store: ResultStore, sweep: str | None) -> list[str]:
         return []
     lines = [
         f"**{len(flagged)} record(s) were not written, as they are, by a bench holding this "
-        f"machine's store key** (`{key_path()}`): their results are counted below but not "
-        "verified; rerun them (`relest-opt bench --retry` does not redo finished runs: use a "
-        "new store) before you rely on them.",
+        f"machine's store key** (`{key_path()}`): they are counted below but unverified; "
+        'run them again into a new store before relying on them (docs/reports.md, "Trust '
+        'model").',
         "",
     ]
     for record, why in flagged[:UNVERIFIED_SHOWN]:

@@ -499,6 +499,22 @@ def test_a_runs_whole_process_tree_ends_with_it(tmp_path, monkeypatch):
     assert len(pids) == 4 and not _alive(pids)
 
 
+def test_a_timed_out_runs_whole_process_tree_ends_with_it(tmp_path, monkeypatch):
+    module = _install_module(monkeypatch, "forks")
+    log = tmp_path / "pids"
+    monkeypatch.setenv("FORKS_LOG", str(log))
+    task = Task("t", "ring", 10, "ring:10", 0, "h", f"{module}:LeavesChildrenAndHangs", {}, (),
+                time_limit=3)  # fmt: skip
+    with WorkerPool() as pool:
+        records = [run_isolated(task, pool), run_isolated(task)]
+        assert [r.status for r in records] == ["timeout", "timeout"]
+        pids = _logged_pids(log)
+        deadline = time.monotonic() + 5  # SIGKILL is delivered at once, death comes soon after
+        while _alive(pids) and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert len(pids) == 4 and not _alive(pids)
+
+
 def test_a_plugin_check_waits_for_no_daemon_and_leaves_none(tmp_path, monkeypatch):
     # issue 30: a plug-in whose import forks a setsid daemon made bench --dry-run block
     # 122 s and left the daemon running

@@ -247,7 +247,11 @@ class _Spawned(Started):
         try:
             self.process.wait(timeout=grace)
         except subprocess.TimeoutExpired:
+            tree = descendants(self.process.pid)  # it is their subreaper: all are below it
             os.killpg(self.process.pid, signal.SIGKILL)
+            for pid in tree:  # those in sessions of their own
+                with contextlib.suppress(OSError):
+                    os.kill(pid, signal.SIGKILL)
             self.process.wait()
         self.returncode = self.process.returncode
 
@@ -1015,22 +1019,39 @@ def _not_dumpable() -> bool:
 
 def _children(parent: int) -> list[int]:
     """The processes whose parent is ``parent`` (a scan of /proc; [] where there is none)."""
-    found = []
+    return [pid for pid, found in _parents().items() if found == parent]
+
+
+def _parents() -> dict[int, int]:
+    """Every process's parent, from /proc ({} where there is none)."""
+    found = {}
     try:
         entries = os.listdir("/proc")
     except OSError:  # pragma: no cover - not Linux
-        return []
+        return {}
     for entry in entries:
-        if not entry.isdigit():
-            continue
-        try:
-            with open(f"/proc/{entry}/stat", "rb") as handle:
-                stat = handle.read()
-        except OSError:
-            continue
-        fields = stat[stat.rfind(b")") + 2 :].split()
-        if len(fields) > 1 and int(fields[1]) == parent:
-            found.append(int(entry))
+        if entry.isdigit():
+            try:
+                with open(f"/proc/{entry}/stat", "rb") as handle:
+                    stat = handle.read()
+            except OSError:
+                continue
+            fields = stat[stat.rfind(b")") + 2 :].split()
+            if len(fields) > 1:
+                found[int(entry)] = int(fields[1])
+    return found
+
+
+def descendants(root: int) -> list[int]:
+    """The processes below ``root`` (children, their children, ...), whatever their session."""
+    children: dict[int, list[int]] = {}
+    for pid, parent in _parents().items():
+        children.setdefault(parent, []).append(pid)
+    found, todo = [], [root]
+    while todo:
+        for pid in children.get(todo.pop(), []):
+            found.append(pid)
+            todo.append(pid)
     return found
 
 

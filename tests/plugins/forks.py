@@ -41,3 +41,13 @@ class LeavesChildren(Solver):
         time.sleep(0.2)  # both have logged their pids
         x = ro.solve(problem, "sparse-direct").x
         return Outcome(x=x, claimed_converged=True, backend_status="ok")
+
+
+class LeavesChildrenAndHangs(LeavesChildren):
+    """Forks a child in its own session plus a grandchild, then runs past its time limit."""
+
+    name = "leaves-children-and-hangs"
+
+    def run(self, problem, model, options):
+        daemon()
+        time.sleep(600)

@@ -1,6 +1,7 @@
 """Sweeps: definitions checked before any run, isolated runs, crash-safe resumable store."""
 
 import os
+import re
 import signal
 import sqlite3
 import subprocess
@@ -15,7 +16,7 @@ import pytest
 import relest_opt as ro
 from relest_opt.bench import executors
 from relest_opt.bench.runner import Reference, Task, WorkerPool, run_isolated
-from relest_opt.bench.store import InvalidStore, ResultStore
+from relest_opt.bench.store import InvalidStore, ResultStore, key_path
 from relest_opt.bench.sweep import InvalidDefinition, load_definition, parse_definition, run_sweep
 from relest_opt.core.record import Record
 
@@ -57,7 +58,11 @@ def bad_solvers(monkeypatch):
 
 
 def _definition(solvers, sizes=(30,), **extra):
-    data = {
+    return parse_definition(_definition_data(solvers, sizes, **extra))
+
+
+def _definition_data(solvers, sizes=(30,), **extra):
+    return {
         "name": "t",
         "time_limit": 20,
         "memory_limit_gib": 3,
@@ -65,7 +70,6 @@ def _definition(solvers, sizes=(30,), **extra):
         "solvers": [{"name": s} for s in solvers],
         **extra,
     }
-    return parse_definition(data)
 
 
 def test_every_run_is_checked_and_each_crash_is_recorded_with_its_reason(bad_solvers, tmp_path):
@@ -459,11 +463,121 @@ def test_malformed_solver_references_are_refused_up_front(name):
         _definition([name])
 
 
-def test_a_solver_cannot_forge_its_result_on_the_channel(tmp_path, monkeypatch):
+@pytest.mark.parametrize("forger", ["Forger", "StackForger", "TokenForger", "JudgeForger"])
+def test_a_solver_cannot_forge_its_result(forger, monkeypatch):
+    # issue 30: a plug-in walked up the stack to the runner's send (or read the token and
+    # wrote to the channel) and was recorded converged without computing anything
     module = _install_module(monkeypatch, "forger")
-    record = _one_run(f"{module}:Forger", "forger")
-    assert record.status == "crashed" and not record.success
-    assert "2 line(s) on the result channel" in record.note
+    with WorkerPool() as pool:
+        records = [
+            _one_run(f"{module}:{forger}", "f", pool=pool),
+            _one_run(f"{module}:{forger}", "f"),
+        ]
+    for record in records:
+        assert not record.success and record.status != "converged", record
+        assert record.agree is not True and record.residual != 1e-15
+    if forger == "JudgeForger":  # its estimate (zeros) is judged here, not in its process
+        assert records[0].status == "inaccurate" and records[0].residual == pytest.approx(1.0)
+        assert records[0].info["verdict"]["by"] == "runner"
+    else:  # it left without an estimate
+        assert all(
+            r.status == "crashed" and "without returning an estimate" in r.note for r in records
+        )
+
+
+def test_a_record_no_bench_wrote_is_flagged(bad_solvers, tmp_path, monkeypatch):
+    # issue 30: a plug-in can rewrite other runs in the results store
+    from relest_opt.reports import performance
+
+    module = _install_module(monkeypatch, "forger")
+    store = ResultStore(tmp_path / "r.sqlite")
+    monkeypatch.setenv("FORGE_STORE", str(store.path))
+    run_sweep(_definition([f"{bad_solvers}:Raises"]), store, executors.local())
+    assert store.unverified() == []  # what a bench wrote is signed, with a key kept apart
+    assert key_path().stat().st_mode & 0o777 == 0o600 and key_path().parent != store.path.parent
+    rewrite = parse_definition({**_definition_data([f"{module}:StoreRewriter"]), "name": "w"})
+    run_sweep(rewrite, store, executors.local())
+    with sqlite3.connect(store.path) as db:  # one more, written by hand: never signed
+        (text,) = db.execute("SELECT record FROM runs WHERE label LIKE '%Raises'").fetchone()
+        db.execute("INSERT INTO runs (key, record) VALUES ('made-up', ?)", (text,))
+    flagged = [(r.label, why.split(" ")[0]) for r, why in store.unverified()]
+    assert flagged == [(f"{bad_solvers}:Raises", "altered"), (f"{bad_solvers}:Raises", "not")]
+    assert [r.label for r, _ in store.unverified("w")] == []  # the rewriter's own run is intact
+    readme = (performance.write(tmp_path / "out", store)[0].parent / "README.md").read_text()
+    assert "2 record(s) were not written, as they are, by a bench" in readme
+
+
+def _alive(pids):
+    alive = []
+    for pid in pids:
+        try:
+            with open(f"/proc/{pid}/stat") as handle:
+                if not handle.read().split(") ", 1)[1].startswith("Z"):
+                    alive.append(pid)
+        except OSError:
+            pass
+    return alive
+
+
+def _logged_pids(path):
+    return [int(line) for line in path.read_text().split()] if path.exists() else []
+
+
+def test_a_runs_whole_process_tree_ends_with_it(tmp_path, monkeypatch):
+    # issue 30: a plug-in whose run forks a child in its own session plus a grandchild,
+    # then returns, left both running
+    module = _install_module(monkeypatch, "forks")
+    log = tmp_path / "pids"
+    monkeypatch.setenv("FORKS_LOG", str(log))
+    with WorkerPool() as pool:
+        pooled = _one_run(f"{module}:LeavesChildren", "l", pool=pool)
+        assert len(_logged_pids(log)) == 2 and not _alive(_logged_pids(log))
+    spawned = _one_run(f"{module}:LeavesChildren", "l")
+    assert pooled.success and spawned.success, (pooled.note, spawned.note)
+    pids = _logged_pids(log)
+    assert len(pids) == 4 and not _alive(pids)
+
+
+def test_a_timed_out_runs_whole_process_tree_ends_with_it(tmp_path, monkeypatch):
+    module = _install_module(monkeypatch, "forks")
+    log = tmp_path / "pids"
+    monkeypatch.setenv("FORKS_LOG", str(log))
+    task = Task("t", "ring", 10, "ring:10", 0, "h", f"{module}:LeavesChildrenAndHangs", {}, (),
+                time_limit=3)  # fmt: skip
+    with WorkerPool() as pool:
+        records = [run_isolated(task, pool), run_isolated(task)]
+        assert [r.status for r in records] == ["timeout", "timeout"]
+        pids = _logged_pids(log)
+        deadline = time.monotonic() + 5  # SIGKILL is delivered at once, death comes soon after
+        while _alive(pids) and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert len(pids) == 4 and not _alive(pids)
+
+
+def test_a_plugin_check_waits_for_no_daemon_and_leaves_none(tmp_path, monkeypatch):
+    # issue 30: a plug-in whose import forks a setsid daemon made bench --dry-run block
+    # 122 s and left the daemon running
+    _install_module(monkeypatch, "forks")
+    log = tmp_path / "pids"
+    monkeypatch.setenv("FORKS_LOG", str(log))
+    start = time.monotonic()
+    _definition(["daemon_on_import:LeavesChildren"])
+    assert time.monotonic() - start < 30
+    pids = _logged_pids(log)  # two a check; a definition's entry may be checked more than once
+    assert len(pids) >= 2 and not _alive(pids)
+
+
+def test_a_plugin_check_runs_under_the_memory_limit(monkeypatch):
+    # issue 30: import-time checks of a plug-in ran with no memory limit
+    _install_module(monkeypatch, "forks")
+    with pytest.raises(InvalidDefinition, match="memory limit"):
+        _definition(["hog_on_import:LeavesChildren"])
+
+
+def test_a_native_allocation_failure_is_out_of_memory(bad_solvers):
+    # issue 30: sparse-direct under a 2 GiB limit at 10^6 nodes was recorded failed
+    record = _one_run(f"{bad_solvers}:SuperLUMalloc", "s")
+    assert record.status == "out of memory" and "SUPERLU_MALLOC" in record.note
 
 
 @pytest.fixture
@@ -479,7 +593,8 @@ def test_runs_are_pinned_to_the_definitions_threads_and_say_so(probes):
     (record,) = run_sweep(definition, store, executors.local())
     assert record.success and record.threads == 2 and len(record.load_average) == 3
     assert {key: record.info[key] for key in ("omp", "blas")} == {"omp": "2", "blas": "2"}
-    assert set(record.info) == {"omp", "blas", "check_time", "certificate"}  # the core adds two
+    # the core adds two; the runner's verdict on a plug-in says it is the runner's
+    assert set(record.info) == {"omp", "blas", "check_time", "certificate", "verdict"}
 
 
 def test_retry_runs_again_only_what_failed(probes):
@@ -694,6 +809,9 @@ def test_two_benches_on_one_store_divide_the_runs(tmp_path, monkeypatch):
         assert bench.wait(timeout=300) == 0, bench.stderr.read()
     runs = (tmp_path / "runs.log").read_text().split("\n")[:-1]
     assert len(runs) == len(set(runs)) == 8  # every run once: none done twice, none lost
+    # issue 30: each bench's closing line said "0 of 8 new runs" whatever it did itself
+    done = [re.search(r"this bench did (\d+) of", b.stderr.read()) for b in benches]
+    assert sum(int(found.group(1)) for found in done) == 8
     assert len(ResultStore(tmp_path / "r.sqlite")) == 8
 
 

@@ -710,7 +710,7 @@ def check_solver_child() -> None:
     standard streams on ``/dev/null``; this process is the subreaper of whatever the import
     starts, waits for the answer (not for the daemons an import may leave holding a pipe)
     at most ``CHECK_TIMEOUT`` seconds, then kills every process left below it."""
-    from relest_opt.bench.runner import _die_with, _make_subreaper, end_descendants
+    from relest_opt.bench.runner import _die_with, _make_subreaper, end_descendants, exit_reason
 
     request = json.loads(sys.stdin.read())
     _make_subreaper()
@@ -745,16 +745,32 @@ def check_solver_child() -> None:
                 break
             done, found = os.waitpid(pid, os.WNOHANG)
             status = found if done else None
-    end_descendants()  # the check's process, and whatever its import started
     line = buffer.partition(b"\n")[0]
+    if not line and status is None:  # its pipe closed: the check's process is ending
+        status = _reaped(pid, EXIT_WAIT)
+    end_descendants()  # the check's process, and whatever its import started
     if not line:
         where, name = request["where"], request["name"]
         if time.monotonic() >= deadline:
-            line = json.dumps({"error": f"{where}: checking solver {name!r} took over "
-                               f"{CHECK_TIMEOUT:g} s"}).encode()  # fmt: skip
-        else:
-            sys.exit(1)
+            why = f"took over {CHECK_TIMEOUT:g} s"
+        else:  # how the import's process ended: a crash is named by its signal
+            code = None if status is None else os.waitstatus_to_exitcode(status)
+            why = f"in its own process failed ({exit_reason(code)})"
+        line = json.dumps({"error": f"{where}: checking solver {name!r} {why}"}).encode()
     print(line.decode(errors="replace"))
+
+
+EXIT_WAIT = 5.0  # seconds a check's process whose pipe closed gets to be reaped
+
+
+def _reaped(pid: int, seconds: float) -> int | None:
+    """The wait status of child ``pid`` once it ends, within ``seconds`` (None: still running)."""
+    deadline = time.monotonic() + seconds
+    while True:
+        done, status = os.waitpid(pid, os.WNOHANG)
+        if done or time.monotonic() >= deadline:
+            return status if done else None
+        time.sleep(0.01)
 
 
 def _check_answer(request: Mapping[str, Any]) -> dict[str, Any]:

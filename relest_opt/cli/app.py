@@ -43,6 +43,7 @@ COMMANDS = (
     "bench",
     "speed",
     "report",
+    "export",
     "quality",
     "certify",
     "robust",

@@ -30,7 +30,7 @@ def store(tmp_path):
 
 
 def test_csv_and_json_lines_hold_every_record_and_field(store, tmp_path, capsys):
-    assert main(["export", str(store.path), "--output", str(tmp_path / "runs.csv")]) == 0
+    assert main(["export", "--store", str(store.path), "--output", str(tmp_path / "runs.csv")]) == 0
     with open(tmp_path / "runs.csv", newline="") as handle:
         table = list(csv.DictReader(handle))
     assert [row["solver"] for row in table] == ["cg", "pinv", "forged"]
@@ -40,7 +40,7 @@ def test_csv_and_json_lines_hold_every_record_and_field(store, tmp_path, capsys)
         0.25,
     ]
     assert [row["verified"] for row in table] == ["True", "True", "False"]
-    assert main(["export", str(store.path), "--format", "jsonl"]) == 0
+    assert main(["export", "--store", str(store.path), "--format", "jsonl"]) == 0
     lines = [json.loads(line) for line in capsys.readouterr().out.splitlines()]
     assert [line["options"] for line in lines[:2]] == [{"tol": 1e-8}] * 2
 
@@ -51,7 +51,10 @@ def test_parquet_and_the_dataframe_agree_with_the_store(store, tmp_path):
     frame = export.frame(store)
     assert list(frame.columns) == list(export.COLUMNS) and len(frame) == 3
     assert frame.loc[0, "options"] == {"tol": 1e-8}  # objects in the frame
-    assert main(["export", str(store.path), "--output", str(tmp_path / "runs.parquet")]) == 0
+    assert (
+        main(["export", "--store", str(store.path), "--output", str(tmp_path / "runs.parquet")])
+        == 0
+    )
     back = pandas.read_parquet(tmp_path / "runs.parquet")
     assert back["status"].tolist() == ["converged", "inaccurate", "converged"]
     assert back["verified"].tolist() == [True, True, False]
@@ -59,8 +62,8 @@ def test_parquet_and_the_dataframe_agree_with_the_store(store, tmp_path):
 
 
 def test_export_errors_are_one_line(store, tmp_path, capsys, monkeypatch):
-    assert main(["export", str(tmp_path / "none.sqlite")]) == 2
-    assert main(["export", str(store.path), "--format", "parquet"]) == 2
+    assert main(["export", "--store", str(tmp_path / "none.sqlite")]) == 2
+    assert main(["export", "--store", str(store.path), "--format", "parquet"]) == 2
     assert "give --output" in capsys.readouterr().err
     monkeypatch.setattr(export, "_need", _missing)
     with pytest.raises(export.MissingExtra, match="pip install"):

@@ -1,22 +1,22 @@
-"""``relest-opt export STORE``: a results store's records as CSV, JSON lines or Parquet."""
+"""``relest-opt export --store STORE``: a results store's records as CSV, JSON lines or Parquet."""
 
 from __future__ import annotations
 
 import argparse
 from pathlib import Path
 
-from relest_opt.cli import helpers
+from relest_opt.cli import arguments, helpers
 
 NAME = "export"
 HELP = "a results store's records as CSV, JSON lines or Parquet (one row per run)"
 EXAMPLES = (
-    "relest-opt export results.sqlite --output runs.csv",
-    "relest-opt export reports/hard/results.sqlite --sweep hard --format jsonl",
+    f"relest-opt export --store {arguments.STORE} --output runs.csv",
+    "relest-opt export --store reports/hard/results.sqlite --sweep hard --format jsonl",
 )
 
 
 def register(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("store", help="the results store (a .sqlite file written by bench)")
+    arguments.store(parser)
     parser.add_argument("--sweep", help="only the records of this sweep")
     parser.add_argument(
         "--output", help="the file to write (default: standard output, CSV or JSON lines)"

@@ -8,28 +8,14 @@ would not fit in half of the memory available are refused before any work starts
 
 from __future__ import annotations
 
-import os
 from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
 
-from relest_opt import InvalidProblem, Outcome, Problem, Solver
+from relest_opt import Outcome, Problem, Solver
 
 DENSE_COPIES = 4
-MEMORY_FRACTION = 0.5
-
-
-def available_memory() -> int:
-    """Bytes of memory available now (``MemAvailable``), or physical memory if unknown."""
-    try:
-        with open("/proc/meminfo") as handle:
-            for line in handle:
-                if line.startswith("MemAvailable:"):
-                    return int(line.split()[1]) * 1024
-    except OSError:
-        pass
-    return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
 
 
 class PseudoInverse(Solver):
@@ -39,16 +25,10 @@ class PseudoInverse(Solver):
     accepts_anchors = True  # anchored: the inverse of the free nodes' definite block
     build_reads_values = False
 
-    def validate(self, problem: Problem, options: dict[str, Any]) -> dict[str, Any]:
-        need = DENSE_COPIES * 8 * problem.n**2
-        have = available_memory()
-        if need > MEMORY_FRACTION * have:
-            raise InvalidProblem(
-                f"pinv on {problem.n} nodes needs about {need / 2**30:.1f} GiB for dense "
-                f"n x n arrays, more than half of the {have / 2**30:.1f} GiB available; use "
-                "the 'sparse-direct' solver, which gives the same minimum-norm solution"
-            )
-        return options
+    @classmethod
+    def memory_needed(cls, nodes: int, edges: int) -> int:
+        """About four dense ``n x n`` float64 arrays (module text)."""
+        return DENSE_COPIES * 8 * nodes**2
 
     def build(self, problem: Problem, options: Mapping[str, Any]) -> np.ndarray:
         n = problem.n

@@ -115,12 +115,48 @@ def test_eta_zero_on_a_bipartite_graph_is_refused():
 
 
 def test_pinv_refuses_a_graph_too_large_for_memory(monkeypatch):
-    from relest_opt.solvers import pinv
+    from relest_opt.core import memory
 
     prob = ro.Problem.simulate(ro.graphs.ring(2000))
-    monkeypatch.setattr(pinv, "available_memory", lambda: 2**20)
+    monkeypatch.setattr(memory, "available_memory", lambda: 2**20)
     with pytest.raises(ro.InvalidProblem, match="sparse-direct"):
         ro.solve(prob, "pinv")
+
+
+@pytest.mark.parametrize(
+    ("argv", "said"),
+    [
+        (["--graph", "grid:100000:100000", "--solver", "auto"], "structure alone needs"),
+        (["--graph", "grid:20000:20000", "--solver", "pinv"], "structure alone needs"),
+        (["--graph", "grid:3000:3000", "--solver", "pinv"], "'pinv' on 9000000 nodes needs"),
+    ],
+)
+def test_sizes_that_do_not_fit_are_refused_before_anything_is_built(argv, said, capsys):
+    """From the spec's numbers alone: no graph is built (the kernel killed the first two,
+    and pinv refused the third after 7 minutes of building the problem)."""
+    import relest_opt.graphs as graphs
+    from relest_opt.cli import main
+
+    def never(*args, **kwargs):
+        raise AssertionError("the graph was built")
+
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(graphs, "from_spec", never)
+        assert main(["solve", *argv]) == 2
+    err = capsys.readouterr().err
+    assert said in err and "GiB" in err and len(err.splitlines()) == 1
+
+
+def test_a_memory_error_is_one_line_naming_the_memory(capsys, monkeypatch):
+    from relest_opt.cli import helpers, main
+
+    def short(*args, **kwargs):
+        raise MemoryError
+
+    monkeypatch.setattr(helpers, "simulated", short)
+    assert main(["solve", "--graph", "ring:9", "--solver", "auto"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: out of memory") and "GiB" in err and len(err.splitlines()) == 1
 
 
 def test_pinv_refuses_a_hundred_thousand_nodes_on_this_machine():
@@ -188,3 +224,21 @@ def test_all_zero_measurements_give_zero_from_every_iterative_solver():
     for solver in ("lsqr", "cg", "amg-cg", "approx-chol-cg", "apxchol-pcg"):
         sol = ro.solve(prob, solver)
         assert sol.converged and not sol.x.any()
+
+
+def test_a_missing_optional_package_gives_its_pip_command(tmp_path, capsys, monkeypatch):
+    """report --html without plotly was "internal error (ModuleNotFoundError ...)"; it is one
+    line naming the extra, before anything is written."""
+    import sys
+
+    from relest_opt.bench.store import ResultStore
+    from relest_opt.cli import main
+
+    store = tmp_path / "r.sqlite"
+    ResultStore(store).close()
+    monkeypatch.setitem(sys.modules, "plotly", None)  # as if not installed
+    out = tmp_path / "report"
+    assert main(["report", "--store", str(store), "--out", str(out), "--html"]) == 2
+    err = capsys.readouterr().err
+    assert "pip install -e '.[html]'" in err and len(err.splitlines()) == 1
+    assert not out.exists()

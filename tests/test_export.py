@@ -4,6 +4,7 @@ store's own records, and a record no bench signed reads ``verified`` False."""
 import csv
 import json
 import sqlite3
+import sys
 
 import pytest
 
@@ -65,10 +66,6 @@ def test_export_errors_are_one_line(store, tmp_path, capsys, monkeypatch):
     assert main(["export", "--store", str(tmp_path / "none.sqlite")]) == 2
     assert main(["export", "--store", str(store.path), "--format", "parquet"]) == 2
     assert "give --output" in capsys.readouterr().err
-    monkeypatch.setattr(export, "_need", _missing)
-    with pytest.raises(export.MissingExtra, match="pip install"):
-        export.frame(store)
-
-
-def _missing(module, what):
-    raise export.MissingExtra(f"{what} needs {module}: pip install {module}")
+    monkeypatch.setitem(sys.modules, "pandas", None)  # as if not installed
+    assert main(["export", "--store", str(store.path), "--output", str(tmp_path / "r.parquet")])
+    assert "pip install -e '.[export]'" in capsys.readouterr().err

@@ -437,7 +437,7 @@ def _running(pid):
 
 
 def test_a_specs_size_is_read_before_it_is_built_and_checked_against_the_memory():
-    from relest_opt.parallel import sizes
+    from relest_opt.graphs import sizes
 
     assert sizes.spec_size("ring:100000000000") == (10**11, 10**11)
     assert sizes.spec_size("grid:3:4") == (12, 17) == (index_from_spec("grid:3:4").n, 17)

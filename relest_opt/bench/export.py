@@ -21,14 +21,11 @@ from typing import IO, Any
 
 from relest_opt.bench.store import ResultStore
 from relest_opt.core.errors import RelestError
+from relest_opt.core.extras import need
 from relest_opt.core.record import Record
 
 FORMATS = ("csv", "jsonl", "parquet")
 COLUMNS = (*(f.name for f in dataclasses.fields(Record)), "verified")
-
-
-class MissingExtra(RelestError):
-    """An optional package the asked-for output needs is not installed."""
 
 
 def rows(store: ResultStore, sweep: str | None = None) -> list[dict[str, Any]]:
@@ -44,7 +41,7 @@ def rows(store: ResultStore, sweep: str | None = None) -> list[dict[str, Any]]:
 
 def frame(store: ResultStore, sweep: str | None = None) -> Any:
     """The records as a pandas DataFrame (``pip install pandas``)."""
-    pandas = _need("pandas", "a DataFrame")
+    pandas = need("pandas", "export", "a DataFrame of the records")
     return pandas.DataFrame(rows(store, sweep), columns=list(COLUMNS))
 
 
@@ -61,7 +58,7 @@ def write(store: ResultStore, path: Path | None, fmt: str, sweep: str | None = N
     if fmt == "parquet":
         if path is None:
             raise RelestError("Parquet is binary: give --output FILE.parquet")
-        _need("pyarrow", "Parquet")
+        need("pyarrow", "export", "Parquet output")
         table = frame(store, sweep)
         for column in table.columns:
             if table[column].map(lambda v: isinstance(v, (dict, list))).any():
@@ -103,14 +100,3 @@ def _cell(value: Any) -> Any:
 
 def _text(value: Any) -> Any:
     return json.dumps(value, default=str) if isinstance(value, (dict, list, tuple)) else value
-
-
-def _need(module: str, what: str) -> Any:
-    import importlib
-
-    try:
-        return importlib.import_module(module)
-    except ImportError:
-        raise MissingExtra(
-            f"{what} needs {module}: pip install {module} (or pip install -e '.[export]')"
-        ) from None

@@ -25,6 +25,7 @@ from collections.abc import Sequence
 from types import ModuleType
 
 from relest_opt.core.errors import RelestError
+from relest_opt.core.memory import machine_memory
 
 # the order of relest-opt --help
 COMMANDS = (
@@ -67,6 +68,16 @@ def main(argv: Sequence[str] | None = None) -> int:
         if line:
             print(line, file=sys.stderr)
         return 130
+    except MemoryError as exc:  # the problem or the method did not fit: say so, in one line
+        have = machine_memory()
+        size = f" ({have / 2**30:.1f} GiB)" if have else ""
+        print(
+            f"error: out of memory{f' ({exc})' if str(exc) else ''}: the problem or the "
+            f"method needs more than this machine has{size}; use a smaller problem or a "
+            "solver that needs less memory",
+            file=sys.stderr,
+        )
+        return 2
     except BrokenPipeError:  # the reader went away (relest-opt ... | head): stop quietly
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 1

@@ -30,14 +30,31 @@ class UsageError(RelestError):
 
 
 # ---------------------------------------------------------------------- the problem
-def problem_from(args: argparse.Namespace) -> Problem:
+def problem_from(args: argparse.Namespace, solver: str | None = None) -> Problem:
     """The problem of the source group (:func:`relest_opt.cli.arguments.source`), with the
-    known nodes of ``--anchor``."""
+    known nodes of ``--anchor``. A graph spec is first sized from its numbers: one this
+    machine cannot hold, or on which ``solver`` needs more memory than there is, is refused
+    before anything is built (:mod:`relest_opt.graphs.sizes`, ``Solver.memory_needed``)."""
+    if args.graph:
+        fits(args.graph, solver)
     if args.measurements:
         return read(args.measurements, args)
     if args.dataset:
         return dataset(args)
     return simulated(args.graph, args)
+
+
+def fits(spec: str, solver: str | None = None) -> None:
+    """Refuse a graph spec this machine cannot hold, or on which ``solver`` needs more
+    memory than it has, from the spec's numbers alone."""
+    from relest_opt.core.memory import check_solver_memory
+    from relest_opt.core.registry import get_solver
+    from relest_opt.graphs import sizes
+
+    sizes.check_fits(spec, ranks_here=1)
+    size = sizes.spec_size(spec)
+    if size is not None and solver is not None:
+        check_solver_memory(get_solver(solver), *size)
 
 
 def simulated(spec: str, args: argparse.Namespace) -> Problem:

@@ -207,8 +207,8 @@ def _source(args: argparse.Namespace, ranks: int) -> Any:
     """What this rank builds alone: the graph's index arrays of ``--graph`` (its size first
     checked against this machine's memory), or the whole problem of the file (or data set);
     more ranks than nodes refused (:func:`relest_opt.parallel.mpi.check_ranks`)."""
-    from relest_opt.graphs import index_from_spec
-    from relest_opt.parallel import mpi, sizes
+    from relest_opt.graphs import index_from_spec, sizes
+    from relest_opt.parallel import mpi
 
     mpi.check_seed(args.seed)
     if args.graph:

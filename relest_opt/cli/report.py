@@ -30,6 +30,10 @@ def run(args: argparse.Namespace) -> int:
 
     if not Path(args.store).exists():
         raise helpers.UsageError(f"no results store at {args.store}; run relest-opt bench first")
+    if args.html:  # before anything is written
+        from relest_opt.core.extras import need
+
+        need("plotly", "html", "report --html")
     store = ResultStore(args.store)
     paths = performance.write(Path(args.out), store, sweep=args.sweep)
     helpers.unreadable(store)

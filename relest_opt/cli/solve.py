@@ -50,7 +50,7 @@ def run(args: argparse.Namespace) -> int:
     from relest_opt.kit.tables import format_table
 
     helpers.check_output(args)
-    problem = helpers.problem_from(args)
+    problem = helpers.problem_from(args, args.solver)
     options = helpers.options_by_solver(args.option, [args.solver])[args.solver]
     tier = get_solver(args.solver).tier_options(args.accuracy)
     sol = solve(problem, args.solver, **{**tier, **options})

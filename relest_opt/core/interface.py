@@ -234,6 +234,15 @@ class Solver(abc.ABC):
         return {"tol": LOW_RESIDUAL_TOL} if "tol" in cls.schema else {}
 
     @classmethod
+    def memory_needed(cls, nodes: int, edges: int) -> int | None:
+        """Bytes the method needs at the least on a problem of ``nodes`` and ``edges`` (None:
+        not stated). The core refuses, before any work, a problem on which this exceeds half
+        of the memory available, and ``relest-opt solve`` before it builds the problem of a
+        graph spec (:func:`relest_opt.core.memory.check_solver_memory`): ``pinv``'s dense
+        arrays say 4 x 8 n^2."""
+        return None
+
+    @classmethod
     def unavailable_reason(cls) -> str | None:
         """Why the solver cannot run here, or None when it can."""
         for module in cls.requires:

@@ -27,6 +27,7 @@ from relest_opt.core.certify import (
 )
 from relest_opt.core.errors import InvalidProblem, RelestError, SolverFailed
 from relest_opt.core.interface import Outcome, Solution, Solver, Status
+from relest_opt.core.memory import check_solver_memory
 from relest_opt.core.problem import Problem
 from relest_opt.core.problem_like import ProblemLike
 from relest_opt.core.registry import declaring, instantiate
@@ -405,6 +406,7 @@ def checked_options(
             f"that does ({', '.join(declaring('accepts_anchors'))}), or build the problem "
             "without anchors"
         )
+    check_solver_memory(impl, problem.n, problem.m)
     merged = impl.option_schema().merge(options, problem)
     return impl, impl.validate(problem, merged)
 

@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from relest_opt.bench.environment import results_checksum
+from relest_opt.core.extras import need
 from relest_opt.core.record import Record
 from relest_opt.reports import profiles
 from relest_opt.reports.common import describe_machines
@@ -61,6 +62,7 @@ th { background: #eee; position: sticky; top: 0; }
 
 def write_html(records: Sequence[Record], path: Path, title: str = "Solver performance") -> Path:
     """Write the interactive report of ``records`` to ``path`` (module text)."""
+    need("plotly", "html", "the HTML report")
     import plotly.graph_objects as go
     from plotly.offline import get_plotlyjs
 

@@ -1,11 +1,11 @@
 """How large a graph spec is before it is built, and whether this machine can hold it.
 
-Every rank of ``relest-opt mpi`` builds the graph's structure whole (its index arrays), so a
-spec such as ``ring:100000000000`` is refused from its numbers alone, before any array is
-allocated: :func:`spec_size` reads the node count the spec asks for and a lower bound on its
-edges, and :func:`check_fits` compares what the structure needs at the least
-(:data:`BYTES_PER_NODE`, :data:`BYTES_PER_EDGE`; measured: a rank of ``ring:2000000`` peaks
-at about 540 bytes a node) times the ranks on this machine with the machine's memory.
+A spec such as ``ring:100000000000`` is refused from its numbers alone, before any array is
+allocated (``relest-opt solve`` and every rank of ``relest-opt mpi``, each of which builds
+the graph's structure whole): :func:`spec_size` reads the node count the spec asks for and a
+lower bound on its edges, and :func:`check_fits` compares what the structure needs at the
+least (:data:`BYTES_PER_NODE`, :data:`BYTES_PER_EDGE`; measured: a rank of ``ring:2000000``
+peaks at about 540 bytes a node) times the processes on this machine with its memory.
 """
 
 from __future__ import annotations
@@ -13,12 +13,12 @@ from __future__ import annotations
 import os
 
 from relest_opt.core.errors import InvalidProblem
+from relest_opt.core.memory import GIB, machine_memory
 
 # at the least, per rank: the index arrays (edge ends, CSR adjacency) and the true states;
 # a measured run takes several times more (module text), so a refusal is never a false one
 BYTES_PER_NODE = 100
 BYTES_PER_EDGE = 50
-GIB = 2**30
 
 
 def spec_size(spec: str) -> tuple[int, int] | None:
@@ -77,14 +77,6 @@ def spec_size(spec: str) -> tuple[int, int] | None:
     elif family == "ws" and whole("k") is not None:
         edges = max(edges, n * whole("k") // 2)
     return n, edges
-
-
-def machine_memory() -> int | None:
-    """This machine's physical memory, bytes (None where the system does not say)."""
-    try:
-        return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
-    except (ValueError, OSError, AttributeError):
-        return None
 
 
 def local_ranks() -> int:

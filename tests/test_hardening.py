@@ -2,6 +2,7 @@
 cannot be written, and stored records that cannot be read."""
 
 import json
+import re
 import sqlite3
 import subprocess
 import sys
@@ -162,3 +163,14 @@ def test_bench_names_a_record_that_is_not_utf8_and_redoes_it(tmp_path, capsys):
     err = capsys.readouterr().err
     assert f"1 record(s) in {store} could not be read and were skipped: {key}" in err
     assert "1 to do" in err and ResultStore(store).records()[0].success
+
+
+def test_the_progress_bar_counts_whole_units_that_add_up(tmp_path, capsys):
+    """It printed ``95.70000000000003/95.8``: float work units summed. Whole units now."""
+    definition = tmp_path / "t.toml"
+    definition.write_text(SWEEP)
+    assert main(["bench", str(definition), "--store", str(tmp_path / "r.sqlite")]) == 0
+    err = capsys.readouterr().err
+    counts = re.findall(r"(\d+(?:\.\d+)?)/(\d+(?:\.\d+)?) \[", err)
+    assert counts and all("." not in done + total for done, total in counts)
+    assert counts[-1][0] == counts[-1][1]  # the last update: everything done

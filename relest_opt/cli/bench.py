@@ -110,9 +110,10 @@ def _run(definition: Any, store: Any, execute: Any, args: argparse.Namespace) ->
         f"in {store.path}, {todo} to do"
     )
     failures, finished, left = 0, 0, []
-    work = {task.key: _run_work(task.size) for task in waiting}
+    # whole tenths of a process start: integers, so the bar's count adds up exactly
+    work = {task.key: max(round(10 * _run_work(task.size)), 1) for task in waiting}
     bar_options = {"unit": "work", "file": sys.stderr, "disable": args.quiet}
-    with tqdm(total=round(sum(work.values()), 1), **bar_options) as bar:
+    with tqdm(total=sum(work.values()), **bar_options) as bar:
 
         def progress(record: Any) -> None:
             nonlocal failures, finished
@@ -122,7 +123,7 @@ def _run(definition: Any, store: Any, execute: Any, args: argparse.Namespace) ->
                 f"{finished}/{todo} runs; {record.label} {record.family} n={record.n}: "
                 f"{record.status}"
             )
-            bar.update(round(work.get(record.key, 1.0), 1))
+            bar.update(work.get(record.key, 10))
 
         run_sweep(definition, store, execute, progress=progress, retry=args.retry, left=left)
     helpers.log(  # the runs this bench did itself: another bench on the store did the rest

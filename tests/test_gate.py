@@ -4,6 +4,7 @@
 import textwrap
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from relest_opt.bench.gate import compare
@@ -75,3 +76,64 @@ def test_a_deliberately_slowed_solver_fails_the_gate(tmp_path, monkeypatch, caps
     out = capsys.readouterr().out
     assert "1 regression(s)" in out and "slower" in out and "gate_plugin:Slow" in out
     assert main(["bench", str(sweep), "--store", str(base), "--quiet", "--compare", str(base)]) == 0
+
+
+def _noisy(rng, seconds, slowdown=None, repeats=3, noise=0.1):
+    """Runs whose repeats scatter by ``noise`` (log-normal), one of them ``slowdown`` x."""
+    runs = []
+    for k, t in enumerate(seconds):
+        factor = slowdown if slowdown and k == 3 else 1.0
+        times = (t * factor * rng.lognormal(0.0, noise, repeats)).tolist()
+        runs.append(
+            Record(
+                solver=f"s{k}",
+                key=f"k{k}",
+                build_time=0.0,
+                solve_time=sorted(times)[repeats // 2],
+                build_times=[0.0] * repeats,
+                solve_times=times,
+                residual=1e-10,
+                residual_tol=1e-8,
+                success=True,
+                status="converged",
+            )
+        )
+    return runs
+
+
+def test_noise_within_the_repeats_never_fails_and_a_real_slowdown_always_does():
+    """Five reruns of an unchanged sweep (repeats scattered by 10%, the cases of the issue
+    among them) pass; a solver made 2x slower fails every time. The issue's false alarm,
+    0.0251 s then against 0.0399 s now with overlapping repeats, is noise."""
+    rng = np.random.default_rng(0)
+    seconds = [0.03, 0.05, 0.08, 0.1, 0.2, 0.4]
+    baseline = _noisy(rng, seconds)
+    for _ in range(5):
+        assert compare(_noisy(rng, seconds), baseline).passed
+        gate = compare(_noisy(rng, seconds, slowdown=2.0), baseline)
+        assert [p.label for p in gate.regressions] == ["s3"]
+        assert gate.regressions[0].low > 1.0
+    then, now = _runs([0.0251]), _runs([0.0399])
+    then[0].build_times, then[0].solve_times = [0.0] * 3, [0.0251, 0.041, 0.045]
+    now[0].build_times, now[0].solve_times = [0.0] * 3, [0.0399, 0.042, 0.044]
+    (pairing,) = compare(now, then, absolute=True).pairings
+    assert pairing.ratio == pytest.approx(1.59, abs=0.01) and pairing.verdict == "ok"
+    assert pairing.low < 1.0 < pairing.high
+
+
+def test_a_missing_baseline_fails_before_the_sweep(tmp_path, monkeypatch, capsys):
+    started = []
+    monkeypatch.setattr("relest_opt.bench.sweep.run_sweep", lambda *a, **k: started.append(1))
+    absent = tmp_path / "none.sqlite"
+    assert (
+        main(["bench", "quick", "--store", str(tmp_path / "r.sqlite"), "--compare", str(absent)])
+        == 2
+    )
+    assert "no such results store" in capsys.readouterr().err and not started
+
+
+def test_dry_run_prints_the_plan(capsys):
+    assert main(["bench", "quick", "--dry-run"]) == 0
+    out = capsys.readouterr().out
+    assert "to do" in out and "estimated time: about" in out
+    assert "sigma-eta" in out and "100, 1000, 10000" in out

@@ -9,10 +9,16 @@ options) and fails (exit status 1) when one is
   larger of the baseline's and a thousandth of its tolerance (round-off below that moves
   between builds);
 - **slower**: its build + solve time over the baseline's exceeds ``slower`` (default 1.5)
-  *relative to the sweep as a whole*: each ratio is divided by the median ratio of all
-  paired runs, so a machine that is uniformly faster or slower (another CPU, a loaded CI
-  host) moves no verdict, while one solver that got slower beside the others does. Runs
-  whose times are both below ``FLOOR`` seconds are not timed against each other (timer and
+  *relative to the sweep as a whole* and *beyond its own noise*: each run's time is the
+  fastest of its repeats (the least disturbed; ``timeit``'s rule), each ratio is divided by
+  the median ratio of all paired runs, so a machine that is uniformly faster or slower
+  (another CPU, a loaded CI host) moves no verdict, and a run over ``slower`` is flagged
+  only when its repeats do not overlap the baseline's: even the *lowest* ratio they allow
+  (the fastest repeat now over the slowest then, normalised) must exceed 1. Overlapping
+  repeats are noise, not a regression (an unchanged tree flagged ``sparse-direct
+  grid:100:100`` at 0.0251 s against 0.0399 s, 1.57x, and passed on the next rerun). The
+  interval (lowest, highest ratio) is shown. Runs whose
+  times are both below ``FLOOR`` seconds are not timed against each other (timer and
   process noise dominate there). ``absolute=True`` skips the normalisation (same machine,
   quiet, pinned threads).
 
@@ -42,10 +48,12 @@ class Pairing:
     graph: str
     baseline_time: float | None
     time: float | None
-    ratio: float | None  # normalised, when timed
-    baseline_status: str
-    status: str
-    verdict: str  # "ok", "slower", "less accurate", "new", "not timed"
+    ratio: float | None  # normalised, when timed: fastest repeat now over fastest then
+    low: float | None = None  # the lowest and highest ratio the repeats allow, normalised
+    high: float | None = None
+    baseline_status: str = ""
+    status: str = ""
+    verdict: str = ""  # "ok", "slower", "less accurate", "new", "not timed"
 
 
 @dataclass(frozen=True)
@@ -64,9 +72,19 @@ class Gate:
 
 
 def _time(record: Record) -> float | None:
+    """Build + solve seconds: the fastest repeat's where the repeats were kept."""
+    times = _repeats(record)
+    return None if times is None else min(times)
+
+
+def _repeats(record: Record) -> list[float] | None:
+    """Each repeat's build + solve seconds (one value where only the medians were kept)."""
+    builds, solves = record.build_times, record.solve_times
+    if builds and solves and len(builds) == len(solves):
+        return [float(b + s) for b, s in zip(builds, solves, strict=True)]
     if record.build_time is None or record.solve_time is None:
         return None
-    return float(record.build_time + record.solve_time)
+    return [float(record.build_time + record.solve_time)]
 
 
 def compare(
@@ -83,22 +101,25 @@ def compare(
         raise InvalidOption(f"the slowdown factor must be > 1, got {slower!r}")
     before = {r.key: r for r in baseline if r.key}
     pairs = [(r, before.get(r.key)) for r in current if r.key]
-    raw = {}
+    raw: dict[str, tuple[float, float, float]] = {}  # key: (ratio, lowest, highest)
     for new, old in pairs:
         if old is None or not (new.success and old.success):
             continue
-        t_new, t_old = _time(new), _time(old)
-        if t_new is None or t_old is None or max(t_new, t_old) < FLOOR:
+        t_new, t_old = _repeats(new), _repeats(old)
+        if t_new is None or t_old is None or max(min(t_new), min(t_old)) < FLOOR:
             continue
-        raw[new.key] = max(t_new, FLOOR) / max(t_old, FLOOR)
-    scale = 1.0 if absolute or not raw else statistics.median(raw.values())
+        now, then = [max(t, FLOOR) for t in t_new], [max(t, FLOOR) for t in t_old]
+        raw[new.key] = (min(now) / min(then), min(now) / max(then), max(now) / min(then))
+    scale = 1.0 if absolute or not raw else statistics.median(r[0] for r in raw.values())
     pairings = []
     for new, old in pairs:
+        ratio = low = high = None
         if old is None:
-            verdict, ratio = "new", None
+            verdict = "new"
         else:
-            ratio = raw[new.key] / scale if new.key in raw else None
-            verdict = _verdict(new, old, ratio, slower)
+            if new.key in raw:
+                ratio, low, high = (r / scale for r in raw[new.key])
+            verdict = _verdict(new, old, ratio, low, slower)
         pairings.append(
             Pairing(
                 key=new.key or "",
@@ -107,6 +128,8 @@ def compare(
                 baseline_time=None if old is None else _time(old),
                 time=_time(new),
                 ratio=ratio,
+                low=low,
+                high=high,
                 baseline_status=str(old.status) if old is not None else "",
                 status=str(new.status),
                 verdict=verdict,
@@ -115,13 +138,17 @@ def compare(
     return Gate(pairings=pairings, scale=scale, slower=slower)
 
 
-def _verdict(new: Record, old: Record, ratio: float | None, slower: float) -> str:
+def _verdict(
+    new: Record, old: Record, ratio: float | None, low: float | None, slower: float
+) -> str:
+    """``ratio``: fastest repeat now over fastest then, normalised; ``low``: the lowest ratio
+    the repeats allow (None: not timed)."""
     if old.success and not new.success:
         return "less accurate"
     if old.success and new.residual is not None and old.residual is not None:
         floor = max(old.residual, (new.residual_tol or 0.0) / 1000.0)
         if math.isfinite(new.residual) and new.residual > RESIDUAL_GROWTH * floor:
             return "less accurate"
-    if ratio is None:
+    if ratio is None or low is None:
         return "not timed" if old.success else "ok"
-    return "slower" if ratio > slower else "ok"
+    return "slower" if ratio > slower and low > 1.0 else "ok"

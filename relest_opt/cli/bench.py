@@ -69,13 +69,9 @@ def run(args: argparse.Namespace) -> int:
     from relest_opt.bench.sweep import load_definition
 
     definition = load_definition(args.definition)  # every entry checked before any run
+    baseline = _baseline(definition.name, args) if args.compare else None  # before the sweep
     if args.dry_run:
-        tasks = definition.tasks()
-        print(
-            f"sweep {definition.name} ({definition.source}): {len(tasks)} runs of "
-            f"{len(definition.solvers)} solver entries on {len(definition.graphs)} graph "
-            f"families, sizes {sorted({t.size for t in tasks})}; checked, nothing run"
-        )
+        _plan(definition, args)
         return 0
     if args.executor == "dask":
         if not args.scheduler:
@@ -88,7 +84,57 @@ def run(args: argparse.Namespace) -> int:
         _run(definition, store, execute, args)
     finally:
         getattr(execute, "close", lambda: None)()
-    return _gate(definition.name, store, args) if args.compare else 0
+    return _gate(definition.name, store, baseline, args) if baseline is not None else 0
+
+
+SECONDS_PER_WORK = 1.0  # a unit of work, where the store has no run of the sweep yet
+
+
+def _plan(definition: Any, args: argparse.Namespace) -> None:
+    """What ``--dry-run`` promises: the runs per solver entry and graph family, their sizes,
+    how many the store already holds, and a rough time (:func:`_run_work` units, at the rate
+    the sweep's finished runs in the store took, else :data:`SECONDS_PER_WORK`, over the
+    ``--jobs``)."""
+    from collections import Counter
+
+    from relest_opt.bench.store import ResultStore
+    from relest_opt.kit.tables import format_table
+
+    tasks = definition.tasks()
+    stored = ResultStore(args.store).records(definition.name) if Path(args.store).is_file() else []
+    done = {r.key for r in stored}
+    todo = [t for t in tasks if t.key not in done]
+    print(
+        f"sweep {definition.name} ({definition.source}): {len(tasks)} runs of "
+        f"{len(definition.solvers)} solver entries on {len(definition.graphs)} graph "
+        f"families; {len(tasks) - len(todo)} already in {args.store}, {len(todo)} to do; "
+        "checked, nothing run"
+    )
+    by_entry = Counter((t.label, t.family) for t in todo)
+    sizes: dict[tuple[str, str], set[int]] = {}
+    for t in todo:
+        sizes.setdefault((t.label, t.family), set()).add(t.size)
+    rows = [[label, family, runs, ", ".join(map(str, sorted(sizes[label, family])))]
+            for (label, family), runs in by_entry.items()]  # fmt: skip
+    if rows:
+        print(format_table(["solver", "family", "runs", "sizes"], rows))
+    rate, basis = SECONDS_PER_WORK, "a rough model; 0.2-1.5 s a unit on the shipped sweeps"
+    measured = [(r.wall_time, _run_work(r.size)) for r in stored if r.wall_time and r.size]
+    if measured:  # this sweep's own finished runs say how long a unit takes here
+        rate = sum(w for w, _ in measured) / sum(u for _, u in measured)
+        basis = f"at {rate:.2g} s a unit, as {len(measured)} finished runs in the store took"
+    units = sum(_run_work(t.size) for t in todo)
+    seconds = rate * units / max(args.jobs, 1)
+    print(
+        f"estimated time: about {_duration(seconds)} ({units:.0f} units of work: a process "
+        f"start per run plus its size over 2 x 10^4 nodes; {basis})"
+    )
+
+
+def _duration(seconds: float) -> str:
+    if seconds < 120:
+        return f"{seconds:.0f} s"
+    return f"{seconds / 60:.0f} min" if seconds < 7200 else f"{seconds / 3600:.1f} h"
 
 
 def _run(definition: Any, store: Any, execute: Any, args: argparse.Namespace) -> None:
@@ -143,17 +189,23 @@ def _run_work(size: int) -> float:
     return 1.0 + size / 2e4
 
 
-def _gate(sweep: str, store: Any, args: argparse.Namespace) -> int:
-    """``--compare BASELINE``: this sweep's runs against the baseline's (bench/gate.py)."""
-    from relest_opt.bench import gate
+def _baseline(sweep: str, args: argparse.Namespace) -> list[Any]:
+    """``--compare``'s runs of the sweep, checked before the sweep starts."""
     from relest_opt.bench.store import ResultStore
-    from relest_opt.kit.tables import format_table
 
     if not Path(args.compare).is_file():
         raise helpers.UsageError(f"--compare {args.compare}: no such results store")
     baseline = ResultStore(args.compare).records(sweep)
     if not baseline:
         raise helpers.UsageError(f"--compare {args.compare} holds no runs of sweep {sweep!r}")
+    return baseline
+
+
+def _gate(sweep: str, store: Any, baseline: list[Any], args: argparse.Namespace) -> int:
+    """``--compare BASELINE``: this sweep's runs against the baseline's (bench/gate.py)."""
+    from relest_opt.bench import gate
+    from relest_opt.kit.tables import format_table
+
     result = gate.compare(
         store.records(sweep), baseline, slower=args.slower, absolute=args.absolute
     )
@@ -166,9 +218,18 @@ def _gate(sweep: str, store: Any, args: argparse.Namespace) -> int:
     if result.regressions:
         rows = [
             [p.label, p.graph, p.verdict, p.baseline_status, p.status, p.baseline_time, p.time,
-             p.ratio]
+             p.ratio, _interval(p)]
             for p in result.regressions
         ]  # fmt: skip
-        headers = ["solver", "graph", "verdict", "was", "now", "was s", "now s", "ratio"]
+        headers = ["solver", "graph", "verdict", "was", "now", "was s", "now s", "ratio",
+                   "repeats allow"]  # fmt: skip
         print(format_table(headers, rows))
     return 0 if result.passed else 1
+
+
+def _interval(pairing: Any) -> str:
+    """The lowest and highest normalised ratio the repeats allow (a run is slower only when
+    even the lowest exceeds the threshold)."""
+    if pairing.low is None or pairing.high is None:
+        return ""
+    return f"{pairing.low:.3g}-{pairing.high:.3g}"

@@ -79,6 +79,8 @@ class AMGCG(LaplacianIteration):
         scale = safe_norm(b) or 1.0
         converged = bool(residuals) and residuals[-1] <= rtol * scale
         aborted = [str(w.message).strip() for w in caught if "Indefinite" in str(w.message)]
+        if aborted and not converged:  # it stopped at round-off: the true residual decides
+            converged = safe_norm(b - hierarchy.levels[0].A @ x) <= rtol * scale
         reason = ""
         if aborted and not converged:
             reason = f"pyamg: {aborted[0]} after {used} iterations"

@@ -234,3 +234,12 @@ def test_eccentricity_is_the_farthest_hop_count_of_a_breadth_first_search(spec):
     for source in (0, A.shape[0] // 3):
         expected = shortest_path(A, unweighted=True, indices=source).max()
         assert eccentricity(A, source) == expected
+
+
+def test_amg_cg_stopped_at_round_off_is_judged_by_its_true_residual():
+    """pyamg's CG stops with "Indefinite preconditioner" near round-off; on ribbon:10:1000
+    at tol 1e-10 its answer's residual is 9.8e-11 (met), which its own residual list did not
+    show: it was not_converged, and is converged."""
+    prob = ro.Problem.simulate(ro.topologies.from_spec("ribbon:10:1000"), seed=0)
+    sol = ro.solve(prob, "amg-cg", tol=1e-10)
+    assert sol.converged and sol.residual <= 1e-10, sol.message

@@ -414,7 +414,9 @@ def test_a_stopped_rank_ends_the_job_by_the_watchdog_of_the_others():
             job.kill()
             job.communicate()
     assert job.returncode == 1, stderr
-    (line,) = _errors(stderr)
+    found = [line for line in stderr.splitlines() if "heard nothing" in line]
+    assert len(found) == 1 and found[0].startswith("error: "), stderr
+    line = found[0]
     assert "heard nothing from the other ranks for 3 s (waiting in MPI " in line
     assert "--watchdog SECONDS" in line
     time.sleep(1)

@@ -29,6 +29,7 @@ from typing import Any
 
 DEFAULT_SECONDS = 60.0
 POLL_SECONDS = 0.5
+FORWARD_SECONDS = 0.5  # the line's time to reach mpiexec's stderr (lost once under load)
 TIMEOUT_EXIT = 1  # the job ran and failed
 
 
@@ -71,6 +72,7 @@ class Watchdog:
                 file=sys.stderr,
                 flush=True,
             )
+        time.sleep(FORWARD_SECONDS)  # mpiexec forwards the line before MPI_Abort ends the job
         self.comm.Abort(self.code)
         os._exit(self.code)  # where MPI_Abort returns (seen with mpich): this rank ends
 

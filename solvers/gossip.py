@@ -100,6 +100,9 @@ class EdgeGossip(_Gossip):
         "the ergodic average's error falls as O(1/sqrt(ticks)): no affordable run reaches "
         "the residual 1e-8 the check asks for",
     )
+    # the kit's checks at a fifth of the default ticks: the agreement checks fail by design
+    # at any affordable count, and the others (gauge, determinism, max_iter=1) need few
+    conformance_options: Mapping[str, Any] = {"max_iter": 20_000}
 
     def validate(self, problem: Problem, options: dict[str, Any]) -> dict[str, Any]:
         if options["x0"] is not None:

@@ -109,7 +109,7 @@ def test_a_light_pendant_is_not_hidden():
 
 def test_a_path_is_checked_against_exact_sums():
     # a tree: the estimate is the running sum of the measurements, whatever the weights
-    n = 400
+    n = 150  # sigma-eta needs ~n^2 steps on a path
     rng = np.random.default_rng(3)
     values = rng.normal(size=n - 1) * 5
     weights = rng.uniform(1.0, 20.0, n - 1)

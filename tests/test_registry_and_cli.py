@@ -56,9 +56,12 @@ def test_cli_solve_and_compare(capsys):
     assert rows["sigma0"]["status"] == "not_converged" and rows["sigma0"]["agree"] is False
     assert rows["sigma-eta"]["agree"] and abs(rows["sigma-eta"]["gauge_offset"]) > 1e-3
     assert data["machine"]["versions"]["numpy"]
-    assert main(["compare", "--graph", "ring:8"]) == 0
+    few = ["--solver", "pinv,sigma-eta", "--solver", "cg"]  # commas or repeats
+    assert main(["compare", "--graph", "ring:8", *few]) == 0
     out = capsys.readouterr().out
     assert "gauge offset" in out and "reference: pinv" in out
+    shown = {line.split()[0] for line in out.splitlines() if line.split()}
+    assert {"pinv", "sigma-eta", "cg"} <= shown and "clarabel" not in shown
 
 
 @pytest.mark.parametrize(

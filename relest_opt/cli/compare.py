@@ -37,7 +37,11 @@ def register(parser: argparse.ArgumentParser) -> None:
     help_text = f"{arguments.GRAPH_HELP}; repeatable (default: {graphs})"
     arguments.source(parser, required=False, action="append", help=help_text)
     arguments.anchors(parser)
-    parser.add_argument("--solver", action="append", help="restrict to these solvers")
+    parser.add_argument(
+        "--solver",
+        action="append",
+        help="restrict to these solvers: repeatable, or comma-separated (--solver cg,pinv)",
+    )
     parser.add_argument(
         "--reference",
         default=None,
@@ -56,6 +60,8 @@ def run(args: argparse.Namespace) -> int:
     from relest_opt.core.registry import least_squares_solvers, registered_names
     from relest_opt.kit.tables import format_table
 
+    if args.solver:  # --solver cg,pinv as --solver cg --solver pinv
+        args.solver = [name.strip() for given in args.solver for name in given.split(",")]
     options = helpers.options_by_solver(args.option, args.solver or registered_names())
     if args.measurements:
         problems = [helpers.read(args.measurements, args)]

@@ -286,3 +286,16 @@ def test_states_are_printed_with_every_digit(capsys):
     printed = [float(line.split()[1]) for line in table]
     expected = ro.solve(ro.Problem.simulate(ro.graphs.ring(5), seed=0), "pinv").x
     assert printed == expected.tolist()
+
+
+def test_a_pose_graph_without_headings_is_solved_with_frame_local(tmp_path, capsys):
+    """The error for a pose with no VERTEX line suggested frame='local', which the command
+    line could not pass; --frame local takes it."""
+    path = tmp_path / "p.g2o"
+    path.write_text("EDGE_SE2 0 1 1.0 0 0 1 0 0 1 0 1\nEDGE_SE2 1 2 2.0 0 0 1 0 0 1 0 1\n")
+    assert main(["solve", "--measurements", str(path), "--solver", "auto"]) == 2
+    assert "--frame local" in capsys.readouterr().err
+    argv = ["solve", "--measurements", str(path), "--solver", "auto", "--frame", "local"]
+    assert main([*argv, "--states"]) == 0
+    out = capsys.readouterr().out
+    assert "converged" in out

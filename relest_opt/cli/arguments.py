@@ -29,8 +29,8 @@ OPTION_HELP = (
 
 def source(parser: argparse.ArgumentParser, *, required: bool = True, **graph: Any) -> None:
     """``--graph SPEC`` | ``--measurements FILE`` | ``--dataset NAME`` (one of them), with
-    ``--format`` and ``--coordinate`` for files; ``graph``: ``--graph``'s keywords (its help
-    by default: simulated measurements of a spec)."""
+    ``--format``, ``--coordinate`` and ``--frame`` for files; ``graph``: ``--graph``'s
+    keywords (its help by default: simulated measurements of a spec)."""
     group = parser.add_mutually_exclusive_group(required=required)
     group.add_argument("--graph", **{"help": f"{GRAPH_HELP}; simulated measurements", **graph})
     group.add_argument(
@@ -48,6 +48,13 @@ def source(parser: argparse.ArgumentParser, *, required: bool = True, **graph: A
         choices=("x", "y"),
         default="x",
         help="pose graphs: the translation coordinate to estimate (default x)",
+    )
+    parser.add_argument(
+        "--frame",
+        choices=("world", "local"),
+        default="world",
+        help="pose graphs: translations rotated into the world frame by the file's headings, "
+        "or taken as written (local) (default world)",
     )
 
 

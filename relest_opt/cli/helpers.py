@@ -74,7 +74,8 @@ def simulated(spec: str, args: argparse.Namespace) -> Problem:
 def read(path: str, args: argparse.Namespace) -> Problem:
     from relest_opt.core.problem import Problem
 
-    problem = Problem.read(path, format=args.format, coordinate=args.coordinate)
+    frame = getattr(args, "frame", "world")
+    problem = Problem.read(path, format=args.format, coordinate=args.coordinate, frame=frame)
     return anchored(problem, args)
 
 

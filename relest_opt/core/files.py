@@ -270,7 +270,7 @@ def _read_pose_graph(path: Path, kind: str, coordinate: str, frame: str) -> Meas
             raise InvalidProblem(
                 f"{path}, line {lines[k]}: pose {first[k]} has no VERTEX line, so its heading "
                 "(needed to rotate the translation into the world frame) is unknown; add it, "
-                "or read with frame='local'"
+                "or read with frame='local' (--frame local)"
             )
         theta = np.array([headings[int(pose)] for pose in first])
     else:

@@ -67,3 +67,21 @@ def test_the_html_report_renders_in_chromium_with_no_console_errors(tmp_path):
     bad = tmp_path / "bad.html"  # the check sees an error where there is one
     bad.write_text("<html><body><script>undefinedFunction();</script></body></html>")
     assert any("Uncaught ReferenceError" in line for line in _render(bad)[1])
+
+
+def test_a_solver_keeps_its_colour_in_every_chart(tmp_path):
+    """One colour per solver everywhere (plotly's cycle gave a solver the colour of its place
+    in each chart: sigma-eta, missing at 10^4, shifted the others)."""
+    import json
+    import re
+
+    from relest_opt.reports.html import write_html
+
+    text = write_html(_records(), tmp_path / "report.html").read_text()
+    colours: dict[str, set[str]] = {}
+    for block in re.findall(r"Plotly\.newPlot\(\s*\"[^\"]+\",\s*(\[.*?\]),\s*\{", text, re.S):
+        for trace in json.loads(block):
+            colours.setdefault(trace["name"], set()).add(trace["line"]["color"])
+    assert set(colours) == {"cg", "sparse-direct", "sigma-eta"}
+    assert all(len(found) == 1 for found in colours.values()), colours
+    assert len({next(iter(found)) for found in colours.values()}) == 3

@@ -16,13 +16,14 @@ from __future__ import annotations
 
 import html
 import json
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 from pathlib import Path
 
 import numpy as np
 
 from relest_opt.bench.environment import results_checksum
 from relest_opt.core.extras import need
+from relest_opt.core.files import write_whole
 from relest_opt.core.record import Record
 from relest_opt.reports import profiles
 from relest_opt.reports.common import describe_machines
@@ -80,6 +81,7 @@ def write_html(records: Sequence[Record], path: Path, title: str = "Solver perfo
         "oninput='relestFilter()'></p>",
         _table(records),
     ]
+    colour = solver_colours(r.label for r in records)  # one colour per solver, every chart
     for family in dict.fromkeys(r.family for r in records):
         figure = go.Figure()
         runs = [r for r in records if r.family == family and r.success]
@@ -94,6 +96,8 @@ def write_html(records: Sequence[Record], path: Path, title: str = "Solver perfo
                     y=[p[1] for p in points],
                     mode="lines+markers",
                     name=label,
+                    line={"color": colour[label]},
+                    marker={"color": colour[label]},
                 )
             )
         figure.update_layout(
@@ -115,7 +119,7 @@ def write_html(records: Sequence[Record], path: Path, title: str = "Solver perfo
                     x=grid.tolist(),
                     y=[value(label, x) for x in grid],
                     mode="lines",
-                    line={"shape": "hv"},
+                    line={"shape": "hv", "color": colour.get(label, "#444444")},
                     name=label,
                 )
             )
@@ -127,8 +131,22 @@ def write_html(records: Sequence[Record], path: Path, title: str = "Solver perfo
         )
         parts += [f"<h2>{name}</h2>", _div(figure)]
     parts.append("</body></html>")
-    path.write_text("\n".join(parts), encoding="utf-8")
+    write_whole(path, lambda handle: handle.write("\n".join(parts)))
     return path
+
+
+# 24 distinguishable colours (plotly's Dark24), then repeated: labels sorted, so a solver keeps
+# its colour in every chart of a report and across reports of the same solvers
+PALETTE = (
+    "#2E91E5", "#E15F99", "#1CA71C", "#FB0D0D", "#DA16FF", "#222A2A", "#B68100", "#750D86",
+    "#EB663B", "#511CFB", "#00A08B", "#FB00D1", "#FC0080", "#B2828D", "#6C7C32", "#778AAE",
+    "#862A16", "#A777F1", "#620042", "#1616A7", "#DA60CA", "#6C4516", "#0D2A63", "#AF0038",
+)  # fmt: skip
+
+
+def solver_colours(labels: Iterable[str]) -> dict[str, str]:
+    """``{label: colour}`` for the labels, sorted, from :data:`PALETTE`."""
+    return {label: PALETTE[k % len(PALETTE)] for k, label in enumerate(sorted(set(labels)))}
 
 
 def _div(figure: object) -> str:

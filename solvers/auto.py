@@ -25,6 +25,11 @@ nodes and on graphs whose balls grow at most as in the plane (every ``d <= 2.4``
 against 1.75 s for cg), else Jacobi ``cg`` (anchored 46^3 grid: 1.3 s against 64 s for
 sparse-direct's factorization); the fast Laplacian preconditioners take no anchors yet.
 
+With a robust ``loss`` (``loss="huber"``, ``"cauchy"``, ``"tukey"``, ``"tls"``; default
+``"l2"``, least squares) it hands the problem to ``irls`` for the convex Huber loss and to
+``gnc`` for the others (graduated non-convexity), with the loss and its scale; the core then
+judges the robust cost's stationarity, as for those solvers.
+
 Where the core's error bound does not certify the answer at ``tol`` (high-contrast or
 anisotropic meshes), the chosen Krylov solver continues to the residual the bound asks for
 (:meth:`Auto.tighten`, called by the core; ``docs/design.md``, "How auto chooses").
@@ -42,6 +47,7 @@ from typing import Any
 from relest_opt import Outcome, Problem, Solver, get_solver
 from relest_opt.core.graph import growth_dimensions
 from relest_opt.core.registry import is_available
+from relest_opt.core.robust import CONVEX, loss_options
 from relest_opt.kit import TOL_OPTION
 
 DIRECT_MAX_NODES = 2000
@@ -79,6 +85,7 @@ class Auto(Solver):
     backend = "relest-opt"
     schema: Mapping[str, Any] = {
         "tol": TOL_OPTION,
+        **loss_options("l2"),  # a robust loss routes to irls (convex) or gnc (module text)
     }
     build_reads_values = False  # the probe reads L, and so does every candidate's build
     accepts_anchors = True  # routed to the candidates that do (:func:`candidates`)
@@ -92,6 +99,11 @@ class Auto(Solver):
         return options
 
     def build(self, problem: Problem, options: Mapping[str, Any]) -> Any:
+        if options["loss"] != "l2":  # a robust cost: the reweighting solvers, their inner auto
+            name = "irls" if options["loss"] in CONVEX else "gnc"
+            robust = {"loss": options["loss"], "scale": options["scale"]}
+            model = self._configure(problem, name, options, robust)
+            return model, [], {"chosen": name, "growth_dimensions": None}
         dimensions = None
         if problem.n > DIRECT_MAX_NODES:
             found = growth_dimensions(problem.normal.L, seeds=GROWTH_CENTRES)

@@ -192,3 +192,15 @@ def test_vector_states_are_solved_coordinate_by_coordinate():
     solution = ro.solve(problem, "irls")
     assert solution.converged and solution.x.shape == (100, 2)
     assert len(solution.options["scale"]) == 2
+
+
+@pytest.mark.parametrize(("loss", "chosen"), [("huber", "irls"), ("tls", "gnc"), ("cauchy", "gnc")])
+def test_auto_takes_a_robust_loss_and_says_what_it_chose(loss, chosen):
+    """auto routes a robust loss to the reweighting solver for it, and its answer is that
+    solver's, judged by the robust cost's stationarity."""
+    problem = ro.Problem.simulate(ro.graphs.grid(15, 15), seed=0, outliers=0.1)
+    solution = ro.solve(problem, "auto", loss=loss)
+    assert solution.converged and solution.info["chosen"] == chosen, solution.message
+    direct = ro.solve(problem, chosen, loss=loss)
+    np.testing.assert_array_equal(solution.x, direct.x)
+    assert ro.solve(problem, "auto").info["chosen"] == "sparse-direct"  # l2: least squares

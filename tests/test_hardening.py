@@ -7,6 +7,7 @@ import sqlite3
 import subprocess
 import sys
 import textwrap
+from pathlib import Path
 
 import pytest
 
@@ -174,3 +175,20 @@ def test_the_progress_bar_counts_whole_units_that_add_up(tmp_path, capsys):
     counts = re.findall(r"(\d+(?:\.\d+)?)/(\d+(?:\.\d+)?) \[", err)
     assert counts and all("." not in done + total for done, total in counts)
     assert counts[-1][0] == counts[-1][1]  # the last update: everything done
+
+
+def test_bench_and_report_speak_json(tmp_path, capsys):
+    definition = tmp_path / "t.toml"
+    definition.write_text(SWEEP)
+    store = tmp_path / "r.sqlite"
+    assert main(["bench", str(definition), "--store", str(store), "--quiet", "--json"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["runs"] == summary["done_by_this_bench"] == 1 and summary["not_succeeded"] == 0
+    argv = ["bench", str(definition), "--store", str(tmp_path / "s.sqlite"), "--quiet"]
+    assert main([*argv, "--json", "--compare", str(store)]) == 0
+    assert json.loads(capsys.readouterr().out)["gate"]["passed"] is True
+    out = tmp_path / "report"
+    assert main(["report", "--store", str(store), "--out", str(out), "--json"]) == 0
+    report = json.loads(capsys.readouterr().out)
+    assert report["records"] == report["succeeded"] == 1 and report["unverified"] == 0
+    assert all((out / name).exists() for name in map(lambda p: Path(p).name, report["written"]))

@@ -5,6 +5,7 @@ regression)."""
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import sys
 from pathlib import Path
 from typing import Any
@@ -27,6 +28,7 @@ def register(parser: argparse.ArgumentParser) -> None:
         help="a sweep .toml, or a shipped name (quick, full, backends); default quick",
     )
     arguments.store(parser)
+    arguments.json_flag(parser)
     parser.add_argument(
         "--executor",
         choices=("local", "dask"),
@@ -81,10 +83,15 @@ def run(args: argparse.Namespace) -> int:
         execute = executors.local(args.jobs)
     store = ResultStore(args.store)
     try:
-        _run(definition, store, execute, args)
+        summary = _run(definition, store, execute, args)
     finally:
         getattr(execute, "close", lambda: None)()
-    return _gate(definition.name, store, baseline, args) if baseline is not None else 0
+    code = 0
+    if baseline is not None:
+        code, summary["gate"] = _gate(definition.name, store, baseline, args)
+    if args.json:
+        helpers.print_json(summary)
+    return code
 
 
 SECONDS_PER_WORK = 1.0  # a unit of work, where the store has no run of the sweep yet
@@ -137,7 +144,7 @@ def _duration(seconds: float) -> str:
     return f"{seconds / 60:.0f} min" if seconds < 7200 else f"{seconds / 3600:.1f} h"
 
 
-def _run(definition: Any, store: Any, execute: Any, args: argparse.Namespace) -> None:
+def _run(definition: Any, store: Any, execute: Any, args: argparse.Namespace) -> dict[str, Any]:
     """The sweep's pending runs, with a progress bar that counts work, not runs: runs go
     smallest first, and a run costs about a process start plus time in proportion to its
     size, so an ETA from run counts comes out low."""
@@ -181,6 +188,17 @@ def _run(definition: Any, store: Any, execute: Any, args: argparse.Namespace) ->
             f"{len(left)} runs were held by another bench on this store and left to it; run "
             "this command again once it is done to pick up any it did not finish"
         )
+    return {
+        "sweep": definition.name,
+        "store": str(store.path),
+        "runs": total,
+        "already": total - todo,
+        "to_do": todo,
+        "done_by_this_bench": finished,
+        "not_succeeded": failures,
+        "left_to_another_bench": len(left),
+        "in_store": len(store),
+    }
 
 
 def _run_work(size: int) -> float:
@@ -201,7 +219,9 @@ def _baseline(sweep: str, args: argparse.Namespace) -> list[Any]:
     return baseline
 
 
-def _gate(sweep: str, store: Any, baseline: list[Any], args: argparse.Namespace) -> int:
+def _gate(
+    sweep: str, store: Any, baseline: list[Any], args: argparse.Namespace
+) -> tuple[int, dict[str, Any]]:
     """``--compare BASELINE``: this sweep's runs against the baseline's (bench/gate.py)."""
     from relest_opt.bench import gate
     from relest_opt.kit.tables import format_table
@@ -210,6 +230,15 @@ def _gate(sweep: str, store: Any, baseline: list[Any], args: argparse.Namespace)
         store.records(sweep), baseline, slower=args.slower, absolute=args.absolute
     )
     paired = sum(p.verdict != "new" for p in result.pairings)
+    verdict = {
+        "baseline": str(args.compare),
+        "paired": paired,
+        "scale": result.scale,
+        "passed": result.passed,
+        "regressions": [dataclasses.asdict(p) for p in result.regressions],
+    }
+    if args.json:
+        return (0 if result.passed else 1), verdict
     print(
         f"gate: {paired} runs paired with {args.compare} (times normalised by the median "
         f"ratio {result.scale:.3g}{', not' if args.absolute else ''}); "
@@ -224,7 +253,7 @@ def _gate(sweep: str, store: Any, baseline: list[Any], args: argparse.Namespace)
         headers = ["solver", "graph", "verdict", "was", "now", "was s", "now s", "ratio",
                    "repeats allow"]  # fmt: skip
         print(format_table(headers, rows))
-    return 0 if result.passed else 1
+    return (0 if result.passed else 1), verdict
 
 
 def _interval(pairing: Any) -> str:

@@ -15,6 +15,7 @@ EXAMPLES = (f"relest-opt report --store {arguments.STORE} --html",)
 
 def register(parser: argparse.ArgumentParser) -> None:
     arguments.store(parser)
+    arguments.json_flag(parser)
     parser.add_argument("--sweep", help="only this sweep's runs (default: all)")
     arguments.out_folder(parser, "performance")
     parser.add_argument(
@@ -41,4 +42,17 @@ def run(args: argparse.Namespace) -> int:
         from relest_opt.reports.html import write_html
 
         paths.append(write_html(store.records(args.sweep), Path(args.out) / "report.html"))
+    if args.json:
+        records = store.records(args.sweep)
+        helpers.print_json(
+            {
+                "store": str(args.store),
+                "records": len(records),
+                "succeeded": sum(r.success for r in records),
+                "unreadable": store.unreadable,
+                "unverified": len(store.unverified(args.sweep)),
+                "written": [str(p) for p in paths],
+            }
+        )
+        return 0
     return helpers.wrote(paths)

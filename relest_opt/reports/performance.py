@@ -183,7 +183,11 @@ def _family_table(records: Sequence[Record], family: str) -> list[str]:
         f"## {family}: build + solve time (s)",
         "",
         "Cells: build + solve seconds; a mark after the time when the run did not succeed "
-        "(`inaccurate`, `not_converged`, `disagrees`, `unchecked`), or the failure itself.",
+        "(`inaccurate`, `not_converged`, `disagrees`, `unchecked`), or the failure itself. "
+        "`disagrees (a > b)`: the core certified the answer (error bound within 1e-2) but it "
+        "differs from the reference by `a`, more than the agreement tolerance `b` (the "
+        "sweep's `agreement_rtol`, 1e-6 by default, times the reference's spread, plus "
+        "1e-9): a sweep whose tolerances are looser than that sets `agreement_rtol`.",
         "",
         "| solver | " + " | ".join(f"n={n_of.get(s, s)}" for s in sizes) + " |",
         "|---" * (len(sizes) + 1) + "|",
@@ -206,7 +210,11 @@ def _cell(runs: Sequence[Record]) -> str:
         return text
     if run.status != "converged":
         return f"{text} {run.status}"
-    return f"{text} {'disagrees' if run.agree is False else 'unchecked'}"
+    if run.agree is False:
+        gap = run.max_abs_diff, run.agreement_tol
+        why = f" ({gap[0]:.1e} > {gap[1]:.1e})" if None not in gap else ""
+        return f"{text} disagrees{why}"
+    return f"{text} unchecked"
 
 
 def _accuracy(records: Sequence[Record]) -> list[str]:

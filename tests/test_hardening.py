@@ -46,6 +46,9 @@ def test_ctrl_c_prints_one_line_and_exits_130(tmp_path):
 
         relest_opt.core.solve.solve = interrupt
         relest_opt.bench.sweep.run_sweep = interrupt
+        # a terminal's Ctrl-C, even where the tests run in the background (a shell's
+        # background job starts with SIGINT ignored, and Python keeps it so)
+        signal.signal(signal.SIGINT, signal.default_int_handler)
         sys.exit(main(sys.argv[1:]))
         """
     )

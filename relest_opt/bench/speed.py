@@ -123,8 +123,9 @@ def measure_speed(
             f"check with its error bound all count; median of {repeats}) against a plain "
             "numpy/scipy build of L and x~ from the same pairs (COO to CSR) plus the fastest "
             "direct package call above; `ratio` = auto / (plain build + direct call). The "
-            "core's check (`Solution.info['check_time']`: the residual, the error bound and "
-            "its l_1) is what no direct call does; `ratio without the check` leaves it out "
+            "core's check (`Solution.info['check_time']`: the residual and the error bound, "
+            "its correction steps and spanning tree) is what no direct call does; `ratio "
+            "without the check` leaves it out "
             "(every suite solver's `ro.solve` pays the same check).",
             USER_COLUMNS,
             user_rows,

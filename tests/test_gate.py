@@ -79,7 +79,8 @@ def test_a_deliberately_slowed_solver_fails_the_gate(tmp_path, monkeypatch, caps
 
 
 def _noisy(rng, seconds, slowdown=None, repeats=3, noise=0.1):
-    """Runs whose repeats scatter by ``noise`` (log-normal), one of them ``slowdown`` x."""
+    """Records written by hand (no clock is read: the times are drawn from the seeded
+    ``rng``), whose repeats scatter by ``noise`` (log-normal), one of them ``slowdown`` x."""
     runs = []
     for k, t in enumerate(seconds):
         factor = slowdown if slowdown and k == 3 else 1.0
@@ -102,15 +103,16 @@ def _noisy(rng, seconds, slowdown=None, repeats=3, noise=0.1):
 
 
 def test_noise_within_the_repeats_never_fails_and_a_real_slowdown_always_does():
-    """Five reruns of an unchanged sweep (repeats scattered by 10%, the cases of the issue
-    among them) pass; a solver made 2x slower fails every time. The issue's false alarm,
-    0.0251 s then against 0.0399 s now with overlapping repeats, is noise."""
+    """The gate's rule on synthetic records (deterministic: nothing here is timed, the
+    "seconds" are numbers drawn from a seeded generator): five reruns of an unchanged sweep,
+    repeats scattered by 10%, pass; a solver made 2x slower fails every time. The issue's
+    false alarm, 0.0251 s then against 0.0399 s now with overlapping repeats, is noise."""
     rng = np.random.default_rng(0)
-    seconds = [0.03, 0.05, 0.08, 0.1, 0.2, 0.4]
-    baseline = _noisy(rng, seconds)
+    drawn = [0.03, 0.05, 0.08, 0.1, 0.2, 0.4]  # the runs' typical "seconds", not measured
+    baseline = _noisy(rng, drawn)
     for _ in range(5):
-        assert compare(_noisy(rng, seconds), baseline).passed
-        gate = compare(_noisy(rng, seconds, slowdown=2.0), baseline)
+        assert compare(_noisy(rng, drawn), baseline).passed
+        gate = compare(_noisy(rng, drawn, slowdown=2.0), baseline)
         assert [p.label for p in gate.regressions] == ["s3"]
         assert gate.regressions[0].low > 1.0
     then, now = _runs([0.0251]), _runs([0.0399])

@@ -44,10 +44,10 @@ import tempfile
 import threading
 import time
 import traceback
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
-from typing import Any
+from typing import Any, NoReturn
 
 import numpy as np
 
@@ -857,8 +857,8 @@ def _solver_process(
 ) -> None:
     """The untrusted solver's process: solve ``task.repeats`` times, send one frame (claims,
     estimate) on ``write_end``, exit. Never returns."""
-    code = 1
-    try:
+
+    def body() -> None:
         os.close(read_end)
         _die_with(supervisor)
         if channel is not None:  # the result channel's number now leads nowhere
@@ -867,6 +867,17 @@ def _solver_process(
             os.close(null)
         claims, x = _solve_claims(task, problem)
         _write_frame(write_end, claims, x)
+
+    exit_after(body)
+
+
+def exit_after(body: Callable[[], object]) -> NoReturn:
+    """A forked child's end: run ``body``, then ``os._exit`` with 0, or 1 and the traceback
+    on stderr on any exception, the standard streams flushed: a fork never returns into its
+    parent's code."""
+    code = 1
+    try:
+        body()
         code = 0
     except BaseException:
         traceback.print_exc()
@@ -1233,8 +1244,8 @@ def serve(argv: Sequence[str]) -> None:
 
 def _forked(sock: socket.socket, request: bytes, result_fd: int, err_fd: int) -> None:
     """A run in a child forked by a worker: its own session and stdio; never returns."""
-    code = 1
-    try:
+
+    def body() -> None:
         os.setsid()
         signal.signal(signal.SIGCHLD, signal.SIG_DFL)
         worker = os.getppid()
@@ -1247,14 +1258,8 @@ def _forked(sock: socket.socket, request: bytes, result_fd: int, err_fd: int) ->
         os.close(err_fd)
         sys.argv = ["-c", str(result_fd), str(worker)]  # as a spawned run's
         _serve_one(result_fd, request)
-        code = 0
-    except BaseException:
-        traceback.print_exc()
-    finally:
-        with contextlib.suppress(BaseException):
-            sys.stdout.flush()
-            sys.stderr.flush()
-        os._exit(code)
+
+    exit_after(body)
 
 
 if __name__ == "__main__":

@@ -710,7 +710,13 @@ def check_solver_child() -> None:
     standard streams on ``/dev/null``; this process is the subreaper of whatever the import
     starts, waits for the answer (not for the daemons an import may leave holding a pipe)
     at most ``CHECK_TIMEOUT`` seconds, then kills every process left below it."""
-    from relest_opt.bench.runner import _die_with, _make_subreaper, end_descendants, exit_reason
+    from relest_opt.bench.runner import (
+        _die_with,
+        _make_subreaper,
+        end_descendants,
+        exit_after,
+        exit_reason,
+    )
 
     request = json.loads(sys.stdin.read())
     _make_subreaper()
@@ -718,8 +724,8 @@ def check_solver_child() -> None:
     me = os.getpid()
     pid = os.fork()
     if pid == 0:
-        code = 1
-        try:
+
+        def check() -> None:
             os.close(read_end)
             _die_with(me)
             null = os.open(os.devnull, os.O_RDWR)
@@ -729,9 +735,8 @@ def check_solver_child() -> None:
             data = memoryview(text.encode())
             while data:
                 data = data[os.write(write_end, data) :]
-            code = 0
-        finally:
-            os._exit(code)
+
+        exit_after(check)  # its streams lead to /dev/null: a traceback there is lost
     os.close(write_end)
     buffer, deadline, status = b"", time.monotonic() + CHECK_TIMEOUT, None
     while b"\n" not in buffer and time.monotonic() < deadline:

@@ -4,8 +4,9 @@
 No job hangs. What every rank can check alone (the seed, the graph's size against this
 machine's memory, at most one rank per node, the output path) and its own part's input (the
 graph built, the file read) are checked first, and one ``allgather`` tells every rank
-whether any refused: then rank 0 prints the one line ``error: ...`` and every rank exits 2,
-before any other message. After that, an exception on any rank prints its line on that rank
+whether any refused: then rank 0 prints the one line ``error: ...`` and exits 2 (the others
+exit 0, so that mpiexec ends no rank before the line is forwarded; mpiexec exits 2), before
+any other message. After that, an exception on any rank prints its line on that rank
 (``error: rank R of P: ...``) and calls ``MPI_Abort`` with the exit code the command would
 have had (2 bad input or memory, 3 a bug), which ends every rank. And a rank that waits on
 its peers for ``--watchdog`` seconds (:mod:`relest_opt.parallel.watchdog`) aborts the job
@@ -18,6 +19,7 @@ import argparse
 import math
 import os
 import sys
+import time
 from pathlib import Path
 from typing import Any
 
@@ -105,7 +107,7 @@ def run(args: argparse.Namespace) -> int:
             "relest-opt mpi needs mpi4py and an MPI: pip install -e '.[mpi]', then "
             "mpiexec -n 2 relest-opt mpi ..."
         ) from None
-    from relest_opt.parallel.watchdog import DEFAULT_SECONDS, Watchdog, Watched
+    from relest_opt.parallel.watchdog import DEFAULT_SECONDS, FORWARD_SECONDS, Watchdog, Watched
 
     world = MPI.COMM_WORLD
     dog = Watchdog(world, DEFAULT_SECONDS if args.watchdog is None else args.watchdog)
@@ -126,6 +128,7 @@ def run(args: argparse.Namespace) -> int:
         line, code = error_line(exc)
         print(f"error: rank {world.Get_rank()} of {world.Get_size()}: {line}", file=sys.stderr,
               flush=True)  # fmt: skip
+        time.sleep(FORWARD_SECONDS)  # mpiexec forwards the line before MPI_Abort ends the job
         world.Abort(code)  # every rank ends: none waits in a collective for this one
         os._exit(code)  # where MPI_Abort returns (seen with mpich): end this rank all the same
     finally:
@@ -171,7 +174,8 @@ def _run(comm: Any, args: argparse.Namespace) -> int:
             alike = len(refused) == size and all(f == refused[0][1] for _, f in refused)
             print(f"error: {line}" if alike else f"error: rank {r} of {size}: {line}",
                   file=sys.stderr, flush=True)  # fmt: skip
-        return max(f[1] for _, f in refused)
+            return max(f[1] for _, f in refused)
+        return 0  # rank 0 alone exits non-zero: mpiexec ends no rank before its line is out
     dog = getattr(comm, "dog", None)
     if dog is not None:
         dog.seconds = watchdog_seconds(args.watchdog, source.n)
@@ -211,6 +215,7 @@ def _source(args: argparse.Namespace, ranks: int) -> Any:
     from relest_opt.parallel import mpi
 
     mpi.check_seed(args.seed)
+    mpi.check_scheme(args.solver, args.exchange)
     if args.graph:
         sizes.check_fits(args.graph)
         source = index_from_spec(args.graph)

@@ -96,6 +96,18 @@ def check_ranks(ranks: int, n: int) -> None:
         )
 
 
+def check_scheme(solver: str, exchange: str = "point-to-point") -> None:
+    """Refuse a solver that is not a message-passing program here, or an unknown exchange,
+    the same on every rank and before any message."""
+    if solver not in SCHEMES:
+        raise InvalidOption(
+            f"relest-opt mpi runs {', '.join(SCHEMES)}; {solver!r} is not (yet) a "
+            "message-passing program here"
+        )
+    if exchange not in ("point-to-point", "neighbourhood"):
+        raise InvalidOption(f"--exchange must be point-to-point or neighbourhood, got {exchange!r}")
+
+
 def check_seed(seed: Any) -> None:
     """The simulation's seed as ``Problem.simulate`` takes it (an integer >= 0, or None)."""
     if seed is not None and (
@@ -652,15 +664,9 @@ def run(
     costs, the others ``(None, costs)``. ``exchange``: ``"point-to-point"`` (``Isend`` and
     ``Irecv`` with each neighbouring rank) or ``"neighbourhood"`` (one
     ``Neighbor_alltoallv`` a step)."""
-    if exchange not in ("point-to-point", "neighbourhood"):
-        raise InvalidOption(f"--exchange must be point-to-point or neighbourhood, got {exchange!r}")
+    check_scheme(solver, exchange)
     from mpi4py import MPI
 
-    if solver not in SCHEMES:
-        raise InvalidOption(
-            f"relest-opt mpi runs {', '.join(SCHEMES)}; {solver!r} is not (yet) a "
-            "message-passing program here"
-        )
     if problem.anchored and solver not in ANCHORED_SCHEMES:
         raise InvalidProblem(
             f"relest-opt mpi: {solver} does not take known nodes over MPI; "

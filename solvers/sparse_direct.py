@@ -12,6 +12,7 @@ from collections.abc import Mapping
 from typing import Any
 
 from relest_opt import Outcome, Problem, Solver
+from relest_opt.core.blocks import BlockGroundedFactorization
 from relest_opt.core.linalg import GroundedFactorization, spd_lu
 
 
@@ -22,10 +23,13 @@ class SparseDirect(Solver):
     accepts_anchors = True  # anchored: the free nodes' definite system, factorized as is
     reference = True  # exact: the conformance kit's reference
     build_reads_values = False  # one factorization for every coordinate of a vector problem
+    accepts_coupled = True  # the block Laplacian, one node's d rows grounded
 
     def build(self, problem: Problem, options: Mapping[str, Any]) -> Any:
         if problem.anchored:
             return spd_lu(problem.reduced.L)
+        if problem.coupled:
+            return BlockGroundedFactorization(problem.normal.L, problem.dim)
         return GroundedFactorization(problem.normal.L)
 
     def run(self, problem: Problem, model: Any, options: Mapping[str, Any]) -> Outcome:
@@ -36,10 +40,15 @@ class SparseDirect(Solver):
                 x=x, claimed_converged=True, backend_status="factorized", info={"factor_nnz": nnz}
             )
         x = model.solve(0.5 * problem.normal.xt)
+        if problem.coupled:
+            x = x.reshape(problem.n, problem.dim)
         return Outcome(
             x=x,
             claimed_converged=True,
             backend_status="factorized",
-            info={"factor_nnz": model.factor_nnz, "ground": model.ground},
+            info={
+                "factor_nnz": model.factor_nnz,
+                "ground": int(model.ground_nodes[0]) if problem.coupled else model.ground,
+            },
             preconditioner=model.solve,  # exact: the core's certificate needs one step
         )

@@ -77,6 +77,8 @@ def agreement(
     """
     xa = problem.check_vector(_vector(a), "a")
     xb = problem.check_vector(_vector(b), "b")
+    if problem.coupled:
+        return _coupled(problem, a, b, xa, xb, rtol, atol)
     if problem.dim > 1:  # coordinate by coordinate; agree when every coordinate does
         parts = [
             agreement(problem.coordinate(k), xa[:, k], xb[:, k], rtol=rtol, atol=atol)
@@ -105,6 +107,45 @@ def agreement(
     if "degree-weighted" in gauges and gauges[0] != gauges[1]:
         d = problem.distributed.degrees
         predicted = float(d @ xa - d @ xb) / float(d.sum())
+    return Agreement(
+        max_abs_diff=diff,
+        gauge_offset=offset,
+        predicted_offset=predicted,
+        tolerance=tolerance,
+        agree=diff <= tolerance,
+        cost_gap=problem.cost(xb) - problem.cost(xa),
+        residual_a=problem.relative_residual(xa),
+        residual_b=problem.relative_residual(xb),
+        explanation=_explain(offset, predicted, tolerance, gauges),
+    )
+
+
+def _coupled(
+    problem: Problem,
+    a: Solution | np.ndarray,
+    b: Solution | np.ndarray,
+    xa: np.ndarray,
+    xb: np.ndarray,
+    rtol: float,
+    atol: float,
+) -> Agreement:
+    """A coupled problem's estimates (``(n, d)``, one block system): compared whole, in the
+    norm of its error bound (``core.certify``): each coordinate's mean removed (the gauge is
+    the translations; nothing on an anchored problem), the largest entry's difference
+    against ``atol + rtol`` times the largest entry of the centred reference. The offset
+    reported is the coordinate's of largest size."""
+    offsets = np.zeros(problem.dim) if problem.anchored else xa.mean(axis=0) - xb.mean(axis=0)
+    diff = float(np.max(np.abs(xa - xb - offsets)))
+    scale = float(np.max(np.abs(xa - xa.mean(axis=0))))
+    tolerance = atol + rtol * scale
+    offset = float(offsets[int(np.argmax(np.abs(offsets)))])
+    gauges = (_gauge(a), _gauge(b))
+    predicted = None
+    if "degree-weighted" in gauges and gauges[0] != gauges[1]:  # block degrees D_i
+        D = problem.distributed.block_degrees
+        weighted = np.einsum("iab,ib->a", D, xa - xb)
+        predicted_all = np.linalg.solve(D.sum(axis=0), weighted)
+        predicted = float(predicted_all[int(np.argmax(np.abs(offsets)))])
     return Agreement(
         max_abs_diff=diff,
         gauge_offset=offset,

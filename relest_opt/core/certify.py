@@ -49,6 +49,13 @@ from enum import Enum
 import numpy as np
 import scipy.sparse as sp
 
+from relest_opt.core.blocks import (
+    BlockGroundedFactorization,
+    apply_blocks,
+    block_jacobi,
+    block_rows,
+    centered,
+)
 from relest_opt.core.linalg import (
     EPS,
     SAFE_HIGH,
@@ -144,6 +151,8 @@ def error_bound(
     True
     """
     x = np.asarray(x, dtype=float)
+    if problem.coupled:
+        return _block_error_bound(problem, x, preconditioner, iterations)
     anchored = problem.anchored
     rows = problem.free_index if anchored else None  # the equations' rows (None: all)
     xt = problem.reduced.xt if anchored else problem.normal.xt
@@ -324,6 +333,7 @@ def _corrected(
     steps: int,
     rows: np.ndarray | None,
     spread: float,
+    block: int = 0,
 ) -> tuple[float, float, np.ndarray, int]:
     """Preconditioned CG on ``K d = r`` from 0 for at most ``steps`` steps. Every ``d`` gives
     a sound bound, but its loose term costs a pass over the tree, so it is evaluated at 0,
@@ -335,15 +345,25 @@ def _corrected(
     of it (the verdict hinges on the loose term, and a certificate is in reach), or with the
     loose term above :data:`LOOSE` times the estimate (the bound far above the error), it
     goes on to :data:`EXTEND` times the budget, until neither holds.
-    ``rows``: the free nodes of an anchored problem (None: every node, in the gauge). Returns
-    the kept bound's estimate (``max |d - mean d|``), loose term, ``d`` and steps."""
+    ``rows``: the free nodes of an anchored problem (None: every node, in the gauge).
+    ``block``: ``d`` for a coupled problem's flat block system (each coordinate centred,
+    flows and the estimate taken per coordinate: :func:`_block_error_bound`), 0 for scalar
+    states. Returns the kept bound's estimate (``max |d - mean d|``), loose term, ``d`` and
+    steps."""
     anchored = rows is not None
     weight = _weight(tree, rows)
     d = np.zeros_like(residual)
-    first = weight * _flow_norm(tree, residual, rows)
+
+    def flow(q: np.ndarray) -> float:
+        return _block_flow_norm(tree, q, rows, block) if block else _flow_norm(tree, q, rows)
+
+    first = weight * flow(residual)
     best = (0.0, first, d, 0)
     enough = 1e-6 * ERROR_BOUND_LIMIT * spread
-    r = residual - residual.mean() if not anchored else residual.copy()
+    if block:
+        r = residual.copy() if anchored else centered(residual, block)
+    else:
+        r = residual - residual.mean() if not anchored else residual.copy()
     if not np.any(r) or not math.isfinite(first) or first <= enough:
         return best
     z = apply(r)
@@ -363,10 +383,10 @@ def _corrected(
         r -= alpha * Kp
         z = apply(r)
         rz_next = float(r @ z)
-        estimate = _largest(d, anchored)
+        estimate = _largest(d, anchored, block)
         predicted = first * math.sqrt(max(rz_next, 0.0) / rz0)
         if predicted <= target * estimate or step == cap:
-            loose = weight * _flow_norm(tree, residual - K @ d, rows)
+            loose = weight * flow(residual - K @ d)
             if estimate + loose < best[0] + best[1]:
                 best = (estimate, loose, d.copy(), step)
             if loose <= SHARP * estimate or loose <= enough:
@@ -384,8 +404,11 @@ def _corrected(
     return best
 
 
-def _largest(d: np.ndarray, anchored: bool) -> float:
-    """The estimate's size in the certified norm: ``max |d - mean d|``, or ``max |d|``."""
+def _largest(d: np.ndarray, anchored: bool, block: int = 0) -> float:
+    """The estimate's size in the certified norm: ``max |d - mean d|``, or ``max |d|``
+    (``block``: each coordinate's mean removed)."""
+    if block and not anchored:
+        return float(np.max(np.abs(centered(d, block))))
     return float(np.max(np.abs(d))) if anchored else float(np.max(np.abs(d - d.mean())))
 
 
@@ -524,3 +547,155 @@ def _row_count(problem: Problem) -> float:
         keep=True,
         graph=True,
     )
+
+
+# ---------------------------------------------------------------------- coupled states
+def _block_error_bound(
+    problem: Problem,
+    x: np.ndarray,
+    preconditioner: Preconditioner | None,
+    iterations: int | None,
+) -> ErrorBound:
+    """:func:`error_bound` of a coupled problem (a ``d x d`` information ``Omega_k`` per
+    measurement; ``docs/design.md``, "Coupled vector states"), in the norm
+
+        err(x) = max_(i,c) |e_ic - mean_c e| / max_(i,c) |x*_ic - mean_c x*|
+
+    (each coordinate's mean removed: the gauge is the translations; none when anchored).
+
+    The error solves ``L_b e = r`` on the flat vectors. ``Omega_k >= w_k I`` with ``w_k =
+    lambda_min(Omega_k)`` (``problem.weights``), so ``L_b >= L_w (x) I`` for the scalar
+    Laplacian ``L_w`` of those weights, and the two have the same null space; hence on the
+    range ``L_b^+ <= (L_w (x) I)^+``, and for the remainder ``v = L_b^+ q`` of a correction
+    ``d`` (block-preconditioned CG on ``L_b``):
+
+    - energy: ``q^T L_b^+ q <= sum_c q_c^T L_w^+ q_c <= sum_c E_T(q_c)``, each coordinate's
+      demand routed along the spanning tree ``T`` of ``L_w`` (Thomson's principle);
+    - node: ``(u^T (v_i - v_j))^2 <= a^T L_b^+ a ||v||_Lb^2 <= R_w(i, j) |u|^2 ||v||_Lb^2``
+      with ``a = (e_i - e_j) (x) u`` (Cauchy-Schwarz), so ``|v_ic - v_jc| <= sqrt(R_w(i,
+      j)) ||v||_Lb <= sqrt(2 R_max) ||v||_Lb``, and ``v`` has every coordinate's mean 0.
+
+    So ``max |e - mean e| <= max |d - mean d| + sqrt(2 R_max) sqrt(sum_c E_T(q_c))`` (plus
+    round-off), the scalar bound with the tree of the smallest eigenvalues; anchored, the
+    forest rooted at the anchors and ``sqrt(R_max)``. Round-off: the fluxes ``f_k =
+    Omega_k (x_dst - x_src - y_k)`` are within ``(d + 3) eps |Omega_k| (|x_dst - x_src| +
+    |y_k|)`` of exact, an error routed by the measurement's own edge (block conductance
+    ``Omega_k / 2``, energy at most ``sum_k |delta_k|^2 / (2 lambda_min)``); the sums into
+    the nodes enter by the largest tree-flow norm within their componentwise bound, as for
+    scalar states. No second pass in extended precision is made."""
+    d = problem.dim
+    anchored = problem.anchored
+    flat = x.reshape(-1)
+    rows = block_rows(problem.free_index, d) if anchored else None
+    xt = problem.reduced.xt if anchored else problem.normal.xt
+    if not np.any(xt) and not (anchored and np.any(problem.anchor_values)):
+        if not np.any(problem.values):  # every measurement exactly 0: x* is 0, exactly
+            return _exact_zero(problem, x)
+        return ErrorBound(math.inf, math.inf, math.inf, CANCELLED)
+    tree = _tree(problem)  # of the weights lambda_min(Omega_k): problem.adjacency
+    spread = float(np.max(np.abs(centered(flat, d)))) * (1.0 - 4.0 * EPS)
+    steps = max(MIN_STEPS, math.ceil(STEP_SHARE * (iterations or 0)))
+    residual, eta, flux = _block_residual(problem, x)
+    K = problem.reduced.L if anchored else problem.normal.L
+    missed = 0.0
+    if anchored:  # moved anchors pull on the free rows: |L_FA| |e_A| joins the round-off
+        moved = np.zeros_like(x)
+        moved[problem.anchor_index] = np.abs(x[problem.anchor_index] - problem.anchor_values)
+        missed = float(moved.max())
+        if missed > 0.0:
+            eta = eta + _absolute(problem.normal.L) @ moved.reshape(-1)
+        residual, eta = residual[rows], eta[rows]
+    apply, source = _block_preconditioner(problem, K, preconditioner)
+    estimate, loose, correction, taken = _corrected(
+        K, residual, tree, apply, steps, rows, spread, block=d
+    )
+    c = _row_count(problem) * EPS
+    with np.errstate(over="ignore", invalid="ignore"):
+        extra = (c + EPS) * np.abs(residual) + c * (_absolute(K) @ np.abs(correction))
+    weight = _weight(tree, rows)
+    slack = 1.0 + 4.0 * tree.n * d * EPS
+    rounding = weight * (_block_flow_norm(tree, eta, rows, d, True) + flux) * slack
+    loose = (loose + weight * _block_flow_norm(tree, extra, rows, d, True)) * slack
+    total = (max(estimate, missed) + loose + rounding) * (1.0 + 4.0 * EPS)
+    if not math.isfinite(total) or total >= spread:
+        parts = (estimate / spread, rounding / spread) if spread > 0 else (math.inf, math.inf)
+        return ErrorBound(math.inf, *parts, source, taken)
+    floor = spread - total
+    return ErrorBound(total / floor, estimate / floor, rounding / floor, source, taken)
+
+
+def _block_residual(problem: Problem, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
+    """``r = g / 2`` of a coupled problem, flat, from the fluxes ``f_k = Omega_k (x_dst -
+    x_src - y_k)``; the round-off bound of its node sums by row, and the root of the energy
+    of the fluxes' own round-off, each routed by its edge (:func:`_block_error_bound`)."""
+    src, dst, n, d = problem.src, problem.dst, problem.n, problem.dim
+    info = problem.information
+    difference = x[dst] - x[src]
+    f = apply_blocks(info, difference - problem.values)
+    residual = np.empty((n, d))
+    sizes = np.empty((n, d))
+    magnitude = np.abs(f)
+    for k in range(d):
+        residual[:, k] = np.bincount(dst, f[:, k], n) - np.bincount(src, f[:, k], n)
+        sizes[:, k] = np.bincount(dst, magnitude[:, k], n) + np.bincount(src, magnitude[:, k], n)
+    residual *= 0.5
+    count = _counts(problem)[:, None]
+    unit = 2.0 * EPS  # two sums, then their difference
+    gamma = count * unit / (1.0 - count * unit) + EPS
+    eta = 0.5 * gamma * sizes * (1.0 + count * EPS)
+    with np.errstate(over="ignore", invalid="ignore"):
+        size = np.abs(difference) + np.abs(problem.values)
+        delta = (d + 3) * EPS * apply_blocks(np.abs(info), size) * (1.0 + 16.0 * EPS)
+        flux = safe_norm((delta / np.sqrt(2.0 * problem.weights)[:, None]).ravel())
+    return residual.ravel(), eta.ravel(), flux * (1.0 + 8.0 * EPS)
+
+
+def _block_flow_norm(
+    tree: SpanningTree, q: np.ndarray, rows: np.ndarray | None, d: int, absolute: bool = False
+) -> float:
+    """``sqrt(sum_c flow_norm(q_c)^2)``: each coordinate's demand routed along the scalar
+    tree (the free rows of an anchored problem, ``rows``; the anchors' are 0)."""
+    if rows is not None:
+        full = np.zeros(tree.n * d)
+        full[rows] = q
+        q = full
+    shaped = q.reshape(tree.n, d)
+    norms = np.array(
+        [
+            tree.absolute_flow_norm(shaped[:, k])
+            if absolute
+            else tree.flow_norm(
+                shaped[:, k], slack=tree.n * EPS * float(np.sum(np.abs(shaped[:, k])))
+            )
+            for k in range(d)
+        ]
+    )
+    return safe_norm(norms) * (1.0 + 2.0 * EPS)
+
+
+def _absolute(K: sp.sparray) -> sp.csr_array:
+    """``|K|`` entry by entry."""
+    absolute = sp.csr_array(K, copy=True)
+    absolute.data = np.abs(absolute.data)
+    return absolute
+
+
+def _block_preconditioner(
+    problem: Problem, K: sp.csr_array, given: Preconditioner | None
+) -> tuple[Preconditioner, str]:
+    """The correction steps' preconditioner on a coupled problem: the solver's, else the
+    core's own exact factorization of ``L_b`` (kept) up to :data:`FACTOR_MAX_NODES` rows,
+    else block Jacobi (each node's ``d x d`` block inverted)."""
+    if given is not None and not problem.anchored:
+        return given, "the solver's preconditioner"
+    d = problem.dim
+    if K.shape[0] <= FACTOR_MAX_NODES:
+
+        def factor() -> Preconditioner:
+            if problem.anchored:
+                return spd_lu(sp.csc_array(K)).solve
+            return BlockGroundedFactorization(K, d).solve
+
+        return problem.derived(CheckKey.FACTOR, factor, keep=True), "exact LU"
+    jacobi = problem.derived(CheckKey.FACTOR, lambda: block_jacobi(K, d), keep=True)
+    return (lambda v: jacobi @ v), "block Jacobi"

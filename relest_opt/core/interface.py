@@ -174,6 +174,12 @@ class Solver(abc.ABC):
         True for solvers that solve anchored problems (known nodes: ``problem.anchored``,
         the reduced system ``problem.reduced``) and return ``x`` with ``x[A] = a``; the core
         refuses anchored problems for the others before any work.
+    accepts_coupled
+        True for solvers that solve coupled vector states (a ``d x d`` information per
+        measurement: ``problem.coupled``, the block system ``problem.normal`` on the flat
+        ``x.reshape(-1)``; :mod:`relest_opt.core.blocks`) and return ``x`` of shape
+        ``(n, d)``; the core refuses coupled problems for the others before any work, naming
+        those that accept them.
     reference
         True for the exact solver the others are checked against (its answer is the
         least-squares estimate to rounding): the conformance kit compares with the first
@@ -194,6 +200,7 @@ class Solver(abc.ABC):
     conformance_options: ClassVar[Mapping[str, Any] | None] = None
     expected_failures: ClassVar[Mapping[str, str]] = {}
     accepts_anchors: ClassVar[bool] = False
+    accepts_coupled: ClassVar[bool] = False
     reference: ClassVar[bool] = False
     build_reads_values: ClassVar[bool] = True
 

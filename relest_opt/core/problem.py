@@ -36,6 +36,7 @@ import networkx as nx
 import numpy as np
 import scipy.sparse as sp
 
+from relest_opt.core import blocks
 from relest_opt.core.derived import DerivedCache
 from relest_opt.core.errors import InvalidProblem, PrecisionWarning
 from relest_opt.core.files import parse
@@ -171,6 +172,20 @@ class Problem:
         self.src = _frozen(src.astype(np.int64))  # copies: the caller's arrays stay theirs
         self.dst = _frozen(dst.astype(np.int64))
         self.values = _frozen(values.astype(float))
+        weights = np.asarray(weights, dtype=float)
+        self._information: np.ndarray | None = None  # (m, d, d) when coupled
+        self._highest: np.ndarray | None = None  # largest eigenvalue of each information
+        if weights.ndim == 3:  # one d x d information per measurement (core/blocks.py)
+            if self.values.ndim != 2 or self.values.shape[1] != weights.shape[-1]:
+                raise InvalidProblem(
+                    f"information matrices of shape {weights.shape[1:]} need vector values "
+                    f"of {weights.shape[-1]} coordinates, but values have shape "
+                    f"{self.values.shape}"
+                )
+            weights, information, highest = blocks.split_information(weights, *self.values.shape)
+            if information is not None:
+                self._information = _frozen(information)
+                self._highest = _frozen(highest)
         self.weights = _frozen(weights.astype(float))
         self.true_states = None if true_states is None else _frozen(true_states)
         self.origin: dict[str, Any] = dict(origin or {})
@@ -321,6 +336,15 @@ class Problem:
         """A problem from index arrays: node ``src[k]`` measured ``x_dst[k] - x_src[k]`` as
         ``values[k]``, with weight ``weights[k]`` (inverse variance; default 1).
 
+        ``values`` is ``(m,)`` (scalar states) or ``(m, d)``, ``d = 2, 3`` (vector states).
+        With vector values ``weights`` is ``(m,)`` (one inverse variance per measurement,
+        shared by its coordinates, which then decouple) or ``(m, d, d)``: a symmetric
+        positive definite information matrix ``Omega_k`` per measurement (the inverse of its
+        noise covariance), which couples the coordinates (:attr:`coupled`; the cost is
+        ``1/2 sum_k r_k^T Omega_k r_k``, ``r_k = x_dst - x_src - y_k``;
+        :mod:`relest_opt.core.blocks`). Informations that are all exactly ``w_k I`` are
+        taken as the weights ``w_k``.
+
         The graph is the set of measured pairs (each undirected edge once), so every edge is
         measured by construction; a pair may be measured in one direction, both, or several
         times. Nodes are ``0..n-1`` (``n`` defaults to the largest index + 1), labelled
@@ -337,13 +361,24 @@ class Problem:
             raise InvalidProblem(f"src and dst differ in length ({src.size} vs {dst.size})")
         if not src.size:
             raise InvalidProblem("no measurements given; src, dst and values are empty")
-        values = _finite_array("values", values, src.size)
-        w = np.ones(src.size) if weights is None else _finite_array("weights", weights, src.size)
-        bad = np.flatnonzero(w <= 0)
-        if bad.size:
-            raise InvalidProblem(
-                f"weights[{bad[0]}] is {w[bad[0]]}; weights are inverse variances and must be > 0"
+        values = _value_array(values, src.size)
+        matrices = weights is not None and np.ndim(weights) == 3
+        if matrices:  # informations: checked and split by the constructor (core/blocks.py)
+            given = np.asarray(weights, dtype=float)
+            w = np.ones(src.size)  # the graph's pattern only; its weights come after the split
+        else:
+            w = (
+                np.ones(src.size)
+                if weights is None
+                else _finite_array("weights", weights, src.size)
             )
+            bad = np.flatnonzero(w <= 0)
+            if bad.size:
+                raise InvalidProblem(
+                    f"weights[{bad[0]}] is {w[bad[0]]}; weights are inverse variances and must "
+                    "be > 0"
+                )
+            given = w
         n = (
             (int(max(src.max(), dst.max())) + 1 if nodes is None else len(nodes))
             if n is None
@@ -360,7 +395,16 @@ class Problem:
         index, adjacency = GraphIndex.from_pairs(n, src, dst, 0.5 * w, nodes)
         origin = {"source": "arrays", **(origin or {})}
         known = _anchor_map(index, anchors)
-        return cls(index, src, dst, values, w, origin=origin, adjacency=adjacency, anchors=known)
+        return cls(
+            index,
+            src,
+            dst,
+            values,
+            given,
+            origin=origin,
+            adjacency=None if matrices else adjacency,
+            anchors=known,
+        )
 
     @classmethod
     def read(
@@ -411,7 +455,8 @@ class Problem:
                     "estimate unchanged)"
                 )
         with np.errstate(over="ignore"):
-            cost = self.weights * (self.values**2).reshape(self.values.shape[0], -1).sum(axis=1)
+            heaviest = self.weights if self._highest is None else self._highest
+            cost = heaviest * (self.values**2).reshape(self.values.shape[0], -1).sum(axis=1)
         bad = np.flatnonzero(~(cost <= SAFE_HIGH**2))
         if bad.size:
             k = int(bad[0])
@@ -429,6 +474,8 @@ class Problem:
         if positive.size == 0:
             return
         low, high = float(positive.min()), float(positive.max())
+        if self._highest is not None:  # coupled: the informations' eigenvalues
+            high = float(self._highest.max())
         if high >= PRECISION_SPREAD * low:
             warnings.warn(
                 f"weights spread from {low:.1e} to {high:.1e} (x{high / low:.1e}), beyond the "
@@ -506,10 +553,47 @@ class Problem:
         """1 for scalar states; d (2 or 3) for vector states (relative positions)."""
         return 1 if self.values.ndim == 1 else int(self.values.shape[1])
 
+    @property
+    def coupled(self) -> bool:
+        """Whether the coordinates of vector states are coupled: a ``d x d`` information per
+        measurement that is not a multiple of ``I`` (:attr:`information`). The normal
+        equations are then one block system ``2 L_b x = x~`` on the flat ``x.reshape(-1)``
+        (:mod:`relest_opt.core.blocks`), solved by the solvers that declare
+        ``accepts_coupled``; otherwise the coordinates decouple (:meth:`coordinate`)."""
+        return self._information is not None
+
+    @cached_property
+    def information(self) -> np.ndarray:
+        """The ``(m, d, d)`` information matrix of every measurement (``d = 1`` for scalar
+        states): the given ``Omega_k`` of a coupled problem (symmetrised), else ``w_k I``.
+        On a coupled problem :attr:`weights` holds ``lambda_min(Omega_k)``, the isotropic
+        lower bound ``Omega_k >= w_k I`` that the scalar views of the graph (``adjacency``,
+        the certificate's spanning tree, the weight spread) use."""
+        if self._information is not None:
+            return self._information
+        return _frozen(self.weights[:, None, None] * np.eye(self.dim))
+
+    @cached_property
+    def surrogate(self) -> Problem:
+        """The scalar problem on the same pairs with weights ``tr(Omega_k) / d`` and values 0
+        (no anchors): its Laplacian ``L_s`` brackets a coupled problem's block Laplacian,
+        ``c_lo L_s (x) I <= L_b <= c_hi L_s (x) I`` with ``c_lo, c_hi`` the extreme ratios of
+        ``Omega_k``'s eigenvalues to ``tr(Omega_k) / d``, so a preconditioner of ``L_s``
+        applied to each coordinate preconditions ``L_b`` (``kit.LaplacianIteration``;
+        the graph probe of ``auto``)."""
+        info = self.information
+        weights = np.trace(info, axis1=1, axis2=2) / info.shape[1]
+        return self._replace(values=np.zeros(self.n_measurements), weights=weights, anchors=None)
+
     def coordinate(self, k: int) -> Problem:
         """The scalar problem of coordinate ``k`` of a vector problem: the same graph,
         weights and Laplacian (with one scalar weight per measurement the coordinates
         decouple: ``2 L X = X~`` column by column), the measurements' ``k``-th entries."""
+        if self.coupled:
+            raise InvalidProblem(
+                "the coordinates of a coupled problem (a d x d information per measurement) "
+                "do not decouple: solve it whole (solvers that declare accepts_coupled)"
+            )
         if self.dim == 1:
             if k != 0:
                 raise InvalidProblem(f"a scalar problem has coordinate 0 only, not {k}")
@@ -571,7 +655,7 @@ class Problem:
             "src": self.src,
             "dst": self.dst,
             "values": self.values,
-            "weights": self.weights,
+            "weights": self.weights if self._information is None else self._information,
             "graph": self.graph,
             "true_states": self.true_states,
             "origin": self.origin,
@@ -599,13 +683,23 @@ class Problem:
         """The anchored problem's system on the free nodes: ``L_FF x_F = xt / 2`` with
         ``xt = x~_F - 2 L_FA a`` (``NormalEquations`` of the free nodes; ``L`` definite)."""
         free, anchored = self.free_index, self.anchor_index
+        if self.coupled:  # the free nodes' d rows each; x~ and the anchors' values flat
+            free = blocks.block_rows(free, self.dim)
+            anchored = blocks.block_rows(anchored, self.dim)
+            rows = sp.csr_array(self.normal.L)[free]
+            known = self.anchor_values.ravel()
+            xt = self.normal.xt[free] - 2.0 * (rows[:, anchored] @ known)
+            return NormalEquations(L=sp.csr_array(rows[:, free]), xt=_frozen(xt))
         L = sp.csr_array(self.normal.L)
         rows = L[free]
         xt = self.normal.xt[free] - 2.0 * (rows[:, anchored] @ self.anchor_values)
         return NormalEquations(L=sp.csr_array(rows[:, free]), xt=_frozen(xt))
 
     def complete(self, x_free: np.ndarray) -> np.ndarray:
-        """The full state vector from the free nodes' states and the anchors' values."""
+        """The full state vector from the free nodes' states and the anchors' values (a
+        coupled problem's flat free rows give ``(n, d)``)."""
+        if self.coupled:
+            x_free = np.reshape(x_free, (-1, self.dim))
         x = np.empty((self.n, *np.shape(x_free)[1:]))
         x[self.free_index] = x_free
         x[self.anchor_index] = self.anchor_values
@@ -643,6 +737,10 @@ class Problem:
     # ------------------------------------------------------------------ views
     @cached_property
     def least_squares(self) -> LeastSquares:
+        if self.coupled:  # block row k: U_k (e_src - e_dst), Omega_k = U_k^T U_k; y flat
+            U = blocks.whitening(self.information)
+            C = blocks.block_incidence(self.n, self.src, self.dst, U)
+            return LeastSquares(C=C, y=_frozen(blocks.apply_blocks(U, self.values).ravel()))
         # row k of C is sqrt(w_k) (e_src - e_dst): two entries per row, written straight in CSR
         root_w = np.sqrt(self.weights)
         rows = self.n_measurements
@@ -664,11 +762,20 @@ class Problem:
 
     @cached_property
     def const(self) -> float:
-        """The cost's constant term ``1/2 y^T W y``."""
+        """The cost's constant term ``1/2 y^T W y`` (``1/2 sum_k y_k^T Omega_k y_k``)."""
+        if self.coupled:
+            return 0.5 * float(
+                np.sum(self.values * blocks.apply_blocks(self.information, self.values))
+            )
         return 0.5 * float(np.sum(_per_row(self.weights, self.values**2)))
 
     @cached_property
     def normal(self) -> NormalEquations:
+        if self.coupled:  # the block system on the flat x (core/blocks.py)
+            info = self.information
+            L = blocks.block_laplacian(self.n, self.src, self.dst, info)
+            xt = blocks.block_rhs(self.n, self.src, self.dst, info, self.values)
+            return NormalEquations(L=L, xt=_frozen(xt))
         # 1/2 C^T W C assembled straight from the pairs: the Laplacian of weights w_k / 2 per
         # ordered pair, summed over the two directions of an edge.
         xt = _signed_sum(self.n, self.src, self.dst, _per_row(self.weights, self.values))
@@ -677,7 +784,15 @@ class Problem:
     @cached_property
     def quadratic(self) -> Quadratic:
         normal = self.normal
-        return Quadratic(P=sp.csc_array(2.0 * normal.L), q=_frozen(-normal.xt), const=self.const)
+        quadratic = Quadratic(
+            P=sp.csc_array(2.0 * normal.L), q=_frozen(-normal.xt), const=self.const
+        )
+        if self.coupled:  # the gauge: each coordinate sums to 0, (1^T (x) I_d) x = 0
+            d, size = self.dim, self.n * self.dim
+            rows = np.tile(np.arange(d), self.n)
+            gauge = sp.csc_array((np.ones(size), (rows, np.arange(size))), shape=(d, size))
+            quadratic.__dict__["gauge_row"] = gauge
+        return quadratic
 
     @cached_property
     def distributed(self) -> Distributed:
@@ -695,7 +810,11 @@ class Problem:
 
     # ------------------------------------------------------------------ objective
     def gradient(self, x: np.ndarray) -> np.ndarray:
-        """``grad phi(x) = 2 L x - x~`` (eq. 2)."""
+        """``grad phi(x) = 2 L x - x~`` (eq. 2); on a coupled problem ``2 L_b x - x~`` on the
+        flat ``x``, returned in ``x``'s shape ``(n, d)``."""
+        if self.coupled:
+            x = np.asarray(x, dtype=float)
+            return (2.0 * (self.normal.L @ x.reshape(-1)) - self.normal.xt).reshape(x.shape)
         return 2.0 * (self.normal.L @ x) - self.normal.xt
 
     def cost(self, x: np.ndarray, gradient: np.ndarray | None = None) -> float:
@@ -704,12 +823,16 @@ class Problem:
         Uses ``phi = x^T L x - x~^T x + const = 1/2 x^T (grad - x~) + const``.
         """
         g = self.gradient(x) if gradient is None else gradient
-        return 0.5 * float(np.sum(x * (g - self.normal.xt))) + self.const
+        xt = self.normal.xt.reshape(np.shape(g)) if self.coupled else self.normal.xt
+        return 0.5 * float(np.sum(x * (g - xt))) + self.const
 
     def residuals(self, x: np.ndarray) -> np.ndarray:
         """Whitened residuals ``r_k = sqrt(w_k) (x_dst - x_src - y_k)``, so that
         ``phi(x) = sum_k r_k^2 / 2``."""
         x = np.asarray(x, dtype=float)
+        if self.coupled:  # U_k r_k: the whitened residual vector, (m, d)
+            U = blocks.whitening(self.information)
+            return blocks.apply_blocks(U, x[self.dst] - x[self.src] - self.values)
         return _per_row(np.sqrt(self.weights), x[self.dst] - x[self.src] - self.values)
 
     def cost_gap(self, x: np.ndarray, optimum: np.ndarray) -> np.ndarray | float:
@@ -719,6 +842,12 @@ class Problem:
         gauge free). ``x`` may be one state or a ``(T, n)`` array of states (one gap each).
         """
         error = np.asarray(x, dtype=float) - optimum
+        if self.coupled:
+            if error.ndim == 2:
+                flat = error.reshape(-1)
+                return float(flat @ (self.normal.L @ flat))
+            flat = error.reshape(error.shape[0], -1)
+            return np.einsum("ti,ti->t", flat, (self.normal.L @ flat.T).T)
         if error.ndim == 1:
             return float(error @ (self.normal.L @ error))
         return np.einsum("ti,ti->t", error, (self.normal.L @ error.T).T)
@@ -730,7 +859,7 @@ class Problem:
         g = self.gradient(x) if gradient is None else gradient
         if self.anchored:
             g = g[self.free_index]
-        return safe_norm(g) / self.residual_scale
+        return safe_norm(np.ravel(g)) / self.residual_scale
 
     @cached_property
     def residual_scale(self) -> float:
@@ -945,6 +1074,26 @@ def _index_array(name: str, raw: Any) -> np.ndarray:
     if array.ndim != 1 or not (array.size == 0 or np.issubdtype(array.dtype, np.integer)):
         raise InvalidProblem(f"{name} must be a 1-D array of integer node indices")
     return array.astype(np.int64, copy=False)
+
+
+def _value_array(raw: Any, size: int) -> np.ndarray:
+    """``values`` of :meth:`Problem.from_arrays`: ``(size,)`` or ``(size, d)``, ``d = 2, 3``,
+    finite."""
+    try:
+        array = np.asarray(raw, dtype=float)
+    except (TypeError, ValueError):
+        raise InvalidProblem("values must be numbers") from None
+    if array.ndim != 2:
+        return _finite_array("values", array, size)
+    if array.shape[0] != size or array.shape[1] not in (2, 3):
+        raise InvalidProblem(
+            f"values has shape {array.shape}, expected ({size},) or ({size}, d) with d = 2 or "
+            "3: one value or one vector per pair"
+        )
+    bad = np.flatnonzero(~np.all(np.isfinite(array), axis=1))
+    if bad.size:
+        raise InvalidProblem(f"values[{bad[0]}] is {array[bad[0]]}; values must be finite")
+    return array
 
 
 def _finite_array(name: str, raw: Any, size: int) -> np.ndarray:

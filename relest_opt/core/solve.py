@@ -69,7 +69,7 @@ def solve(
         )
     if accuracy is not None:
         options = {**instantiate(solver).tier_options(accuracy), **options}
-    if problem.dim > 1:
+    if problem.dim > 1 and not problem.coupled:
         return _solve_coordinates(problem, solver, options)
     impl, merged = checked_options(problem, solver, options)
     start = time.perf_counter()
@@ -243,9 +243,11 @@ def judge(
         x = np.asarray(outcome.x, dtype=float)
     except (TypeError, ValueError) as exc:
         raise SolverFailed(f"solver {impl.name!r} returned a non-numeric x ({exc})") from exc
-    if x.shape != (problem.n,):  # a vector problem is judged coordinate by coordinate
+    # a vector problem is judged coordinate by coordinate, a coupled one whole
+    expected = (problem.n, problem.dim) if getattr(problem, "coupled", False) else (problem.n,)
+    if x.shape != expected:
         raise SolverFailed(
-            f"solver {impl.name!r} returned x of shape {x.shape}, expected ({problem.n},)"
+            f"solver {impl.name!r} returned x of shape {x.shape}, expected {expected}"
         )
     tol = impl.residual_tol(options)
     message = outcome.message
@@ -400,6 +402,13 @@ def checked_options(
     """The solver instance and its options merged with the defaults and validated for
     ``problem``: what :func:`solve` does before any work (raises InvalidOption)."""
     impl = instantiate(solver)
+    if getattr(problem, "coupled", False) and not impl.accepts_coupled:
+        raise InvalidProblem(  # those that do: the solvers declaring accepts_coupled here
+            f"solver {impl.name!r} does not accept coupled vector states (a d x d information "
+            f"matrix per measurement); use one that does "
+            f"({', '.join(declaring('accepts_coupled'))}), or give one scalar weight per "
+            "measurement"
+        )
     if problem.anchored and not impl.accepts_anchors:
         raise InvalidProblem(  # those that do: the solvers declaring accepts_anchors here
             f"solver {impl.name!r} does not accept anchored problems (known nodes); use one "
@@ -408,6 +417,11 @@ def checked_options(
         )
     check_solver_memory(impl, problem.n, problem.m)
     merged = impl.option_schema().merge(options, problem)
+    if getattr(problem, "coupled", False) and is_robust(impl, merged):
+        raise InvalidProblem(
+            f"solver {impl.name!r}: a robust loss on coupled vector states is not supported "
+            "(the losses act on scalar residuals); solve by least squares (loss='l2')"
+        )
     return impl, impl.validate(problem, merged)
 
 

@@ -29,6 +29,7 @@ _GLOBAL_GENERATOR = threading.Lock()  # numpy's global generator, which pyamg dr
 class AMGCG(LaplacianIteration):
     name = "amg-cg"
     build_reads_values = False  # the preconditioner sees the matrix only
+    coupled_by_coordinate = True  # coupled states: CG on L_b, this preconditioner per coordinate
     summary = "pyamg multigrid-preconditioned CG on L x = x~/2"
     requires = ("pyamg",)
     backend = "pyamg"

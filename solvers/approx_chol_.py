@@ -21,6 +21,7 @@ from relest_opt.kit import LAPLACIAN_OPTIONS, LaplacianIteration
 class ApproxCholCG(LaplacianIteration):
     name = "approx-chol-cg"
     build_reads_values = False  # the preconditioner sees the matrix only
+    coupled_by_coordinate = True  # coupled states: CG on L_b, this preconditioner per coordinate
     summary = "CG with the approx-chol approximate Cholesky preconditioner"
     requires = ("approx_chol",)
     backend = "approx-chol"

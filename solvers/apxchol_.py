@@ -26,6 +26,7 @@ from relest_opt.kit import LAPLACIAN_OPTIONS, LaplacianIteration
 class ApxcholPCG(LaplacianIteration):
     name = "apxchol-pcg"
     build_reads_values = False  # the preconditioner sees the matrix only
+    coupled_by_coordinate = True  # coupled states: CG on L_b, this preconditioner per coordinate
     summary = "apxchol approximate Cholesky + compiled PCG"
     requires = ("apxchol",)
     backend = "apxchol"

@@ -89,6 +89,7 @@ class Auto(Solver):
     }
     build_reads_values = False  # the probe reads L, and so does every candidate's build
     accepts_anchors = True  # routed to the candidates that do (:func:`candidates`)
+    accepts_coupled = True  # every candidate takes coupled states; the probe reads L_s
 
     def validate(self, problem: Problem, options: dict[str, Any]) -> dict[str, Any]:
         # which candidates can run here is looked up now, as any solver's own import is: it
@@ -106,7 +107,9 @@ class Auto(Solver):
             return model, [], {"chosen": name, "growth_dimensions": None}
         dimensions = None
         if problem.n > DIRECT_MAX_NODES:
-            found = growth_dimensions(problem.normal.L, seeds=GROWTH_CENTRES)
+            # coupled states: the graph's scalar Laplacian (the block one has d rows a node)
+            L = problem.surrogate.normal.L if problem.coupled else problem.normal.L
+            found = growth_dimensions(L, seeds=GROWTH_CENTRES)
             dimensions = [round(float(d), 3) for d in found]
         order = candidates(problem.n, dimensions, problem.anchored)
         name = next(c for c in order if is_available(c))

@@ -19,6 +19,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 from relest_opt import Problem, options
+from relest_opt.core.blocks import block_jacobi
 from relest_opt.core.linalg import safe_norm
 from relest_opt.kit import LAPLACIAN_OPTIONS, LaplacianIteration
 
@@ -29,10 +30,13 @@ class CG(LaplacianIteration):
     summary = "scipy conjugate gradients on L x = x~/2, Jacobi preconditioner"
     backend = "scipy"
     accepts_anchors = True
+    accepts_coupled = True  # coupled states: block Jacobi (each node's d x d block)
     schema: Mapping[str, Any] = {
         **LAPLACIAN_OPTIONS,
         "preconditioner": options.Choice(
-            "jacobi", "'jacobi' (the degrees) or 'none' (plain CG)", choices=("jacobi", "none")
+            "jacobi",
+            "'jacobi' (the degrees; coupled states: each node's d x d block) or 'none' (plain CG)",
+            choices=("jacobi", "none"),
         ),
     }
 
@@ -40,6 +44,8 @@ class CG(LaplacianIteration):
         L = self.system(problem).L
         if options["preconditioner"] == "none":
             return L, None
+        if problem.coupled:
+            return L, block_jacobi(L, problem.dim)
         return L, sp.diags_array(1.0 / L.diagonal())
 
     def iterate(
@@ -59,6 +65,7 @@ class LSQR(LaplacianIteration):
     name = "lsqr"
     summary = "scipy LSQR on the least-squares view min ||C x + y||"
     backend = "scipy"
+    accepts_coupled = True  # the whitened block rows U_k (e_src - e_dst), Omega_k = U_k^T U_k
 
     def prepare(self, problem: Problem, options: Mapping[str, Any]) -> Any:
         ls = problem.least_squares

@@ -23,6 +23,7 @@ class PseudoInverse(Solver):
     summary = "dense pseudo-inverse x* = 1/2 L^+ x~ (eq. 5)"
     backend = "numpy"
     accepts_anchors = True  # anchored: the inverse of the free nodes' definite block
+    accepts_coupled = True  # the block Laplacian's pseudo-inverse (n d x n d)
     build_reads_values = False
 
     @classmethod
@@ -31,7 +32,7 @@ class PseudoInverse(Solver):
         return DENSE_COPIES * 8 * nodes**2
 
     def build(self, problem: Problem, options: Mapping[str, Any]) -> np.ndarray:
-        n = problem.n
+        n = problem.normal.L.shape[0]  # n d on coupled states
         if problem.anchored:
             return np.linalg.inv(problem.reduced.L.toarray())
         dense = problem.normal.L.toarray()
@@ -42,4 +43,6 @@ class PseudoInverse(Solver):
             x = problem.complete(0.5 * (model @ problem.reduced.xt))
             return Outcome(x=x, claimed_converged=True, backend_status="computed")
         x = 0.5 * (model @ problem.normal.xt)
+        if problem.coupled:
+            x = x.reshape(problem.n, problem.dim)
         return Outcome(x=x, claimed_converged=True, backend_status="computed")

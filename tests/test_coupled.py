@@ -176,3 +176,36 @@ def test_an_inaccurate_answer_is_not_converged():
 
     solution = ro.solve(problem, Off)
     assert solution.status is ro.Status.INACCURATE and "residual" in solution.message
+
+
+ACCEPTING = declaring("accepts_coupled")
+
+
+@pytest.mark.parametrize("d", [2, 3])
+@pytest.mark.parametrize("name", ACCEPTING)
+def test_every_accepting_solver_matches_dense_lstsq(name, d):
+    problem, info = coupled(d, seed=20 + d)
+    expected = block_lstsq(problem, info)
+    solution = ro.solve(problem, name, accuracy="high")
+    assert solution.converged, (name, solution.message)
+    assert solution.x.shape == (problem.n, d)
+    x = solution.x - solution.x.mean(axis=0)
+    np.testing.assert_allclose(x, expected, rtol=0, atol=1e-6 * np.abs(expected).max())
+
+
+@pytest.mark.parametrize("name", [n for n in ACCEPTING if ro.get_solver(n).accepts_anchors])
+def test_accepting_solvers_with_anchors(name):
+    problem, info = coupled(3, seed=7, anchors={2: [1.0, 0.0, -1.0], 9: [0.0, 0.5, 0.0]})
+    solution = ro.solve(problem, name, accuracy="high")
+    assert solution.converged, (name, solution.message)
+    np.testing.assert_allclose(solution.x, block_lstsq(problem, info), rtol=0, atol=1e-6)
+
+
+def test_every_other_solver_refuses_naming_those_that_accept():
+    problem, _ = coupled(2, n=12)
+    others = [n for n, info in ro.registry().items() if info.available and n not in ACCEPTING]
+    assert others
+    for name in others:
+        with pytest.raises(ro.InvalidProblem, match="does not accept coupled") as refused:
+            ro.solve(problem, name)
+        assert ", ".join(ACCEPTING) in str(refused.value), name

@@ -415,7 +415,8 @@ def checked_options(
             f"that does ({', '.join(declaring('accepts_anchors'))}), or build the problem "
             "without anchors"
         )
-    check_solver_memory(impl, problem.n, problem.m)
+    unknowns = problem.n * problem.dim if getattr(problem, "coupled", False) else problem.n
+    check_solver_memory(impl, unknowns, problem.m)
     merged = impl.option_schema().merge(options, problem)
     if getattr(problem, "coupled", False) and is_robust(impl, merged):
         raise InvalidProblem(

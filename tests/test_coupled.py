@@ -209,3 +209,42 @@ def test_every_other_solver_refuses_naming_those_that_accept():
         with pytest.raises(ro.InvalidProblem, match="does not accept coupled") as refused:
             ro.solve(problem, name)
         assert ", ".join(ACCEPTING) in str(refused.value), name
+
+
+def dense_covariance(problem, info):
+    """``(A^T A)^+`` of the dense whitened block system, or with anchors the inverse of its
+    free block (zeros at the anchors)."""
+    A, _ = block_system(problem, info)
+    M = A.T @ A
+    if not problem.anchored:
+        return np.linalg.pinv(M, hermitian=True)
+    d = problem.dim
+    free = (problem.free_index[:, None] * d + np.arange(d)).ravel()
+    S = np.zeros_like(M)
+    S[np.ix_(free, free)] = np.linalg.inv(M[np.ix_(free, free)])
+    return S
+
+
+@pytest.mark.parametrize("d", [2, 3])
+@pytest.mark.parametrize("anchored", [False, True])
+def test_marginal_covariances_are_the_dense_inverse_blocks(d, anchored):
+    anchors = {0: [0.0] * d, 4: [1.0] * d} if anchored else None
+    problem, info = coupled(d, seed=30 + d, anchors=anchors)
+    S = dense_covariance(problem, info)
+    blocks = np.array([S[i * d : (i + 1) * d, i * d : (i + 1) * d] for i in range(problem.n)])
+    exact = ro.uncertainty(problem)
+    assert exact.covariance.shape == (problem.n, d, d) and exact.variance.shape == (problem.n, d)
+    assert exact.gauge == ("anchored" if anchored else "min-norm")
+    np.testing.assert_allclose(exact.covariance, blocks, rtol=0, atol=1e-12 * np.abs(S).max())
+    assert (
+        np.abs(blocks - np.diagonal(blocks, axis1=1, axis2=2)[:, :, None] * np.eye(d)).max() > 1e-3
+    )
+    pairs = ro.covariance(problem, [(1, 2), (3, 3)])
+    np.testing.assert_allclose(pairs[0], S[d : 2 * d, 2 * d : 3 * d], atol=1e-12)
+    np.testing.assert_allclose(pairs[1], blocks[3], atol=1e-12)
+    estimate = ro.uncertainty(problem, "estimate", probes=400, seed=1)
+    diagonal = np.diagonal(blocks, axis1=1, axis2=2)
+    inside = np.abs(estimate.variance - diagonal) <= 4.0 * estimate.error + 1e-15
+    assert inside.mean() > 0.98
+    with pytest.raises(ro.InvalidProblem, match="d x d covariance"):
+        ro.effective_resistance(problem, 1, 2)

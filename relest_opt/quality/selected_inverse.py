@@ -44,6 +44,46 @@ def inverse_diagonal(matrix: sp.sparray, lu: spla.SuperLU | None = None) -> np.n
     return z_diag[lu.perm_c]  # SuperLU's B = Pr M Pc has B[p[i], p[j]] = M[i, j]
 
 
+def inverse_blocks(matrix: sp.sparray, lu: spla.SuperLU, d: int) -> np.ndarray:
+    """The ``d x d`` diagonal blocks of ``M^-1`` (rows ``i d .. i d + d - 1`` a block), by
+    the same recurrences: a block's off-diagonal entries are entries of ``M`` (a coupled
+    problem's block Laplacian stores every diagonal block whole, ``core.blocks``), so they
+    lie on the factor's pattern, where Takahashi's ``Z`` is computed. Any that the factor
+    does not hold (a pivot reordering that dropped an explicit zero) are computed by solves
+    of their blocks' columns. ``(N / d, d, d)``."""
+    if not np.array_equal(lu.perm_r, lu.perm_c):
+        raise SolverFailed("the factorization pivoted; selected inversion needs P M P^T = LDL^T")
+    lower = sp.csc_array(lu.L)
+    lower.sort_indices()
+    pivots = lu.U.diagonal()
+    if np.any(pivots <= 0):
+        raise SolverFailed("the matrix is not positive definite (a pivot <= 0)")
+    z_diag, z = takahashi(lower, pivots)
+    size = lower.shape[0]
+    column = np.repeat(np.arange(size), np.diff(lower.indptr))
+    below = lower.indices > column
+    codes = column[below].astype(np.int64) * size + lower.indices[below]  # sorted: CSC order
+    N = size // d
+    blocks = np.zeros((N, d, d))
+    blocks[:, np.arange(d), np.arange(d)] = z_diag[lu.perm_c].reshape(N, d)
+    perm = lu.perm_c
+    missing = np.zeros(N, dtype=bool)
+    for a in range(d):
+        for b in range(a + 1, d):
+            p, q = perm[np.arange(N) * d + a], perm[np.arange(N) * d + b]
+            wanted = np.minimum(p, q).astype(np.int64) * size + np.maximum(p, q)
+            at = np.minimum(np.searchsorted(codes, wanted), max(codes.size - 1, 0))
+            found = codes[at] == wanted if codes.size else np.zeros(N, dtype=bool)
+            values = np.where(found, z[at] if codes.size else 0.0, 0.0)
+            blocks[:, a, b] = blocks[:, b, a] = values
+            missing |= ~found
+    for i in np.flatnonzero(missing):  # by solves: d columns of this block
+        e = np.zeros((size, d))
+        e[i * d + np.arange(d), np.arange(d)] = 1.0
+        blocks[i] = lu.solve(e)[i * d : (i + 1) * d]
+    return blocks
+
+
 def takahashi(
     lower: sp.csc_array, d: np.ndarray, compiled: bool | None = None
 ) -> tuple[np.ndarray, np.ndarray]:

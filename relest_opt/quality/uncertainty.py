@@ -26,6 +26,18 @@ Methods
     ``std_t(y_t[i]^2) / sqrt(k)``, measured from the probes themselves; 3 standard errors
     cover the exact value at all but a few nodes in a thousand. Solves: one factorization
     up to ``FACTOR_MAX_NODES`` nodes, else ``apxchol-pcg`` (or ``cg``) per probe.
+
+Coupled vector states (a ``d x d`` information ``Omega_k`` per measurement,
+``problem.coupled``): the covariance is ``Sigma = (2 L_b)^+`` (``C_b^T C_b = 2 L_b``, the
+whitened block system; ``core.blocks``), and each node's marginal is a ``d x d`` block
+(:attr:`Uncertainty.covariance`; ``variance`` is its diagonal). ``"exact"`` grounds one
+node's ``d`` rows (or the anchors'), takes the diagonal blocks ``G_ii`` of the grounded
+inverse by selected inversion (:func:`~relest_opt.quality.selected_inverse.inverse_blocks`)
+and the minimum-norm gauge from ``Sigma = Pi G Pi``, ``Pi = (I - 1 1^T / n) (x) I_d`` (the
+projection off the translations; ``Pi G Pi = L^+`` for any generalized inverse ``G``):
+``Sigma_ii = G_ii - (H_i + H_i^T) / n + S / n^2`` with ``H_i = sum_j G_ij`` (``d`` solves)
+and ``S = sum_i H_i``. ``"estimate"`` averages ``y_t[i] y_t[i]^T`` over the probes
+``y_t = Sigma C_b^T q_t`` (one factorization, up to ``FACTOR_MAX_NODES`` nodes).
 """
 
 from __future__ import annotations
@@ -38,10 +50,11 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
+from relest_opt.core.blocks import BlockGroundedFactorization, block_rows, centered
 from relest_opt.core.errors import InvalidProblem, SolverFailed
 from relest_opt.core.linalg import GroundedFactorization
 from relest_opt.core.problem import Problem
-from relest_opt.quality.selected_inverse import inverse_diagonal
+from relest_opt.quality.selected_inverse import inverse_blocks, inverse_diagonal
 
 METHODS = ("exact", "estimate")
 EXACT_MAX_NODES = 300_000  # selected inversion: 1.7 s on a 316 x 316 grid; above, "estimate"
@@ -55,7 +68,9 @@ class Uncertainty:
 
     ``gauge`` is ``"min-norm"`` (no anchors: the covariance of the mean-zero estimate) or
     ``"anchored"``; ``error`` is the standard error of each variance (``"estimate"`` only);
-    ``nodes``: the problem's node labels, in the same order.
+    ``nodes``: the problem's node labels, in the same order. On a coupled problem
+    ``covariance`` holds each node's ``d x d`` marginal covariance, ``(n, d, d)``, and
+    ``variance`` (and ``error``) its diagonal, ``(n, d)``; None otherwise.
     """
 
     variance: np.ndarray
@@ -66,6 +81,7 @@ class Uncertainty:
     error: np.ndarray | None = None
     probes: int | None = None
     nodes: Sequence[Hashable] = ()
+    covariance: np.ndarray | None = None
 
     @property
     def std(self) -> np.ndarray:
@@ -79,9 +95,9 @@ class Uncertainty:
         labels (``nodes`` to name them otherwise, in ``problem.nodes`` order)."""
         labels = self.nodes if nodes is None else list(nodes)
         values = self.std if std else self.variance
-        if len(labels) != values.size:
+        if len(labels) != values.shape[0]:
             raise InvalidProblem(
-                f"{len(labels)} labels for {values.size} nodes; pass the problem's nodes"
+                f"{len(labels)} labels for {values.shape[0]} nodes; pass the problem's nodes"
             )
         return dict(zip(labels, values.tolist(), strict=True))
 
@@ -116,7 +132,15 @@ def uncertainty(
             f"{problem.n}); use method='estimate'"
         )
     start = time.perf_counter()
-    if method == "exact":
+    blocks = None
+    if problem.coupled:
+        if method == "exact":
+            blocks, error, k = _exact_blocks(problem, anchored), None, None
+        else:
+            blocks, error = _estimate_blocks(problem, anchored, probes, seed)
+            k = probes
+        variance = np.ascontiguousarray(np.diagonal(blocks, axis1=1, axis2=2))
+    elif method == "exact":
         variance, error, k = _exact(problem, anchored), None, None
     else:
         variance, error = _estimate(problem, anchored, probes, seed)
@@ -130,12 +154,18 @@ def uncertainty(
         error=error,
         probes=k,
         nodes=problem.nodes,
+        covariance=blocks,
     )
 
 
 def effective_resistance(problem: Problem, u: Hashable, v: Hashable) -> float:
     """``R(u, v) = (e_u - e_v)^T (C^T W C)^+ (e_u - e_v)``: the variance of the estimated
     difference ``x_v - x_u`` (one solve)."""
+    if problem.coupled:
+        raise InvalidProblem(
+            "a coupled problem's difference x_v - x_u has a d x d covariance, not one "
+            "resistance: use ro.quality.covariance(problem, [(u, u), (u, v), (v, v)])"
+        )
     i, j = problem.index_of(u), problem.index_of(v)
     if i == j:
         return 0.0
@@ -152,10 +182,19 @@ def covariance(
     anchors: Iterable[Hashable] | None = None,
 ) -> np.ndarray:
     """``Cov(x_u, x_v)`` for each pair (same gauge as :func:`uncertainty`): one solve per
-    distinct first node."""
+    distinct first node (a coupled problem: the ``d x d`` blocks ``E[x_u x_v^T]``, ``d``
+    solves per distinct first node; ``(pairs, d, d)``)."""
     anchored = _anchor_indices(problem, anchors)
     pairs = [(problem.index_of(u), problem.index_of(v)) for u, v in pairs]
     solver = _grounded(problem, anchored)
+    if problem.coupled:
+        d = problem.dim
+        found = {}
+        for i in sorted({i for i, _ in pairs}):
+            e = np.zeros((problem.n * d, d))
+            e[block_rows(np.array([i]), d), np.arange(d)] = 1.0
+            found[i] = solver.solve_grounded(e) if anchored.size else solver.solve(centered(e, d))
+        return np.array([found[i][j * d : (j + 1) * d].T for i, j in pairs])
     columns = {}
     for i in sorted({i for i, _ in pairs}):
         e = np.zeros(problem.n)
@@ -168,7 +207,12 @@ def covariance(
 def _grounded(problem: Problem, anchored: np.ndarray) -> GroundedFactorization:
     """``2 L`` factored with the anchors grounded (or, without anchors, its largest-degree
     node): ``solve_grounded`` applies ``G``, a generalized inverse of ``2 L``, which is the
-    anchored covariance itself."""
+    anchored covariance itself (a coupled problem: the block Laplacian, each grounded node's
+    ``d`` rows)."""
+    if problem.coupled:
+        return BlockGroundedFactorization(
+            2.0 * problem.normal.L, problem.dim, anchored if anchored.size else None
+        )
     return GroundedFactorization(2.0 * problem.normal.L, anchored if anchored.size else None)
 
 
@@ -187,6 +231,48 @@ def _exact(problem: Problem, anchored: np.ndarray) -> np.ndarray:
     n = problem.n
     g1 = solver.solve_grounded(np.ones(n))
     return g - 2.0 * g1 / n + g1.sum() / n**2
+
+
+def _exact_blocks(problem: Problem, anchored: np.ndarray) -> np.ndarray:
+    """Each node's ``d x d`` marginal covariance of a coupled problem (module text)."""
+    n, d = problem.n, problem.dim
+    solver = _grounded(problem, anchored)
+    kept = np.ones(n, dtype=bool)
+    kept[solver.ground_nodes] = False
+    G = np.zeros((n, d, d))
+    G[kept] = inverse_blocks(solver.matrix, solver.lu, d)
+    if anchored.size:
+        return G
+    translations = np.tile(np.eye(d), (n, 1))  # 1 (x) I_d: n d x d
+    H = solver.solve_grounded(translations).reshape(n, d, d)  # H_i = sum_j G_ij
+    S = H.sum(axis=0)
+    return G - (H + H.transpose(0, 2, 1)) / n + S / n**2
+
+
+def _estimate_blocks(
+    problem: Problem, anchored: np.ndarray, probes: int, seed: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """Each node's ``d x d`` marginal covariance of a coupled problem by random projection:
+    ``Sigma_ii ~ mean_t y_t[i] y_t[i]^T`` with ``y_t = Sigma C_b^T q_t``; the standard
+    errors of the diagonal."""
+    if problem.n > FACTOR_MAX_NODES:
+        raise InvalidProblem(
+            f"method='estimate' on coupled states goes up to {FACTOR_MAX_NODES} nodes (one "
+            f"factorization); this problem has {problem.n}"
+        )
+    n, d = problem.n, problem.dim
+    rng = np.random.default_rng(seed)
+    signs = rng.choice((-1.0, 1.0), size=(problem.n_measurements * d, probes))
+    rhs = -(problem.least_squares.C.T @ signs)
+    solver = _grounded(problem, anchored)
+    y = solver.solve_grounded(rhs) if anchored.size else solver.solve(rhs)
+    y = y.reshape(n, d, probes)
+    blocks = np.einsum("iat,ibt->iab", y, y) / probes
+    squares = y**2
+    error = squares.std(axis=2, ddof=1) / np.sqrt(probes)
+    if anchored.size:
+        blocks[anchored], error[anchored] = 0.0, 0.0
+    return blocks, error
 
 
 def _estimate(

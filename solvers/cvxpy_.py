@@ -16,6 +16,10 @@ problem ``min sum_k rho_c(r_k)`` instead, written with cvxpy's ``huber`` atom
 (``huber(r, c) = 2 rho_c(r)``) over the least-squares view: with Clarabel, the exact
 reference of ``irls``. The other losses are not convex, and cvxpy refuses them.
 
+Coupled vector states (a ``d x d`` information per measurement): the same two formulations
+over the flat block views (``P = 2 L_b``; the whitened block rows), with the gauge rows
+``(1^T (x) I_d) x == 0`` (or the anchors' ``d`` rows each) as constraints.
+
 Build time is cvxpy's canonicalization (``get_problem_data``), solve time the backend call
 and the unpacking of its result. ``solver_options`` go to the backend unchanged; nothing else
 is set, so each backend runs at its own default tolerances. ``tol`` is the residual the core
@@ -28,7 +32,10 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
+import numpy as np
+
 from relest_opt import Outcome, Problem, Solver, options
+from relest_opt.core.blocks import block_rows
 from relest_opt.core.robust import loss_options
 from relest_opt.kit import TOL_OPTION
 
@@ -48,6 +55,7 @@ class _Cvxpy(Solver):
     requires = ("cvxpy",)
     backend = "cvxpy"
     accepts_anchors = True  # anchored: equality constraints x[A] == a replace sum(x) == 0
+    accepts_coupled = True  # the flat block views, gauge rows (1^T (x) I_d) x == 0
     cvxpy_solver: ClassVar[str]
     schema: Mapping[str, Any] = {
         "formulation": options.Choice("quad_form", "the cvxpy model", choices=FORMULATIONS),
@@ -70,7 +78,8 @@ class _Cvxpy(Solver):
     def build(self, problem: Problem, options: Mapping[str, Any]) -> Compiled:
         import cvxpy as cp
 
-        x = cp.Variable(problem.n)
+        coupled = problem.coupled
+        x = cp.Variable(problem.n * problem.dim if coupled else problem.n)
         if options["loss"] == "huber":
             ls = problem.least_squares
             objective = 0.5 * cp.sum(cp.huber(ls.C @ x + ls.y, float(options["scale"])))
@@ -80,8 +89,13 @@ class _Cvxpy(Solver):
         else:
             ls = problem.least_squares
             objective = 0.5 * cp.sum_squares(ls.C @ x + ls.y)
-        if problem.anchored:
+        if problem.anchored and coupled:
+            rows = block_rows(problem.anchor_index, problem.dim)
+            constraints = [x[rows] == problem.anchor_values.ravel()]
+        elif problem.anchored:
             constraints = [x[problem.anchor_index] == problem.anchor_values]
+        elif coupled:
+            constraints = [problem.quadratic.gauge_row @ x == 0]
         else:
             constraints = [cp.sum(x) == 0]
         model = cp.Problem(cp.Minimize(objective), constraints)
@@ -98,6 +112,9 @@ class _Cvxpy(Solver):
         status = str(model.problem.status)
         value = model.variable.value
         stats = model.problem.solver_stats
+        if problem.coupled:
+            flat = np.full(problem.n * problem.dim, np.nan) if value is None else value
+            value = np.reshape(flat, (problem.n, problem.dim))
         return Outcome(
             x=value if value is not None else [float("nan")] * problem.n,
             claimed_converged=status == "optimal",

@@ -24,6 +24,15 @@ centralized solvers; ``info["pinned"]`` names the pinned node).
   tree is drawn with unseeded random weights (two runs differ), a setting the Python wrapper
   does not expose.
 
+Coupled vector states (a ``d x d`` information ``Omega_k`` per measurement, ``d = 2, 3``):
+``gtsam-gn``, ``gtsam-lm`` and ``gtsam-pcg`` build ``BetweenFactorPoint2`` /
+``BetweenFactorPoint3`` factors with ``noiseModel.Gaussian.Information(Omega_k)`` and a
+``PriorFactorPoint2/3`` at node 0; ``gtsam-elimination`` one ``JacobianFactor`` per
+measurement with the whitened blocks ``-U_k``, ``U_k`` (``Omega_k = U_k^T U_k``) and a unit
+noise model (the Python wrapper's ``JacobianFactor`` takes diagonal models only). The
+estimate is shifted so that every coordinate has mean zero (the minimum-norm gauge of the
+block system).
+
 Robust losses (``loss``, ``scale``: :mod:`relest_opt.core.robust`) on ``gtsam-gn``,
 ``gtsam-lm`` and ``gtsam-pcg`` wrap every noise model in ``noiseModel.Robust`` with GTSAM's
 m-estimator of the same form (``mEstimator.Huber``, ``Cauchy``, ``Tukey``,
@@ -40,12 +49,13 @@ optimizer. GTSAM's default settings are kept except where an option says otherwi
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping
 from typing import Any, ClassVar
 
 import numpy as np
 
 from relest_opt import Outcome, Problem, Solver, options
+from relest_opt.core.blocks import whitening
 from relest_opt.core.robust import least_squares_estimate, loss_options
 from relest_opt.kit import TOL_OPTION, measurements
 
@@ -109,11 +119,28 @@ def _ordering(gtsam: Any, graph: Any, name: str) -> Any:
     return make(graph)
 
 
+def _points(gtsam: Any, problem: Problem) -> Iterator[tuple[int, int, np.ndarray, Any]]:
+    """``(i, j, y_k, noise model)`` per measurement of a coupled problem: ``y_k`` as a
+    point, the model ``Gaussian.Information(Omega_k)``."""
+    information = gtsam.noiseModel.Gaussian.Information
+    for i, j, y, omega in zip(
+        problem.src.tolist(),
+        problem.dst.tolist(),
+        problem.values,
+        problem.information,
+        strict=True,
+    ):
+        yield i, j, np.array(y), information(np.array(omega))
+
+
 class _Gtsam(Solver):
     requires = ("gtsam",)
     backend = "gtsam"
 
     def _estimate(self, problem: Problem, value: Any) -> np.ndarray:
+        if problem.coupled:
+            x = np.array([np.asarray(value(k), dtype=float) for k in range(problem.n)])
+            return x - x.mean(axis=0)
         x = np.fromiter((value(k) for k in range(problem.n)), dtype=float, count=problem.n)
         return x - x.mean()
 
@@ -121,6 +148,7 @@ class _Gtsam(Solver):
 class _Nonlinear(_Gtsam):
     optimizer: ClassVar[str]
     parameters: ClassVar[str]
+    accepts_coupled = True  # BetweenFactorPoint2/3 with Gaussian.Information (module text)
     schema: ClassVar[Mapping[str, Any]] = {
         "max_iter": options.Count(100, "optimizer iterations at most", low=1),
         "relative_error_tol": options.Positive(1e-12, "stop when the error changes less"),
@@ -137,10 +165,21 @@ class _Nonlinear(_Gtsam):
 
         noise = _Noise(gtsam, options["loss"], options["scale"])
         graph = gtsam.NonlinearFactorGraph()
-        for i, j, value, weight in measurements(problem):
-            graph.add(gtsam.BetweenFactorDouble(i, j, value, noise(weight)))
-        graph.add(gtsam.PriorFactorDouble(PINNED, 0.0, _Noise(gtsam)(1.0)))
-        initial = _initial(gtsam, problem, options["loss"] != "l2")
+        if problem.coupled:  # robust losses are refused on coupled states by the core
+            d = problem.dim
+            between = getattr(gtsam, f"BetweenFactorPoint{d}")
+            for i, j, value, model in _points(gtsam, problem):
+                graph.add(between(i, j, value, model))
+            unit = gtsam.noiseModel.Isotropic.Precision(d, 1.0)
+            graph.add(getattr(gtsam, f"PriorFactorPoint{d}")(PINNED, np.zeros(d), unit))
+            initial = gtsam.Values()
+            for k in range(problem.n):
+                initial.insert(k, np.zeros(d))
+        else:
+            for i, j, value, weight in measurements(problem):
+                graph.add(gtsam.BetweenFactorDouble(i, j, value, noise(weight)))
+            graph.add(gtsam.PriorFactorDouble(PINNED, 0.0, _Noise(gtsam)(1.0)))
+            initial = _initial(gtsam, problem, options["loss"] != "l2")
         params = getattr(gtsam, self.parameters)()
         params.setMaxIterations(options["max_iter"])
         params.setRelativeErrorTol(options["relative_error_tol"])
@@ -159,8 +198,9 @@ class _Nonlinear(_Gtsam):
         result = optimizer.optimize()
         iterations = int(optimizer.iterations())
         stopped = iterations < options["max_iter"]
+        at = getattr(result, f"atPoint{problem.dim}") if problem.coupled else result.atDouble
         return Outcome(
-            x=self._estimate(problem, result.atDouble),
+            x=self._estimate(problem, at),
             claimed_converged=stopped,
             iterations=iterations,
             backend_status="converged" if stopped else "iteration limit",
@@ -215,11 +255,24 @@ class GtsamLevenbergMarquardt(_Nonlinear):
 
 
 class _Linear(_Gtsam):
+    accepts_coupled = True  # JacobianFactor(i, -I, j, I) with Gaussian.Information
+
     def _graph(self, problem: Problem) -> Any:
         import gtsam
 
-        noise = _Noise(gtsam)
         graph = gtsam.GaussianFactorGraph()
+        if problem.coupled:  # the Python wrapper's JacobianFactor takes diagonal models:
+            d = problem.dim  # the rows whitened here, U_k (x_j - x_i - y_k), Omega = U^T U
+            unit = gtsam.noiseModel.Unit.Create(d)
+            U = whitening(problem.information)
+            white = np.einsum("kab,kb->ka", U, problem.values)
+            for i, j, u, b in zip(
+                problem.src.tolist(), problem.dst.tolist(), U, white, strict=True
+            ):
+                graph.add(gtsam.JacobianFactor(i, -u, j, u, b, unit))
+            graph.add(gtsam.JacobianFactor(PINNED, np.eye(d), np.zeros(d), unit))
+            return graph
+        noise = _Noise(gtsam)
         minus, plus = np.array([[-1.0]]), np.array([[1.0]])
         for i, j, value, weight in measurements(problem):
             graph.add(gtsam.JacobianFactor(i, minus, j, plus, np.array([value]), noise(weight)))
@@ -228,7 +281,9 @@ class _Linear(_Gtsam):
 
     def _outcome(self, problem: Problem, solution: Any, **extra: Any) -> Outcome:
         return Outcome(
-            x=self._estimate(problem, lambda k: solution.at(k)[0]),
+            x=self._estimate(
+                problem, solution.at if problem.coupled else lambda k: solution.at(k)[0]
+            ),
             claimed_converged=True,
             backend_status="solved",
             info={"pinned": problem.nodes[PINNED], **extra},

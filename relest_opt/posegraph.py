@@ -1,0 +1,235 @@
+"""Pose graphs end to end (issue 33): orientations first, then positions, each a linear
+least-squares problem built from the file's relative poses (:mod:`relest_opt.core.posefile`).
+
+**Orientations in 2-D** (LAGO: Carlone, Aragues, Castellanos and Bona, "A fast and accurate
+approximation for planar pose graph optimization", IJRR 2014): the headings are a scalar
+relative-measurement problem once each measured heading difference has its multiple of
+``2 pi`` fixed. Along a spanning tree the measurements are summed from the root; a chord
+``i -> j`` (an edge off the tree) closes a cycle, and ``k = round((dtheta_ij + theta_i -
+theta_j) / 2 pi)`` is the winding of that cycle: its measurement becomes ``dtheta_ij - 2 pi k``.
+The tree is the odometric path (consecutive pose ids), as ``gtsam.lago``'s default, when it
+spans the graph, and a breadth-first tree from the first pose otherwise. The weight of a
+measurement is its heading's marginal information ``1 / Sigma_theta`` (``Sigma`` the inverse
+of the edge's 3 x 3 information; GTSAM takes ``1 / sigma_theta^2`` of a diagonal model, the
+same number, and refuses other models). The first pose's heading is 0 (a known node), and
+the problem is solved and judged by the core (:func:`relest_opt.solve`).
+
+**Rotations in 3-D** (the chordal relaxation: Carlone, Tron, Daniilidis and Dellaert,
+"Initialization techniques for 3D SLAM: a survey on rotation estimation and its use in pose
+graph optimization", ICRA 2015; ``gtsam.InitializePose3``'s default): ``R_j = R_i R_ij`` is
+linear in the entries of the rotations, ``R_j^T = R_ij^T R_i^T`` column by column, so the
+three columns of every ``R_i^T`` solve one sparse least-squares problem with three right-hand
+sides and the first pose held at the identity; each ``3 x 3`` result is then projected onto
+SO(3) by its SVD.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.csgraph as csgraph
+import scipy.sparse.linalg as spla
+
+from relest_opt.core.errors import InvalidOption, InvalidProblem
+from relest_opt.core.posefile import PoseGraph, _rot2
+from relest_opt.core.posefile import read as read_pose_graph
+
+ROTATION_WEIGHTS = ("gtsam", "information", "unit")
+__all__ = ["Orientations", "PoseGraph", "orientations", "read_pose_graph"]
+
+
+@dataclass(frozen=True)
+class Orientations:
+    """The poses' orientations: ``rotation[i]`` (``(n, d, d)``), ``angle[i]`` in 2-D (the
+    heading, not wrapped), the pose the gauge holds (``root``, identity), the spanning tree
+    the windings came from (``tree``: ``"odometry"`` or ``"breadth-first"``), and, in 2-D,
+    the core's Solution of the heading problem (status, residual, error bound) and the
+    number of chords whose winding was not 0 (``wrapped``)."""
+
+    rotation: np.ndarray
+    angle: np.ndarray | None
+    root: int
+    tree: str
+    solution: Any = None
+    wrapped: int = 0
+    info: dict[str, Any] = field(default_factory=dict)
+
+
+def orientations(
+    graph: PoseGraph | str | Path,
+    *,
+    solver: str = "sparse-direct",
+    rotation_weight: str = "gtsam",
+    **options: Any,
+) -> Orientations:
+    """The orientations of ``graph`` (a :class:`PoseGraph` or a file): LAGO in 2-D, the
+    chordal relaxation in 3-D (module docstring). ``solver`` and ``options`` solve the 2-D
+    heading problem (any registered solver that takes known nodes). ``rotation_weight``
+    (3-D): ``"gtsam"``, each edge weighted by the square root of its first rotation
+    coordinate's information, as ``gtsam.InitializePose3`` does; ``"information"``, by the
+    mean of the rotation block's diagonal (an inverse variance); ``"unit"``, all 1."""
+    if rotation_weight not in ROTATION_WEIGHTS:
+        raise InvalidOption(
+            f"rotation_weight must be one of {', '.join(ROTATION_WEIGHTS)}, got {rotation_weight!r}"
+        )
+    if not isinstance(graph, PoseGraph):
+        graph = read_pose_graph(graph)
+    _check_connected(graph)
+    if graph.dim == 2:
+        return _headings(graph, solver, options)
+    return _chordal(graph, rotation_weight)
+
+
+def _check_connected(graph: PoseGraph) -> None:
+    adjacency = sp.coo_array(
+        (np.ones(graph.m), (graph.src, graph.dst)), shape=(graph.n, graph.n)
+    ).tocsr()
+    parts, label = csgraph.connected_components(adjacency, directed=False)
+    if parts > 1:
+        lonely = int(np.flatnonzero(label != label[0])[0])
+        raise InvalidProblem(
+            f"{graph.origin.get('file', 'the pose graph')}: the poses form {parts} separate "
+            f"groups (pose {graph.nodes[lonely]} is not linked to pose {graph.nodes[0]}); "
+            "relative measurements fix each group only up to its own frame"
+        )
+
+
+# ---------------------------------------------------------------------- 2-D: LAGO
+def _tree(graph: PoseGraph) -> tuple[np.ndarray, str]:
+    """``parent[i]`` of a spanning tree rooted at pose 0 (``parent[0] = -1``) and its kind."""
+    n, labels = graph.n, np.asarray(graph.nodes)
+    lo, hi = np.minimum(graph.src, graph.dst), np.maximum(graph.src, graph.dst)
+    consecutive = (hi - lo == 1) & (labels[hi] - labels[lo] == 1)
+    linked = np.zeros(n, dtype=bool)
+    linked[hi[consecutive]] = True
+    if linked[1:].all():  # every pose i > 0 is measured against pose i - 1: a path
+        parent = np.arange(-1, n - 1)
+        return parent, "odometry"
+    adjacency = sp.coo_array((np.ones(graph.m), (graph.src, graph.dst)), shape=(n, n)).tocsr()
+    _, predecessors = csgraph.breadth_first_order(adjacency, 0, directed=False)
+    parent = predecessors.astype(np.int64)
+    parent[0] = -1
+    return parent, "breadth-first"
+
+
+def _tree_angles(n: int, parent: np.ndarray, child: np.ndarray, delta: np.ndarray) -> np.ndarray:
+    """Headings summed from the root along the tree: ``theta[c] - theta[parent[c]] =
+    delta`` for each tree child ``c`` (one equation each), ``theta[0] = 0``; solved as one
+    sparse triangular-structured system (a tree has no fill)."""
+    if np.array_equal(parent, np.arange(-1, n - 1)):  # the odometric path: a running sum
+        theta = np.zeros(n)
+        step = np.zeros(n)
+        step[child] = delta
+        theta[1:] = np.cumsum(step[1:])
+        return theta
+    rows = np.arange(child.size)
+    others = parent[child]
+    keep = others > 0
+    B = sp.coo_array(
+        (
+            np.concatenate([np.ones(child.size), -np.ones(int(keep.sum()))]),
+            (np.concatenate([rows, rows[keep]]), np.concatenate([child, others[keep]]) - 1),
+        ),
+        shape=(n - 1, n - 1),
+    ).tocsc()
+    theta = np.zeros(n)
+    theta[1:] = spla.splu(B).solve(delta)
+    return theta
+
+
+def _headings(graph: PoseGraph, solver: str, options: dict[str, Any]) -> Orientations:
+    from relest_opt.core.problem import Problem
+    from relest_opt.core.solve import solve
+
+    n, src, dst, angle = graph.n, graph.src, graph.dst, graph.angle
+    assert angle is not None
+    parent, kind = _tree(graph)
+    along = parent[dst] == src  # measured parent -> child
+    against = parent[src] == dst  # measured child -> parent
+    on_tree = along | against
+    child_of = np.where(along, dst, src)
+    signed = np.where(along, angle, -angle)
+    first = np.full(n, -1)
+    tree_edges = np.flatnonzero(on_tree)
+    first[child_of[tree_edges[::-1]]] = tree_edges[::-1]  # the first measurement per child
+    children = np.arange(1, n)
+    theta_tree = _tree_angles(n, parent, children, signed[first[children]])
+    winding = np.rint((angle + theta_tree[src] - theta_tree[dst]) / (2 * np.pi))
+    winding[on_tree] = 0.0
+    values = angle - 2 * np.pi * winding
+    with np.errstate(all="ignore"):
+        covariance = np.linalg.inv(graph.information)
+    weights = 1.0 / covariance[:, 2, 2]
+    bad = np.flatnonzero(~np.isfinite(weights) | ~(weights > 0))
+    if bad.size:
+        raise InvalidProblem(
+            f"{graph.origin.get('file', 'the pose graph')}, line {graph.lines[bad[0]]}: the "
+            "heading's variance is not positive and finite"
+        )
+    problem = Problem.from_arrays(
+        src,
+        dst,
+        values,
+        weights,
+        nodes=graph.nodes,
+        anchors={graph.nodes[0]: 0.0},
+        origin={**graph.origin, "stage": "headings (LAGO)"},
+    )
+    solution = solve(problem, solver, **options)
+    heading = np.asarray(solution.x, dtype=float)
+    return Orientations(
+        rotation=_rot2(heading),
+        angle=heading,
+        root=0,
+        tree=kind,
+        solution=solution,
+        wrapped=int(np.count_nonzero(winding)),
+        info={"problem": problem},
+    )
+
+
+# ---------------------------------------------------------------------- 3-D: chordal
+def _chordal(graph: PoseGraph, rotation_weight: str) -> Orientations:
+    """Rotations by the chordal relaxation (module docstring): minimise
+    ``sum_k w_k ||X_dst - R_k^T X_src||_F^2`` over ``X_i = R_i^T`` with ``X_0 = I``, then
+    project each ``X_i^T`` onto SO(3)."""
+    n, m = graph.n, graph.m
+    src, dst = graph.src, graph.dst
+    rotation_information = graph.rotation_information
+    if rotation_weight == "gtsam":
+        w = np.sqrt(rotation_information[:, 0, 0])
+    elif rotation_weight == "information":
+        w = np.trace(rotation_information, axis1=1, axis2=2) / 3.0
+    else:
+        w = np.ones(m)
+    root = np.repeat(np.sqrt(w), 3)  # each edge's three rows, scaled by sqrt(w_k)
+    Rt = graph.rotation.transpose(0, 2, 1)  # R_k^T, (m, 3, 3)
+    # rows 3k..3k+2 of A: -R_k^T at the columns of src, I at the columns of dst
+    rows = np.repeat(3 * np.arange(m), 9) + np.tile(np.repeat(np.arange(3), 3), m)
+    cols = np.repeat(3 * src, 9) + np.tile(np.tile(np.arange(3), 3), m)
+    eye_rows = (3 * np.arange(m)[:, None] + np.arange(3)).ravel()
+    eye_cols = (3 * dst[:, None] + np.arange(3)).ravel()
+    A = sp.coo_array(
+        (
+            np.concatenate([-Rt.reshape(-1), np.ones(3 * m)]),
+            (np.concatenate([rows, eye_rows]), np.concatenate([cols, eye_cols])),
+        ),
+        shape=(3 * m, 3 * n),
+    ).tocsc()
+    A = (sp.diags_array(root) @ A).tocsc()
+    free, held = A[:, 3:], A[:, :3]  # pose 0 held at X_0 = I
+    normal = (free.T @ free).tocsc()
+    rhs = -(free.T @ (held @ np.eye(3)))
+    X = np.empty((3 * n, 3))
+    X[:3] = np.eye(3)
+    X[3:] = spla.splu(normal).solve(np.asarray(rhs))
+    relaxed = X.reshape(n, 3, 3).transpose(0, 2, 1)  # R_i = X_i^T
+    U, _, Vt = np.linalg.svd(relaxed)
+    flip = np.linalg.det(U @ Vt) < 0
+    U[flip, :, 2] *= -1
+    rotation = U @ Vt
+    return Orientations(rotation=rotation, angle=None, root=0, tree="none (chordal)")

@@ -1,0 +1,167 @@
+"""Pose graphs end to end (issue 33): the reader against GTSAM's, LAGO headings and chordal
+rotations against closed forms, a dense least-squares solve and GTSAM's initialisers."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from relest_opt import posegraph
+from relest_opt.core import posefile
+from relest_opt.core.errors import InvalidProblem
+
+
+def _data() -> Path:
+    gtsam = pytest.importorskip("gtsam", reason="the gtsam extra is not installed")
+    return Path(gtsam.__file__).parent / "Data"
+
+
+def _write(tmp_path: Path, name: str, text: str) -> Path:
+    path = tmp_path / name
+    path.write_text(text)
+    return path
+
+
+def _loop_2d(n: int, turns: int, rng: np.random.Generator, noise: float = 0.0):
+    """A closed loop of ``n`` poses winding ``turns`` times, plus chords across it, as g2o
+    lines: headings reach ``2 pi turns``, so the chords' measured differences wrap."""
+    theta = 2 * np.pi * turns * np.arange(n) / n
+    position = np.stack([np.cos(theta / turns), np.sin(theta / turns)], 1) * 10
+    edges = [(i, (i + 1) % n) for i in range(n)] + [(i, (i + n // 3) % n) for i in range(0, n, 5)]
+    lines = []
+    for i, j in edges:
+        c, s = np.cos(theta[i]), np.sin(theta[i])
+        local = np.array([[c, s], [-s, c]]) @ (position[j] - position[i])
+        dtheta = np.angle(np.exp(1j * (theta[j] - theta[i]))) + noise * rng.standard_normal()
+        lines.append(f"EDGE_SE2 {i} {j} {local[0]:.17g} {local[1]:.17g} {dtheta:.17g} "
+                     "100 0 0 100 0 400")  # fmt: skip
+    return "\n".join(lines) + "\n", theta
+
+
+@pytest.mark.parametrize("tree", ["odometry", "breadth-first"])
+def test_lago_headings_unwrap_every_cycle_of_a_noise_free_graph(tmp_path, tree):
+    text, theta = _loop_2d(40, turns=3, rng=np.random.default_rng(0))
+    if tree == "breadth-first":  # no odometry 4 -> 5: the path of ids does not span
+        text = "".join(line for line in text.splitlines(True) if " 4 5 " not in line)
+    graph = posefile.read(_write(tmp_path, "loop.g2o", text))
+    found = posegraph.orientations(graph)
+    assert found.solution.status == "converged" and found.wrapped > 0
+    wrapped = np.angle(np.exp(1j * (found.angle - theta)))
+    assert np.max(np.abs(wrapped)) < 1e-9  # every heading, up to its multiple of 2 pi
+    assert found.tree == tree
+
+
+def test_chordal_rotations_match_a_dense_solve_and_the_truth_without_noise(tmp_path):
+    rng = np.random.default_rng(1)
+    n = 12
+    truth = Rotation.random(n, random_state=rng).as_matrix()
+    truth = truth[0].T @ truth  # pose 0 at the identity, as the gauge holds it
+    edges = [(i, i + 1) for i in range(n - 1)] + [(0, 6), (3, 9), (11, 2), (5, 10)]
+    lines = []
+    for i, j in edges:
+        x, y, z, w = Rotation.from_matrix(truth[i].T @ truth[j]).as_quat()
+        upper = " ".join(["1 0 0 0 0 0", "1 0 0 0 0", "1 0 0 0", "1 0 0", "1 0", "1"])
+        lines.append(f"EDGE_SE3:QUAT {i} {j} 1 0 0 {x:.17g} {y:.17g} {z:.17g} "
+                     f"{w:.17g} {upper}")  # fmt: skip
+    graph = posefile.read(_write(tmp_path, "rotations.g2o", "\n".join(lines) + "\n"))
+    found = posegraph.orientations(graph)
+    assert np.max(np.abs(found.rotation - truth)) < 1e-12
+    # with noise: the relaxation is the dense least-squares solution, projected
+    noisy = (
+        graph.rotation
+        @ Rotation.from_rotvec(0.05 * rng.standard_normal((len(edges), 3))).as_matrix()
+    )
+    graph = posefile.PoseGraph(**{**graph.__dict__, "rotation": noisy})
+    rows = []
+    for k, (i, j) in enumerate(edges):
+        row = np.zeros((3, 3 * n))
+        row[:, 3 * j : 3 * j + 3] = np.eye(3)
+        row[:, 3 * i : 3 * i + 3] = -noisy[k].T
+        rows.append(row)
+    A = np.vstack(rows)
+    X = np.vstack([np.eye(3), np.linalg.lstsq(A[:, 3:], -A[:, :3], rcond=None)[0]])
+    U, _, Vt = np.linalg.svd(X.reshape(n, 3, 3).transpose(0, 2, 1))
+    found = posegraph.orientations(graph, rotation_weight="unit")
+    assert np.max(np.abs(found.rotation - U @ Vt)) < 1e-12
+
+
+@pytest.mark.parametrize("name", ["pose2example.txt", "w100_30.g2o", "cityTrees_reduced_1k.g2o"])
+def test_reader_and_lago_headings_equal_gtsam(name):
+    import gtsam
+
+    path = _data() / name
+    graph = posefile.read(path)
+    factors, _ = gtsam.readG2o(str(path), False)
+    poses = [factors.at(k).measured() for k in range(factors.size())]
+    measured = np.array([[*pose.translation(), pose.theta()] for pose in poses])
+    assert np.array_equal(measured[:, :2], graph.translation)
+    assert np.allclose(measured[:, 2], graph.angle, rtol=0, atol=1e-15)  # GTSAM: cos and sin
+    for k in (0, factors.size() - 1):
+        R = factors.at(k).noiseModel().R()
+        assert np.allclose(R.T @ R, graph.information[k], rtol=1e-9)
+    tight = gtsam.noiseModel.Diagonal.Sigmas(np.full(3, 1e-8))
+    factors.add(gtsam.PriorFactorPose2(graph.nodes[0], gtsam.Pose2(), tight))
+    theirs = gtsam.lago.initializeOrientations(factors)
+    found = posegraph.orientations(graph)
+    lago = np.array([theirs.at(key)[0] for key in graph.nodes])
+    assert found.solution.status == "converged"
+    assert np.max(np.abs(found.angle - lago)) < 1e-6
+
+
+@pytest.mark.parametrize("name", ["pose3example.txt", "pose3example-grid.txt"])
+def test_reader_3d_equals_gtsam_and_chordal_is_near_initialize_pose3(name):
+    import gtsam
+
+    path = _data() / name
+    graph = posefile.read(path)
+    factors, _ = gtsam.readG2o(str(path), True)
+    for k in range(factors.size()):
+        pose = factors.at(k).measured()
+        assert np.allclose(pose.translation(), graph.translation[k], atol=1e-15)
+        assert np.allclose(pose.rotation().matrix(), graph.rotation[k], atol=1e-15)
+    factors.add(gtsam.PriorFactorPose3(graph.nodes[0], gtsam.Pose3(),
+                                       gtsam.noiseModel.Isotropic.Sigma(6, 1e-8)))  # fmt: skip
+    theirs = gtsam.InitializePose3.initializeOrientations(factors)
+    chordal = np.array([theirs.atRot3(key).matrix() for key in graph.nodes])
+    found = posegraph.orientations(graph)
+    # the same relaxation; GTSAM's anchor prior shifts it by < 1e-3 (docs/your-data.md)
+    assert np.max(np.abs(found.rotation - chordal)) < 2e-3
+
+
+def test_every_shipped_pose_graph_reads_with_its_information_convention():
+    data = _data()
+    city = posefile.read(data / "T1_city10000_04.txt")
+    assert city.origin["format"] == "city10000" and city.n == 10000
+    assert city.origin["skipped"] == {"alternative hypotheses": 200}
+    assert np.array_equal(city.information[0], np.diag([900.0, 900.0, 10000.0]))
+    sphere = posefile.read(data / "sphere_smallnoise.graph")
+    assert sphere.dim == 3 and "identity" in sphere.origin["information"]
+    toro = posefile.read(data / "w100.graph")  # TORO order: I_xx I_xy I_yy I_tt I_xt I_yt
+    assert toro.origin["order"] == "toro" and np.array_equal(toro.information[0], np.eye(3))
+
+
+@pytest.mark.parametrize(
+    ("text", "message"),
+    [
+        ("EDGE_SE2 0 1 1 0 0 1 0 0 1 0 1\nEDGE2 1 2 1 0 0 1 0 1 1 0 0\n", "one format"),
+        ("EDGE_SE2 0 1 1 0 0 1 0 0 1 0 1\nEDGE_SE3:QUAT 1 2 " + "0 " * 6 + "1" + " 1" * 21
+         + "\n", "3-D line in a 2-D"),
+        ("EDGE2 0 1 1 0 0 1 0 0 1 0 1\n", "order='g2o'"),
+        ("EDGE_SE2 0 1 1 0 0 1 0 0 1 0 -1\n", "not positive definite"),
+        ("EDGE_SE3:QUAT 0 1 0 0 0 0 0 0 0" + " 1" * 21 + "\n", "quaternion has norm 0"),
+        ("EDGE2 0 1 1 0 2 1 0 0\n", "says 2 hypotheses but holds 1"),
+        ("VERTEX_SE2 5 0 0 0\nEDGE_SE2 0 1 1 0 0 1 0 0 1 0 1\n", "has a VERTEX line but no edge"),
+    ],
+)  # fmt: skip
+def test_files_read_as_another_problem_are_refused_with_their_line(tmp_path, text, message):
+    suffix = ".graph" if text.startswith("EDGE2 0 1 1 0 0 1 0 0") else ".g2o"
+    with pytest.raises(InvalidProblem, match="line") as caught:
+        posefile.read(_write(tmp_path, "bad" + suffix, text))
+    assert message in str(caught.value)
+
+
+def test_two_separate_groups_of_poses_are_refused(tmp_path):
+    text = "EDGE_SE2 0 1 1 0 0 1 0 0 1 0 1\nEDGE_SE2 2 3 1 0 0 1 0 0 1 0 1\n"
+    with pytest.raises(InvalidProblem, match="2 separate groups"):
+        posegraph.orientations(_write(tmp_path, "two.g2o", text))

@@ -39,7 +39,7 @@ from relest_opt.core.posefile import PoseGraph, _rot2
 from relest_opt.core.posefile import read as read_pose_graph
 
 ROTATION_WEIGHTS = ("gtsam", "information", "unit")
-__all__ = ["Orientations", "PoseGraph", "orientations", "read_pose_graph"]
+__all__ = ["Orientations", "PoseGraph", "Poses", "orientations", "pose_graph", "read_pose_graph"]
 
 
 @dataclass(frozen=True)
@@ -233,3 +233,92 @@ def _chordal(graph: PoseGraph, rotation_weight: str) -> Orientations:
     U[flip, :, 2] *= -1
     rotation = U @ Vt
     return Orientations(rotation=rotation, angle=None, root=0, tree="none (chordal)")
+
+
+# ---------------------------------------------------------------------- positions
+@dataclass(frozen=True)
+class Poses:
+    """A pose graph's estimate: ``position[i]`` (``(n, d)``, pose 0 at the origin),
+    ``rotation[i]`` (``(n, d, d)``), ``heading[i]`` in 2-D, the pose ids ``nodes``, the
+    :class:`Orientations` of the first stage and the core's Solution of the positions
+    (status, residual, error bound), and each stage's wall time in seconds (``seconds``:
+    ``read``, ``orientations``, ``positions``)."""
+
+    position: np.ndarray
+    rotation: np.ndarray
+    heading: np.ndarray | None
+    nodes: list[int]
+    orientations: Orientations
+    solution: Any
+    seconds: dict[str, float]
+    graph: PoseGraph
+
+    @property
+    def quaternion(self) -> np.ndarray:
+        """``(n, 4)`` quaternions ``qx qy qz qw`` of 3-D rotations (``w >= 0``)."""
+        from scipy.spatial.transform import Rotation
+
+        q = Rotation.from_matrix(self.rotation).as_quat()
+        return q * np.where(q[:, 3:] < 0, -1.0, 1.0)
+
+
+def positions_problem(graph: PoseGraph, rotation: np.ndarray) -> Any:
+    """The positions as a relative-measurement problem with full information: edge ``k``'s
+    translation rotated into the world frame, ``R_src t_k``, with its translation information
+    rotated likewise, ``R_src Omega_k R_src^T`` (the information of the translation given the
+    rotations: the translation block of the edge's information); pose 0 at the origin."""
+    from relest_opt.core.problem import Problem
+
+    R = rotation[graph.src]
+    world = np.einsum("kab,kb->ka", R, graph.translation)
+    information = R @ graph.translation_information @ R.transpose(0, 2, 1)
+    information = 0.5 * (information + information.transpose(0, 2, 1))
+    return Problem.from_arrays(
+        graph.src,
+        graph.dst,
+        world,
+        information,
+        nodes=graph.nodes,
+        anchors={graph.nodes[0]: np.zeros(graph.dim)},
+        origin={**graph.origin, "stage": "positions"},
+    )
+
+
+def pose_graph(
+    graph: PoseGraph | str | Path,
+    *,
+    solver: str = "sparse-direct",
+    rotation_weight: str = "gtsam",
+    format: str | None = None,
+    order: str | None = None,
+) -> Poses:
+    """Estimate every pose of a pose graph (a :class:`PoseGraph` or a file): orientations
+    (LAGO in 2-D, chordal in 3-D), then positions with each measurement's full information
+    rotated into the world frame (:func:`positions_problem`), both solved by ``solver`` and
+    judged by the core. Pose 0 (the smallest id) is the origin with the identity rotation."""
+    import time
+
+    from relest_opt.core.solve import solve
+
+    started = time.perf_counter()
+    if not isinstance(graph, PoseGraph):
+        graph = read_pose_graph(graph, format=format, order=order)
+    read_at = time.perf_counter()
+    found = orientations(graph, solver=solver, rotation_weight=rotation_weight)
+    oriented_at = time.perf_counter()
+    solution = solve(positions_problem(graph, found.rotation), solver)
+    done_at = time.perf_counter()
+    return Poses(
+        position=np.asarray(solution.x, dtype=float).reshape(graph.n, graph.dim),
+        rotation=found.rotation,
+        heading=found.angle,
+        nodes=graph.nodes,
+        orientations=found,
+        solution=solution,
+        seconds={
+            "read": read_at - started,
+            "orientations": oriented_at - read_at,
+            "positions": done_at - oriented_at,
+        },
+        graph=graph,
+    )

@@ -48,6 +48,7 @@ COMMANDS = (
     "quality",
     "certify",
     "robust",
+    "pose_graphs",
     "mpi_report",
     "estimators",
     "reproduce",

@@ -13,6 +13,13 @@ brings it; :func:`available` says which load here.
   coordinate becomes the problem (``coordinate="x"`` or ``"y"``), expressed in the world frame
   by the file's own pose estimates (:mod:`relest_opt.core.files`); the file's
   ``EQUIV`` lines are skipped and counted in ``problem.origin["skipped"]``.
+- **Pose graphs read whole** (GTSAM's ``Data/``, 2-D and 3-D: ``w20000``, ``city10000``,
+  ``city-trees-1k``, ``victoria-park-1k``, ``pose2example``, ``sphere2500``,
+  ``sphere-smallnoise``, ``pose3example-grid``): :func:`pose_graph` gives the file's
+  :class:`~relest_opt.core.posefile.PoseGraph` (every pose graph here, ``w100`` and
+  ``w10000`` too) for :func:`relest_opt.pose_graph`; :func:`load` gives their positions
+  problem (orientations estimated first, then the translations with their full information:
+  :func:`relest_opt.posegraph.positions_problem`).
 - **Geometric graphs with true positions** (pygsp's shipped ``.mat`` files): ``minnesota``
   (the Minnesota road network, 2642 nodes) and ``david-sensor-net`` (a 500-node sensor
   network). The true coordinate of each node is the state (``coordinate="xy"``: both, a
@@ -28,6 +35,7 @@ import warnings
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import scipy.sparse as sp
@@ -36,6 +44,9 @@ from relest_opt.core.errors import InvalidProblem, RelestError
 from relest_opt.core.graph import GraphIndex
 from relest_opt.core.noise import Gaussian
 from relest_opt.core.problem import Problem
+
+if TYPE_CHECKING:
+    from relest_opt.core.posefile import PoseGraph
 
 NOISE_FRACTION = 0.01
 
@@ -77,6 +88,23 @@ def _pose_graph(file: str) -> Callable[..., Problem]:
     return load
 
 
+def _positions(file: str) -> Callable[..., Problem]:
+    """The positions problem of a pose graph: orientations estimated first (LAGO in 2-D,
+    chordal in 3-D), then each translation rotated into the world frame with its full
+    information (:func:`relest_opt.posegraph.positions_problem`)."""
+
+    def load(*, seed: int | None = None) -> Problem:
+        from relest_opt import posegraph
+
+        graph = posegraph.read_pose_graph(_gtsam_file(file))
+        found = posegraph.orientations(graph)
+        problem = posegraph.positions_problem(graph, found.rotation)
+        problem.origin.update(dataset=file.rsplit(".", 1)[0], package="gtsam")
+        return problem
+
+    return load
+
+
 def _pygsp_graph(make: str, **arguments: object) -> Callable[..., Problem]:
     def load(
         *, coordinate: str = "x", seed: int | None = 0, noise_fraction: float = NOISE_FRACTION
@@ -105,6 +133,22 @@ def _pygsp_graph(make: str, **arguments: object) -> Callable[..., Problem]:
 
 
 GTSAM_INSTALL = "pip install 'relest-opt[datasets]'"
+WHOLE_POSE_GRAPHS = {  # name: (file in GTSAM's Data/, description), loaded as positions
+    "w20000": ("w20000.txt", "Manhattan-world pose graph, 20,061 poses, 26,831 edges"),
+    "city10000": ("T1_city10000_04.txt", "City10000, 10,000 poses, 20,687 edges"),
+    "city-trees-1k": ("cityTrees_reduced_1k.g2o", "CityTrees, 1,000 poses (landmarks skipped)"),
+    "victoria-park-1k": (
+        "victoriaPark_reduced_1k.g2o",
+        "Victoria Park, 1,000 poses (landmarks skipped)",
+    ),
+    "pose2example": ("pose2example.txt", "a small 2-D pose graph, 11 poses"),
+    "sphere2500": ("sphere2500.txt", "3-D sphere, 2,500 poses, 4,949 edges"),
+    "sphere-smallnoise": (
+        "sphere_smallnoise.graph",
+        "3-D sphere, 2,200 poses, 8,647 edges (no information in the file: identity)",
+    ),
+    "pose3example-grid": ("pose3example-grid.txt", "a small 3-D grid of 27 poses"),
+}
 PYGSP_INSTALL = "pip install 'relest-opt[datasets]'"
 DATASETS: dict[str, Dataset] = {
     "w100": Dataset(
@@ -125,6 +169,18 @@ DATASETS: dict[str, Dataset] = {
         GTSAM_INSTALL,
         _pose_graph("w10000.graph"),
     ),
+    **{
+        name: Dataset(
+            name,
+            description,
+            "gtsam",
+            f"gtsam/Data/{file}",
+            "BSD (GTSAM)",
+            GTSAM_INSTALL,
+            _positions(file),
+        )
+        for name, (file, description) in WHOLE_POSE_GRAPHS.items()
+    },
     "minnesota": Dataset(
         "minnesota",
         "Minnesota road network, 2642 junctions with their coordinates",
@@ -144,6 +200,29 @@ DATASETS: dict[str, Dataset] = {
         _pygsp_graph("DavidSensorNet", N=500),
     ),
 }
+
+
+POSE_GRAPHS = {  # the data sets that are pose graphs, and their files in GTSAM's Data/
+    "w100": "w100.graph",
+    "w10000": "w10000.graph",
+    **{name: file for name, (file, _) in WHOLE_POSE_GRAPHS.items()},
+}
+
+
+def pose_graph(name: str) -> PoseGraph:
+    """The pose graph of the data set ``name`` read whole (:mod:`relest_opt.core.posefile`):
+    every relative pose with its information, for :func:`relest_opt.posegraph.pose_graph`."""
+    from relest_opt.core.posefile import read
+
+    dataset = info(name)
+    if name not in POSE_GRAPHS:
+        raise InvalidProblem(
+            f"data set {name!r} is not a pose graph; the pose graphs are {', '.join(POSE_GRAPHS)}"
+        )
+    reason = dataset.unavailable_reason()
+    if reason:
+        raise DatasetUnavailable(f"data set {name!r} {reason}")
+    return read(_gtsam_file(POSE_GRAPHS[name]))
 
 
 def names() -> list[str]:

@@ -48,6 +48,7 @@ from relest_opt.bench.measures.distributed import (
     messages,
 )
 from relest_opt.bench.measures.mpi import MPI, PINGPONG, Drawn, mpi_pingpong, mpi_rank, mpi_step
+from relest_opt.bench.measures.posegraph import POSE_GRAPH, pose_graph
 from relest_opt.bench.measures.quality import (
     MAP,
     RESISTANCE,
@@ -78,6 +79,7 @@ MEASURES: dict[str, Measure] = {
     "detection": Measure(detection, graph=False),
     "mpi-step": Measure(mpi_step, MPI, graph=False, problem=False),
     "mpi-pingpong": Measure(mpi_pingpong, PINGPONG, graph=False, problem=False),
+    "pose-graph": Measure(pose_graph, POSE_GRAPH, graph=False, problem=False),
 }
 
 __all__ = [

@@ -1,0 +1,169 @@
+"""A pose graph end to end beside GTSAM's initialisers (``reports/pose-graphs/``): the
+pipeline of :mod:`relest_opt.posegraph` and ``gtsam.lago`` (2-D) or
+``gtsam.InitializePose3`` (3-D), timed in one process, then GTSAM's Levenberg-Marquardt on
+Pose2/Pose3 started from each: the nonlinear cost at each initialiser's estimate, the
+iterations LM takes from it, and each estimate's distance from LM's optimum.
+"""
+
+from __future__ import annotations
+
+import statistics
+import time
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+
+from relest_opt.bench.measures.base import Measurement, Reference
+from relest_opt.core import options as opt
+from relest_opt.core.errors import InvalidProblem
+
+POSE_GRAPH = opt.Schema(
+    "pose graph end to end",
+    {
+        "timing_repeats": opt.Count(3, "timed runs of each initialiser, the median kept", low=1),
+        "max_lm_iterations": opt.Count(100, "Levenberg-Marquardt's iteration limit", low=1),
+    },
+)
+PRIOR_SIGMA = 1e-8  # GTSAM's gauge: a tight prior on the first pose at the identity
+
+
+def pose_graph(
+    problem: Any, solver: None, options: Mapping[str, Any], reference: Reference
+) -> Measurement:
+    """The data set of the run's spec (``dataset:NAME``, a pose graph of
+    :data:`relest_opt.datasets.POSE_GRAPHS`) through both pipelines and LM (module
+    docstring). The run builds no problem (``Measure.problem = False``): ``problem`` is the
+    :class:`~relest_opt.bench.measures.Drawn` spec."""
+    import gtsam
+
+    from relest_opt import datasets, posegraph
+    from relest_opt.bench.runner import DATASET_PREFIX
+
+    settings = POSE_GRAPH.merge(options)
+    spec = str(problem.spec)
+    if not spec.startswith(DATASET_PREFIX):
+        raise InvalidProblem(f"pose-graph measures a data set (dataset:NAME), not {spec!r}")
+    name = spec[len(DATASET_PREFIX) :].partition(":")[0]
+    path = str(datasets._gtsam_file(datasets.POSE_GRAPHS.get(name, "")))
+    repeats = int(settings["timing_repeats"])
+
+    ours_s, read_s = [], []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        graph = datasets.pose_graph(name)
+        read_s.append(time.perf_counter() - start)
+        start = time.perf_counter()
+        poses = posegraph.pose_graph(graph)
+        ours_s.append(time.perf_counter() - start)
+    three = graph.dim == 3
+    start = time.perf_counter()
+    factors, _ = gtsam.readG2o(path, three)
+    gtsam_read_s = time.perf_counter() - start
+    info: dict[str, Any] = {
+        "dataset": name,
+        "file": path.rsplit("/", 1)[-1],
+        "dim": graph.dim,
+        "n": graph.n,
+        "edges": graph.m,
+        "information": graph.origin["information"],
+        "skipped": graph.origin["skipped"],
+        "ours_read_s": statistics.median(read_s),
+        "ours_s": statistics.median(ours_s),
+        "ours_stages_s": poses.seconds,
+        "orientations_status": str(getattr(poses.orientations.solution, "status", "")),
+        "positions_status": str(poses.solution.status),
+        "positions_error_bound": _bound(poses.solution),
+        "wrapped": poses.orientations.wrapped,
+        "tree": poses.orientations.tree,
+        "gtsam_read_s": gtsam_read_s,
+        "gtsam_factors": int(factors.size()),
+    }
+    if factors.size() != graph.m:  # GTSAM read another graph (lines it does not take)
+        info["gtsam"] = f"readG2o read {factors.size()} of the file's {graph.m} edges"
+        return Measurement(None, info)
+    keys = graph.nodes
+    Pose, Prior = (
+        (gtsam.Pose3, gtsam.PriorFactorPose3) if three else (gtsam.Pose2, gtsam.PriorFactorPose2)
+    )
+    tight = gtsam.noiseModel.Isotropic.Sigma(6 if three else 3, PRIOR_SIGMA)
+    anchored = gtsam.NonlinearFactorGraph(factors)
+    anchored.add(Prior(keys[0], Pose(), tight))
+    initialise = gtsam.InitializePose3.initialize if three else gtsam.lago.initialize
+    theirs_s = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        theirs = initialise(anchored)
+        theirs_s.append(time.perf_counter() - start)
+    ours = _values(gtsam, keys, poses.position, poses.rotation, three)
+    info["gtsam_s"] = statistics.median(theirs_s)
+    params = gtsam.LevenbergMarquardtParams()
+    params.setMaxIterations(int(settings["max_lm_iterations"]))
+    runs = {}
+    for label, start_values in (("ours", ours), ("gtsam", theirs)):
+        optimizer = gtsam.LevenbergMarquardtOptimizer(anchored, start_values, params)
+        begin = time.perf_counter()
+        result = optimizer.optimize()
+        runs[label] = {
+            "initial_cost": float(factors.error(start_values)),
+            "lm_iterations": int(optimizer.iterations()),
+            "lm_s": time.perf_counter() - begin,
+            "final_cost": float(factors.error(result)),
+            "result": result,
+        }
+    best = min(runs, key=lambda label: runs[label]["final_cost"])
+    optimum = runs[best]["result"]
+    for label, start_values in (("ours", ours), ("gtsam", theirs)):
+        run = runs[label]
+        run.pop("result")
+        run.update(_distance(gtsam, keys, start_values, optimum, three))
+        info[label] = run
+    info["optimum_from"] = best
+    info["ours_vs_gtsam"] = _distance(gtsam, keys, ours, theirs, three)
+    return Measurement(None, info)
+
+
+def _bound(solution: Any) -> float | None:
+    bound = getattr(solution, "error_bound", None)
+    value = getattr(bound, "value", bound)
+    return None if value is None else float(value)
+
+
+def _values(gtsam: Any, keys: list[int], position: np.ndarray, rotation: np.ndarray, three: bool):
+    values = gtsam.Values()
+    for i, key in enumerate(keys):
+        if three:
+            values.insert(key, gtsam.Pose3(gtsam.Rot3(rotation[i]), position[i]))
+        else:
+            heading = float(np.arctan2(rotation[i, 1, 0], rotation[i, 0, 0]))
+            values.insert(key, gtsam.Pose2(position[i, 0], position[i, 1], heading))
+    return values
+
+
+def _arrays(gtsam: Any, keys: list[int], values: Any, three: bool):
+    if three:
+        poses = [values.atPose3(key) for key in keys]
+        return (
+            np.array([p.translation() for p in poses]),
+            np.array([p.rotation().matrix() for p in poses]),
+        )
+    poses = [values.atPose2(key) for key in keys]
+    position = np.array([[p.x(), p.y()] for p in poses])
+    theta = np.array([p.theta() for p in poses])
+    c, s = np.cos(theta), np.sin(theta)
+    return position, np.stack([np.stack([c, -s], -1), np.stack([s, c], -1)], -2)
+
+
+def _distance(gtsam: Any, keys: list[int], a: Any, b: Any, three: bool) -> dict[str, float]:
+    """Largest and RMS position distance and largest rotation angle (radians) between two
+    estimates in the same frame (pose 0 held at the identity by both)."""
+    pa, ra = _arrays(gtsam, keys, a, three)
+    pb, rb = _arrays(gtsam, keys, b, three)
+    distance = np.linalg.norm(pa - pb, axis=1)
+    relative = ra.transpose(0, 2, 1) @ rb
+    cos = np.clip((np.trace(relative, axis1=1, axis2=2) - (1 if three else 0)) / 2, -1, 1)
+    return {
+        "position_max": float(distance.max()),
+        "position_rms": float(np.sqrt(np.mean(distance**2))),
+        "rotation_max": float(np.arccos(cos).max()),
+    }

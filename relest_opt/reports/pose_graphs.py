@@ -34,7 +34,7 @@ def rows(records: Sequence[Record]) -> list[dict[str, Any]]:
                 "dataset", "file", "dim", "n", "edges", "information", "ours_read_s",
                 "gtsam_read_s", "ours_s", "gtsam_s", "orientations_status",
                 "positions_status", "positions_error_bound", "wrapped", "tree",
-                "optimum_from", "gtsam",
+                "optimum_from", "gtsam_note",
             )
         }  # fmt: skip
         for side in ("ours", "gtsam"):

@@ -25,7 +25,7 @@ POSE_GRAPH = opt.Schema(
         "max_lm_iterations": opt.Count(100, "Levenberg-Marquardt's iteration limit", low=1),
     },
 )
-PRIOR_SIGMA = 1e-8  # GTSAM's gauge: a tight prior on the first pose at the identity
+PRIOR_SIGMA = 1e-3  # GTSAM's gauge: a prior on the first pose at the identity
 
 
 def pose_graph(
@@ -58,8 +58,12 @@ def pose_graph(
         ours_s.append(time.perf_counter() - start)
     three = graph.dim == 3
     start = time.perf_counter()
-    factors, _ = gtsam.readG2o(path, three)
-    gtsam_read_s = time.perf_counter() - start
+    try:
+        _gtsam_read(gtsam, path, three, graph.origin.get("order"))
+        gtsam_read_s: float | None = time.perf_counter() - start
+        read_note = None
+    except RuntimeError as exc:  # GTSAM's reader refuses the file
+        gtsam_read_s, read_note = None, "GTSAM's reader refuses the file: " + _line(exc)
     info: dict[str, Any] = {
         "dataset": name,
         "file": path.rsplit("/", 1)[-1],
@@ -77,11 +81,9 @@ def pose_graph(
         "wrapped": poses.orientations.wrapped,
         "tree": poses.orientations.tree,
         "gtsam_read_s": gtsam_read_s,
-        "gtsam_factors": int(factors.size()),
+        "gtsam_read_note": read_note,
     }
-    if factors.size() != graph.m:  # GTSAM read another graph (lines it does not take)
-        info["gtsam"] = f"readG2o read {factors.size()} of the file's {graph.m} edges"
-        return Measurement(None, info)
+    factors = _factor_graph(gtsam, graph)  # both sides on one reading of the file: ours
     keys = graph.nodes
     Pose, Prior = (
         (gtsam.Pose3, gtsam.PriorFactorPose3) if three else (gtsam.Pose2, gtsam.PriorFactorPose2)
@@ -90,10 +92,15 @@ def pose_graph(
     anchored = gtsam.NonlinearFactorGraph(factors)
     anchored.add(Prior(keys[0], Pose(), tight))
     initialise = gtsam.InitializePose3.initialize if three else gtsam.lago.initialize
+    called = "gtsam.InitializePose3.initialize" if three else "gtsam.lago.initialize"
     theirs_s = []
     for _ in range(repeats):
         start = time.perf_counter()
-        theirs = initialise(anchored)
+        try:
+            theirs = initialise(anchored)
+        except (RuntimeError, IndexError) as exc:  # GTSAM's own failure (indeterminate, map::at)
+            info["gtsam_note"] = f"{called} fails: {type(exc).__name__}: {_line(exc)}"
+            return Measurement(None, info)
         theirs_s.append(time.perf_counter() - start)
     ours = _values(gtsam, keys, poses.position, poses.rotation, three)
     info["gtsam_s"] = statistics.median(theirs_s)
@@ -121,6 +128,39 @@ def pose_graph(
     info["optimum_from"] = best
     info["ours_vs_gtsam"] = _distance(gtsam, keys, ours, theirs, three)
     return Measurement(None, info)
+
+
+def _gtsam_read(gtsam: Any, path: str, three: bool, order: str | None) -> Any:
+    """GTSAM's own reading of the file, timed beside ours: ``load2D`` in TORO's matrix order
+    where relest-opt reads TORO order (``readG2o`` takes g2o's order only), ``readG2o``
+    otherwise."""
+    if order == "toro" and not three:
+        return gtsam.load2D(path, noiseFormat=gtsam.NoiseFormat.NoiseFormatTORO)[0]
+    return gtsam.readG2o(path, three)[0]
+
+
+def _factor_graph(gtsam: Any, graph: Any) -> Any:
+    """The pose graph as GTSAM between factors with each edge's full information (3-D:
+    permuted from the file's translation-first order to Pose3's rotation-first tangent)."""
+    factors = gtsam.NonlinearFactorGraph()
+    d = graph.dim
+    order = np.r_[d : graph.information.shape[1], 0:d] if d == 3 else np.arange(3)
+    for k in range(graph.m):
+        i, j = graph.nodes[graph.src[k]], graph.nodes[graph.dst[k]]
+        noise = gtsam.noiseModel.Gaussian.Information(graph.information[k][np.ix_(order, order)])
+        if d == 3:
+            pose = gtsam.Pose3(gtsam.Rot3(graph.rotation[k]), graph.translation[k])
+            factors.add(gtsam.BetweenFactorPose3(i, j, pose, noise))
+        else:
+            t = graph.translation[k]
+            factors.add(
+                gtsam.BetweenFactorPose2(i, j, gtsam.Pose2(t[0], t[1], graph.angle[k]), noise)
+            )
+    return factors
+
+
+def _line(exc: BaseException) -> str:
+    return " ".join(str(exc).split())[:200]
 
 
 def _bound(solution: Any) -> float | None:

@@ -165,3 +165,86 @@ def test_two_separate_groups_of_poses_are_refused(tmp_path):
     text = "EDGE_SE2 0 1 1 0 0 1 0 0 1 0 1\nEDGE_SE2 2 3 1 0 0 1 0 0 1 0 1\n"
     with pytest.raises(InvalidProblem, match="2 separate groups"):
         posegraph.orientations(_write(tmp_path, "two.g2o", text))
+
+
+def _dense_positions(graph, rotation):
+    """The positions' block least squares, dense: rows ``p_dst - p_src = R_src t_k`` whitened
+    by the Cholesky factor of ``R_src Omega_k R_src^T``, pose 0 held at the origin."""
+    d, n = graph.dim, graph.n
+    rows, rhs = [], []
+    for k in range(graph.m):
+        R = rotation[graph.src[k]]
+        info = R @ graph.translation_information[k] @ R.T
+        W = np.linalg.cholesky(info).T
+        A = np.zeros((d, d * n))
+        A[:, d * graph.dst[k] : d * graph.dst[k] + d] = np.eye(d)
+        A[:, d * graph.src[k] : d * graph.src[k] + d] -= np.eye(d)
+        rows.append(W @ A)
+        rhs.append(W @ (R @ graph.translation[k]))
+    A, b = np.vstack(rows)[:, d:], np.concatenate(rhs)
+    return np.vstack([np.zeros(d), np.linalg.lstsq(A, b, rcond=None)[0].reshape(n - 1, d)])
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_positions_equal_a_dense_solve_with_the_full_rotated_information(tmp_path, dim):
+    rng = np.random.default_rng(dim)
+    n, lines = 9, []
+    edges = [(i, i + 1) for i in range(n - 1)] + [(0, 4), (2, 7), (8, 3)]
+    for i, j in edges:
+        t = rng.normal(size=dim)
+        L = np.tril(rng.normal(size=(3 * dim - 3, 3 * dim - 3))) + 3 * np.eye(3 * dim - 3)
+        info = L @ L.T  # a full, non-isotropic information over translation and rotation
+        upper = " ".join(f"{v:.17g}" for v in info[np.triu_indices(3 * dim - 3)])
+        if dim == 2:
+            lines.append(f"EDGE_SE2 {i} {j} {t[0]:.17g} {t[1]:.17g} {rng.normal():.17g} {upper}")
+        else:
+            q = Rotation.from_rotvec(rng.normal(size=3)).as_quat()
+            pose = " ".join(f"{v:.17g}" for v in (*t, *q))
+            lines.append(f"EDGE_SE3:QUAT {i} {j} {pose} {upper}")
+    graph = posefile.read(_write(tmp_path, "full.g2o", "\n".join(lines) + "\n"))
+    poses = posegraph.pose_graph(graph)
+    assert poses.solution.status == "converged"
+    expected = _dense_positions(graph, poses.rotation)
+    assert np.max(np.abs(poses.position - expected)) < 1e-9 * np.abs(expected).max()
+
+
+def test_solve_writes_every_pose_of_a_pose_graph_file(tmp_path, capsys):
+    from relest_opt.cli.app import main
+
+    text, theta = _loop_2d(30, turns=1, rng=np.random.default_rng(5))
+    path = _write(tmp_path, "loop.g2o", text)
+    out = tmp_path / "poses.csv"
+    assert main(["solve", "--measurements", str(path), "--solver", "sparse-direct",
+                 "--output", str(out)]) == 0  # fmt: skip
+    assert "orientations  converged" in capsys.readouterr().out
+    table = np.loadtxt(out, delimiter=",", skiprows=1)
+    assert out.read_text().startswith("node,x,y,heading\n") and table.shape == (30, 4)
+    expected = np.stack([np.cos(theta), np.sin(theta)], 1) * 10  # the loop, pose 0 at origin
+    expected = expected - expected[0]
+    assert np.max(np.abs(table[:, 1:3] - expected)) < 1e-9  # noise-free: the truth exactly
+    # a solver that cannot take coupled states: one line naming those that can, exit 2
+    assert main(["solve", "--measurements", str(path), "--solver", "cg"]) == 2
+    assert "sparse-direct" in capsys.readouterr().err
+
+
+def test_the_pose_graph_measurement_and_its_report(tmp_path):
+    pytest.importorskip("gtsam", reason="the gtsam extra is not installed")
+    from relest_opt.bench.measures import Drawn
+    from relest_opt.bench.measures.posegraph import pose_graph
+    from relest_opt.core.record import Record
+    from relest_opt.reports import pose_graphs
+
+    infos = []
+    for name in ("pose2example", "pose3example-grid"):
+        info = pose_graph(Drawn(f"dataset:{name}", 0, {}), None, {"timing_repeats": 1}, None).info
+        assert info["positions_status"] == "converged"
+        # LM from either start reaches the same optimum; ours starts at a finite cost above it
+        assert info["ours"]["final_cost"] == pytest.approx(info["gtsam"]["final_cost"], rel=1e-6)
+        assert info["ours"]["initial_cost"] >= info["ours"]["final_cost"] * (1 - 1e-9)
+        assert info["ours"]["position_max"] < 0.2  # the files' poses are about 1 apart
+        infos.append({**info, "measure": "pose-graph"})
+    records = [Record(solver="", status="measured", info=info) for info in infos]
+    written = pose_graphs.write(tmp_path, records, "relest-opt pose-graphs")
+    readme = written[0].read_text()
+    assert "| pose2example | 2 | 11 | 12 |" in readme and "| pose3example-grid | 3 | 27 |" in readme
+    assert (tmp_path / "results.csv").read_text().count("\n") == 3

@@ -289,12 +289,15 @@ def test_states_are_printed_with_every_digit(capsys):
 
 
 def test_a_pose_graph_without_headings_is_solved_with_frame_local(tmp_path, capsys):
-    """The error for a pose with no VERTEX line suggested frame='local', which the command
-    line could not pass; --frame local takes it."""
+    """One coordinate of a pose graph needs the file's headings; the error for a pose with no
+    VERTEX line suggests --frame local, which takes it. Without --coordinate the pose graph is
+    estimated whole and needs no VERTEX line (tests/test_posegraph.py)."""
     path = tmp_path / "p.g2o"
     path.write_text("EDGE_SE2 0 1 1.0 0 0 1 0 0 1 0 1\nEDGE_SE2 1 2 2.0 0 0 1 0 0 1 0 1\n")
-    assert main(["solve", "--measurements", str(path), "--solver", "auto"]) == 2
+    assert main(["solve", "--measurements", str(path), "--solver", "auto", "--coordinate",
+                 "x"]) == 2  # fmt: skip
     assert "--frame local" in capsys.readouterr().err
+    assert main(["solve", "--measurements", str(path), "--solver", "auto"]) == 0
     argv = ["solve", "--measurements", str(path), "--solver", "auto", "--frame", "local"]
     assert main([*argv, "--states"]) == 0
     out = capsys.readouterr().out

@@ -36,18 +36,27 @@ def source(parser: argparse.ArgumentParser, *, required: bool = True, **graph: A
     group.add_argument(
         "--measurements",
         metavar="FILE",
-        help="your measurements: CSV with header i,j,value[,weight], or a 2-D pose graph "
-        "(.g2o: VERTEX_SE2/EDGE_SE2, .graph: TORO VERTEX2/EDGE2)",
+        help="your measurements: CSV with header i,j,value[,weight], or a 2-D or 3-D pose "
+        "graph (g2o: EDGE_SE2, EDGE_SE3:QUAT; TORO: EDGE2, EDGE3; city10000)",
     )
     group.add_argument("--dataset", metavar="NAME", help="a shipped data set (relest-opt datasets)")
     parser.add_argument(
-        "--format", choices=("csv", "g2o", "toro"), help="file format (default: guessed)"
+        "--format",
+        choices=("csv", "g2o", "toro", "city10000"),
+        help="file format (default: guessed)",
+    )
+    parser.add_argument(
+        "--order",
+        choices=("g2o", "toro"),
+        help="pose graphs: the information's order on TORO EDGE2 lines (default: toro for "
+        ".graph/.toro files, g2o otherwise, as GTSAM's readG2o)",
     )
     parser.add_argument(
         "--coordinate",
         choices=("x", "y"),
-        default="x",
-        help="pose graphs: the translation coordinate to estimate (default x)",
+        help="2-D pose graphs: estimate one translation coordinate as a scalar problem, the "
+        "file's headings taken as known (default: every pose, orientations first, then the "
+        "positions with their full information)",
     )
     parser.add_argument(
         "--frame",

@@ -75,14 +75,30 @@ def read(path: str, args: argparse.Namespace) -> Problem:
     from relest_opt.core.problem import Problem
 
     frame = getattr(args, "frame", "world")
-    problem = Problem.read(path, format=args.format, coordinate=args.coordinate, frame=frame)
+    coordinate = getattr(args, "coordinate", None) or "x"
+    problem = Problem.read(path, format=args.format, coordinate=coordinate, frame=frame)
     return anchored(problem, args)
+
+
+def whole_pose_graph(args: argparse.Namespace) -> bool:
+    """Whether ``--measurements`` is a pose graph to estimate whole (every pose): a pose-graph
+    file without ``--coordinate`` (or ``--frame local``, which only one coordinate takes)."""
+    from relest_opt.core.files import guess_format
+
+    if not getattr(args, "measurements", None) or getattr(args, "coordinate", None):
+        return False
+    if getattr(args, "frame", "world") == "local":
+        return False
+    return (args.format or guess_format(Path(args.measurements))) != "csv"
 
 
 def dataset(args: argparse.Namespace) -> Problem:
     from relest_opt import datasets
 
-    problem = datasets.load(args.dataset, coordinate=args.coordinate, seed=args.seed)
+    options = {"seed": args.seed}
+    if getattr(args, "coordinate", None):
+        options["coordinate"] = args.coordinate
+    problem = datasets.load(args.dataset, **options)
     return anchored(problem, args)
 
 
@@ -194,6 +210,23 @@ def write_estimate(path: Path, problem: Problem, x: Any) -> None:
         return
     header = ["node", *(f"estimate_{'xyz'[k]}" for k in range(x.shape[1]))]
     rows = ([node, *map(repr, map(float, row))] for node, row in zip(problem.nodes, x, strict=True))
+    write_rows(path, header, rows)
+
+
+def write_poses(path: Path, poses: Any) -> None:
+    """Pose rows of a :class:`relest_opt.posegraph.Poses`: ``node,x,y,heading`` (2-D) or
+    ``node,x,y,z,qx,qy,qz,qw`` (3-D), every digit; written whole or not at all."""
+    import numpy as np
+
+    if poses.graph.dim == 2:
+        header = ["node", "x", "y", "heading"]
+        table = np.column_stack([poses.position, poses.heading])
+    else:
+        header = ["node", "x", "y", "z", "qx", "qy", "qz", "qw"]
+        table = np.column_stack([poses.position, poses.quaternion])
+    rows = (
+        [node, *map(repr, map(float, row))] for node, row in zip(poses.nodes, table, strict=True)
+    )
     write_rows(path, header, rows)
 
 

@@ -13,6 +13,7 @@ HELP = "solve one problem (simulated, a file or a data set) with one solver"
 EXAMPLES = (
     "relest-opt solve --graph grid:30:30 --solver sigma-eta -o max_iter=5000",
     "relest-opt solve --measurements meas.csv --solver auto --output est.csv",
+    "relest-opt solve --measurements w100.graph --solver sparse-direct --output poses.csv",
 )
 # the Record fields of the table (the whole Record with --json)
 FIELDS = (
@@ -50,6 +51,8 @@ def run(args: argparse.Namespace) -> int:
     from relest_opt.kit.tables import format_table
 
     helpers.check_output(args)
+    if helpers.whole_pose_graph(args):
+        return _poses(args)
     problem = helpers.problem_from(args, args.solver)
     options = helpers.options_by_solver(args.option, [args.solver])[args.solver]
     tier = get_solver(args.solver).tier_options(args.accuracy)
@@ -69,6 +72,50 @@ def run(args: argparse.Namespace) -> int:
         rows = [[node, _exact(x)] for node, x in problem.states_by_label(sol.x).items()]
         print(format_table(["node", "x"], rows))  # every digit: a table is read back too
     return code
+
+
+def _poses(args: argparse.Namespace) -> int:
+    """A pose graph estimated whole (:func:`relest_opt.posegraph.pose_graph`): a row per
+    stage, ``--output`` pose rows (``node,x,y,heading`` in 2-D, ``node,x,y,z,qx,qy,qz,qw`` in
+    3-D); exit 1 unless both stages converged."""
+    from relest_opt import posegraph
+    from relest_opt.core.record import Record
+    from relest_opt.kit.tables import format_table
+
+    if args.anchor:
+        raise helpers.UsageError("--anchor: a pose graph is estimated with its first pose at "
+                                 "the origin; give --coordinate for a scalar problem")  # fmt: skip
+    poses = posegraph.pose_graph(
+        args.measurements, solver=args.solver, format=args.format, order=args.order
+    )
+    stages = {"orientations": poses.orientations.solution, "positions": poses.solution}
+    converged = all(s is None or s.converged for s in stages.values())
+    if args.output:
+        helpers.write_poses(Path(args.output), poses)
+    graph = poses.graph
+    if args.json:
+        records = {
+            name: Record.from_solution(s).as_dict() for name, s in stages.items() if s is not None
+        }
+        helpers.print_json(
+            {"poses": graph.n, "edges": graph.m, "dim": graph.dim, **records,
+             "seconds": poses.seconds, "origin": graph.origin}
+        )  # fmt: skip
+        return 0 if converged else 1
+    print(
+        f"{args.measurements}: {graph.dim}-D pose graph, {graph.n} poses, {graph.m} edges "
+        f"({graph.origin['format']}; information {graph.origin['information']})"
+    )
+    rows = []
+    for name, s in stages.items():
+        if s is None:  # 3-D rotations: one projected linear solve, not a judged problem
+            rows.append([name, "chordal, projected", "-", "-", f"{poses.seconds[name]:.3f}"])
+            continue
+        bound = getattr(s.error_bound, "value", s.error_bound)
+        rows.append([name, s.status, f"{s.residual:.3g}", f"{bound:.3g}" if bound is not None
+                     else "-", f"{poses.seconds[name]:.3f}"])  # fmt: skip
+    print(format_table(["stage", "status", "residual", "error bound", "seconds"], rows))
+    return 0 if converged else 1
 
 
 def _exact(x: object) -> str:

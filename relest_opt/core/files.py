@@ -89,7 +89,7 @@ def parse(
         raise InvalidProblem(f"coordinate must be 'x' or 'y', got {coordinate!r}")
     if frame not in ("world", "local"):
         raise InvalidProblem(f"frame must be 'world' or 'local', got {frame!r}")
-    kind = format or _guess(path)
+    kind = format or guess_format(path)
     if kind not in FORMATS:
         raise InvalidProblem(f"format must be one of {', '.join(FORMATS)}, got {kind!r}")
     if kind == "csv":
@@ -97,16 +97,19 @@ def parse(
     return _read_pose_graph(path, kind, coordinate, frame)
 
 
-def _guess(path: Path) -> str:
+def guess_format(path: Path) -> str:
+    """A file's format from its suffix, or its first line: ``csv``, ``g2o`` or ``toro``
+    (a pose-graph line of any dimension: :mod:`relest_opt.core.posefile`'s tags)."""
+    from relest_opt.core.posefile import EDGES, VERTICES
+
     suffix = path.suffix.lower()
     if suffix in (".csv", ".g2o", ".toro"):
         return suffix[1:]
     if suffix == ".graph":
         return "toro"
     for _, tokens in _lines(path):
-        if tokens[0] in POSE_VERTICES or tokens[0] in POSE_EDGES:
-            return POSE_EDGES.get(tokens[0]) or POSE_VERTICES[tokens[0]]
-        return "csv"
+        kind = VERTICES.get(tokens[0]) or EDGES.get(tokens[0])
+        return "csv" if kind is None else kind[0]
     raise InvalidProblem(f"{path} is empty: no measurements")
 
 
@@ -257,7 +260,10 @@ def _read_pose_graph(path: Path, kind: str, coordinate: str, frame: str) -> Meas
                 (line, i, j, numbers[0], numbers[1], _translation_information(tag, numbers[3:]))
             )
     if not edges:
-        raise InvalidProblem(f"{path} has no EDGE_SE2 or EDGE2 lines: no measurements")
+        raise InvalidProblem(
+            f"{path} has no EDGE_SE2 or EDGE2 lines: no measurements of one 2-D coordinate "
+            "(a 3-D pose graph is estimated whole: ro.pose_graph, or solve without --coordinate)"
+        )
     lines = np.array([e[0] for e in edges])
     first = np.array([e[1] for e in edges])
     second = np.array([e[2] for e in edges])

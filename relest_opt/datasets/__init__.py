@@ -93,8 +93,14 @@ def _positions(file: str) -> Callable[..., Problem]:
     chordal in 3-D), then each translation rotated into the world frame with its full
     information (:func:`relest_opt.posegraph.positions_problem`)."""
 
-    def load(*, seed: int | None = None) -> Problem:
+    def load(*, seed: int | None = None, coordinate: str | None = None) -> Problem:
         from relest_opt import posegraph
+
+        if coordinate is not None:
+            raise InvalidProblem(
+                f"{file} is read whole (every pose, orientations then positions): it has no "
+                "coordinate option; w100 and w10000 take one"
+            )
 
         graph = posegraph.read_pose_graph(_gtsam_file(file))
         found = posegraph.orientations(graph)

@@ -64,6 +64,7 @@ _PUBLIC = {
     "hodge_decomposition": "relest_opt.quality.diagnostics",
     "refresh_registry": "relest_opt.core.registry",
     "registry": "relest_opt.core.registry",
+    "pose_graph": "relest_opt.posegraph",
     "ring_closed_form": "relest_opt.core.spectral",
     "solve": "relest_opt.core.solve",
     "spectral_bounds": "relest_opt.core.spectral",
@@ -76,6 +77,7 @@ _MODULES = {
     "graphs": "relest_opt.graphs",
     "noise": "relest_opt.core.noise",
     "options": "relest_opt.core.options",
+    "posegraph": "relest_opt.posegraph",
 }
 _WINGS = (
     "bench",

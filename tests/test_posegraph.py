@@ -248,3 +248,21 @@ def test_the_pose_graph_measurement_and_its_report(tmp_path):
     readme = written[0].read_text()
     assert "| pose2example | 2 | 11 | 12 |" in readme and "| pose3example-grid | 3 | 27 |" in readme
     assert (tmp_path / "results.csv").read_text().count("\n") == 3
+
+
+def test_the_table_of_gtsams_files_in_the_docs_is_what_happens():
+    data = _data()
+    docs = Path(__file__).parents[1] / "docs" / "your-data.md"
+    rows = [line for line in docs.read_text().splitlines() if line.startswith("| `")]
+    assert len(rows) >= 30
+    for row in rows:
+        name, outcome = (cell.strip() for cell in row.strip("|").split("|")[:2])
+        path = data / name.strip("`")
+        if outcome.startswith("refused"):
+            with pytest.raises(InvalidProblem):
+                posefile.read(path)
+            continue
+        graph = posefile.read(path)
+        dim, poses, edges = outcome.removeprefix("read: ").split(", ")[:3]
+        assert (f"{graph.dim}-D", f"{graph.n} poses") == (dim, poses), name
+        assert edges.split(" (")[0] == f"{graph.m} edges", name

@@ -587,9 +587,6 @@ def _measured(task: Task, problem: Any, solver: Any) -> Any:
     return MEASURES[task.measure](problem, solver, task.options, reference)
 
 
-DATASET_PREFIX = "dataset:"
-
-
 def _measure_of(task: Task) -> Any:
     """The :class:`~relest_opt.bench.measures.Measure` a task asks for, or None (a plain
     timed solve): it says whether the run builds its problem here and its networkx graph."""
@@ -623,6 +620,7 @@ def build_problem(
     import relest_opt as ro
     from relest_opt import datasets
     from relest_opt.core.noise import Gaussian, parse_noise
+    from relest_opt.datasets import DATASET_PREFIX
     from relest_opt.graphs import from_spec, index_from_spec
     from relest_opt.graphs.specs import parse_options
 

@@ -472,8 +472,8 @@ def _check_problem(problem: Mapping[str, Any], spec: str, where: str) -> None:
     """A family's ``noise`` (a noise spec of ``Problem.simulate``; not for a data set, whose
     noise is its own), ``outliers`` (a fraction in [0, 1)) and ``outlier_sds`` (S of the
     gross errors U(-S, S) in standard deviations of the noise, > 0)."""
-    from relest_opt.bench.runner import DATASET_PREFIX
     from relest_opt.core.noise import parse_noise
+    from relest_opt.datasets import DATASET_PREFIX
 
     if "noise" in problem:
         if spec.startswith(DATASET_PREFIX):
@@ -497,7 +497,7 @@ def _check_spec(spec: str, where: str, build: bool = False) -> None:
     """Every expanded spec must parse; the smallest size of each family is also built (it is
     cheap, and catches arguments of the wrong kind that only the builder can judge)."""
     from relest_opt import datasets
-    from relest_opt.bench.runner import DATASET_PREFIX
+    from relest_opt.datasets import DATASET_PREFIX
     from relest_opt.graphs import index_from_spec, parse_spec
     from relest_opt.graphs.specs import parse_options
 

@@ -52,9 +52,24 @@ import numpy as np
 from relest_opt.core.errors import CannotWrite, InvalidProblem
 
 CSV_COLUMNS = ("i", "j", "value")
-POSE_VERTICES = {"VERTEX_SE2": "g2o", "VERTEX2": "toro"}
-POSE_EDGES = {"EDGE_SE2": "g2o", "EDGE2": "toro"}
 FORMATS = ("csv", "g2o", "toro")
+# every pose-graph line tag -> (format, dimension, numbers after the tag); read whole by
+# relest_opt.core.posefile, the 2-D ones also one coordinate at a time here
+POSE_VERTEX_TAGS = {
+    "VERTEX_SE2": ("g2o", 2, 4),
+    "VERTEX_SE3:QUAT": ("g2o", 3, 8),
+    "VERTEX2": ("toro", 2, 4),
+    "VERTEX3": ("toro", 3, 7),
+}
+POSE_EDGE_TAGS = {
+    "EDGE_SE2": ("g2o", 2, 11),
+    "EDGE_SE3:QUAT": ("g2o", 3, 30),
+    "EDGE2": ("toro", 2, 11),
+    "EDGE3": ("toro", 3, 29),
+}
+# the 2-D tags, read here one coordinate at a time -> their format
+POSE_VERTICES = {tag: kind[0] for tag, kind in POSE_VERTEX_TAGS.items() if kind[1] == 2}
+POSE_EDGES = {tag: kind[0] for tag, kind in POSE_EDGE_TAGS.items() if kind[1] == 2}
 NON_FINITE = re.compile(r"[+-]?(?:inf|infinity|nan)", re.ASCII | re.IGNORECASE)
 # a pose id: ASCII digits only (int() also takes 1_000 and other scripts' digits), so a file
 # reads as the numbers it shows
@@ -99,16 +114,14 @@ def parse(
 
 def guess_format(path: Path) -> str:
     """A file's format from its suffix, or its first line: ``csv``, ``g2o`` or ``toro``
-    (a pose-graph line of any dimension: :mod:`relest_opt.core.posefile`'s tags)."""
-    from relest_opt.core.posefile import EDGES, VERTICES
-
+    (a pose-graph line of any dimension)."""
     suffix = path.suffix.lower()
     if suffix in (".csv", ".g2o", ".toro"):
         return suffix[1:]
     if suffix == ".graph":
         return "toro"
     for _, tokens in _lines(path):
-        kind = VERTICES.get(tokens[0]) or EDGES.get(tokens[0])
+        kind = POSE_VERTEX_TAGS.get(tokens[0]) or POSE_EDGE_TAGS.get(tokens[0])
         return "csv" if kind is None else kind[0]
     raise InvalidProblem(f"{path} is empty: no measurements")
 

@@ -44,21 +44,10 @@ from typing import Any
 import numpy as np
 
 from relest_opt.core.errors import InvalidProblem
+from relest_opt.core.files import POSE_EDGE_TAGS as EDGES
+from relest_opt.core.files import POSE_VERTEX_TAGS as VERTICES
 from relest_opt.core.files import _exactly, _lines, _number, _pose_id
 
-# tag -> (family, dimension, numbers after the tag)
-VERTICES = {
-    "VERTEX_SE2": ("g2o", 2, 4),
-    "VERTEX_SE3:QUAT": ("g2o", 3, 8),
-    "VERTEX2": ("toro", 2, 4),
-    "VERTEX3": ("toro", 3, 7),
-}
-EDGES = {
-    "EDGE_SE2": ("g2o", 2, 11),
-    "EDGE_SE3:QUAT": ("g2o", 3, 30),
-    "EDGE2": ("toro", 2, 11),
-    "EDGE3": ("toro", 3, 29),
-}
 FORMATS = ("g2o", "toro", "city10000")
 ORDERS = ("g2o", "toro")
 CITY_INFORMATION = np.diag([30.0**2, 30.0**2, 100.0**2])  # GTSAM's ISAM2 City10000 example

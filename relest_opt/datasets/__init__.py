@@ -49,6 +49,7 @@ if TYPE_CHECKING:
     from relest_opt.core.posefile import PoseGraph
 
 NOISE_FRACTION = 0.01
+DATASET_PREFIX = "dataset:"  # a sweep's graph spec that names a data set: dataset:NAME[:k=v]
 
 
 class DatasetUnavailable(RelestError):

@@ -38,7 +38,7 @@ def pose_graph(
     import gtsam
 
     from relest_opt import datasets, posegraph
-    from relest_opt.bench.runner import DATASET_PREFIX
+    from relest_opt.datasets import DATASET_PREFIX
 
     settings = POSE_GRAPH.merge(options)
     spec = str(problem.spec)

@@ -15,8 +15,15 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from relest_opt.bench.measures.posegraph import PRIOR_SIGMA
 from relest_opt.core.record import Record
-from relest_opt.reports.common import describe_machines, provenance, write_csv, write_readme
+from relest_opt.reports.common import (
+    describe_machines,
+    provenance,
+    pyplot,
+    write_csv,
+    write_readme,
+)
 
 SWEEP = "pose-graphs"
 
@@ -71,8 +78,12 @@ def write(out: Path, records: Sequence[Record], command: str) -> list[Path]:
         "translation's full information rotated into the world frame) and GTSAM's "
         "initialiser (`gtsam.lago.initialize` in 2-D, `gtsam.InitializePose3.initialize` "
         "in 3-D), each timed three times in that one process (median), then GTSAM's "
-        "Levenberg-Marquardt on Pose2/Pose3 from each estimate. Both sides hold the first "
-        "pose at the identity (GTSAM through a prior of sigma 1e-8).",
+        "Levenberg-Marquardt on Pose2/Pose3 from each estimate. Both sides read the file "
+        "with relest-opt's reader (GTSAM's factors are built from it, each edge with its "
+        "full information; GTSAM's own reader is timed apart, where it takes the file) and "
+        f"hold the first pose at the identity (GTSAM through a prior of sigma {PRIOR_SIGMA:g}).",
+        "",
+        *_findings(table, compared),
         "",
         "## Machines and versions",
         "",
@@ -83,7 +94,7 @@ def write(out: Path, records: Sequence[Record], command: str) -> list[Path]:
         "",
         "Seconds; reading the file apart (relest-opt's reader is Python, GTSAM's `readG2o` C++).",
         "",
-        "| data set | d | poses | edges | relest-opt | GTSAM | GTSAM / relest-opt | read: "
+        "| data set | d | poses | edges | relest-opt | GTSAM | GTSAM's time / relest-opt's | read: "
         "relest-opt | read: GTSAM |",
         "|---|---|---|---|---|---|---|---|---|",
     ]
@@ -98,7 +109,7 @@ def write(out: Path, records: Sequence[Record], command: str) -> list[Path]:
         "",
         "## Cost and Levenberg-Marquardt from each estimate",
         "",
-        "The nonlinear cost (GTSAM's `graph.error`, on GTSAM's reading of the file) at each "
+        "The nonlinear cost (GTSAM's `graph.error` of the pose graph's between factors) at each "
         "initial estimate, LM's iterations from it and the cost it reaches. The optimum is "
         "LM's lower final cost of the two.",
         "",
@@ -154,4 +165,53 @@ def write(out: Path, records: Sequence[Record], command: str) -> list[Path]:
         ),
         "",
     ]
-    return write_readme(out, lines, [])
+    return write_readme(out, lines, [_cost_figure(compared, out / "initial-cost.png")])
+
+
+def _findings(table: Sequence[dict[str, Any]], compared: Sequence[dict[str, Any]]) -> list[str]:
+    """The report's headline, from its rows."""
+    timed = [row for row in table if row.get("gtsam_s") and row.get("ours_s")]
+    faster = [row for row in timed if row["ours_s"] < row["gtsam_s"]]
+    closer = [row for row in compared if row["ours_initial_cost"] < row["gtsam_initial_cost"]]
+    fewer = [row for row in compared if row["ours_lm_iterations"] <= row["gtsam_lm_iterations"]]
+    smallest = min((row["n"] for row in faster), default=None)
+    return [
+        "Findings (from the tables below):",
+        "",
+        f"- relest-opt's pipeline is faster than GTSAM's initialiser on {len(faster)} of "
+        f"{len(timed)} data sets"
+        + (f" (every one from {smallest} poses up)" if smallest is not None
+           and all(row["ours_s"] < row["gtsam_s"] for row in timed if row["n"] >= smallest)
+           else "")
+        + "; below that its fixed cost (two problems built and judged by the core) is "
+        "tens of milliseconds.",
+        f"- Its estimate has the lower nonlinear cost on {len(closer)} of {len(compared)}, and "
+        f"LM from it takes no more iterations than from GTSAM's on {len(fewer)} of "
+        f"{len(compared)}.",
+        "",
+    ]  # fmt: skip
+
+
+def _cost_figure(compared: Sequence[dict[str, Any]], path: Path) -> Path:
+    """One question: which initial estimate starts closer to LM's optimum, in cost?"""
+    plt = pyplot()
+    names = [row["dataset"] for row in compared]
+    fig, ax = plt.subplots(figsize=(8, 4))
+    x = range(len(names))
+    for shift, side, label, colour in ((-0.2, "ours", "relest-opt", "tab:blue"),
+                                       (0.2, "gtsam", "GTSAM", "tab:orange")):  # fmt: skip
+        excess = [
+            max(row[f"{side}_initial_cost"] / row[f"{side}_final_cost"] - 1, 1e-16)
+            if row[f"{side}_final_cost"] > 0 else 1e-16
+            for row in compared
+        ]  # fmt: skip
+        ax.bar([i + shift for i in x], excess, width=0.4, label=label, color=colour)
+    ax.set_yscale("log")
+    ax.set_xticks(list(x), names, rotation=30, ha="right")
+    ax.set_ylabel("initial cost / LM's final cost - 1")
+    ax.set_title("How far each initialiser starts from LM's optimum (lower is closer)")
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path

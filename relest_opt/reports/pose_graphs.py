@@ -193,23 +193,24 @@ def _findings(table: Sequence[dict[str, Any]], compared: Sequence[dict[str, Any]
 
 
 def _cost_figure(compared: Sequence[dict[str, Any]], path: Path) -> Path:
-    """One question: which initial estimate starts closer to LM's optimum, in cost?"""
+    """One question: which initial estimate starts closer to LM's optimum, in cost? (Data
+    sets that LM fits exactly, a tree's, have no optimum to be closer to: left out.)"""
     plt = pyplot()
-    names = [row["dataset"] for row in compared]
+    shown = [r for r in compared if min(r["ours_final_cost"], r["gtsam_final_cost"]) > 1e-9]
     fig, ax = plt.subplots(figsize=(8, 4))
-    x = range(len(names))
+    x = range(len(shown))
     for shift, side, label, colour in ((-0.2, "ours", "relest-opt", "tab:blue"),
                                        (0.2, "gtsam", "GTSAM", "tab:orange")):  # fmt: skip
         excess = [
-            max(row[f"{side}_initial_cost"] / row[f"{side}_final_cost"] - 1, 1e-16)
-            if row[f"{side}_final_cost"] > 0 else 1e-16
-            for row in compared
+            max(r[f"{side}_initial_cost"] / min(r["ours_final_cost"], r["gtsam_final_cost"])
+                - 1, 1e-16)
+            for r in shown
         ]  # fmt: skip
         ax.bar([i + shift for i in x], excess, width=0.4, label=label, color=colour)
     ax.set_yscale("log")
-    ax.set_xticks(list(x), names, rotation=30, ha="right")
-    ax.set_ylabel("initial cost / LM's final cost - 1")
-    ax.set_title("How far each initialiser starts from LM's optimum (lower is closer)")
+    ax.set_xticks(list(x), [r["dataset"] for r in shown], rotation=30, ha="right")
+    ax.set_ylabel("initial cost / optimum's cost - 1")
+    ax.set_title("How far each initial estimate starts from LM's optimum (lower is closer)")
     ax.legend()
     fig.tight_layout()
     fig.savefig(path, dpi=110)

@@ -52,9 +52,24 @@ import numpy as np
 from relest_opt.core.errors import CannotWrite, InvalidProblem
 
 CSV_COLUMNS = ("i", "j", "value")
-POSE_VERTICES = {"VERTEX_SE2": "g2o", "VERTEX2": "toro"}
-POSE_EDGES = {"EDGE_SE2": "g2o", "EDGE2": "toro"}
 FORMATS = ("csv", "g2o", "toro")
+# every pose-graph line tag -> (format, dimension, numbers after the tag); read whole by
+# relest_opt.core.posefile, the 2-D ones also one coordinate at a time here
+POSE_VERTEX_TAGS = {
+    "VERTEX_SE2": ("g2o", 2, 4),
+    "VERTEX_SE3:QUAT": ("g2o", 3, 8),
+    "VERTEX2": ("toro", 2, 4),
+    "VERTEX3": ("toro", 3, 7),
+}
+POSE_EDGE_TAGS = {
+    "EDGE_SE2": ("g2o", 2, 11),
+    "EDGE_SE3:QUAT": ("g2o", 3, 30),
+    "EDGE2": ("toro", 2, 11),
+    "EDGE3": ("toro", 3, 29),
+}
+# the 2-D tags, read here one coordinate at a time -> their format
+POSE_VERTICES = {tag: kind[0] for tag, kind in POSE_VERTEX_TAGS.items() if kind[1] == 2}
+POSE_EDGES = {tag: kind[0] for tag, kind in POSE_EDGE_TAGS.items() if kind[1] == 2}
 NON_FINITE = re.compile(r"[+-]?(?:inf|infinity|nan)", re.ASCII | re.IGNORECASE)
 # a pose id: ASCII digits only (int() also takes 1_000 and other scripts' digits), so a file
 # reads as the numbers it shows
@@ -89,7 +104,7 @@ def parse(
         raise InvalidProblem(f"coordinate must be 'x' or 'y', got {coordinate!r}")
     if frame not in ("world", "local"):
         raise InvalidProblem(f"frame must be 'world' or 'local', got {frame!r}")
-    kind = format or _guess(path)
+    kind = format or guess_format(path)
     if kind not in FORMATS:
         raise InvalidProblem(f"format must be one of {', '.join(FORMATS)}, got {kind!r}")
     if kind == "csv":
@@ -97,16 +112,17 @@ def parse(
     return _read_pose_graph(path, kind, coordinate, frame)
 
 
-def _guess(path: Path) -> str:
+def guess_format(path: Path) -> str:
+    """A file's format from its suffix, or its first line: ``csv``, ``g2o`` or ``toro``
+    (a pose-graph line of any dimension)."""
     suffix = path.suffix.lower()
     if suffix in (".csv", ".g2o", ".toro"):
         return suffix[1:]
     if suffix == ".graph":
         return "toro"
     for _, tokens in _lines(path):
-        if tokens[0] in POSE_VERTICES or tokens[0] in POSE_EDGES:
-            return POSE_EDGES.get(tokens[0]) or POSE_VERTICES[tokens[0]]
-        return "csv"
+        kind = POSE_VERTEX_TAGS.get(tokens[0]) or POSE_EDGE_TAGS.get(tokens[0])
+        return "csv" if kind is None else kind[0]
     raise InvalidProblem(f"{path} is empty: no measurements")
 
 
@@ -257,7 +273,10 @@ def _read_pose_graph(path: Path, kind: str, coordinate: str, frame: str) -> Meas
                 (line, i, j, numbers[0], numbers[1], _translation_information(tag, numbers[3:]))
             )
     if not edges:
-        raise InvalidProblem(f"{path} has no EDGE_SE2 or EDGE2 lines: no measurements")
+        raise InvalidProblem(
+            f"{path} has no EDGE_SE2 or EDGE2 lines: no measurements of one 2-D coordinate "
+            "(a 3-D pose graph is estimated whole: ro.pose_graph, or solve without --coordinate)"
+        )
     lines = np.array([e[0] for e in edges])
     first = np.array([e[1] for e in edges])
     second = np.array([e[2] for e in edges])

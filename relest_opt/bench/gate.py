@@ -34,6 +34,7 @@ import statistics
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
+from relest_opt.bench.intervals import repeat_times
 from relest_opt.core.record import Record
 
 SLOWER = 1.5
@@ -73,18 +74,8 @@ class Gate:
 
 def _time(record: Record) -> float | None:
     """Build + solve seconds: the fastest repeat's where the repeats were kept."""
-    times = _repeats(record)
+    times = repeat_times(record)
     return None if times is None else min(times)
-
-
-def _repeats(record: Record) -> list[float] | None:
-    """Each repeat's build + solve seconds (one value where only the medians were kept)."""
-    builds, solves = record.build_times, record.solve_times
-    if builds and solves and len(builds) == len(solves):
-        return [float(b + s) for b, s in zip(builds, solves, strict=True)]
-    if record.build_time is None or record.solve_time is None:
-        return None
-    return [float(record.build_time + record.solve_time)]
 
 
 def compare(
@@ -105,7 +96,7 @@ def compare(
     for new, old in pairs:
         if old is None or not (new.success and old.success):
             continue
-        t_new, t_old = _repeats(new), _repeats(old)
+        t_new, t_old = repeat_times(new), repeat_times(old)
         if t_new is None or t_old is None or max(min(t_new), min(t_old)) < FLOOR:
             continue
         now, then = [max(t, FLOOR) for t in t_new], [max(t, FLOOR) for t in t_old]

@@ -31,6 +31,7 @@ from typing import Any
 
 import numpy as np
 
+from relest_opt.bench.intervals import repeat_times
 from relest_opt.core.record import Record
 from relest_opt.reports.common import (
     describe_machines,
@@ -75,8 +76,7 @@ def graph_name(record: Record) -> str:
 
 def _seconds(record: Record) -> float:
     """Build and solve of one solve, the median over the run's solves."""
-    pairs = zip(record.build_times or [], record.solve_times or [], strict=True)
-    return statistics.median(b + s for b, s in pairs)
+    return statistics.median(repeat_times(record) or [float("nan")])
 
 
 def accuracy(records: Sequence[Record]) -> list[dict[str, Any]]:

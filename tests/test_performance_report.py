@@ -1,5 +1,6 @@
 """`relest-opt report`: a results store as Markdown and PNG."""
 
+import numpy as np
 import pytest
 
 from relest_opt.bench import executors
@@ -132,3 +133,47 @@ def test_the_build_solve_figure_draws_points_not_stacked_bars(tmp_path, monkeypa
     # rows from the top, the slowest in total first: a (3.02 s), then b (1.75 s)
     assert points == {((0.02, 0.0), (1.5, 1.0)), ((3.0, 0.0), (0.25, 1.0))}
     assert [t.get_text() for t in ax.get_yticklabels()] == ["a", "b"]  # c failed, d not at 400
+
+
+def _timed(label, seed, solves, n=100, success=True, status="converged"):
+    """A run of ``label`` on ``grid:{n}`` whose repeats took ``solves`` seconds (build 0)."""
+    from relest_opt.core.record import Record
+
+    return Record(
+        solver=label, family="grid", graph=f"grid:{n}", size=n, n=n, edges=2 * n, seed=seed,
+        success=success, status=status, build_time=0.0, solve_time=float(np.median(solves)),
+        build_times=[0.0] * len(solves), solve_times=list(solves), repeats=len(solves),
+    )  # fmt: skip
+
+
+def test_a_table_cell_is_the_median_over_seeds_and_repeats_with_its_interval():
+    """Issue 31, item 7: 2 seeds x 3 repeats = 6 values, whose 95% interval of the median
+    by order statistics is [smallest, largest] (coverage 62/64); 3 values have none."""
+    from relest_opt.reports.performance import _family_table
+
+    a = [_timed("a", 0, [0.11, 0.13, 0.12]), _timed("a", 1, [0.19, 0.14, 0.15])]
+    b = [_timed("b", 0, [0.5, 0.6, 0.7]), _timed("b", 1, [9.0] * 3, status="inaccurate",
+                                                  success=False)]  # fmt: skip
+    text = "\n".join(_family_table([*a, *b], "grid"))
+    values = [0.11, 0.13, 0.12, 0.19, 0.14, 0.15]
+    assert f"| `a` | {np.median(values):.3g} [{min(values):.3g}, {max(values):.3g}] |" in text
+    assert "| `b` | 0.6 (3 values); 1 of 2 inaccurate |" in text  # the failed seed left out
+    assert "each cell: 6 values (2 seeds x 3 repeats)" in text and "95%" in text
+    few = "\n".join(_family_table([_timed("c", 0, [0.3, 0.1, 0.2])], "grid"))
+    assert "| `c` | 0.2 |" in few and "medians alone" in few and "[" not in few.split("|")[-2]
+
+
+def test_the_time_figure_draws_the_intervals_as_error_bars(tmp_path, monkeypatch):
+    from relest_opt.reports import common
+
+    runs = [_timed("a", s, [1.0 + s, 1.5 + s, 2.0 + s], n=100) for s in (0, 1)]
+    runs += [_timed("a", 0, [4.0, 5.0], n=400)]  # 2 values: a median, no bar
+    figures = []
+    monkeypatch.setattr(common.pyplot(), "close", figures.append)
+    common.time_figure(runs, "grid", tmp_path / "t.png", "grid")
+    (ax,) = [a for a in figures[0].axes if a.get_visible()]
+    (bars,) = ax.containers  # one errorbar: at n=100 only
+    (segments,) = [c.get_segments() for c in bars.lines[2]]
+    assert [tuple(map(tuple, s)) for s in segments] == [((100.0, 1.0), (100.0, 3.0))]
+    line = ax.get_lines()[0]
+    assert list(line.get_xdata()) == [100, 400] and list(line.get_ydata()) == [2.0, 4.5]

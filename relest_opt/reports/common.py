@@ -4,12 +4,12 @@ first use) and the line that says which machines the records came from."""
 from __future__ import annotations
 
 import re
-import statistics
 from collections.abc import Iterable, Sequence
 from pathlib import Path
 from typing import Any
 
 from relest_opt.bench.environment import describe_machine, results_checksum
+from relest_opt.bench.intervals import CONFIDENCE, Interval, fewest_values, pooled
 from relest_opt.core.record import Record
 
 
@@ -134,14 +134,11 @@ def time_figure(records: Sequence[Record], family: str, path: Path, title: str) 
     each series its own colour, marker and line style, shared axes."""
     plt = pyplot()
     wins = [r for r in records if r.family == family and r.success]
-    series: dict[str, tuple[list[int], list[float]]] = {}
-    for label in dict.fromkeys(r.label for r in wins):
-        by_n: dict[int, list[float]] = {}
-        for r in wins:
-            if r.label == label:
-                by_n.setdefault(int(r.n), []).append(r.build_time + r.solve_time)
-        ns = sorted(by_n)
-        series[label] = (ns, [statistics.median(by_n[n]) for n in ns])
+    found = median_series(wins)
+    series = {
+        label: ([n for n, _ in points], [f.median for _, f in points])
+        for label, points in found.items()
+    }
     order = sorted(series, key=lambda label: (-series[label][0][-1], series[label][1][-1]))
     panels = [order[i : i + PANEL] for i in range(0, len(order), PANEL)] or [[]]
     columns = min(2, len(panels))
@@ -164,6 +161,20 @@ def time_figure(records: Sequence[Record], family: str, path: Path, title: str) 
                 marker=MARKERS[j % len(MARKERS)],
                 linestyle=LINESTYLES[j % len(LINESTYLES)],
             )
+            bars = [(n, f) for n, f in found[label] if f.low is not None]
+            if bars:  # the medians' 95% intervals, where there are enough values
+                ax.errorbar(
+                    [n for n, _ in bars],
+                    [f.median for _, f in bars],
+                    yerr=[
+                        [f.median - f.low for _, f in bars],
+                        [f.high - f.median for _, f in bars],
+                    ],
+                    fmt="none",
+                    ecolor=colours[j % len(colours)],
+                    capsize=2,
+                    linewidth=1,
+                )
         first, last = k * PANEL + 1, k * PANEL + len(labels)
         ranks = f"{first}-{last}" if last > first else f"{first}"
         ax.set_title(f"{title} (fastest at the largest n first: {ranks})", fontsize=10)
@@ -172,7 +183,27 @@ def time_figure(records: Sequence[Record], family: str, path: Path, title: str) 
         ax.set_xlabel("n (nodes)")
     for row in axes:
         row[0].set_ylabel("build + solve (s), successful runs")
-    fig.tight_layout()
+    fig.text(
+        0.5, 0.005, f"medians over seeds and repeats; bars: their {CONFIDENCE:.0%} "
+        f"confidence intervals (order statistics, at least {fewest_values()} values)",
+        ha="center", fontsize=7,
+    )  # fmt: skip
+    fig.tight_layout(rect=(0, 0.02, 1, 1))
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
+
+
+def median_series(runs: Sequence[Record]) -> dict[str, list[tuple[int, Interval]]]:
+    """``{label: [(n, median and interval of its runs at n), ...]}``, n ascending: each
+    label's build + solve time over its seeds and repeats (:mod:`relest_opt.bench.intervals`;
+    the caller picks the runs, e.g. the successful ones)."""
+    series: dict[str, list[tuple[int, Interval]]] = {}
+    for label in dict.fromkeys(r.label for r in runs):
+        by_n: dict[int, list[Record]] = {}
+        for r in runs:
+            if r.label == label and r.n is not None:
+                by_n.setdefault(int(r.n), []).append(r)
+        points = [(n, pooled(by_n[n])) for n in sorted(by_n)]
+        series[label] = [(n, f) for n, f in points if f is not None]
+    return series

@@ -57,12 +57,29 @@ VOLATILE = ("load_average", "commit")  # per run, reported apart by provenance()
 def describe_machines(records: Iterable[Record]) -> str:
     """Each distinct machine the records ran on, one description each, ``; ``-separated
     (the load average and commit are reported apart, by :func:`provenance`)."""
-    seen: dict[str, None] = {}
+    seen = [f"`{host}`: {description}" for host, description in by_machine(records)]
+    return "; ".join(seen) or "not recorded"
+
+
+def by_machine(records: Iterable[Record]) -> dict[tuple[str, str], list[Record]]:
+    """The records of each distinct machine, in the order first seen: ``{(host, its
+    description without load and commit): records}``; records that kept no machine are
+    left out. Two hosts are two machines, and so is one host whose CPU, memory, threads or
+    versions changed between runs."""
+    groups: dict[tuple[str, str], list[Record]] = {}
     for record in records:
         if record.machine:
-            steady = {k: v for k, v in record.machine.items() if k not in VOLATILE}
-            seen[f"`{record.host}`: {describe_machine(steady)}"] = None
-    return "; ".join(seen) or "not recorded"
+            groups.setdefault(machine_key(record), []).append(record)
+    return groups
+
+
+def machine_key(record: Record) -> tuple[str, str]:
+    """``(host, description)`` of the machine ``record`` ran on (:func:`by_machine`)."""
+    steady = {k: v for k, v in (record.machine or {}).items() if k not in VOLATILE}
+    try:
+        return str(record.host), describe_machine(steady)
+    except (KeyError, TypeError, AssertionError):  # a machine kept in part: its fields as kept
+        return str(record.host), ", ".join(f"{k} {v}" for k, v in sorted(steady.items()))
 
 
 def provenance(records: Sequence[Record]) -> list[str]:

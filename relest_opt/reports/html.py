@@ -6,7 +6,12 @@ Plotly's JavaScript is inlined once (no network at view time), then:
   residual, note), filtered as you type, by a few lines of plain JavaScript;
 - build + solve time against n, one figure per family, one trace per solver: click a legend
   entry to hide or show it, double-click to isolate it (plotly's legend);
-- the performance and data profiles of :mod:`relest_opt.reports.profiles`.
+- the performance and data profiles of :mod:`relest_opt.reports.profiles`;
+- the environment the runs recorded, one block per machine (:func:`environment`).
+
+The time figures draw each solver's median over the seeds and repeats at each n, with the
+median's 95% interval as error bars (:mod:`relest_opt.bench.intervals`; none where there
+are fewer than 6 values, which the hover text says).
 
 Unsuccessful runs are left out of the time figures (the table has them), so a diverged run
 cannot flatten the others.
@@ -18,15 +23,17 @@ import html
 import json
 from collections.abc import Iterable, Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from relest_opt.bench.environment import results_checksum
+from relest_opt.bench.intervals import CONFIDENCE, Interval
 from relest_opt.core.extras import need
 from relest_opt.core.files import write_whole
 from relest_opt.core.record import Record
 from relest_opt.reports import profiles
-from relest_opt.reports.common import describe_machines
+from relest_opt.reports.common import by_machine, describe_machines, median_series
 
 COLUMNS = (
     ("label", "solver"),
@@ -85,23 +92,11 @@ def write_html(records: Sequence[Record], path: Path, title: str = "Solver perfo
     for family in dict.fromkeys(r.family for r in records):
         figure = go.Figure()
         runs = [r for r in records if r.family == family and r.success]
-        for label in dict.fromkeys(r.label for r in runs):
-            points = sorted(
-                ((r.n, r.build_time + r.solve_time) for r in runs if r.label == label),
-                key=lambda p: p[0],
-            )
-            figure.add_trace(
-                go.Scatter(
-                    x=[p[0] for p in points],
-                    y=[p[1] for p in points],
-                    mode="lines+markers",
-                    name=label,
-                    line={"color": colour[label]},
-                    marker={"color": colour[label]},
-                )
-            )
+        for label, points in median_series(runs).items():
+            figure.add_trace(median_trace(go, [(n, f) for n, f in points], label, colour[label]))
         figure.update_layout(
-            title=f"{family}: build + solve time against n (successful runs)",
+            title=f"{family}: build + solve time against n (successful runs; medians over "
+            f"seeds and repeats, bars their {CONFIDENCE:.0%} intervals)",
             xaxis={"type": "log", "title": "n"},
             yaxis={"type": "log", "title": "seconds"},
             height=520,
@@ -130,6 +125,7 @@ def write_html(records: Sequence[Record], path: Path, title: str = "Solver perfo
             height=520,
         )
         parts += [f"<h2>{name}</h2>", _div(figure)]
+    parts += environment(records)
     parts.append("</body></html>")
     write_whole(path, lambda handle: handle.write("\n".join(parts)))
     return path
@@ -142,6 +138,106 @@ PALETTE = (
     "#EB663B", "#511CFB", "#00A08B", "#FB00D1", "#FC0080", "#B2828D", "#6C7C32", "#778AAE",
     "#862A16", "#A777F1", "#620042", "#1616A7", "#DA60CA", "#6C4516", "#0D2A63", "#AF0038",
 )  # fmt: skip
+
+
+def median_trace(
+    go: Any, points: Sequence[tuple[Any, Interval]], name: str, colour: str, **style: Any
+) -> Any:
+    """A plotly line through the medians of ``points`` (``(x, Interval)``), with their
+    intervals as error bars where there are enough values, and the count on hover."""
+    bars = [f.low is not None for _, f in points]
+    return go.Scatter(
+        x=[x for x, _ in points],
+        y=[f.median for _, f in points],
+        error_y={
+            "type": "data",
+            "symmetric": False,
+            "array": [f.high - f.median if f.high is not None else 0 for _, f in points],
+            "arrayminus": [f.median - f.low if f.low is not None else 0 for _, f in points],
+            "visible": any(bars),
+            "color": colour,
+            "thickness": 1,
+        },
+        text=[
+            f"{f.text()} s, {f.over()}" + ("" if bar else ": too few for an interval")
+            for (_, f), bar in zip(points, bars, strict=True)
+        ],
+        hovertemplate="%{x}: %{text}<extra>" + html.escape(name) + "</extra>",
+        mode="lines+markers",
+        name=name,
+        line={"color": colour, **style.pop("line", {})},
+        marker={"color": colour, **style.pop("marker", {})},
+        **style,
+    )
+
+
+def environment(records: Sequence[Record]) -> list[str]:
+    """The environment the records ran in, as they kept it (never this machine's): one
+    block per machine (:func:`relest_opt.reports.common.by_machine`) with its platform, CPU,
+    cores, memory, Python, BLAS/OpenMP thread settings, the threads each run was pinned to,
+    the commits and load averages of its runs, and every package version kept; all text
+    escaped."""
+    groups = by_machine(records)
+    parts = [
+        "<h2 id='environment'>Environment</h2>",
+        f"<p>As the runs recorded it, one block per machine ({len(groups)}); "
+        f"{sum(not r.machine for r in records)} run(s) kept no machine.</p>",
+    ]
+    for (host, _), runs in groups.items():
+        info = runs[0].machine or {}
+        threads = info.get("threads")
+        settings = (
+            ", ".join(f"{k}={v}" for k, v in sorted(threads.items())) or "not pinned"
+            if isinstance(threads, dict)
+            else "not recorded"
+        )
+        pinned = sorted({r.threads for r in runs if r.threads is not None})
+        commits: dict[str, int] = {}
+        for r in runs:
+            commit = str((r.machine or {}).get("commit") or "not recorded")
+            commits[commit] = commits.get(commit, 0) + 1
+        loads = [r.load_average[0] for r in runs if r.load_average]
+        finished = sorted(r.finished_at for r in runs if r.finished_at)
+        rows = [
+            ("runs", len(runs)),
+            ("platform", info.get("platform")),
+            ("CPU", info.get("cpu_model")),
+            ("architecture", info.get("machine")),
+            ("cores", info.get("cpus")),
+            ("memory (GiB)", info.get("memory_gib")),
+            ("Python", info.get("python")),
+            ("BLAS/OpenMP variables", settings),
+            ("threads per run", ", ".join(map(str, pinned)) or "not recorded"),
+            ("commits (runs)", ", ".join(f"{c} ({k})" for c, k in commits.items())),
+            (
+                "1-minute load at the runs' starts",
+                f"{min(loads):.2f}-{max(loads):.2f}" if loads else "not recorded",
+            ),
+            ("runs finished", f"{finished[0]} to {finished[-1]}" if finished else "not recorded"),
+        ]
+        versions = info.get("versions")
+        packages = sorted(versions.items()) if isinstance(versions, dict) else []
+        parts += [
+            f"<h3>{html.escape(host)}</h3>",
+            "<table class='environment'>"
+            + "".join(
+                f"<tr><th>{html.escape(k)}</th><td>{html.escape(_text(v))}</td></tr>"
+                for k, v in rows
+            )
+            + "</table>",
+            "<p>Package versions the runs kept:</p><table class='packages'>"
+            "<tr><th>package</th><th>version</th></tr>"
+            + "".join(
+                f"<tr><td>{html.escape(str(k))}</td><td>{html.escape(str(v))}</td></tr>"
+                for k, v in packages
+            )
+            + "</table>",
+        ]
+    return parts
+
+
+def _text(value: object) -> str:
+    return "not recorded" if value is None else str(value)
 
 
 def solver_colours(labels: Iterable[str]) -> dict[str, str]:

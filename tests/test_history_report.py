@@ -136,3 +136,17 @@ def test_bad_history_input_is_one_line_and_a_non_zero_exit(tmp_path, capsys):
         err = capsys.readouterr().err
         assert message in err and len(err.strip().splitlines()) == 1, err
     assert not (tmp_path / "absent.sqlite").exists()  # a missing store is not created
+
+
+def test_history_html_without_plotly_is_the_pip_line_before_anything_is_written(
+    tmp_path, capsys, monkeypatch
+):
+    import sys
+
+    new, old = _stores(tmp_path)
+    monkeypatch.setitem(sys.modules, "plotly", None)  # as if not installed
+    out = tmp_path / "h"
+    assert main(["report", "--history", new, old, "--out", str(out), "--html"]) == 2
+    err = capsys.readouterr().err
+    assert "pip install -e '.[html]'" in err and len(err.splitlines()) == 1
+    assert not out.exists()

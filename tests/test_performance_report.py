@@ -177,3 +177,20 @@ def test_the_time_figure_draws_the_intervals_as_error_bars(tmp_path, monkeypatch
     assert [tuple(map(tuple, s)) for s in segments] == [((100.0, 1.0), (100.0, 3.0))]
     line = ax.get_lines()[0]
     assert list(line.get_xdata()) == [100, 400] and list(line.get_ydata()) == [2.0, 4.5]
+
+
+def test_the_shared_family_tables_add_the_median_and_interval_of_several_runs():
+    """backends and frameworks: the first run as before, then over all successful runs."""
+    from relest_opt.reports.common import family_tables
+
+    runs = [_timed("a", 0, [0.11, 0.13, 0.12]), _timed("a", 1, [0.19, 0.14, 0.15])]
+    for r in runs:
+        r.agree, r.residual = True, 1e-10
+    text = "\n".join(family_tables(runs))
+    assert (
+        "| `a` | 0 + 0.12 s (build + solve over the successful runs: 0.135 [0.11, 0.19], "
+        "6 values (2 seeds x 3 repeats)), converged, res 1e-10 |" in text
+    )
+    one = _timed("b", 0, [0.5])
+    one.agree, one.residual = True, 1e-10
+    assert "| `b` | 0 + 0.5 s, converged, res 1e-10 |" in "\n".join(family_tables([one]))

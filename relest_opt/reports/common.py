@@ -107,7 +107,9 @@ def file_name(text: str) -> str:
 
 def family_tables(records: Sequence[Record], memory: bool = False) -> list[str]:
     """One Markdown table per graph family: a row per solver label, a column per size, each
-    cell the build + solve time and the core's status (``memory``: and the run's peak RSS)."""
+    cell the first run's build + solve time and the core's status (``memory``: and the run's
+    peak RSS); where the cell has several seeds or repeats, also the median of the successful
+    ones' build + solve with its interval (:mod:`relest_opt.bench.intervals`)."""
     lines: list[str] = []
     for family in dict.fromkeys(r.family for r in records):
         subset = [r for r in records if r.family == family]
@@ -134,8 +136,12 @@ def _cell(runs: Sequence[Record], memory: bool) -> str:
         return f"{run.status}" + (f" ({note})" if note else "")
     agree = {True: "", False: ", disagrees", None: ", unchecked (reference too slow)"}[run.agree]
     rss = f", {run.peak_rss_mib:.0f} MiB" if memory and run.peak_rss_mib else ""
+    found = pooled([r for r in runs if r.success])
+    total = ""  # several seeds or repeats: their median and its interval
+    if found is not None and found.count > 1:
+        total = f" (build + solve over the successful runs: {found.text()}, {found.over()})"
     return (
-        f"{run.build_time:.3g} + {run.solve_time:.3g} s, {run.status}{agree}, "
+        f"{run.build_time:.3g} + {run.solve_time:.3g} s{total}, {run.status}{agree}, "
         f"res {run.residual:.0e}{rss}"
     )
 

@@ -4,12 +4,12 @@ first use) and the line that says which machines the records came from."""
 from __future__ import annotations
 
 import re
-import statistics
 from collections.abc import Iterable, Sequence
 from pathlib import Path
 from typing import Any
 
 from relest_opt.bench.environment import describe_machine, results_checksum
+from relest_opt.bench.intervals import CONFIDENCE, Interval, fewest_values, pooled
 from relest_opt.core.record import Record
 
 
@@ -57,12 +57,29 @@ VOLATILE = ("load_average", "commit")  # per run, reported apart by provenance()
 def describe_machines(records: Iterable[Record]) -> str:
     """Each distinct machine the records ran on, one description each, ``; ``-separated
     (the load average and commit are reported apart, by :func:`provenance`)."""
-    seen: dict[str, None] = {}
+    seen = [f"`{host}`: {description}" for host, description in by_machine(records)]
+    return "; ".join(seen) or "not recorded"
+
+
+def by_machine(records: Iterable[Record]) -> dict[tuple[str, str], list[Record]]:
+    """The records of each distinct machine, in the order first seen: ``{(host, its
+    description without load and commit): records}``; records that kept no machine are
+    left out. Two hosts are two machines, and so is one host whose CPU, memory, threads or
+    versions changed between runs."""
+    groups: dict[tuple[str, str], list[Record]] = {}
     for record in records:
         if record.machine:
-            steady = {k: v for k, v in record.machine.items() if k not in VOLATILE}
-            seen[f"`{record.host}`: {describe_machine(steady)}"] = None
-    return "; ".join(seen) or "not recorded"
+            groups.setdefault(machine_key(record), []).append(record)
+    return groups
+
+
+def machine_key(record: Record) -> tuple[str, str]:
+    """``(host, description)`` of the machine ``record`` ran on (:func:`by_machine`)."""
+    steady = {k: v for k, v in (record.machine or {}).items() if k not in VOLATILE}
+    try:
+        return str(record.host), describe_machine(steady)
+    except (KeyError, TypeError, AssertionError):  # a machine kept in part: its fields as kept
+        return str(record.host), ", ".join(f"{k} {v}" for k, v in sorted(steady.items()))
 
 
 def provenance(records: Sequence[Record]) -> list[str]:
@@ -90,7 +107,9 @@ def file_name(text: str) -> str:
 
 def family_tables(records: Sequence[Record], memory: bool = False) -> list[str]:
     """One Markdown table per graph family: a row per solver label, a column per size, each
-    cell the build + solve time and the core's status (``memory``: and the run's peak RSS)."""
+    cell the first run's build + solve time and the core's status (``memory``: and the run's
+    peak RSS); where the cell has several seeds or repeats, also the median of the successful
+    ones' build + solve with its interval (:mod:`relest_opt.bench.intervals`)."""
     lines: list[str] = []
     for family in dict.fromkeys(r.family for r in records):
         subset = [r for r in records if r.family == family]
@@ -117,8 +136,12 @@ def _cell(runs: Sequence[Record], memory: bool) -> str:
         return f"{run.status}" + (f" ({note})" if note else "")
     agree = {True: "", False: ", disagrees", None: ", unchecked (reference too slow)"}[run.agree]
     rss = f", {run.peak_rss_mib:.0f} MiB" if memory and run.peak_rss_mib else ""
+    found = pooled([r for r in runs if r.success])
+    total = ""  # several seeds or repeats: their median and its interval
+    if found is not None and found.count > 1:
+        total = f" (build + solve over the successful runs: {found.text()}, {found.over()})"
     return (
-        f"{run.build_time:.3g} + {run.solve_time:.3g} s, {run.status}{agree}, "
+        f"{run.build_time:.3g} + {run.solve_time:.3g} s{total}, {run.status}{agree}, "
         f"res {run.residual:.0e}{rss}"
     )
 
@@ -134,14 +157,11 @@ def time_figure(records: Sequence[Record], family: str, path: Path, title: str) 
     each series its own colour, marker and line style, shared axes."""
     plt = pyplot()
     wins = [r for r in records if r.family == family and r.success]
-    series: dict[str, tuple[list[int], list[float]]] = {}
-    for label in dict.fromkeys(r.label for r in wins):
-        by_n: dict[int, list[float]] = {}
-        for r in wins:
-            if r.label == label:
-                by_n.setdefault(int(r.n), []).append(r.build_time + r.solve_time)
-        ns = sorted(by_n)
-        series[label] = (ns, [statistics.median(by_n[n]) for n in ns])
+    found = median_series(wins)
+    series = {
+        label: ([n for n, _ in points], [f.median for _, f in points])
+        for label, points in found.items()
+    }
     order = sorted(series, key=lambda label: (-series[label][0][-1], series[label][1][-1]))
     panels = [order[i : i + PANEL] for i in range(0, len(order), PANEL)] or [[]]
     columns = min(2, len(panels))
@@ -164,6 +184,20 @@ def time_figure(records: Sequence[Record], family: str, path: Path, title: str) 
                 marker=MARKERS[j % len(MARKERS)],
                 linestyle=LINESTYLES[j % len(LINESTYLES)],
             )
+            bars = [(n, f) for n, f in found[label] if f.low is not None]
+            if bars:  # the medians' 95% intervals, where there are enough values
+                ax.errorbar(
+                    [n for n, _ in bars],
+                    [f.median for _, f in bars],
+                    yerr=[
+                        [f.median - f.low for _, f in bars],
+                        [f.high - f.median for _, f in bars],
+                    ],
+                    fmt="none",
+                    ecolor=colours[j % len(colours)],
+                    capsize=2,
+                    linewidth=1,
+                )
         first, last = k * PANEL + 1, k * PANEL + len(labels)
         ranks = f"{first}-{last}" if last > first else f"{first}"
         ax.set_title(f"{title} (fastest at the largest n first: {ranks})", fontsize=10)
@@ -172,7 +206,27 @@ def time_figure(records: Sequence[Record], family: str, path: Path, title: str) 
         ax.set_xlabel("n (nodes)")
     for row in axes:
         row[0].set_ylabel("build + solve (s), successful runs")
-    fig.tight_layout()
+    fig.text(
+        0.5, 0.005, f"medians over seeds and repeats; bars: their {CONFIDENCE:.0%} "
+        f"confidence intervals (order statistics, at least {fewest_values()} values)",
+        ha="center", fontsize=7,
+    )  # fmt: skip
+    fig.tight_layout(rect=(0, 0.02, 1, 1))
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
+
+
+def median_series(runs: Sequence[Record]) -> dict[str, list[tuple[int, Interval]]]:
+    """``{label: [(n, median and interval of its runs at n), ...]}``, n ascending: each
+    label's build + solve time over its seeds and repeats (:mod:`relest_opt.bench.intervals`;
+    the caller picks the runs, e.g. the successful ones)."""
+    series: dict[str, list[tuple[int, Interval]]] = {}
+    for label in dict.fromkeys(r.label for r in runs):
+        by_n: dict[int, list[Record]] = {}
+        for r in runs:
+            if r.label == label and r.n is not None:
+                by_n.setdefault(int(r.n), []).append(r)
+        points = [(n, pooled(by_n[n])) for n in sorted(by_n)]
+        series[label] = [(n, f) for n, f in points if f is not None]
+    return series

@@ -79,7 +79,7 @@ INNER_OPTIONS = {
 KIT_OPTIONS = {"scale": 1e6}  # the conformance kit's runs: every residual within the scale
 
 
-class _Reweighted(Solver):
+class Reweighted(Solver):
     """The reweighted least-squares machinery shared by ``irls`` and ``gnc``.
 
     The conformance kit runs these solvers (``conformance_options``) at a scale beyond every
@@ -175,7 +175,7 @@ class _Reweighted(Solver):
         )
 
 
-class IRLS(_Reweighted):
+class IRLS(Reweighted):
     name = "irls"
     summary = "iteratively reweighted least squares (robust loss), any exact inner solver"
     schema: ClassVar[Mapping[str, Any]] = {
@@ -195,7 +195,7 @@ class IRLS(_Reweighted):
         return self.outcome(problem, loss, x, steps + 1, stationary, options, history)
 
 
-class GNC(_Reweighted):
+class GNC(Reweighted):
     name = "gnc"
     summary = "graduated non-convexity (TLS: Yang et al. 2020; Cauchy, Tukey: scale)"
     schema: ClassVar[Mapping[str, Any]] = {
@@ -249,7 +249,7 @@ class RobustSigmaEta(Solver):
     summary = "distributed robust scheme: agents reweight their edges between Sigma_eta sweeps"
     gauge = "free"
     accepts_anchors = True
-    conformance_options: ClassVar[Mapping[str, Any]] = KIT_OPTIONS  # as _Reweighted's
+    conformance_options: ClassVar[Mapping[str, Any]] = KIT_OPTIONS  # as Reweighted's
     schema: ClassVar[Mapping[str, Any]] = {
         **loss_options("huber"),
         "eta": options.Number(

@@ -204,3 +204,34 @@ def test_auto_takes_a_robust_loss_and_says_what_it_chose(loss, chosen):
     direct = ro.solve(problem, chosen, loss=loss)
     np.testing.assert_array_equal(solution.x, direct.x)
     assert ro.solve(problem, "auto").info["chosen"] == "sparse-direct"  # l2: least squares
+
+
+def test_cycle_tls_reaches_clean_least_squares_at_20_percent_where_gnc_does_not():
+    """Issue 32: the report's 20% grid case (both directions measured, each independently a
+    gross error U(-10, 10) against U(-0.1, 0.1) noise), seeds 0 and 1: cycle-tls within 1.5x
+    of least squares on the clean data of the same seed, GNC-TLS beyond 3x on the same
+    problems, and cycle-tls's rejected measurements the planted outliers (precision and
+    recall >= 0.95, against the planted mask)."""
+    for seed in (0, 1):
+        clean = ro.Problem.simulate(GRID, seed=seed)
+        problem = ro.Problem.simulate(GRID, seed=seed, outliers=0.2)
+        reference = rms_error(clean, ro.solve(clean, "sparse-direct").x)
+        ours = ro.solve(problem, "cycle-tls")
+        gnc = ro.solve(problem, "gnc", loss="tls", scale=ours.options["scale"])
+        assert ours.converged, ours.message
+        assert "not certified" in ours.info["global"]
+        assert rms_error(problem, ours.x) <= 1.5 * reference, seed
+        assert rms_error(problem, gnc.x) >= 3 * reference, seed  # the case is not easy
+        rejected = np.abs(problem.residuals(ours.x)) > ours.options["scale"]
+        planted = problem.outlier_mask
+        assert rejected[planted].mean() >= 0.95 and planted[rejected].mean() >= 0.95
+
+
+def test_cycle_tls_without_opposite_pairs_starts_from_gnc():
+    problem = ro.Problem.simulate(index_from_spec("grid:10:10"), seed=3, outliers=0.05)
+    one_way = problem.src < problem.dst
+    single = ro.Problem.from_arrays(
+        problem.src[one_way], problem.dst[one_way], problem.values[one_way], n=problem.n
+    )
+    ours = ro.solve(single, "cycle-tls")
+    assert ours.converged and ours.info["seeds"] == 0 and ours.info["start"].startswith("gnc")

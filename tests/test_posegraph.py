@@ -223,7 +223,7 @@ def test_solve_writes_every_pose_of_a_pose_graph_file(tmp_path, capsys):
     expected = expected - expected[0]
     assert np.max(np.abs(table[:, 1:3] - expected)) < 1e-9  # noise-free: the truth exactly
     # a solver that cannot take coupled states: one line naming those that can, exit 2
-    assert main(["solve", "--measurements", str(path), "--solver", "cg"]) == 2
+    assert main(["solve", "--measurements", str(path), "--solver", "sigma-eta"]) == 2
     assert "sparse-direct" in capsys.readouterr().err
 
 

@@ -15,7 +15,6 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from relest_opt.bench.measures.posegraph import PRIOR_SIGMA
 from relest_opt.core.record import Record
 from relest_opt.reports.common import (
     describe_machines,
@@ -60,6 +59,12 @@ def rows(records: Sequence[Record]) -> list[dict[str, Any]]:
     return found
 
 
+def _prior(records: Sequence[Record]) -> float | None:
+    """The sigma of GTSAM's gauge prior the runs used (one value, or None)."""
+    found = {(r.info or {}).get("prior_sigma") for r in records} - {None}
+    return found.pop() if len(found) == 1 else None
+
+
 def _g(value: Any, form: str = ".3g") -> str:
     return "-" if value is None else format(value, form)
 
@@ -81,7 +86,8 @@ def write(out: Path, records: Sequence[Record], command: str) -> list[Path]:
         "Levenberg-Marquardt on Pose2/Pose3 from each estimate. Both sides read the file "
         "with relest-opt's reader (GTSAM's factors are built from it, each edge with its "
         "full information; GTSAM's own reader is timed apart, where it takes the file) and "
-        f"hold the first pose at the identity (GTSAM through a prior of sigma {PRIOR_SIGMA:g}).",
+        "hold the first pose at the identity (GTSAM through a prior of sigma "
+        f"{_g(_prior(records))}).",
         "",
         *_findings(table, compared),
         "",

@@ -82,6 +82,7 @@ def pose_graph(
         "tree": poses.orientations.tree,
         "gtsam_read_s": gtsam_read_s,
         "gtsam_read_note": read_note,
+        "prior_sigma": PRIOR_SIGMA,
     }
     factors = _factor_graph(gtsam, graph)  # both sides on one reading of the file: ours
     keys = graph.nodes

@@ -52,6 +52,11 @@ class ProblemLike(Protocol):
         """Whether some nodes' states are known."""
         ...
 
+    @property
+    def coupled(self) -> bool:
+        """Whether a ``d x d`` information per measurement couples the coordinates."""
+        ...
+
     anchor_index: np.ndarray  # the known nodes, in node order
     anchor_values: np.ndarray  # their values
     graph: nx.Graph | None  # the networkx graph, where the problem was built from one

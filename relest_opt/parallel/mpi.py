@@ -241,6 +241,10 @@ class RankProblem:
         return self._pairs.anchored
 
     @property
+    def coupled(self) -> bool:
+        return self._pairs.coupled  # a rank's pairs say it: MPI runs take scalar states
+
+    @property
     def anchors(self) -> dict[Hashable, float]:
         return self._pairs.anchors
 

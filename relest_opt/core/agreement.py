@@ -107,17 +107,7 @@ def agreement(
     if "degree-weighted" in gauges and gauges[0] != gauges[1]:
         d = problem.distributed.degrees
         predicted = float(d @ xa - d @ xb) / float(d.sum())
-    return Agreement(
-        max_abs_diff=diff,
-        gauge_offset=offset,
-        predicted_offset=predicted,
-        tolerance=tolerance,
-        agree=diff <= tolerance,
-        cost_gap=problem.cost(xb) - problem.cost(xa),
-        residual_a=problem.relative_residual(xa),
-        residual_b=problem.relative_residual(xb),
-        explanation=_explain(offset, predicted, tolerance, gauges),
-    )
+    return _verdict(problem, xa, xb, diff, offset, predicted, tolerance, gauges)
 
 
 def _coupled(
@@ -141,6 +131,21 @@ def _coupled(
     offset = float(offsets[int(np.argmax(np.abs(offsets)))])
     gauges = (_gauge(a), _gauge(b))
     predicted = None  # no solver of coupled states keeps a degree-weighted gauge (yet)
+    return _verdict(problem, xa, xb, diff, offset, predicted, tolerance, gauges)
+
+
+def _verdict(
+    problem: Problem,
+    xa: np.ndarray,
+    xb: np.ndarray,
+    diff: float,
+    offset: float,
+    predicted: float | None,
+    tolerance: float,
+    gauges: tuple[str, str],
+) -> Agreement:
+    """The Agreement of two estimates whose difference, gauge offset and tolerance are
+    measured (scalar or coupled alike): the costs and residuals of both, the explanation."""
     return Agreement(
         max_abs_diff=diff,
         gauge_offset=offset,

@@ -33,15 +33,22 @@ def inverse_diagonal(matrix: sp.sparray, lu: spla.SuperLU | None = None) -> np.n
     ``lu``: its factor by :func:`relest_opt.core.linalg.spd_lu`, when already made."""
     if lu is None:
         lu = spd_lu(sp.csc_array(matrix))
+    lower, d = _factor(lu)
+    z_diag, _ = takahashi(lower, d)
+    return z_diag[lu.perm_c]  # SuperLU's B = Pr M Pc has B[p[i], p[j]] = M[i, j]
+
+
+def _factor(lu: spla.SuperLU) -> tuple[sp.csc_array, np.ndarray]:
+    """The unit lower factor (sorted) and the pivots of ``P M P^T = L D L^T``, refused where
+    the factorization pivoted or a pivot is not positive."""
     if not np.array_equal(lu.perm_r, lu.perm_c):
         raise SolverFailed("the factorization pivoted; selected inversion needs P M P^T = LDL^T")
     lower = sp.csc_array(lu.L)
     lower.sort_indices()
-    d = lu.U.diagonal()
-    if np.any(d <= 0):
+    pivots = lu.U.diagonal()
+    if np.any(pivots <= 0):
         raise SolverFailed("the matrix is not positive definite (a pivot <= 0)")
-    z_diag, _ = takahashi(lower, d)
-    return z_diag[lu.perm_c]  # SuperLU's B = Pr M Pc has B[p[i], p[j]] = M[i, j]
+    return lower, pivots
 
 
 def inverse_blocks(matrix: sp.sparray, lu: spla.SuperLU, d: int) -> np.ndarray:
@@ -51,13 +58,7 @@ def inverse_blocks(matrix: sp.sparray, lu: spla.SuperLU, d: int) -> np.ndarray:
     lie on the factor's pattern, where Takahashi's ``Z`` is computed. Any that the factor
     does not hold (a pivot reordering that dropped an explicit zero) are computed by solves
     of their blocks' columns. ``(N / d, d, d)``."""
-    if not np.array_equal(lu.perm_r, lu.perm_c):
-        raise SolverFailed("the factorization pivoted; selected inversion needs P M P^T = LDL^T")
-    lower = sp.csc_array(lu.L)
-    lower.sort_indices()
-    pivots = lu.U.diagonal()
-    if np.any(pivots <= 0):
-        raise SolverFailed("the matrix is not positive definite (a pivot <= 0)")
+    lower, pivots = _factor(lu)
     z_diag, z = takahashi(lower, pivots)
     size = lower.shape[0]
     column = np.repeat(np.arange(size), np.diff(lower.indptr))

@@ -1,6 +1,7 @@
 """The regression gate (issue 15): verdicts by hand, and a deliberately slowed solver failing
 ``relest-opt bench --compare`` end to end."""
 
+import os
 import textwrap
 from pathlib import Path
 
@@ -42,7 +43,8 @@ def test_verdicts_by_hand():
 
 
 def test_a_deliberately_slowed_solver_fails_the_gate(tmp_path, monkeypatch, capsys):
-    monkeypatch.setenv("PYTHONPATH", str(PLUGINS))  # tests/plugins/gate_plugin.py
+    path = os.environ.get("PYTHONPATH")  # tests/plugins/gate_plugin.py, before what was there
+    monkeypatch.setenv("PYTHONPATH", os.pathsep.join([str(PLUGINS), *filter(None, [path])]))
     monkeypatch.syspath_prepend(str(PLUGINS))
     sweep = tmp_path / "gate.toml"
     sweep.write_text(

@@ -725,7 +725,8 @@ def test_a_solver_that_returns_nan_is_recorded_diverged(tmp_path, monkeypatch):
 def test_a_plugin_that_crashes_on_import_is_refused_and_bench_survives(tmp_path, monkeypatch):
     (tmp_path / "crashes_on_import.py").write_text("import os\nos.kill(os.getpid(), 11)\n")
     # on the runs' path only, not this process's: it is never imported here
-    monkeypatch.setenv("PYTHONPATH", str(tmp_path))
+    path = os.environ.get("PYTHONPATH")  # before what was there (the tree under test)
+    monkeypatch.setenv("PYTHONPATH", os.pathsep.join([str(tmp_path), *filter(None, [path])]))
     # checked in its own process: were it imported here, this test process would die
     with pytest.raises(InvalidDefinition, match="SIGSEGV"):
         _definition(["crashes_on_import:Anything"])

@@ -67,6 +67,7 @@ solver that times out on a family is not run at larger sizes of it (recorded ``s
 from __future__ import annotations
 
 import contextvars
+import functools
 import importlib.resources
 import json
 import math
@@ -258,9 +259,11 @@ def parse_definition(data: Mapping[str, Any], source: str = "<definition>") -> D
             raise InvalidDefinition(f"{where}: missing '{required}'")
     memory = _memory_limit(data, where)
     reset = _CHECK_GIB.set(memory)  # plug-ins are checked under the runs' memory limit
+    answers = _CHECKED.set(_check_plugins(data, where, memory))
     try:
         return _parse(data, where, source, memory)
     finally:
+        _CHECKED.reset(answers)
         _CHECK_GIB.reset(reset)
 
 
@@ -654,6 +657,17 @@ def _check_solver(name: str, options: Any, where: str) -> Mapping[str, Mapping[s
         raise InvalidDefinition(f"{where}: options of {name!r} must be a table")
     if ":" not in name:
         return _tiers(_check_solver_here(name, options, where))
+    answer = (_CHECKED.get() or {}).get(_check_key(where, name, options))
+    if answer is None:
+        answer = _check_apart(name, options, where)
+    if "error" in answer:
+        raise InvalidDefinition(str(answer["error"]))
+    return answer["tiers"]
+
+
+def _check_apart(name: str, options: Mapping[str, Any], where: str) -> dict[str, Any]:
+    """The answer of one plug-in check in a child process of its own (see
+    :func:`_check_solver`): ``{"tiers": ...}`` or ``{"error": message}``."""
     import subprocess
 
     from relest_opt.bench.runner import exit_reason
@@ -689,9 +703,74 @@ def _check_solver(name: str, options: Any, where: str) -> Mapping[str, Mapping[s
             f"{where}: checking solver {name!r} in its own process failed "
             f"({exit_reason(child.returncode)})"
         )
-    if "error" in answer:
-        raise InvalidDefinition(str(answer["error"]))
-    return answer["tiers"]
+    return answer
+
+
+def _check_key(where: str, name: str, options: Mapping[str, Any]) -> str:
+    return json.dumps([where, name, options], sort_keys=True, default=repr)
+
+
+def _check_plugins(data: Mapping[str, Any], where: str, memory: float) -> dict[str, Any]:
+    """Every plug-in (``module:Class``) entry of a definition checked up front in one child
+    process, each in a grandchild of its own (an entry's import, crash, memory limit and
+    daemons are its own, as in :func:`_check_apart`): the bare solver and the entry's
+    options at each tier it runs at. Returns the answers by :func:`_check_key`, which
+    :func:`_check_solver` then takes instead of starting a process per check (two or more
+    an entry; each process spends most of a second importing the package). What this does
+    not answer (an entry it could not read, a child that failed) is checked on its own."""
+    import subprocess
+
+    solvers, tiers = data.get("solvers"), data.get("accuracy", ["default"])
+    if not isinstance(solvers, list) or not isinstance(tiers, list):
+        return {}
+    requests = []
+    for i, entry in enumerate(solvers):
+        if not isinstance(entry, Mapping):
+            continue
+        name, options = entry.get("name"), entry.get("options", {})
+        own = entry.get("accuracy", "high" if entry.get("tight") is True else None)
+        chosen = [own] if isinstance(own, str) else tiers
+        if (
+            isinstance(name, str)
+            and ":" in name
+            and isinstance(options, Mapping)
+            and all(t in ACCURACY_TIERS for t in chosen)
+        ):
+            requests.append(
+                {
+                    "name": name,
+                    "options": dict(options),
+                    "where": f"{where}: solvers[{i}]",
+                    "memory_limit_gib": memory,
+                    "tiers": list(dict.fromkeys(chosen)),
+                }
+            )
+    if not requests:
+        return {}
+    try:
+        child = subprocess.run(
+            [sys.executable, "-c", CHECK_CHILD],
+            input=json.dumps(requests),
+            capture_output=True,
+            text=True,
+            timeout=(CHECK_TIMEOUT + EXIT_WAIT) * len(requests) + 10,
+            start_new_session=True,
+        )
+        lines = child.stdout.strip().splitlines()
+        answers = json.loads(lines[-1]) if child.returncode == 0 and lines else None
+    except (subprocess.TimeoutExpired, TypeError, ValueError):  # not JSON: checked one by one
+        return {}
+    if not isinstance(answers, list) or len(answers) != len(requests):
+        return {}
+    found = {}
+    for request, answer in zip(requests, answers, strict=True):
+        key = functools.partial(_check_key, request["where"], request["name"])
+        if isinstance(answer, dict) and isinstance(answer.get("checked"), list):
+            for options, one in answer["checked"]:
+                found[key(options)] = one
+        elif isinstance(answer, dict) and "error" in answer:  # the bare check's
+            found[key({})] = answer
+    return found
 
 
 CHECK_TIMEOUT = 120.0
@@ -701,25 +780,49 @@ CHECK_CHILD = (
 )
 # the memory limit of the definition being parsed, for its plug-in checks
 _CHECK_GIB: contextvars.ContextVar[float] = contextvars.ContextVar("check_gib", default=8.0)
+# the answers of the definition's plug-in checks done up front (_check_plugins)
+_CHECKED: contextvars.ContextVar[dict[str, Any] | None] = contextvars.ContextVar(
+    "checked", default=None
+)
 
 
 def check_solver_child() -> None:
-    """The child of :func:`_check_solver`: reads the request on stdin, prints the answer.
+    """The child of :func:`_check_apart` and :func:`_check_plugins`: reads the request (or
+    a list of them) on stdin, prints the answer (or the list of answers) on one line.
 
-    The plug-in is imported in a grandchild, under the definition's memory limit, with its
-    standard streams on ``/dev/null``; this process is the subreaper of whatever the import
-    starts, waits for the answer (not for the daemons an import may leave holding a pipe)
-    at most ``CHECK_TIMEOUT`` seconds, then kills every process left below it."""
-    from relest_opt.bench.runner import (
-        _die_with,
-        _make_subreaper,
-        end_descendants,
-        exit_after,
-        exit_reason,
-    )
+    Each plug-in is imported in a grandchild of its own, under the definition's memory
+    limit, with its standard streams on ``/dev/null``; this process is the subreaper of
+    whatever the import starts, waits for the answer (not for the daemons an import may
+    leave holding a pipe) at most ``CHECK_TIMEOUT`` seconds, then kills every process left
+    below it before the next check."""
+    from relest_opt.bench.runner import _make_subreaper
 
     request = json.loads(sys.stdin.read())
     _make_subreaper()
+    if isinstance(request, list):
+        answers = [json.loads(_checked_apart(one, _entry_answer)) for one in request]
+        print(json.dumps(answers, default=str))
+    else:
+        print(_checked_apart(request, _check_answer))
+
+
+def _entry_answer(request: Mapping[str, Any]) -> dict[str, Any]:
+    """An entry's checks (:func:`_check_plugins`): the bare solver's, then its options
+    over each tier's it runs at, as ``{"checked": [[options, answer], ...]}``."""
+    bare = _check_answer({**request, "options": {}})
+    checked = [[{}, bare]]
+    if "tiers" in bare:
+        for tier in request["tiers"]:
+            merged = {**bare["tiers"][tier], **request["options"]}
+            checked.append([merged, _check_answer({**request, "options": merged})])
+    return {"checked": checked}
+
+
+def _checked_apart(request: Mapping[str, Any], answer: Callable[[Mapping], dict]) -> str:
+    """``answer(request)`` computed in a forked grandchild, as one line of JSON text (an
+    ``{"error": ...}`` naming how it ended where it gave none)."""
+    from relest_opt.bench.runner import _die_with, end_descendants, exit_after, exit_reason
+
     read_end, write_end = os.pipe()
     me = os.getpid()
     pid = os.fork()
@@ -731,7 +834,7 @@ def check_solver_child() -> None:
             null = os.open(os.devnull, os.O_RDWR)
             for fd in (0, 1, 2):
                 os.dup2(null, fd)
-            text = json.dumps(_check_answer(request), default=str) + "\n"
+            text = json.dumps(answer(request), default=str) + "\n"
             data = memoryview(text.encode())
             while data:
                 data = data[os.write(write_end, data) :]
@@ -762,7 +865,8 @@ def check_solver_child() -> None:
             code = None if status is None else os.waitstatus_to_exitcode(status)
             why = f"in its own process failed ({exit_reason(code)})"
         line = json.dumps({"error": f"{where}: checking solver {name!r} {why}"}).encode()
-    print(line.decode(errors="replace"))
+    os.close(read_end)
+    return line.decode(errors="replace")
 
 
 EXIT_WAIT = 5.0  # seconds a check's process whose pipe closed gets to be reaped

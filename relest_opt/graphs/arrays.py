@@ -70,13 +70,13 @@ def expander_index(n: int, d: int, seed: int | None = 0) -> GraphIndex:
     rng = np.random.default_rng(seed)
     us: list[np.ndarray] = []
     vs: list[np.ndarray] = []
-    seen = np.empty(0, dtype=np.int64)
-    for _ in range(d // 2):
+    seen = np.empty(0, dtype=np.int64)  # the accepted cycles' edge keys, sorted
+    for k in range(d // 2):
         for _ in range(MAX_DRAWS):
             cycle = rng.permutation(n)
             u, v = cycle, np.roll(cycle, -1)
-            key = np.minimum(u, v) * n + np.maximum(u, v)
-            if not np.isin(key, seen, assume_unique=True).any():
+            key = np.sort(np.minimum(u, v) * n + np.maximum(u, v))
+            if not _meets(key, seen):
                 break
         else:
             raise InvalidProblem(
@@ -84,8 +84,18 @@ def expander_index(n: int, d: int, seed: int | None = 0) -> GraphIndex:
             )
         us.append(u)
         vs.append(v)
-        seen = np.union1d(seen, key)
+        if k + 1 < d // 2:  # a cycle's keys are distinct and none is seen: sorted, no union
+            seen = np.sort(np.concatenate([seen, key]))
     return _index(n, np.concatenate(us), np.concatenate(vs))
+
+
+def _meets(keys: np.ndarray, seen: np.ndarray) -> bool:
+    """Whether any of ``keys`` is in the sorted ``seen`` (``np.isin(...).any()`` by binary
+    search: numpy's hashed ``union1d`` and ``isin`` took seconds a cycle at 10^6 nodes)."""
+    if not seen.size:
+        return False
+    at = np.minimum(np.searchsorted(seen, keys), seen.size - 1)
+    return bool((seen[at] == keys).any())
 
 
 def rgg_index(n: int, deg: float | None = None, seed: int | None = 0) -> GraphIndex:

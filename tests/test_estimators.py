@@ -105,8 +105,10 @@ def test_gossip_converges_and_counts_messages(nonregular):
 
 def test_edge_gossip_average_approaches_x_star_while_the_iterate_does_not(nonregular):
     prob, x_star = nonregular
-    averaged = ro.solve(prob, "gossip-edge", max_iter=200_000, record_states=True)
-    plain = ro.solve(prob, "gossip-edge", max_iter=200_000, average=False)
+    # 5 * 10^4 ticks: the average's error is already ~0.1 of its value at a tenth of them,
+    # and ~0.03 of the plain iterate's (an iterate that is not averaged scores ~1 on both)
+    averaged = ro.solve(prob, "gossip-edge", max_iter=50_000, record_states=True)
+    plain = ro.solve(prob, "gossip-edge", max_iter=50_000, average=False)
     err = relative_errors(averaged.trace.states, x_star)
     assert abs(averaged.x.mean()) < 1e-12  # sum(x) is kept: minimum-norm gauge
     assert err[-1] < 0.5 * err[len(err) // 10]  # keeps improving, ~1/sqrt(ticks)

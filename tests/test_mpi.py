@@ -120,15 +120,33 @@ def _ranks_alive():
     return found
 
 
+def _is_a_rank(pid):
+    """Whether ``pid`` runs a rank itself (not the ``mpiexec`` whose command carries it)."""
+    try:
+        return b"mpiexec" not in (Path("/proc") / str(pid) / "cmdline").read_bytes().split(b"\0")[0]
+    except OSError:
+        return False
+
+
 def test_a_measured_mpi_run_killed_at_its_time_limit_leaves_no_process_behind(tmp_path):
     """The runner kills the run's process group at the time limit; Hydra starts its proxy and
     the ranks in sessions of their own, so the ranks watch the run's process and go with it."""
+    import threading
+
     from relest_opt.bench import executors
 
-    definition = _small_mpi(sizes=(1000000,), steps=100000, time_limit=8)
+    # 10^5 steps on 10^5 nodes take far beyond the 4 s limit; the ranks start within a second
+    definition = _small_mpi(sizes=(100000,), steps=100000, time_limit=4)
     tasks = [t for t in definition.tasks() if t.label == "sigma-eta, 2 ranks"]
-    (record,) = executors.local()(tasks)
+    records, seen = [], []
+    run = threading.Thread(target=lambda: records.extend(executors.local()(tasks)))
+    run.start()
+    while run.is_alive():  # the two ranks were running when the limit struck
+        seen.append(sum(_is_a_rank(pid) for pid in _ranks_alive()))
+        time.sleep(0.1)
+    (record,) = records
     assert record.status == "timeout", record.note
+    assert max(seen) == 2, "the ranks never started: the kill was not put to the test"
     deadline = time.monotonic() + 5
     while _ranks_alive() and time.monotonic() < deadline:
         time.sleep(0.2)
@@ -151,18 +169,20 @@ def test_minimum_norm_consensus_over_two_processes_reports_x_star_itself(tmp_pat
 
 
 def test_known_nodes_hold_their_values_over_two_processes(tmp_path):
-    anchors = ["--anchor", "0", "--anchor", "399"]  # one in each rank's block, true states
-    done, out = _mpi(tmp_path, "sigma-eta", *anchors, "-o", "max_iter=50000")
+    # a 10 x 10 grid: anchored sigma-eta takes ~3 000 steps there, ~15 000 on SPEC's 20 x 20
+    spec = "grid:10:10"
+    anchors = ["--anchor", "0", "--anchor", "99"]  # one in each rank's block, true states
+    done, out = _mpi(tmp_path, "sigma-eta", *anchors, "-o", "max_iter=50000", spec=spec)
     assert done.returncode == 0, done.stderr
     report = json.loads(done.stdout)
-    simulated = ro.Problem.simulate(index_from_spec(SPEC), seed=3)
-    problem = simulated.with_anchors({0: simulated.true_states[0], 399: simulated.true_states[399]})
+    simulated = ro.Problem.simulate(index_from_spec(spec), seed=3)
+    problem = simulated.with_anchors({0: simulated.true_states[0], 99: simulated.true_states[99]})
     here = ro.solve(problem, "sigma-eta", max_iter=50_000)
     x = np.loadtxt(out, delimiter=",", skiprows=1)[:, 1]
     assert report["status"] == "converged" and report["iterations"] == here.iterations
     assert np.max(np.abs(x - here.x)) < 1e-12 and x[0] == simulated.true_states[0]
     assert np.max(np.abs(x - ro.solve(problem, "sparse-direct").x)) < 1e-6  # no gauge: anchored
-    refused, _ = _mpi(tmp_path, "heavy-ball", *anchors)
+    refused, _ = _mpi(tmp_path, "heavy-ball", *anchors, spec=spec)
     assert refused.returncode == 2 and "sigma0 and sigma-eta do" in refused.stderr
 
 

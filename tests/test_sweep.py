@@ -76,7 +76,7 @@ def test_every_run_is_checked_and_each_crash_is_recorded_with_its_reason(bad_sol
     names = ["sparse-direct", "cg"] + [
         f"{bad_solvers}:{c}" for c in ("Raises", "Segfaults", "Hangs", "Hogs")
     ]
-    definition = _definition(names, time_limit=8)
+    definition = _definition(names, time_limit=4)  # Hangs sleeps 600 s; the rest take < 1 s
     store = ResultStore(tmp_path / "r.sqlite")
     run_sweep(definition, store, executors.local())
     by = {r.label.split(":")[-1]: r for r in store.records()}

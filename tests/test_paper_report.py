@@ -47,24 +47,33 @@ def swept(tmp_path_factory):
     return definition, store, records
 
 
-def test_the_report_renders_the_runs_of_its_sweep(swept, tmp_path):
+@pytest.fixture(scope="module")
+def rendered(swept, tmp_path_factory):
+    """The report of the swept store, written once (the tests below only read it)."""
+    from relest_opt.reports import paper
+
+    folder = tmp_path_factory.mktemp("paper-report") / "a"
+    return folder, paper.write(folder, swept[1].records(), "relest-opt reproduce")
+
+
+def test_the_report_renders_the_runs_of_its_sweep(swept, rendered):
     """Every number of the report comes from a stored run: the fixed constructions of Table II
     give the paper's printed values, Sigma_eta* needs 334 steps to 1e-8 on C36(1,2) (as the
     report printed when it ran its own solves), Sigma_0 does not converge on the bipartite
     graph, and eq. (25)'s bound fails on the path P3."""
     from relest_opt.reports import paper
 
-    definition, store, records = swept
+    definition, _, records = swept
     assert len(records) == len(definition.tasks()) == 35
     measured = [r for r in records if r.solver == ""]
     assert measured and all(r.status == "measured" and r.success for r in measured)
     assert all(r.success for r in records if r.label == paper.SIGMA_ETA_FULL)
-    paths = paper.write(tmp_path / "a", store.records(), "relest-opt reproduce")
+    folder, paths = rendered
     text = paths[0].read_text()
     for heading in ("Table I", "Figure 2", "Table II", "Figures 3-4", "Findings"):
         assert f"## {heading}" in text
     for figure in paper.FIGURES:
-        assert (tmp_path / "a" / figure).stat().st_size > 10_000
+        assert (folder / figure).stat().st_size > 10_000
     assert "K36 | 1 / 1 |" in text and "Gamma36(3) | 6 / 6 |" in text
     assert "| C36(1,2) | 9 / 9 | 0.0000 / 0.0000 | 0.9623 / 0.9623 | - / - |" in text
     assert "| `lambda_1` |" in text and "| 0.015192 | 0.015231 | 0.014384 | 0.014419 |" in text
@@ -75,15 +84,16 @@ def test_the_report_renders_the_runs_of_its_sweep(swept, tmp_path):
     assert "checksum" in text
 
 
-def test_the_report_is_deterministic_and_a_rerun_redoes_nothing(swept, tmp_path):
+def test_the_report_is_deterministic_and_a_rerun_redoes_nothing(swept, rendered, tmp_path):
     from relest_opt.bench import executors
     from relest_opt.bench.sweep import run_sweep
     from relest_opt.reports import paper
 
     definition, store, _ = swept
     assert run_sweep(definition, store, executors.local()) == []
-    first = paper.write(tmp_path / "a", store.records(), "x")[0].read_text()
-    assert first == paper.write(tmp_path / "b", store.records(), "x")[0].read_text()
+    first = rendered[1][0].read_text()  # written before the rerun, by another call
+    again = paper.write(tmp_path / "b", store.records(), "relest-opt reproduce")
+    assert first == again[0].read_text()
 
 
 def test_reproduce_draws_rewrites_the_definition_before_it_is_checked():

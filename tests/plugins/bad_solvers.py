@@ -77,6 +77,6 @@ class Slow(_Base):
     name = "slow"
 
     def run(self, problem, model, options):
-        time.sleep(1.0)
+        time.sleep(0.5)  # the SIGKILL test kills its bench within 0.2 s of the second run
         x = ro.solve(problem, "sparse-direct").x
         return Outcome(x=x, claimed_converged=True, backend_status="ok")

@@ -76,7 +76,7 @@ def test_every_run_is_checked_and_each_crash_is_recorded_with_its_reason(bad_sol
     names = ["sparse-direct", "cg"] + [
         f"{bad_solvers}:{c}" for c in ("Raises", "Segfaults", "Hangs", "Hogs")
     ]
-    definition = _definition(names, time_limit=8)
+    definition = _definition(names, time_limit=4)  # Hangs sleeps 600 s; the rest take < 1 s
     store = ResultStore(tmp_path / "r.sqlite")
     run_sweep(definition, store, executors.local())
     by = {r.label.split(":")[-1]: r for r in store.records()}
@@ -725,7 +725,8 @@ def test_a_solver_that_returns_nan_is_recorded_diverged(tmp_path, monkeypatch):
 def test_a_plugin_that_crashes_on_import_is_refused_and_bench_survives(tmp_path, monkeypatch):
     (tmp_path / "crashes_on_import.py").write_text("import os\nos.kill(os.getpid(), 11)\n")
     # on the runs' path only, not this process's: it is never imported here
-    monkeypatch.setenv("PYTHONPATH", str(tmp_path))
+    path = os.environ.get("PYTHONPATH")  # before what was there (the tree under test)
+    monkeypatch.setenv("PYTHONPATH", os.pathsep.join([str(tmp_path), *filter(None, [path])]))
     # checked in its own process: were it imported here, this test process would die
     with pytest.raises(InvalidDefinition, match="SIGSEGV"):
         _definition(["crashes_on_import:Anything"])

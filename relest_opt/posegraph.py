@@ -11,8 +11,9 @@ The tree is the odometric path (consecutive pose ids), as ``gtsam.lago``'s defau
 spans the graph, and a breadth-first tree from the first pose otherwise. The weight of a
 measurement is its heading's marginal information ``1 / Sigma_theta`` (``Sigma`` the inverse
 of the edge's 3 x 3 information; GTSAM takes ``1 / sigma_theta^2`` of a diagonal model, the
-same number, and refuses other models). The first pose's heading is 0 (a known node), and
-the problem is solved and judged by the core (:func:`relest_opt.solve`).
+same number, and refuses other models). The problem is solved and judged by the core
+(:func:`relest_opt.solve`), its headings found up to one constant (the gauge), then shifted
+so that the first pose's is 0.
 
 **Rotations in 3-D** (the chordal relaxation: Carlone, Tron, Daniilidis and Dellaert,
 "Initialization techniques for 3D SLAM: a survey on rotation estimation and its use in pose
@@ -176,11 +177,11 @@ def _headings(graph: PoseGraph, solver: str, options: dict[str, Any]) -> Orienta
         values,
         weights,
         nodes=graph.nodes,
-        anchors={graph.nodes[0]: 0.0},
         origin={**graph.origin, "stage": "headings (LAGO)"},
     )
     solution = solve(problem, solver, **options)
     heading = np.asarray(solution.x, dtype=float)
+    heading = heading - heading[0]  # the gauge: pose 0's heading 0 (the optimum is unique up to it)
     return Orientations(
         rotation=_rot2(heading),
         angle=heading,
@@ -266,7 +267,8 @@ def positions_problem(graph: PoseGraph, rotation: np.ndarray) -> Any:
     """The positions as a relative-measurement problem with full information: edge ``k``'s
     translation rotated into the world frame, ``R_src t_k``, with its translation information
     rotated likewise, ``R_src Omega_k R_src^T`` (the information of the translation given the
-    rotations: the translation block of the edge's information); pose 0 at the origin."""
+    rotations: the translation block of the edge's information); its solution is unique up to
+    a translation (the gauge)."""
     from relest_opt.core.problem import Problem
 
     R = rotation[graph.src]
@@ -279,7 +281,6 @@ def positions_problem(graph: PoseGraph, rotation: np.ndarray) -> Any:
         world,
         information,
         nodes=graph.nodes,
-        anchors={graph.nodes[0]: np.zeros(graph.dim)},
         origin={**graph.origin, "stage": "positions"},
     )
 
@@ -307,9 +308,10 @@ def pose_graph(
     found = orientations(graph, solver=solver, rotation_weight=rotation_weight)
     oriented_at = time.perf_counter()
     solution = solve(positions_problem(graph, found.rotation), solver)
+    position = np.asarray(solution.x, dtype=float).reshape(graph.n, graph.dim)
     done_at = time.perf_counter()
     return Poses(
-        position=np.asarray(solution.x, dtype=float).reshape(graph.n, graph.dim),
+        position=position - position[0],  # the gauge: pose 0 at the origin
         rotation=found.rotation,
         heading=found.angle,
         nodes=graph.nodes,

@@ -140,7 +140,12 @@ def _coupled(
     tolerance = atol + rtol * scale
     offset = float(offsets[int(np.argmax(np.abs(offsets)))])
     gauges = (_gauge(a), _gauge(b))
-    predicted = None  # no solver of coupled states keeps a degree-weighted gauge (yet)
+    predicted = None
+    if "degree-weighted" in gauges and gauges[0] != gauges[1]:  # block degrees D_i
+        D = problem.distributed.block_degrees  # sum_i D_i x_i is what Sigma_eta keeps
+        weighted = np.einsum("iab,ib->a", D, xa - xb)
+        predicted_all = np.linalg.solve(D.sum(axis=0), weighted)
+        predicted = float(predicted_all[int(np.argmax(np.abs(offsets)))])
     return Agreement(
         max_abs_diff=diff,
         gauge_offset=offset,

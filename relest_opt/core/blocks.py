@@ -221,3 +221,53 @@ class BlockGroundedFactorization(GroundedFactorization):
 
     def solve(self, b: np.ndarray) -> np.ndarray:
         return centered(self.solve_grounded(b), self.dim)
+
+
+def block_diagonal(blocks: np.ndarray) -> sp.csr_array:
+    """The ``(N, d, d)`` stack as one block diagonal sparse matrix (BSR, no Python loop)."""
+    N, d, _ = blocks.shape
+    return sp.csr_array(sp.bsr_array((blocks, np.arange(N), np.arange(N + 1)), shape=(N * d,) * 2))
+
+
+def apply_diagonal(blocks: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """``blocks_i v_i`` for every node of the flat ``v``, flat: a block diagonal mat-vec."""
+    n, d, _ = blocks.shape
+    return np.einsum("iab,ib->ia", blocks, v.reshape(n, d)).reshape(-1)
+
+
+def block_distributed(L: sp.csr_array, d: int) -> tuple[np.ndarray, np.ndarray, sp.csr_array]:
+    """The block form of the paper's ``F0 = D^-1 A`` (eq. 8) from ``L_b = D_b - A_b``:
+    ``(D_b, D_b^-1, F0)`` with ``D_b`` the ``(n, d, d)`` diagonal blocks of ``L_b`` (each
+    node's block degree: half the sum of its incident informations) and ``A_b`` the
+    off-diagonal blocks of ``-L_b`` (the block adjacency). ``F0`` has no diagonal blocks, as
+    the scalar one has no diagonal; ``D_b^-1`` by ``np.linalg.inv`` on the stack,
+    symmetrised."""
+    degrees = diagonal_blocks(L, d)
+    inverse = np.linalg.inv(degrees)
+    inverse = 0.5 * (inverse + inverse.transpose(0, 2, 1))
+    coo = sp.coo_array(L)
+    off = coo.row // d != coo.col // d
+    size = L.shape[0]
+    A = sp.coo_array((-coo.data[off], (coo.row[off], coo.col[off])), shape=(size, size)).tocsr()
+    F0 = sp.csr_array(block_diagonal(inverse) @ A)
+    F0.sort_indices()
+    return degrees, inverse, F0
+
+
+def inverse_square_root(blocks: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(B^1/2, B^-1/2)`` of each symmetric positive definite block, by ``eigh`` on the
+    stack: the symmetric roots that make ``D_b^-1/2 L_b D_b^-1/2`` symmetric."""
+    values, vectors = np.linalg.eigh(blocks)
+    root = np.sqrt(values)
+    up = np.einsum("iab,ib,icb->iac", vectors, root, vectors)
+    down = np.einsum("iab,ib,icb->iac", vectors, 1.0 / root, vectors)
+    return up, down
+
+
+def translations(root: np.ndarray) -> np.ndarray:
+    """An orthonormal basis ``(n d, d)`` of the null space of the block normalized Laplacian
+    ``D_b^-1/2 L_b D_b^-1/2``: ``D_b^1/2 (1 (x) I_d)`` (the translations, scaled), orthonormalised;
+    ``root`` holds the blocks of ``D_b^1/2``."""
+    n, d, _ = root.shape
+    basis = root.reshape(n * d, d)  # column c, node i: D_i^1/2 e_c
+    return np.linalg.qr(basis)[0]

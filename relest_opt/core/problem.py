@@ -83,7 +83,12 @@ class NormalEquations:
 
 @dataclass(frozen=True)
 class Distributed:
-    """Sigma_0's ``x(t+1) = F0 x(t) + u0`` (eqs. 7-9) and its memory variant (eq. 10)."""
+    """Sigma_0's ``x(t+1) = F0 x(t) + u0`` (eqs. 7-9) and its memory variant (eq. 10).
+
+    On coupled vector states (``docs/design.md``, "Coupled vector states") the same
+    equations on the flat ``x.reshape(-1)`` with the blocks of ``L_b = D_b - A_b``:
+    ``F0 = D_b^-1 A_b``, ``u0 = 1/2 D_b^-1 x~``; ``block_degrees`` holds ``D_b``, ``(n, d,
+    d)`` (None for scalar states, whose ``degrees`` are the diagonal of ``L``)."""
 
     F0: sp.csr_array
     u0: np.ndarray
@@ -91,6 +96,7 @@ class Distributed:
     xt: np.ndarray
     const: float
     residual_scale: float
+    block_degrees: np.ndarray | None = None
 
     def system(self, eta: float) -> tuple[sp.csr_array, np.ndarray]:
         """``(F_eta, u_eta) = (eta I + (1 - eta) F0, (1 - eta) u0)``, eq. (10)."""
@@ -101,26 +107,39 @@ class Distributed:
         F.sort_indices()
         return F, (1.0 - eta) * self.u0
 
+    def _times_degrees(self, v: np.ndarray) -> np.ndarray:
+        """``D v``, or ``D_b v`` block by block on coupled states (flat ``v``)."""
+        if self.block_degrees is None:
+            return v * self.degrees
+        return blocks.apply_diagonal(self.block_degrees, v)
+
     def gradient_from_step(self, step: np.ndarray, eta: float) -> np.ndarray:
         """The gradient ``2 L x - x~`` at ``x`` from one step ``x(t+1) - x(t)`` of eq. (10).
 
         Since ``F0 x + u0 - x = -1/2 D^-1 (2 L x - x~)``, the step of Sigma_eta is
-        ``-(1 - eta)/2 D^-1 grad``: the residual of every iterate comes free with the step.
+        ``-(1 - eta)/2 D^-1 grad``: the residual of every iterate comes free with the step
+        (``D_b`` on coupled states).
         """
-        return step * (-2.0 / (1.0 - eta)) * self.degrees
+        if self.block_degrees is None:
+            return step * (-2.0 / (1.0 - eta)) * self.degrees
+        return self._times_degrees(step) * (-2.0 / (1.0 - eta))
 
     def check_from_step(
         self, x: np.ndarray, x_next: np.ndarray, eta: float, work: np.ndarray
     ) -> tuple[float, float]:
         """Relative residual and cost ``phi`` of ``x`` from one step ``x_next`` of eq. (10),
-        in place in ``work`` (no allocation: at 10^6 nodes fresh arrays cost page faults).
+        in place in ``work`` (no allocation: at 10^6 nodes fresh arrays cost page faults;
+        coupled states allocate one block product).
 
         Same formulas as :meth:`gradient_from_step` and ``Problem.cost``:
         ``grad = -s D (x_next - x)`` with ``s = 2 / (1 - eta)``, and
         ``phi = 1/2 x^T grad - 1/2 x^T x~ + const``.
         """
         np.subtract(x_next, x, out=work)
-        work *= self.degrees
+        if self.block_degrees is None:
+            work *= self.degrees
+        else:
+            work[:] = blocks.apply_diagonal(self.block_degrees, work)
         scale = 2.0 / (1.0 - eta)
         residual = scale * safe_norm(work) / self.residual_scale
         cost = 0.5 * (-scale * float(x @ work) - float(x @ self.xt)) + self.const
@@ -132,8 +151,18 @@ class Distributed:
 
         ``pi = D 1`` is a left eigenvector of ``F0`` with ``pi^T u0 = 0``, so the
         degree-weighted sum ``d^T x(t)`` never changes and the limit is the optimum with that
-        sum: ``x* + (d^T x0 - d^T x*) / (1^T d) 1``.
+        sum: ``x* + (d^T x0 - d^T x*) / (1^T d) 1``. On coupled states the left
+        eigenvectors are ``D_b (1 (x) I_d)``: ``sum_i D_i x_i`` stays put, and the limit is
+        ``x*`` plus the translation ``(sum_i D_i)^-1 sum_i D_i (x0_i - x*_i)``, ``(n, d)``.
         """
+        if self.block_degrees is not None:
+            D = self.block_degrees
+            shape = (D.shape[0], D.shape[1])
+            gap = -np.asarray(x_star, dtype=float).reshape(shape)
+            if x0 is not None:
+                gap = gap + np.asarray(x0, dtype=float).reshape(shape)
+            shift = np.linalg.solve(D.sum(axis=0), np.einsum("iab,ib->a", D, gap))
+            return np.asarray(x_star, dtype=float).reshape(shape) + shift
         start = 0.0 if x0 is None else float(self.degrees @ x0)
         return x_star + (start - float(self.degrees @ x_star)) / float(self.degrees.sum())
 
@@ -796,6 +825,17 @@ class Problem:
 
     @cached_property
     def distributed(self) -> Distributed:
+        if self.coupled:  # the block form (core/blocks.py): F0 = D_b^-1 A_b, u0 = D_b^-1 x~ / 2
+            D, inverse, F0 = blocks.block_distributed(self.normal.L, self.dim)
+            return Distributed(
+                F0=F0,
+                u0=_frozen(0.5 * blocks.apply_diagonal(inverse, self.normal.xt)),
+                degrees=_frozen(self.normal.L.diagonal()),
+                xt=self.normal.xt,
+                const=self.const,
+                residual_scale=self.residual_scale,
+                block_degrees=_frozen(D),
+            )
         degrees = self.normal.L.diagonal()
         F0 = sp.csr_array(sp.diags_array(1.0 / degrees) @ self.adjacency)
         u0 = 0.5 * _per_row(1.0 / degrees, self.normal.xt)

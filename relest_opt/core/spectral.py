@@ -31,6 +31,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 from scipy.sparse.csgraph import shortest_path
 
+from relest_opt.core import blocks
 from relest_opt.core.errors import InvalidProblem
 from relest_opt.core.graph import GraphIndex, is_bipartite, normalized_laplacian
 from relest_opt.core.linalg import GroundedFactorization, spd_lu
@@ -123,6 +124,13 @@ def spectral_summary(
         raise InvalidProblem(f"method must be 'auto', 'dense' or 'sparse', got {method!r}")
     if diameter not in ("auto", "exact", "bound"):
         raise InvalidProblem(f"diameter must be 'auto', 'exact' or 'bound', got {diameter!r}")
+    if isinstance(graph, ProblemLike) and getattr(graph, "coupled", False):
+        problem = graph  # coupled vector states: the block normalized Laplacian's spectrum
+        return problem.derived(
+            SummaryKey(method, diameter),
+            lambda: _block_summary(problem, method, diameter),
+            graph=True,
+        )
     if isinstance(graph, ProblemLike):  # a problem's: once per (method, diameter), kept
         problem = graph
         return problem.derived(
@@ -153,6 +161,21 @@ def _summary(
     else:
         geometric = phi > GEOMETRIC_DIAMETER * math.log2(n)  # not an expander: Lanczos stalls
         lam1, lam_max, how = _sparse_extremes(adjacency, bipartite, geometric)
+    lower = diameter_rate_bound(n, phi) if _is_regular(adjacency) else None
+    return _from_extremes(n, lam1, lam_max, how, bipartite, phi, exact, lower)
+
+
+def _from_extremes(
+    n: int,
+    lam1: float,
+    lam_max: float,
+    how: str,
+    bipartite: bool,
+    phi: int,
+    exact: bool,
+    lower: float | None,
+) -> SpectralSummary:
+    """Eqs. (22)-(23) from the extreme eigenvalues."""
     sigma = 0.5 * (lam1 + lam_max)
     eta_star = 1.0 - 1.0 / sigma if sigma > 1.0 else 0.0
     return SpectralSummary(
@@ -166,9 +189,97 @@ def _summary(
         is_bipartite=bipartite,
         diameter=phi,
         diameter_exact=exact,
-        rate_lower_bound=diameter_rate_bound(n, phi) if _is_regular(adjacency) else None,
+        rate_lower_bound=lower,
         method=how,
     )
+
+
+def block_normalized_laplacian(
+    L: sp.csr_array, d: int
+) -> tuple[sp.csr_array, np.ndarray, np.ndarray]:
+    """``M = D_b^-1/2 L_b D_b^-1/2`` of a block Laplacian (``D_b`` its ``d x d`` diagonal
+    blocks, the symmetric roots), ``D_b^1/2`` as ``(n, d, d)`` blocks, and the orthonormal
+    basis ``(n d, d)`` of ``M``'s null space (the translations, scaled).
+
+    ``M`` is similar to ``D_b^-1 L_b = I - F0`` (eq. 12 with blocks), so ``F0``'s eigenvalues
+    are ``1 - l_i``. Its spectrum lies in ``[0, 2]``: ``2 D_b - L_b`` is a sum over the
+    measurements of ``[[O, O], [O, O]] / 2 >= 0``; ``l = 2`` (``d`` times) exactly on
+    bipartite graphs, where flipping the sign of one side maps ``L_b`` to ``2 D_b - L_b``."""
+    up, down = blocks.inverse_square_root(blocks.diagonal_blocks(L, d))
+    S = blocks.block_diagonal(down)
+    M = sp.csr_array(S @ L @ S)
+    M = sp.csr_array(0.5 * (M + M.T))  # the two products round differently: exactly symmetric
+    M.sort_indices()
+    return M, up, blocks.translations(up)
+
+
+def _block_summary(problem: ProblemLike, method: str, diameter: str) -> SpectralSummary:
+    """The summary of a coupled problem: ``l_1`` is the smallest eigenvalue of
+    :func:`block_normalized_laplacian` off its ``d``-dimensional null space (its ``d + 1``-th)
+    and ``l_max`` its largest; eqs. (22)-(23) as for scalar states. No diameter bound (eq.
+    25 is for scalar regular graphs)."""
+    L, d = sp.csr_array(problem.normal.L), problem.dim
+    hops = problem.structure.adjacency
+    n = hops.shape[0]
+    exact = diameter == "exact" or (diameter == "auto" and n <= EXACT_DIAMETER_MAX_NODES)
+    phi = _diameter_exact(hops) if exact else _diameter_lower_bound(hops)
+    bipartite = problem.is_bipartite
+    M, root, kernel = block_normalized_laplacian(L, d)
+    if method == "dense" or (method == "auto" and n * d <= DENSE_MAX_NODES):
+        values = np.linalg.eigvalsh(M.toarray())
+        lam1, lam_max, how = float(values[d]), float(values[-1]), "dense (blocks)"
+    else:
+        geometric = phi > GEOMETRIC_DIAMETER * math.log2(n)
+        lam1, lam_max, how = _block_sparse_extremes(L, d, M, root, kernel, bipartite, geometric)
+    return _from_extremes(n, lam1, lam_max, how, bipartite, phi, exact, None)
+
+
+def _block_sparse_extremes(
+    L: sp.csr_array,
+    d: int,
+    M: sp.csr_array,
+    root: np.ndarray,
+    kernel: np.ndarray,
+    bipartite: bool,
+    geometric: bool,
+) -> tuple[float, float, str]:
+    """:func:`_sparse_extremes` with blocks: Lanczos on ``M`` deflated by its ``d`` null
+    vectors, or shift-invert by ``M^+ = D_b^1/2 L_b^+ D_b^1/2`` (a grounded block
+    factorization) and ``(2 I - M)^-1 = D_b^1/2 (2 D_b - L_b)^-1 D_b^1/2``."""
+    N = M.shape[0]
+
+    def project(v: np.ndarray) -> np.ndarray:
+        return v - kernel @ (kernel.T @ v)
+
+    def inverse_max() -> float:
+        signless = spd_lu(
+            sp.csr_array(2.0 * blocks.block_diagonal(blocks.diagonal_blocks(L, d)) - L)
+        )
+        return 2.0 - 1.0 / _top(
+            _operator(
+                N,
+                lambda v: blocks.apply_diagonal(
+                    root, signless.solve(blocks.apply_diagonal(root, v))
+                ),
+            )
+        )
+
+    def inverse_min() -> float:
+        grounded = blocks.BlockGroundedFactorization(L, d)
+
+        def pseudo_inverse(v: np.ndarray) -> np.ndarray:
+            y = blocks.apply_diagonal(root, grounded.solve(blocks.apply_diagonal(root, project(v))))
+            return project(y)
+
+        return 1.0 / _top(_operator(N, pseudo_inverse))
+
+    deflated = _operator(N, lambda v: M @ v + 2.0 * (kernel @ (kernel.T @ v)))
+    lam1, how1 = _first_of(geometric, lambda: _lanczos(deflated, "SA"), inverse_min)
+    if bipartite:
+        lam_max, how_max = 2.0, "exact"
+    else:
+        lam_max, how_max = _first_of(geometric, lambda: _lanczos(M, "LA"), inverse_max)
+    return lam1, lam_max, f"sparse blocks (l_1: {how1}, l_max: {how_max})"
 
 
 def _is_regular(adjacency: sp.csr_array) -> bool:
@@ -456,6 +567,13 @@ def _bounds(problem: Problem, rtol: float, seed: int, max_steps: int | None) -> 
         )
     L = sp.csr_array(problem.normal.L)
     n = L.shape[0]
+    if getattr(problem, "coupled", False):  # M = D_b^-1/2 L_b D_b^-1/2, its d null vectors
+        M, _, kernel = block_normalized_laplacian(L, problem.dim)
+        start = np.random.default_rng(seed).standard_normal(n)
+        bipartite = problem.__dict__.get("is_bipartite", False)
+        return lanczos_bounds(
+            M.dot, np.dot, L.diagonal(), start, n, bipartite, rtol, max_steps, kernel=kernel
+        )
     degrees = L.diagonal()
     scale = 1.0 / np.sqrt(degrees)
     rows = np.repeat(np.arange(n), np.diff(L.indptr))
@@ -475,16 +593,31 @@ def lanczos_bounds(
     bipartite: bool,
     rtol: float = BOUNDS_RTOL,
     max_steps: int | None = None,
+    kernel: np.ndarray | None = None,
 ) -> SpectralBounds:
     """The Lanczos run of :func:`spectral_bounds` on ``Lsym``, given its mat-vec, the inner
     product and the degrees and start vector of the same rows: one process holds every row,
     or each MPI rank its own (``relest_opt.parallel.mpi``: ``matvec`` does the halo exchange,
-    ``dot`` an allreduce), and every rank then takes the same steps and the same bounds."""
+    ``dot`` an allreduce), and every rank then takes the same steps and the same bounds.
+    ``kernel``: an orthonormal basis of the null space to deflate instead of ``D^1/2 1``
+    (coupled states: the ``d`` columns of :func:`block_normalized_laplacian`; one
+    process)."""
     from scipy.linalg import eigh_tridiagonal
 
-    root = np.sqrt(degrees)
-    v0 = root / math.sqrt(dot(root, root))  # M v0 = 0
-    q = start - v0 * dot(v0, start)
+    if kernel is None:
+        root = np.sqrt(degrees)
+        v0 = root / math.sqrt(dot(root, root))  # M v0 = 0
+
+        def deflate(w: np.ndarray) -> None:
+            w -= dot(v0, w) * v0
+
+    else:
+
+        def deflate(w: np.ndarray) -> None:
+            w -= kernel @ (kernel.T @ w)
+
+    q = start.copy()
+    deflate(q)
     q /= math.sqrt(dot(q, q))
     previous = np.zeros_like(q)
     alphas: list[float] = []
@@ -493,7 +626,7 @@ def lanczos_bounds(
     while True:
         k += 1
         w = matvec(q)
-        w -= dot(v0, w) * v0  # round-off would bring the kernel (eigenvalue 0) back
+        deflate(w)  # round-off would bring the kernel (eigenvalue 0) back
         alpha = float(dot(q, w))
         w -= alpha * q
         w -= beta * previous

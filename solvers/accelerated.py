@@ -30,6 +30,11 @@ exact-bound design, from the wider interval, are measured in the tests (within 1
 User-given parameters are checked against the exact spectrum before the run.
 All three keep ``d^T x`` at its start, so their limit from ``x0 = 0`` is Sigma_eta's: the
 degree-weighted gauge.
+
+Coupled vector states (``d x d`` informations): the exchange is Sigma_eta's with blocks
+(``solvers/distributed.py``) and the ``l_i`` are the block normalized Laplacian's, off its
+``d`` null vectors; ``spectral_summary`` and ``spectral_bounds`` give them on a coupled
+problem, so the designs and the rates above hold unchanged.
 """
 
 from __future__ import annotations
@@ -84,6 +89,7 @@ def _spectrum_info(s: SpectralSummary | SpectralBounds) -> dict[str, Any]:
 class OverRelaxation(ConsensusScheme):
     name = "over-relaxation"
     summary = "Sigma_eta with eta < 0 allowed: rate (kappa-1)/(kappa+1) on every graph"
+    accepts_coupled = True  # d x d blocks, designed from the block spectrum (module text)
     schema: Mapping[str, Any] = {
         **CONSENSUS_OPTIONS,
         "eta": _optimal("relaxation; stable for 1 - 2 / l_max < eta < 1"),
@@ -119,6 +125,7 @@ class OverRelaxation(ConsensusScheme):
 class HeavyBall(ConsensusScheme):
     name = "heavy-ball"
     summary = "heavy ball, two registers per agent: rate (sqrt(kappa)-1)/(sqrt(kappa)+1)"
+    accepts_coupled = True  # d x d blocks, designed from the block spectrum (module text)
     schema: Mapping[str, Any] = {
         **CONSENSUS_OPTIONS,
         "alpha": _optimal("step; stable for 0 < alpha < 2 (1 + beta) / l_max"),
@@ -163,6 +170,7 @@ class HeavyBall(ConsensusScheme):
 class Chebyshev(ConsensusScheme):
     name = "chebyshev"
     summary = "Chebyshev semi-iteration from spectral bounds [a, b]"
+    accepts_coupled = True  # d x d blocks, designed from the block spectrum (module text)
     schema: Mapping[str, Any] = {
         **CONSENSUS_OPTIONS,
         "lower": _optimal("lower spectral bound a, at most l_1 ('optimal': l_1)"),

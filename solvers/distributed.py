@@ -12,6 +12,16 @@ The returned ``x`` is the last iterate, untouched: its gauge is the degree-weigh
 ``d^T x = d^T x0`` for every ``t``, so from ``x0 = 0`` it tends to ``x* - (d^T x* / 1^T d) 1``
 rather than the minimum-norm ``x*`` (``docs/design.md``, "The gauge"). Sigma_0 does not converge on
 bipartite graphs (``F0`` has the eigenvalue -1); it runs and reports so.
+
+Both take coupled vector states (a ``d x d`` information ``Omega_k`` per measurement,
+``docs/design.md``, "Coupled vector states"): eqs. (7)-(10) with blocks, ``F0 = D_b^-1 A_b``
+and ``u0 = 1/2 D_b^-1 x~`` where ``D_b`` holds each node's ``d x d`` block degree (half the sum
+of its incident informations) and ``A_b`` the off-diagonal blocks of ``-L_b``; each agent
+inverts its own ``d x d`` block. ``F0``'s eigenvalues are ``1 - l_i`` with ``l_i`` those of
+the block normalized Laplacian ``D_b^-1/2 L_b D_b^-1/2`` (in ``[0, 2]``, ``d`` zeros: the
+translations), so eq. (22) gives ``eta*`` from its ``l_1`` (the ``d + 1``-th smallest) and
+``l_max`` (``ro.spectral_summary`` computes them on a coupled problem), with eq. (23)'s rate.
+The gauge is the block degree-weighted one: ``sum_i D_i x_i`` keeps its start.
 """
 
 from __future__ import annotations
@@ -30,6 +40,7 @@ class Sigma0(ConsensusScheme):
     summary = "distributed Sigma_0: x <- F0 x + u0 (eqs. 7-9)"
     converges_on_bipartite = False
     accepts_anchors = True  # anchored agents hold their values (kit.consensus.hold_anchors)
+    accepts_coupled = True  # d x d blocks: F0 = D_b^-1 A_b (module text)
 
     def plan(self, problem: Problem, options: Mapping[str, Any], x0: np.ndarray) -> Plan:
         return Plan(eta=0.0)
@@ -47,6 +58,7 @@ class SigmaEta(ConsensusScheme):
     name = "sigma-eta"
     summary = "distributed Sigma_eta: x <- F_eta x + u_eta (eq. 10), eta='optimal' by eq. 22"
     accepts_anchors = True
+    accepts_coupled = True  # d x d blocks; eta* from the block normalized Laplacian (eq. 22)
     schema: Mapping[str, Any] = {
         **CONSENSUS_OPTIONS,
         "eta": options.Number(

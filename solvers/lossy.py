@@ -58,6 +58,7 @@ class _Lossy:
 
     gauge = "free"
     step_reveals_residual = False
+    accepts_coupled = False  # the links carry scalar values (LossyExchange is per entry of x)
 
     def exchange(self, problem: Problem, model: Model, options: Mapping[str, Any]) -> Any:
         return LossyExchange(problem, model, options)

@@ -91,7 +91,7 @@ def test_solvers_that_cannot_take_coupled_states_refuse_before_any_work():
         ro.solve(problem, Scalar)
     assert ", ".join(accepting) in str(refused.value) and not built
     with pytest.raises(ro.InvalidProblem, match="sparse-direct"):
-        ro.solve(problem, "sigma0")
+        ro.solve(problem, "min-norm-consensus")  # sigma0 and sigma-eta take blocks now
     with pytest.raises(ro.InvalidProblem, match="do not decouple"):
         problem.coordinate(0)
 

@@ -15,6 +15,15 @@ steps; the cost ``phi(x(t))`` is recorded at the same steps. Every update here i
 combination of ``x(t)``, ``y(t)`` and ``x(t-1)`` with weights summing to 1, so the
 degree-weighted sum ``d^T x`` stays at its start (``docs/design.md``, "The gauge"): the gauge is
 ``"degree-weighted"``, unless a scheme reports another ``output`` (``Plan.output``).
+
+Coupled vector states (a ``d x d`` information per measurement; ``docs/design.md``, "Coupled
+vector states"): the same loop on the flat ``x.reshape(-1)`` with the block matrices of the
+distributed view, ``F0 = D_b^-1 A_b`` and ``u0 = 1/2 D_b^-1 x~`` (``D_b`` each node's
+``d x d`` block degree), so an agent still needs only its neighbours' values; what is kept
+is ``sum_i D_i x_i`` (the block degree-weighted gauge) and the estimate is reported as
+``(n, d)``. A scheme takes them by declaring ``accepts_coupled``: its :meth:`plan` must then
+read the spectrum of the block normalized Laplacian (``spectral_summary`` and
+``spectral_bounds`` give it on a coupled problem).
 """
 
 from __future__ import annotations
@@ -29,6 +38,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from relest_opt.core import options
+from relest_opt.core.blocks import block_rows
 from relest_opt.core.interface import Outcome, Solver, tolerance
 from relest_opt.core.iteration import Run, Steps, iterate, loop_options
 from relest_opt.core.options import Option
@@ -125,7 +135,12 @@ class ConsensusScheme(Solver):
         the problem provides it)."""
 
     def build(self, problem: Problem, options: Mapping[str, Any]) -> Model:
-        x0 = np.zeros(problem.n) if options["x0"] is None else np.array(options["x0"])
+        if problem.coupled:  # the block system on the flat x (module text)
+            size = problem.n * problem.dim
+            x0 = np.zeros(size) if options["x0"] is None else np.array(options["x0"]).ravel()
+            x0 = x0.astype(float)
+        else:
+            x0 = np.zeros(problem.n) if options["x0"] is None else np.array(options["x0"])
         plan = self.plan(problem, options, x0)
         F, u = problem.distributed.system(plan.eta)
         if problem.anchored:
@@ -168,7 +183,8 @@ class _SchemeSteps(Steps):
         exchange: Callable[[np.ndarray, np.ndarray], None],
         step_reveals_residual: bool,
     ) -> None:
-        n = problem.n
+        n = model.x0.size  # n d on coupled states: the flat x
+        self.shape = (problem.n, problem.dim) if problem.coupled else None
         self.view = problem.distributed
         self.plan = model.plan
         self.exchange = exchange
@@ -192,7 +208,8 @@ class _SchemeSteps(Steps):
 
     def estimate(self) -> np.ndarray:
         output = self.plan.output
-        return self.x if output is None else output(self.x)
+        x = self.x if output is None else output(self.x)
+        return x if self.shape is None else x.reshape(self.shape)  # coupled: (n, d), a view
 
     def advance(self, count: int) -> None:
         exchange, update = self.exchange, self.plan.update
@@ -220,12 +237,23 @@ def hold_anchors(
     scheme is a (relaxed) Jacobi iteration on the reduced system ``L_FF x_F = b``, which
     converges for every eta in [0, 1), Sigma_0 on bipartite graphs included (``D_F^-1 A_FF``
     is substochastic and irreducible towards an anchor: spectral radius < 1). The spectrum
-    that chose eta is the unanchored one, so no rate is predicted."""
-    held = np.zeros(problem.n, dtype=bool)
-    held[problem.anchor_index] = True
+    that chose eta is the unanchored one, so no rate is predicted.
+
+    Coupled states: each anchor's ``d`` rows are held; the free rows are relaxed block Jacobi
+    on ``L_b,FF``, which converges for every eta in [0, 1) since ``2 D_b - L_b`` is positive
+    semidefinite with null space ``S (1 (x) I_d)`` (``S`` the signs of a bipartition, where
+    there is one), so its free block is definite on a connected graph with an anchor."""
+    if problem.coupled:
+        rows = block_rows(problem.anchor_index, problem.dim)
+        values = np.asarray(problem.anchor_values, dtype=float).ravel()
+    else:
+        rows, values = problem.anchor_index, problem.anchor_values
+    size = np.size(x0)
+    held = np.zeros(size, dtype=bool)
+    held[rows] = True
     x0 = np.array(x0, dtype=float)
-    x0[problem.anchor_index] = problem.anchor_values
-    F, u = hold_rows(F, u, held, sp.eye_array(problem.n, format="csr"))
+    x0[rows] = values
+    F, u = hold_rows(F, u, held, sp.eye_array(size, format="csr"))
     info = {**plan.info, "anchors": "held at their values (eta from the unanchored spectrum)"}
     return F, u, x0, replace(plan, predicted_rate=None, info=info)
 

@@ -55,7 +55,12 @@ Reference = Callable[[], np.ndarray]
 
 
 def relative_errors(states: np.ndarray, x_star: np.ndarray) -> np.ndarray:
-    """The error of each row of ``states`` (common gauge, relative to x*'s spread)."""
+    """The error of each row of ``states`` (common gauge, relative to x*'s spread); coupled
+    vector states ``(T, n, d)`` against ``(n, d)``: each coordinate's mean removed."""
+    if states.ndim == 3:
+        centered = x_star - x_star.mean(axis=0)
+        diff = states - states.mean(axis=1, keepdims=True) - centered
+        return np.max(np.abs(diff), axis=(1, 2)) / np.max(np.abs(centered))
     centered = x_star - x_star.mean()
     diff = states - states.mean(axis=1, keepdims=True) - centered
     return np.max(np.abs(diff), axis=1) / np.max(np.abs(centered))

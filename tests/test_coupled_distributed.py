@@ -72,7 +72,7 @@ def test_the_block_spectrum_by_shift_invert_on_a_geometric_graph():
 
 def test_spectral_bounds_bracket_the_block_spectrum():
     graph = nx.connected_watts_strogatz_graph(320, 4, 0.3, seed=1)  # above the dense 300
-    problem, info = on_graph(graph, 2, seed=5)
+    problem, _ = on_graph(graph, 2, seed=5)
     bounds, exact = ro.spectral_bounds(problem), ro.spectral_summary(problem)
     assert bounds.steps > 0 and bounds.lambda_max >= exact.lambda_max * (1 - 1e-9)
     assert 0.5 * exact.lambda_1 <= bounds.lambda_1 <= 1.05 * exact.lambda_1
@@ -113,8 +113,8 @@ def test_sigma_eta_optimal_measures_its_planned_rate(d):
 @pytest.mark.parametrize("name", ["over-relaxation", "heavy-ball", "chebyshev"])
 def test_the_accelerated_schemes_measure_their_planned_rates(name):
     problem, info = coupled(3, seed=5)
-    info = convergence(problem, name, {}, lambda: block_lstsq(problem, info)).info
-    assert info["measured_rate"] == pytest.approx(info["predicted_rate"], rel=0.02)
+    rates = convergence(problem, name, {}, lambda: block_lstsq(problem, info)).info
+    assert rates["measured_rate"] == pytest.approx(rates["predicted_rate"], rel=0.02)
 
 
 def test_a_given_eta_converges_at_the_rate_of_the_block_spectrum():

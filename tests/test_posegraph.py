@@ -222,8 +222,14 @@ def test_solve_writes_every_pose_of_a_pose_graph_file(tmp_path, capsys):
     expected = np.stack([np.cos(theta), np.sin(theta)], 1) * 10  # the loop, pose 0 at origin
     expected = expected - expected[0]
     assert np.max(np.abs(table[:, 1:3] - expected)) < 1e-9  # noise-free: the truth exactly
+    # the distributed sigma-eta takes the coupled positions too (d x d block degrees)
+    sigma = tmp_path / "sigma.csv"
+    assert main(["solve", "--measurements", str(path), "--solver", "sigma-eta",
+                 "--output", str(sigma)]) == 0  # fmt: skip
+    assert np.max(np.abs(np.loadtxt(sigma, delimiter=",", skiprows=1) - table)) < 1e-6
+    capsys.readouterr()
     # a solver that cannot take coupled states: one line naming those that can, exit 2
-    assert main(["solve", "--measurements", str(path), "--solver", "sigma-eta"]) == 2
+    assert main(["solve", "--measurements", str(path), "--solver", "min-norm-consensus"]) == 2
     assert "sparse-direct" in capsys.readouterr().err
 
 

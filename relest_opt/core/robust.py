@@ -157,15 +157,19 @@ def noise_scale(problem: Any) -> float:
     deviation (a gross error in either measurement only moves its pair, and the MAD ignores
     a minority of pairs; the MAD is then taken again over the draws within 3 of its
     estimates, twice, which removes the inflation a large minority of gross errors leaves:
-    20% bad measurements corrupt 36% of the pairs, and inflate the plain MAD 1.7x).
+    20% bad measurements corrupt 36% of the pairs, and inflate the plain MAD 1.7x). Beyond
+    half the pairs hit (40% bad measurements: 64%) that iteration stops at the gross errors'
+    scale; the lowest fixed point of the same iteration, reached from below
+    (:func:`_lowest_scale`), does not, and is taken where it is less than half the other.
     Otherwise: the same estimate over the residuals of a Huber fit whose scale is
     re-estimated from its own residuals until it changes by less than 0.1% (at most
     ``SCALE_ROUNDS`` reweighted solves from least squares), divided by
     ``sqrt((M - n + 1) / M)``, the share of the noise's variance that a fit of n - 1 states
     to M measurements leaves in the residuals. Anchors are ignored: the scale is the
     noise's. Measured on a 30 x 30 grid with Gaussian noise (sigma 0.05): the pairs give
-    0.049-0.051 from 0 to 30% bad measurements and break down near 40% (more than half the
-    pairs hit); one direction per edge gives 0.044-0.054 up to 20%.
+    0.049-0.051 from 0 to 30% bad measurements; on the report's graphs (reports/robust) the
+    lowest fixed point is within 1.13x of the true sd from 0 to 50%, where the iteration from
+    the plain MAD was 17-66x at 40-50%; one direction per edge gives 0.044-0.054 up to 20%.
     """
     values = np.asarray(problem.values, dtype=float)
     flat = values if values.ndim == 1 else values[:, 0]
@@ -174,7 +178,8 @@ def noise_scale(problem: Any) -> float:
         a, b = pairs
         w = problem.weights
         z = (flat[a] + flat[b]) / np.sqrt(1.0 / w[a] + 1.0 / w[b])
-        return _rejecting_scale(z)
+        sigma, low = _rejecting_scale(z), _lowest_scale(z)
+        return low if low < 0.5 * sigma else sigma
     scalar = problem.coordinate(0) if values.ndim > 1 else problem
     scalar = scalar.with_anchors(None) if scalar.anchored else scalar
     # residuals of a fit keep (M - n + 1) / M of the noise's variance (M measurements)
@@ -199,6 +204,26 @@ def _rejecting_scale(z: np.ndarray, rounds: int = 2, reject: float = 3.0) -> flo
             break
         sigma = robust_scale(kept)
     return sigma
+
+
+def _lowest_scale(z: np.ndarray, reject: float = 3.0, rounds: int = 100) -> float:
+    """The lowest fixed point of ``s = robust_scale(|z| <= reject s)``, reached from below
+    (the 5% quantile of ``|z|``): the trimmed MAD grows towards the noise's scale while the
+    window is narrower than the noise, and stops there however many draws lie beyond, where
+    the iteration from the plain MAD stops at the gross errors' scale once they are most of
+    the draws (:func:`noise_scale`). Inf when no draw is nonzero."""
+    a = np.abs(np.asarray(z, dtype=float))
+    nonzero = a[a > 0]
+    if nonzero.size == 0:
+        return np.inf
+    s = max(float(np.quantile(a, 0.05)), float(nonzero.min()))
+    for _ in range(rounds):
+        kept = a[a <= reject * s]
+        new = MAD_TO_SIGMA * float(np.median(kept)) if kept.size >= 3 else 2.0 * s
+        if abs(new - s) <= 1e-4 * s:
+            return new
+        s = max(new, float(nonzero.min()))
+    return s
 
 
 def least_squares_estimate(problem: Any) -> np.ndarray:

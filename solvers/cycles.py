@@ -61,11 +61,12 @@ from scipy.sparse.csgraph import (
 )
 
 from relest_opt import Outcome, Problem, options
-from relest_opt.core.robust import ROBUST_TOL, Loss, loss_options, robust_cost
+from relest_opt.core.robust import ROBUST_TOL, TUNING, Loss, loss_options, robust_cost
 
 SUPPORT_START = 3  # the support a merge needs first; then SUPPORT_LAST
 AGREE = float(np.sqrt(2.0))  # two proposals agree within AGREE * c (two noise draws)
 TRIM_ROUNDS = 20
+SEARCH_ROUNDS = 20  # rounds of node and edge moves at most
 
 
 class CycleTLS(Reweighted):
@@ -81,6 +82,12 @@ class CycleTLS(Reweighted):
         "against_gnc": options.Flag(
             True, "also run gnc (TLS) and keep whichever answer has the lower TLS cost"
         ),
+        "cycles": options.Flag(
+            True, "seeds scored by their short cycles (CEMP); off: agreeing pairs only"
+        ),
+        "moves": options.Flag(
+            True, "TLS local search: nodes and edges moved where more measurements agree"
+        ),
         "max_iter": options.Count(1000, "reweighted solves at most", low=1),
         "tol": ROBUST_TOL,
     }
@@ -88,6 +95,8 @@ class CycleTLS(Reweighted):
     def run(self, problem: Problem, model: Any, options: Mapping[str, Any]) -> Outcome:
         loss = Loss(options["loss"], float(options["scale"]))
         seeds = agreeing_pairs(problem, loss.scale)
+        if seeds.any() and options["cycles"]:
+            seeds = cycle_seeds(problem, loss.scale / TUNING["tls"])
         history: list[float] = []
         stats: dict[str, Any] = {"seeds": int(seeds.sum())}
         if not seeds.any():  # no 2-cycles: graduated TLS is the start
@@ -115,12 +124,42 @@ class CycleTLS(Reweighted):
                     x, stationary = np.asarray(gnc.x, dtype=float), True
                     stats["start"] = "gnc (its TLS cost was lower than the growth's)"
                 solves += gnc.iterations or 0
+        if options["moves"]:  # TLS local search: a node or an edge's two to a better place
+            x, stationary, moved, more = self.search(problem, loss, x, stationary, options, history)
+            stats["moves"] = moved
+            solves += more
         stats["global"] = (
             "not certified: the TLS optimum is certified local only (no global bound); "
             f"{stats.get('unplaced', 0)} component(s) of the inlier graph were placed without "
             "support (their measurements disagree and no cycle decides: not identifiable)"
         )
         return self.outcome(problem, loss, x, solves, stationary, options, history, **stats)
+
+    def search(
+        self,
+        problem: Problem,
+        loss: Loss,
+        x: np.ndarray,
+        stationary: bool,
+        options: Mapping[str, Any],
+        history: list[float],
+    ) -> tuple[np.ndarray, bool, int, int]:
+        """Step 6 of the module text: moves of single nodes and of an edge's two nodes to the
+        place more measurements agree with (:func:`better_places`), each round's moves on
+        nodes no other move of the round touches, then TLS again, while the TLS cost falls."""
+        moved = solves = 0
+        cost = robust_cost(problem, x, loss)
+        for _ in range(SEARCH_ROUNDS):
+            y, count = better_places(problem, x, loss.scale)
+            if count == 0:
+                break
+            y, steps, fine = self.polish(problem, loss, y, options["max_iter"], options, history)
+            solves += steps
+            new = robust_cost(problem, y, loss)
+            if not fine or new >= cost:
+                break
+            x, stationary, cost, moved = y, fine, new, moved + count
+        return x, stationary, moved, solves
 
     def grow(
         self,
@@ -300,3 +339,241 @@ def bridge_edges(n: int, u: np.ndarray, v: np.ndarray, seed: int = 0) -> np.ndar
     bridge = np.zeros(m, dtype=bool)
     bridge[tree_edge] = total[child[tree_edge]] == 0
     return bridge
+
+
+CEMP_BETA = (1.0, 40.0, 1.2)  # CEMP's reweighting: beta from 1 to 40, times 1.2 a round
+CEMP_CAP = 6.0  # a cycle's inconsistency: its whitened sum in noise sds over this, at most 1
+CEMP_KEEP = 0.5  # a measurement whose corruption estimate is below this is a seed
+SQUARES_BELOW = 2  # 4-cycles over the edges in fewer triangles than this
+
+
+def cycle_seeds(problem: Problem, sigma: float) -> np.ndarray:
+    """Seeds scored by the short cycles through them (module text, step 1): each measurement's
+    corruption estimate by cycle-edge message passing over triangles and 4-cycles
+    (:func:`cycle_scores`) below ``CEMP_KEEP`` (on an edge with two such disagreeing
+    measurements, the lower), and where no short cycle passes, the agreeing pairs."""
+    score, merged, support = cycle_scores(problem, sigma)
+    seeds = (score < CEMP_KEEP) & (merged | (support >= 2))  # nan (no cycle): False
+    seeds |= np.isnan(score) & merged
+    edge = problem.edge_of_measurement
+    best = np.full(problem.m, np.inf)
+    known = np.where(np.isnan(score), 1.0, score)
+    np.minimum.at(best, edge[seeds], known[seeds])
+    return seeds & ((known <= best[edge]) | merged)
+
+
+def cycle_scores(problem: Problem, sigma: float) -> tuple[np.ndarray, np.ndarray]:
+    """Each measurement's corruption estimate in [0, 1] by cycle-edge message passing (CEMP,
+    Lerman and Shi: ``s_k = sum_c w_c d_c / sum_c w_c`` over the cycles ``c`` through ``k``,
+    ``w_c = exp(-beta sum_(j in c, j != k) s_j)``, beta from 1 to 40; the start, the plain
+    mean of the ``d_c``), nan where no short cycle passes, and whether it was merged with its
+    edge's other measurement.
+
+    The graph is a multigraph: a pair of measurements of one edge that agree within 3 noise
+    sds is merged into one unit (a 2-cycle of noise); the others are units of their own, and
+    every choice of one unit per edge of a triangle or a 4-cycle is a cycle, with
+    inconsistency ``d = min(|sum| / (sigma sqrt(sum var)) / CEMP_CAP, 1)``. The 2-cycles of
+    two disagreeing units are left out: they say only that one of the two is wrong, and with
+    the weight of a short cycle they drowned a good unit's 4-cycles on the grid (30% bad:
+    92% of the good measurements are seeds without them, 53% with)."""
+    n = problem.n
+    eu, ev = problem.structure.edge_u, problem.structure.edge_v
+    m = eu.size
+    edge = problem.edge_of_measurement
+    z = np.where(problem.src == eu[edge], problem.values, -problem.values).astype(float)
+    w = np.asarray(problem.weights, dtype=float)
+    count = np.bincount(edge, minlength=m)
+    order = np.argsort(edge, kind="stable")
+    start = np.cumsum(count) - count
+    two = np.flatnonzero(count == 2)
+    a, b = order[start[two]], order[start[two] + 1]
+    agree = np.abs(z[a] - z[b]) * np.sqrt(w[a] * w[b] / (w[a] + w[b])) <= 3.0 * sigma
+    unit = np.arange(z.size)
+    unit[b[agree]] = a[agree]
+    merged = np.zeros(z.size, dtype=bool)
+    merged[a[agree]] = merged[b[agree]] = True
+    first, unit = np.unique(unit, return_inverse=True)
+    units = first.size
+    weight = np.bincount(unit, w, units)
+    value = np.bincount(unit, w * z, units) / weight
+    by_edge = np.argsort(edge[first], kind="stable")
+    per_edge = np.bincount(edge[first], minlength=m)
+    edge_start = np.cumsum(per_edge) - per_edge
+    combos = []
+    for edges, nodes in short_cycles(n, eu, ev):
+        members, total, var = [], np.zeros(edges.shape[0]), np.zeros(edges.shape[0])
+        rows = np.arange(edges.shape[0])
+        for i in range(edges.shape[1]):  # every choice of a unit per edge
+            edges_i = edges[rows, i]
+            k = per_edge[edges_i]
+            rep = np.repeat(np.arange(rows.size), k)
+            pick = by_edge[edge_start[edges_i[rep]] + _ranks(k)]
+            sign = np.where(eu[edges_i[rep]] == nodes[rows[rep], i], 1.0, -1.0)
+            members = [*(mm[rep] for mm in members), pick]
+            total = total[rep] + sign * value[pick]
+            var = var[rep] + 1.0 / weight[pick]
+            rows = rows[rep]
+        d = np.minimum(np.abs(total) / (sigma * np.sqrt(var)) / CEMP_CAP, 1.0)
+        combos.append((np.stack(members, axis=1), d))
+    score, support = np.full(units, np.nan), np.zeros(units, dtype=np.int64)
+    if combos:
+        score = _cemp(combos, units)
+        for members, d in combos:
+            support += np.bincount(members[d <= 3.0 / CEMP_CAP].ravel(), minlength=units)
+    return score[unit], merged, support[unit]
+
+
+def _cemp(combos: list[tuple[np.ndarray, np.ndarray]], units: int) -> np.ndarray:
+    """CEMP's iteration over the cycles ``(members, d)`` (:func:`cycle_scores`)."""
+    seen = np.zeros(units)
+    for members, _ in combos:
+        seen += np.bincount(members.ravel(), minlength=units)
+    has = seen > 0
+    s = np.zeros(units)
+    beta, top, rate = 0.0, CEMP_BETA[1], CEMP_BETA[2]
+    while beta <= top:
+        num, den = np.zeros(units), np.zeros(units)
+        for members, d in combos:
+            sm = s[members]
+            weight = np.exp(-beta * (sm.sum(axis=1)[:, None] - sm))
+            num += np.bincount(members.ravel(), (weight * d[:, None]).ravel(), units)
+            den += np.bincount(members.ravel(), weight.ravel(), units)
+        s = np.where(has, num / np.where(has, den, 1.0), 0.0)
+        beta = CEMP_BETA[0] if beta == 0.0 else beta * rate
+    return np.where(has, s, np.nan)
+
+
+def _ranks(counts: np.ndarray) -> np.ndarray:
+    """0, 1, ..., c - 1 for each count c, concatenated."""
+    return np.arange(int(counts.sum())) - np.repeat(np.cumsum(counts) - counts, counts)
+
+
+def _pairs_within(starts: np.ndarray, counts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The index pairs ``i < j`` within each run ``[start, start + count)``."""
+    pos = np.repeat(starts, counts) + _ranks(counts)
+    later = np.repeat(starts + counts, counts) - pos - 1
+    first = np.repeat(pos, later)
+    return first, first + 1 + _ranks(later)
+
+
+def short_cycles(n: int, eu: np.ndarray, ev: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
+    """The triangles of the graph of edges ``eu[k] - ev[k]``, and its 4-cycles over the edges
+    in fewer than ``SQUARES_BELOW`` triangles (a grid's squares; a random geometric graph has
+    triangles enough): each as ``(edges, nodes)``, row ``r`` the cycle ``nodes[r, 0] ->
+    nodes[r, 1] -> ...``, ``edges[r, i]`` joining ``nodes[r, i]`` and ``nodes[r, i + 1]``."""
+    m = eu.size
+    keys = np.minimum(eu, ev).astype(np.int64) * n + np.maximum(eu, ev)
+    lookup = np.argsort(keys)
+    degree = np.bincount(np.r_[eu, ev], minlength=n)
+    rank = np.empty(n, dtype=np.int64)
+    rank[np.lexsort((np.arange(n), degree))] = np.arange(n)
+    low = np.where(rank[eu] < rank[ev], eu, ev)
+    high = np.where(rank[eu] < rank[ev], ev, eu)
+    out = sp.csr_array((np.arange(m) + 1, (low, high)), shape=(n, n))  # oriented by degree
+    out.sort_indices()
+    f, s = _pairs_within(out.indptr[:-1], np.diff(out.indptr))
+    row = np.repeat(np.arange(n), np.diff(out.indptr))
+    x, y, zz = row[f], out.indices[f], out.indices[s]
+    key = np.minimum(y, zz).astype(np.int64) * n + np.maximum(y, zz)
+    pos = np.minimum(np.searchsorted(keys[lookup], key), m - 1)
+    hit = keys[lookup][pos] == key
+    triangles = (
+        np.stack([out.data[f][hit] - 1, lookup[pos][hit], out.data[s][hit] - 1], axis=1),
+        np.stack([x[hit], y[hit], zz[hit]], axis=1),
+    )
+    found = [triangles]
+    poor = np.bincount(triangles[0].ravel(), minlength=m) < SQUARES_BELOW
+    idx = np.flatnonzero(poor)
+    if idx.size:
+        u, v = eu[idx], ev[idx]
+        adj = sp.csr_array((np.r_[idx, idx] + 1, (np.r_[u, v], np.r_[v, u])), shape=(n, n))
+        adj.sort_indices()
+        f, s = _pairs_within(adj.indptr[:-1], np.diff(adj.indptr))
+        centre = np.repeat(np.arange(n), np.diff(adj.indptr))[f]
+        ends = adj.indices[f].astype(np.int64) * n + adj.indices[s]  # a wedge a - centre - c
+        order = np.argsort(ends, kind="stable")
+        cut = np.flatnonzero(np.r_[True, ends[order][1:] != ends[order][:-1]])
+        p, q = _pairs_within(cut, np.diff(np.r_[cut, ends.size]))
+        one, two = order[p], order[q]  # two wedges between the same ends: a 4-cycle
+        a, c = adj.indices[f][one], adj.indices[s][one]
+        b, d = centre[one], centre[two]
+        keep = a < np.minimum(b, d)  # each 4-cycle once (its other diagonal has a lower end)
+        one, two = one[keep], two[keep]
+        edges = np.stack(
+            [adj.data[f][one], adj.data[s][one], adj.data[s][two], adj.data[f][two]], axis=1
+        )
+        found.append((edges - 1, np.stack([a[keep], b[keep], c[keep], d[keep]], axis=1)))
+    return [(e, v) for e, v in found if e.size]
+
+
+def better_places(problem: Problem, x: np.ndarray, c: float) -> tuple[np.ndarray, int]:
+    """One round of local moves (module text, step 6): every node, and every edge's two nodes
+    together, is offered the places its measurements to the others propose (``x_j + y`` for a
+    measurement ``j -> i``); a place's support is the number of proposals within ``c``
+    (whitened, at the median weight). A block moves, to the mean of its place's supporters,
+    when the support exceeds its measurements within ``c`` now; of two moves that share a
+    node, the one of larger gain (then the node block, the lower index) is made."""
+    src, dst, n = problem.src, problem.dst, problem.n
+    y = problem.values
+    node = np.concatenate([dst, src])
+    other = np.concatenate([src, dst])
+    shift = np.concatenate([x[src] + y - x[dst], x[dst] - y - x[src]])
+    unit = c / float(np.sqrt(np.median(problem.weights)))
+    gain, delta = _best_shift(node, shift, n, unit)
+    # an edge's two nodes: the proposals to either from outside the edge
+    order = np.argsort(node, kind="stable")
+    count = np.bincount(node, minlength=n)
+    start = np.cumsum(count) - count
+    eu, ev = problem.structure.edge_u, problem.structure.edge_v
+    ends = np.concatenate([eu, ev])
+    partner = np.concatenate([ev, eu])
+    which = np.concatenate([np.arange(eu.size), np.arange(eu.size)])
+    k = count[ends]
+    rep = np.repeat(np.arange(ends.size), k)
+    entry = order[start[ends[rep]] + _ranks(k)]
+    outside = other[entry] != partner[rep]
+    edge_gain, edge_delta = _best_shift(which[rep][outside], shift[entry][outside], eu.size, unit)
+    # the moves of positive gain that share no node with a better one (larger gain, then
+    # node blocks, then the lower index)
+    block = np.concatenate([np.arange(n), n + np.repeat(np.arange(eu.size), 2)])
+    member = np.concatenate([np.arange(n), np.stack([eu, ev], axis=1).ravel()])
+    gains = np.concatenate([gain, edge_gain])
+    deltas = np.concatenate([delta, edge_delta])
+    live = gains > 0
+    if not live.any():
+        return x, 0
+    prio = np.full(gains.size, np.inf)
+    alive = np.flatnonzero(live)
+    prio[alive[np.lexsort((alive, -gains[alive]))]] = np.arange(alive.size)
+    best = np.full(n, np.inf)
+    np.minimum.at(best, member, prio[block])
+    ok = live.copy()
+    np.logical_and.at(ok, block, best[member] == prio[block])
+    out = np.asarray(x, dtype=float).copy()
+    at = ok[block]
+    out[member[at]] += deltas[block[at]]
+    return out, int(ok.sum())
+
+
+def _best_shift(block: np.ndarray, shift: np.ndarray, count: int, unit: float):
+    """Per block: the most proposals within a window ``2 unit`` wide (the left end at a
+    proposal: exact in one dimension) minus those within ``unit`` of no shift, and the mean
+    of that window's proposals; no gain for a window about no shift."""
+    d = np.clip(shift / unit, -1e6, 1e6)
+    span = 2e6 + 8.0
+    code = block * span + d
+    ordered = np.sort(code)
+    support = np.searchsorted(ordered, code + 2.0, "right") - np.searchsorted(ordered, code, "left")
+    now = np.bincount(block, np.abs(d) <= 1.0, count)
+    rank = np.lexsort((np.abs(d + 1.0), -support, block))
+    top = rank[np.r_[True, block[rank][1:] != block[rank][:-1]]]
+    best = np.zeros(count)
+    best[block[top]] = support[top]
+    low = np.zeros(count)
+    low[block[top]] = d[top]
+    near = (d >= low[block]) & (d <= low[block] + 2.0)
+    mean = np.bincount(block[near], d[near], count) / np.maximum(
+        np.bincount(block[near], minlength=count), 1
+    )
+    gain = np.where(np.abs(low + 1.0) > 1.0, best - now, 0.0)
+    return gain, mean * unit

@@ -208,23 +208,55 @@ def test_auto_takes_a_robust_loss_and_says_what_it_chose(loss, chosen):
 
 def test_cycle_tls_reaches_clean_least_squares_at_20_percent_where_gnc_does_not():
     """Issue 32: the report's 20% grid case (both directions measured, each independently a
-    gross error U(-10, 10) against U(-0.1, 0.1) noise), seeds 0 and 1: cycle-tls within 1.5x
-    of least squares on the clean data of the same seed, GNC-TLS beyond 3x on the same
-    problems, and cycle-tls's rejected measurements the planted outliers (precision and
-    recall >= 0.95, against the planted mask)."""
+    gross error U(-10, 10) against U(-0.1, 0.1) noise), seeds 0 and 1: over the nodes the
+    measurements identify (the planted outliers decide: ``identifiable``; seed 0 has two
+    nodes whose three good measurements out tie with three gross errors that agree by chance),
+    cycle-tls within 1.5x of least squares on the clean data of the same seed and nodes,
+    GNC-TLS beyond 3x on the same problems, and cycle-tls's rejected measurements the planted
+    outliers (precision and recall >= 0.95, against the planted mask)."""
+    from relest_opt.bench.measures.robust import identifiable
+
     for seed in (0, 1):
         clean = ro.Problem.simulate(GRID, seed=seed)
         problem = ro.Problem.simulate(GRID, seed=seed, outliers=0.2)
-        reference = rms_error(clean, ro.solve(clean, "sparse-direct").x)
         ours = ro.solve(problem, "cycle-tls")
+        known = identifiable(problem, ours.options["scale"])
+        assert known.sum() >= 890, seed
+
+        def error(p, x, known=known):
+            e = np.asarray(x)[known] - p.true_states[known]
+            return float(np.sqrt(np.mean((e - e.mean()) ** 2)))
+
+        reference = error(clean, ro.solve(clean, "sparse-direct").x)
         gnc = ro.solve(problem, "gnc", loss="tls", scale=ours.options["scale"])
         assert ours.converged, ours.message
         assert "not certified" in ours.info["global"]
-        assert rms_error(problem, ours.x) <= 1.5 * reference, seed
-        assert rms_error(problem, gnc.x) >= 3 * reference, seed  # the case is not easy
+        assert error(problem, ours.x) <= 1.5 * reference, seed
+        assert error(problem, gnc.x) >= 3 * reference, seed  # the case is not easy
         rejected = np.abs(problem.residuals(ours.x)) > ours.options["scale"]
         planted = problem.outlier_mask
         assert rejected[planted].mean() >= 0.95 and planted[rejected].mean() >= 0.95
+
+
+def test_cycle_scores_separate_the_planted_outliers_at_30_percent():
+    """CEMP over the grid's 4-cycles (30% gross errors: the pairs that agree, 49% of the
+    edges, do not percolate): the seeds are >= 98% good measurements and hold >= 80% of the
+    good ones, against the planted mask."""
+    from relest_opt.solvers.cycles import cycle_seeds
+
+    problem = ro.Problem.simulate(GRID, seed=0, outliers=0.3)
+    seeds = cycle_seeds(problem, noise_scale(problem))
+    planted = problem.outlier_mask
+    assert (~planted[seeds]).mean() >= 0.98
+    assert seeds[~planted].mean() >= 0.8
+
+
+def test_the_noise_scale_holds_when_most_pairs_carry_a_gross_error():
+    """At 40% and 50% gross errors, 64-75% of the opposite pairs are hit: the lowest fixed
+    point of the trimmed MAD still finds the noise (U(-0.1, 0.1): sd 0.0577)."""
+    for fraction in (0.4, 0.5):
+        problem = ro.Problem.simulate(GRID, seed=0, outliers=fraction)
+        assert noise_scale(problem) == pytest.approx(0.1 / np.sqrt(3), rel=0.2)
 
 
 def test_cycle_tls_without_opposite_pairs_starts_from_gnc():

@@ -10,9 +10,15 @@ whatever the states. The method uses the cycles in the spirit of cycle-edge mess
 as a consensus growth (pairwise consistency, as PCM's maximisation: Mangelson et al., ICRA
 2018):
 
-1. **Seeds.** The measurements of an edge whose two directions agree within the scale
-   (``|x~_ij + x~_ji| <= c sqrt(1/w_ij + 1/w_ji)``, whitened) are trusted; their graph is
-   solved by least squares, component by component (the others at weight ``1e-12``).
+1. **Seeds.** Each measurement's corruption is estimated by cycle-edge message passing
+   over the triangles and 4-cycles of the graph (``cycles``, default on:
+   :func:`cycle_scores`; the two directions of an edge that agree within 3 noise sds are
+   one unit, every choice of a unit per edge of a cycle is a cycle); those below 0.5 (an
+   unmerged one only with two consistent cycles, the better of an edge's two) are trusted,
+   and where no short cycle passes, the pairs whose two directions agree
+   (``|x~_ij + x~_ji| <= c sqrt(1/w_ij + 1/w_ji)``, whitened; ``cycles=False``: these
+   alone). Their graph is solved by least squares, component by component (the others at
+   weight ``1e-12``).
 2. **Trim.** A trusted measurement whose residual exceeds ``c`` is distrusted and the frames
    solved again (two gross errors that happen to agree, about 0.1% of the edges at 20%
    outliers, are caught by the cycles through them), until none does.
@@ -29,8 +35,13 @@ as a consensus growth (pairwise consistency, as PCM's maximisation: Mangelson et
    errors that agree is re-placed by the support of its other measurements), kept when its
    TLS cost is not higher.
 5. **Against GNC** (``against_gnc``, default on): ``gnc``'s TLS answer is computed too, and
-   the one of lower TLS cost returned (where the seeds do not percolate, 30% outliers on a
-   grid, the growth places whole regions wrongly and GNC's local optimum is the better one).
+   the one of lower TLS cost returned.
+6. **Local search** (``moves``, default on): every node, and every edge's two nodes
+   together, is offered the place its other measurements propose; where more of them agree
+   there (a window ``2 c`` wide) than agree now, it moves (moves sharing a node: the larger
+   gain), TLS is polished again, and the rounds go on while the TLS cost falls
+   (:func:`better_places`: nodes whose gross errors outnumbered the good measurements
+   where the growth placed them).
 
 Every step is vectorised over the measurements (``numpy``/``scipy.sparse``: sorting, grouping,
 connected components, spanning forests, a randomised XOR test for bridges); each least-squares

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import abc
 import enum
+import functools
 import importlib
 import importlib.metadata as metadata
 from collections.abc import Callable, Mapping
@@ -261,10 +262,7 @@ class Solver(abc.ABC):
 
     @classmethod
     def backend_version(cls) -> str:
-        try:
-            return metadata.version(cls.backend)
-        except metadata.PackageNotFoundError:
-            return "unknown"
+        return _installed_version(cls.backend)
 
     def validate(self, problem: Problem, options: dict[str, Any]) -> dict[str, Any]:
         """Checks that need the problem (a parameter against the spectrum), after the core
@@ -298,3 +296,13 @@ class Solver(abc.ABC):
         continued answer instead. None (the default): the verdict ``inaccurate`` stands, and
         a solver's ``tol`` stays its stopping rule; ``auto`` continues its Krylov solver."""
         return None
+
+
+@functools.cache
+def _installed_version(package: str) -> str:
+    """A distribution's installed version, read once a process (``importlib.metadata`` scans
+    the environment's metadata on every call: 7 ms of a 20 ms pose-graph solve of 11 poses)."""
+    try:
+        return metadata.version(package)
+    except metadata.PackageNotFoundError:
+        return "unknown"

@@ -51,6 +51,7 @@ _PUBLIC = {
     "SpectralBounds": "relest_opt.core.spectral",
     "SpectralSummary": "relest_opt.core.spectral",
     "Status": "relest_opt.core.interface",
+    "Stream": "relest_opt.stream",
     "Trace": "relest_opt.core.interface",
     "Uncertainty": "relest_opt.quality.uncertainty",
     "UnknownSolver": "relest_opt.core.errors",

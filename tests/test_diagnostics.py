@@ -110,6 +110,32 @@ def small_robust_definition():
     )
 
 
+def test_the_robust_targets_are_read_from_the_rows():
+    from relest_opt.reports import robust
+
+    def row(graph, fraction, estimator, ratio, identifiable):
+        return {
+            "graph": graph,
+            "fraction": fraction,
+            "estimator": estimator,
+            "ratio": ratio,
+            "identifiable": identifiable,
+        }
+
+    rows = [
+        row("grid 30 x 30", 0.2, "cycle-tls", 1.4, 1.2),
+        row("grid 30 x 30", 0.3, "cycle-tls", 2.5, 1.3),
+        row("Minnesota roads 2642", 0.2, "cycle-tls", 20.0, 9.0),
+        row("Minnesota roads 2642", 0.2, "gnc tls", 20.0, 5.0),
+    ]
+    found = {(t["graph"], t["fraction"]): t["holds"] for t in robust.targets(rows)}
+    assert found == {
+        ("grid 30 x 30", 0.2): True,
+        ("grid 30 x 30", 0.3): False,
+        ("Minnesota roads 2642", 0.2): False,  # 9.0 > 1.5 x 5.0, the best identifiable
+    }
+
+
 def test_the_robust_report_writes_its_tables_and_figures(tmp_path):
     from relest_opt.bench import executors
     from relest_opt.bench.store import ResultStore
@@ -127,6 +153,9 @@ def test_the_robust_report_writes_its_tables_and_figures(tmp_path):
     assert "| grid 8 x 8 | `gnc tls` |" in text and "## Detection" in text
     assert "| grid 8 x 8 | `least squares` | 1.00 |" in text  # the clean baseline itself
     assert "| grid 8 x 8 | 20% | gnc (robust) |" in text and "| 0 | " in text  # the 20% case
+    assert "| grid 8 x 8 | `cycle-tls` |" in text and "| 0 | `cycle-tls` |" in text
+    assert "| grid 8 x 8 | 20% | cycle-tls (robust) |" in text
+    assert "### Over the identifiable nodes" in text and "| grid 8 x 8 | *nodes excluded* |" in text
     assert {p.name for p in paths} >= {"README.md", "error_vs_outliers.png", "detection.png"}
     assert (tmp_path / "out" / "accuracy.csv").read_text().startswith("graph,seed,fraction")
     timed = robust.timing(records)

@@ -13,7 +13,7 @@ from relest_opt.cli import arguments, helpers
 NAME = "robust"
 HELP = "robust estimation: error vs outlier fraction, timing vs GTSAM's GNC, detection"
 DESCRIPTION = (
-    "Runs the sweep 'robust' (381 runs, about 10 minutes; resumed from the store), then "
+    "Runs the sweep 'robust' (445 runs, about 12 minutes; resumed from the store), then "
     "writes the report. Entries whose solver is not installed here (GTSAM, Ceres, CVXPY) are "
     "left out, as the report left them out when it ran its own solves. The committed one is "
     "regenerated with --store reports/robust/results.sqlite --out reports/robust."

@@ -9,13 +9,17 @@ definitions). Sections:
 1. Error against the true states versus the fraction of gross outliers (0 to 50%), for least
    squares and every robust solver, on a 30 x 30 grid, a random geometric graph and the
    Minnesota road network (pygsp's, with its junctions' x coordinates as the states): the
-   measurement ``robust-error``, divided here by least squares' error without outliers.
-2. The 20% case: the TLS cost of GNC's estimate against that of TLS started from the planted
-   inliers (is GNC's answer the global optimum?): ``planted-tls``.
+   measurement ``robust-error``, divided here by least squares' error without outliers;
+   then the same over the nodes the measurements identify (``rms_identifiable``: without
+   the nodes no estimator can place, ``unidentifiable``), and which of issue 32's targets
+   hold (:func:`targets`).
+2. The 20% case: the TLS cost of GNC's and cycle-tls's estimates against that of TLS started
+   from the planted inliers (is the answer the global optimum?): ``planted-tls``.
 3. Time per solve at 20% outliers, ours beside GTSAM's GNC and the other frameworks: plain
    runs of 3 solves each, in the run's process.
 4. Detection: precision and recall of the suspects of ``ro.diagnose`` against the planted
-   outliers, at the robust (GNC) estimate and at the least-squares estimate: ``detection``.
+   outliers, at the robust (GNC, cycle-tls) estimates and at the least-squares estimate:
+   ``detection``.
 
 Every problem is ``Problem.simulate(graph, seed, outliers=f, outlier_scale=S)`` with gross
 errors ``U(-S, S)``, ``S = 173 sigma`` (the graph family's ``outliers`` and ``outlier_sds``;
@@ -45,7 +49,21 @@ SWEEP = "robust"
 GROSS = 10.0 / (0.2 / np.sqrt(12.0))  # S / sigma: the grid's 10 against U(-0.1, 0.1) noise
 TIMED = ", timed"  # the suffix of the timing entries' labels
 HODGE = ("gradient", "curl", "harmonic")  # the measurement flow's parts, in the table's order
-DETECTION = {"detection at gnc": "gnc (robust)", "detection at least squares": "least squares"}
+PLANTED = " from planted inliers"  # the suffix of the planted-tls entries' labels
+DETECTION = {
+    "detection at gnc": "gnc (robust)",
+    "detection at cycle-tls": "cycle-tls (robust)",
+    "detection at least squares": "least squares",
+}
+DETECTION_STYLES = {"gnc (robust)": ("-", "o"), "cycle-tls (robust)": ("--", "^")}
+NEW = "cycle-tls"  # issue 32's structure-aware solver, scored against its targets
+GNC = "gnc tls"
+TARGETS = (  # issue 32, item 1: (graph, fraction or None for every one, bound, what)
+    ("grid 30 x 30", 0.2, 1.5, "clean"),
+    ("grid 30 x 30", 0.3, 2.0, "clean"),
+    ("random geometric 1000", 0.4, 2.0, "clean"),
+    ("Minnesota roads 2642", None, 1.5, "identifiable"),
+)
 SKIP = {  # (graph, estimator): why the sweep does not run it there (robust.toml)
     ("Minnesota roads 2642", "robust-sigma-eta huber"): "`robust-sigma-eta` on the Minnesota "
     "road network: its Sigma_eta sweeps mix too slowly on a graph of that diameter (not "
@@ -61,6 +79,7 @@ STYLES = {  # one colour, marker and line style per estimator
     "gnc cauchy": ("tab:brown", "<", ":"),
     "robust-sigma-eta huber": ("tab:green", "P", "-."),
     "gtsam-gnc tls": ("tab:purple", "x", ":"),
+    "cycle-tls": ("magenta", "*", "-"),
 }
 
 
@@ -94,6 +113,10 @@ def accuracy(records: Sequence[Record]) -> list[dict[str, Any]]:
             "fraction": fraction(r),
             "estimator": r.label,
             "ratio": r.info["rms"] / clean[graph_name(r), r.seed],
+            # without outliers every node is identifiable: the record has no separate error
+            "identifiable": r.info.get("rms_identifiable", r.info["rms"])
+            / clean[graph_name(r), r.seed],
+            "unidentifiable": int(r.info.get("unidentifiable", 0)),
             "status": str(r.status),
             "seconds": _seconds(r),
         }
@@ -108,10 +131,11 @@ def accuracy(records: Sequence[Record]) -> list[dict[str, Any]]:
 
 
 def twenty_percent(records: Sequence[Record]) -> list[dict[str, Any]]:
-    """GNC's TLS cost against TLS started from the planted inliers, on the grid at 20%."""
-    runs = sorted(
-        (r for r in records if r.info.get("measure") == "planted-tls"), key=lambda r: r.seed
-    )
+    """A robust solver's TLS cost (GNC's, cycle-tls's) against TLS started from the planted
+    inliers, on the grid at 20%, seed by seed."""
+    runs = [r for r in records if r.info.get("measure") == "planted-tls"]
+    order = {label: k for k, label in enumerate(dict.fromkeys(r.label for r in runs))}
+    runs.sort(key=lambda r: (r.seed, order[r.label]))
     clean = {
         r.seed: r.info["rms"]
         for r in records
@@ -123,8 +147,9 @@ def twenty_percent(records: Sequence[Record]) -> list[dict[str, Any]]:
     return [
         {
             "seed": r.seed,
-            "gnc_cost": r.info["solver_cost"],
-            "gnc_ratio": r.info["solver_rms"] / clean[r.seed],
+            "estimator": r.label.removesuffix(PLANTED),
+            "cost": r.info["solver_cost"],
+            "ratio": r.info["solver_rms"] / clean[r.seed],
             "planted_cost": r.info["planted_cost"],
             "planted_ratio": r.info["planted_rms"] / clean[r.seed],
         }
@@ -147,7 +172,8 @@ def timing(records: Sequence[Record]) -> list[dict[str, Any]]:
 
 
 def detection(records: Sequence[Record]) -> list[dict[str, Any]]:
-    """Precision and recall of the suspects at the GNC and least-squares estimates."""
+    """Precision and recall of the suspects at the GNC, cycle-tls and least-squares
+    estimates."""
     rows = []
     for r in records:
         if r.info.get("measure") != "detection" or fraction(r) == 0.0:
@@ -175,13 +201,48 @@ def detection(records: Sequence[Record]) -> list[dict[str, Any]]:
     )
 
 
-def _mean_ratio(rows: list[dict[str, Any]], graph: str, estimator: str, fraction: float) -> float:
+def _mean_ratio(
+    rows: list[dict[str, Any]], graph: str, estimator: str, fraction: float, key: str = "ratio"
+) -> float:
+    """The mean over the seeds of ``key`` (``ratio``, ``identifiable``, ``unidentifiable``)."""
     values = [
-        r["ratio"]
+        r[key]
         for r in rows
         if r["graph"] == graph and r["estimator"] == estimator and r["fraction"] == fraction
     ]
     return float(np.mean(values)) if values else float("nan")
+
+
+def targets(rows: list[dict[str, Any]], estimator: str = NEW) -> list[dict[str, Any]]:
+    """Issue 32's targets for ``estimator``, from the rows of :func:`accuracy` (means over the
+    seeds): the error over every node within a bound of clean least squares (grid at 20% and
+    30%, random geometric at 40%), and on Minnesota, at every fraction, the error over the
+    identifiable nodes within 1.5x of the best any estimator reaches over them there."""
+    out = []
+    for graph, at, bound, what in TARGETS:
+        fractions = sorted({r["fraction"] for r in rows if r["graph"] == graph})
+        for f in fractions if at is None else [at]:
+            if what == "clean":
+                value, reference = _mean_ratio(rows, graph, estimator, f), 1.0
+            else:
+                value = _mean_ratio(rows, graph, estimator, f, "identifiable")
+                reference = min(
+                    _mean_ratio(rows, graph, label, f, "identifiable")
+                    for label in dict.fromkeys(r["estimator"] for r in rows)
+                    if any(r["graph"] == graph and r["estimator"] == label for r in rows)
+                )
+            out.append(
+                {
+                    "graph": graph,
+                    "fraction": f,
+                    "what": what,
+                    "bound": bound,
+                    "value": value,
+                    "reference": reference,
+                    "holds": bool(value <= bound * reference),
+                }
+            )
+    return [t for t in out if np.isfinite(t["value"])]
 
 
 def write(out: Path, records: Sequence[Record], command: str) -> list[Path]:
@@ -250,26 +311,48 @@ def write(out: Path, records: Sequence[Record], command: str) -> list[Path]:
             lines.append(
                 f"| {graph} | `{label}` | " + " | ".join(f"{c:.2f}" for c in cells) + f" | {bad} |"
             )
-    lines += ["", *_findings(rows, names), ""]
+    lines += ["", *_findings(rows, names, found), ""]
     lines += [line for why in SKIP.values() for line in (f"Not run: {why}", "")]
+    lines += [
+        "### Over the identifiable nodes",
+        "",
+        "The same ratio over the nodes whose place the measurements decide "
+        "(`bench.measures.robust.identifiable`, from the planted outliers): without the "
+        "nodes cut off by a bridge or chain whose one good measurement has a bad twin, and "
+        "those where gross errors that agree by chance outnumber the good measurements. No "
+        "estimator can place the nodes excluded (their number, mean over the seeds, in the "
+        "first row of each graph).",
+        "",
+        "| graph | estimator | " + " | ".join(f"{f:.0%}" for f in fractions) + " |",
+        "|---|---|" + "---|" * len(fractions),
+    ]
+    for graph in names:
+        first = next(label for label in labels if _ran(rows, graph, label))
+        excluded = [_mean_ratio(rows, graph, first, f, "unidentifiable") for f in fractions]
+        lines.append(
+            f"| {graph} | *nodes excluded* | " + " | ".join(f"{c:.1f}" for c in excluded) + " |"
+        )
+        for label in labels:
+            if label == "least squares" or not _ran(rows, graph, label):
+                continue
+            cells = [_mean_ratio(rows, graph, label, f, "identifiable") for f in fractions]
+            lines.append(f"| {graph} | `{label}` | " + " | ".join(f"{c:.2f}" for c in cells) + " |")
+    lines += ["", *_targets_text(rows), ""]
     lines += [
         "## The 20% case: local optimum or global?",
         "",
-        "On the 30 x 30 grid at 20% outliers, the TLS cost (same scale) of GNC's estimate "
+        "On the 30 x 30 grid at 20% outliers, the TLS cost (same scale) of each estimate "
         "against the TLS fixed point reached from the planted inlier set:",
         "",
-        "| seed | GNC cost | GNC error ratio | from planted inliers: cost | error ratio |",
-        "|---|---|---|---|---|",
+        "| seed | estimator | cost | error ratio | from planted inliers: cost | error ratio |",
+        "|---|---|---|---|---|---|",
         *(
-            f"| {r['seed']} | {r['gnc_cost']:.4f} | {r['gnc_ratio']:.2f} | "
+            f"| {r['seed']} | `{r['estimator']}` | {r['cost']:.4f} | {r['ratio']:.2f} | "
             f"{r['planted_cost']:.4f} | {r['planted_ratio']:.2f} |"
             for r in case
         ),
         "",
-        "A lower cost from the planted inliers means GNC stopped in a local optimum: the "
-        "issue's 1.5x target at 20% is within reach of the global TLS optimum, not of GNC "
-        "(ours or GTSAM's, which agree to 1e-8). The excess comes from a few nodes whose "
-        "every incident edge carries one bad measurement.",
+        *_twenty_text(rows, case, names),
         "",
         "## Time per solve",
         "",
@@ -290,13 +373,15 @@ def write(out: Path, records: Sequence[Record], command: str) -> list[Path]:
             for r in times
         ),
         "",
+        *_timing_text(times),
+        "",
         "## Detection",
         "",
         "`ro.diagnose`: a measurement is a suspect when its whitened residual exceeds 3 "
         "robust noise scales. Precision: the share of suspects that are planted outliers; "
         "recall: the share of planted outliers found (an outlier whose gross error happens "
-        "to be below 3 sigma cannot be found). Seed 0. Hodge shares: the energy of the "
-        "measurement flow's gradient, curl (triangles) and harmonic parts.",
+        "to be below 3 sigma cannot be found). Seed 0. Hodge shares (at GNC's estimate): "
+        "the energy of the measurement flow's gradient, curl (triangles) and harmonic parts.",
         "",
         "| graph | outliers | estimate | precision | recall | flagged / planted | "
         "noise scale / true | gradient | curl | harmonic |",
@@ -313,8 +398,166 @@ def write(out: Path, records: Sequence[Record], command: str) -> list[Path]:
             f"{r['recall']:.3f} | {r['flagged']} / {r['planted']} | "
             f"{r['sigma'] / r['true_sigma']:.2f} | {hodge} |"
         )
-    lines += [""]
+    lines += ["", *_detection_text(found), ""]
     return write_readme(out, lines, figures)
+
+
+def _ran(rows: list[dict[str, Any]], graph: str, label: str) -> bool:
+    return any(r["graph"] == graph and r["estimator"] == label for r in rows)
+
+
+def _percent(values: Sequence[float]) -> str:
+    return ", ".join(f"{f:.0%}" for f in values) or "none"
+
+
+def _targets_text(rows: list[dict[str, Any]]) -> list[str]:
+    """Which of issue 32's targets hold for ``cycle-tls`` (and for ``gnc tls``)."""
+    if not any(r["estimator"] == NEW for r in rows):
+        return []
+    mine, theirs = targets(rows, NEW), targets(rows, GNC)
+    gnc = {(t["graph"], t["fraction"]): t for t in theirs}
+    parts = []
+    for graph, at, bound, what in TARGETS:
+        points = [t for t in mine if t["graph"] == graph and (at is None or t["fraction"] == at)]
+        if not points:
+            continue
+        if what == "clean":
+            t = points[0]
+            other = gnc.get((graph, t["fraction"]))
+            ident = _mean_ratio(rows, graph, NEW, t["fraction"], "identifiable")
+            parts.append(
+                f"{graph} at {t['fraction']:.0%} within {bound:g}x of clean least squares: "
+                f"{'holds' if t['holds'] else 'does not hold'} ({t['value']:.2f}x over every "
+                f"node, {ident:.2f}x over the identifiable ones"
+                + (f"; `{GNC}` {other['value']:.2f}x" if other else "")
+                + ")"
+            )
+        else:
+            held = [t["fraction"] for t in points if t["holds"]]
+            missed = [t["fraction"] for t in points if not t["holds"]]
+            worst = max(points, key=lambda t: t["value"] / t["reference"])
+            parts.append(
+                f"{graph} within {bound:g}x of the best error any estimator reaches over the "
+                f"identifiable nodes: holds at {_percent(held)}, not at {_percent(missed)} "
+                f"(at worst {worst['value'] / worst['reference']:.2f}x of the best, at "
+                f"{worst['fraction']:.0%}: {worst['value']:.2f}x clean least squares against "
+                f"{worst['reference']:.2f}x; over the identifiable nodes no estimator comes "
+                f"within {bound:g}x of clean least squares above "
+                f"{_last_within(rows, graph, bound):.0%})"
+            )
+    if not parts:
+        return []
+    return [f"Issue 32's targets for `{NEW}` (means over the seeds): " + "; ".join(parts) + "."]
+
+
+def _last_within(rows: list[dict[str, Any]], graph: str, bound: float) -> float:
+    """The highest fraction up to which some estimator stays within ``bound`` of clean least
+    squares over the identifiable nodes at every fraction."""
+    fractions = sorted({r["fraction"] for r in rows if r["graph"] == graph})
+    last = 0.0
+    for f in fractions:
+        best = min(r["identifiable"] for r in rows if r["graph"] == graph and r["fraction"] == f)
+        if best > bound:
+            break
+        last = f
+    return last
+
+
+def _twenty_text(
+    rows: list[dict[str, Any]], case: list[dict[str, Any]], names: list[str]
+) -> list[str]:
+    """The 20% paragraph, from the planted-tls rows and the error rows of the grid."""
+    if not case:
+        return []
+    grid = names[0]
+    text = []
+    for label in dict.fromkeys(r["estimator"] for r in case):
+        runs = [r for r in case if r["estimator"] == label]
+        above = sum(1 for r in runs if r["cost"] > r["planted_cost"] * (1 + 1e-9))
+        gap = max(r["cost"] / r["planted_cost"] - 1 for r in runs)
+        text.append(
+            f"`{label}`'s TLS cost is above the planted inliers' fixed point on {above} of "
+            f"{len(runs)} seeds"
+            + (
+                f" (at most {gap:.2%} above): a local optimum."
+                if above
+                else ": no lower optimum known."
+            )
+        )
+    ident = {
+        label: (
+            _mean_ratio(rows, grid, label, 0.2),
+            _mean_ratio(rows, grid, label, 0.2, "identifiable"),
+        )
+        for label in (GNC, NEW)
+        if _ran(rows, grid, label)
+    }
+    planted = float(np.mean([r["planted_ratio"] for r in case]))
+    excluded = _mean_ratio(rows, grid, "least squares", 0.2, "unidentifiable")
+    close = [label for label, (_, b) in ident.items() if b <= 1.5 * planted]
+    text.append(
+        f"From the planted inliers TLS reaches {planted:.2f}x clean least squares (mean over "
+        "the seeds); "
+        + "; ".join(
+            f"`{label}` is {a:.2f}x over every node and {b:.2f}x over the identifiable ones"
+            for label, (a, b) in ident.items()
+        )
+        + f" ({excluded:.1f} nodes excluded on average)."
+        + (
+            f" For {', '.join(f'`{c}`' for c in close)} the excess over every node is on "
+            "those nodes, which no estimator can place."
+            if close
+            else ""
+        )
+    )
+    return [" ".join(text)]
+
+
+def _timing_text(times: list[dict[str, Any]]) -> list[str]:
+    """``cycle-tls``'s time per solve against GTSAM's GNC and ours, per graph."""
+    seconds = {(r["graph"], r["estimator"]): r["seconds"] for r in times}
+    parts = [
+        f"{graph}: {seconds[graph, NEW]:.3f} s, "
+        + ", ".join(
+            f"{seconds[graph, NEW] / seconds[graph, other]:.1f}x `{other}`'s"
+            for other in ("gtsam-gnc tls", GNC, "irls huber")
+            if (graph, other) in seconds
+        )
+        for graph in dict.fromkeys(r["graph"] for r in times)
+        if (graph, NEW) in seconds
+    ]
+    if not parts:
+        return []
+    return [
+        f"`{NEW}` per solve (it runs `{GNC}` too, and keeps the lower cost): "
+        + "; ".join(parts)
+        + "."
+    ]
+
+
+def _detection_text(found: list[dict[str, Any]]) -> list[str]:
+    """Where cycle-tls's suspects beat GNC's, from the detection rows."""
+    pairs = {}
+    for r in found:
+        pairs.setdefault((r["graph"], r["fraction"]), {})[r["estimate"]] = r
+    both = [p for p in pairs.values() if "gnc (robust)" in p and "cycle-tls (robust)" in p]
+    if not both:
+        return []
+
+    def count(metric: str, better: bool) -> int:
+        return sum(
+            1
+            for p in both
+            if (p["cycle-tls (robust)"][metric] - p["gnc (robust)"][metric] > 1e-3) == better
+            and abs(p["cycle-tls (robust)"][metric] - p["gnc (robust)"][metric]) > 1e-3
+        )
+
+    return [
+        f"At cycle-tls's estimate against GNC's, over the {len(both)} graphs and fractions: "
+        f"recall higher in {count('recall', True)}, lower in {count('recall', False)}; "
+        f"precision higher in {count('precision', True)}, lower in "
+        f"{count('precision', False)} (differences over 0.001)."
+    ]
 
 
 def _repeats(records: Sequence[Record]) -> int:
@@ -322,29 +565,68 @@ def _repeats(records: Sequence[Record]) -> int:
     return max(counts, default=0)
 
 
-def _findings(rows: list[dict[str, Any]], names: list[str]) -> list[str]:
+def _findings(
+    rows: list[dict[str, Any]], names: list[str], found: list[dict[str, Any]]
+) -> list[str]:
     grid = names[0]
     ls = _mean_ratio(rows, grid, "least squares", 0.2)
     robust = {
         label: _mean_ratio(rows, grid, label, 0.2)
         for label in dict.fromkeys(r["estimator"] for r in rows)
-        if label != "least squares"
+        if label != "least squares" and _ran(rows, grid, label)
     }
     best = min(robust, key=robust.get)
-    return [
+    text = [
         f"On the grid at 20%, least squares is {ls:.1f}x its clean error; the robust "
         f"solvers reach {min(robust.values()):.2f}x (`{best}`) to {max(robust.values()):.2f}x. "
         "Huber and IRLS-Cauchy keep a bounded but nonzero influence per outlier; the "
         "redescending losses reached by graduation (TLS, Tukey, Cauchy through `gnc`) reject "
-        "them. On the random geometric graph (many short cycles) every robust solver stays "
-        "close to its clean error. On the road network, edges on chains and bridges are "
-        "measured twice with no cycle to say which of two disagreeing measurements is wrong, "
-        "so no estimator can recover them. Beyond about 30% the default scale itself breaks "
-        "down (more than half the "
-        "opposite-direction pairs carry an outlier, `noise_scale`), and every estimator "
-        "drifts toward least squares. `gnc tls` and `gtsam-gnc tls` are the same algorithm "
-        "(their curves coincide; the estimates agree to 1e-8).",
+        "them, and `cycle-tls` grows its inlier set from the cycles that close.",
     ]
+    within = [
+        f"`{label}` up to {_within(rows, graph, label, 1.5):.0%}"
+        for graph in names[1:2]
+        for label in (GNC, NEW)
+        if _ran(rows, graph, label)
+    ]
+    if within:
+        text.append(
+            f"On the {names[1]} graph (many short cycles) the error stays within 1.5x of clean "
+            "at every fraction for " + ", ".join(within) + "."
+        )
+    text.append(
+        "On the road network, edges on chains and bridges are measured twice with no cycle "
+        "to say which of two disagreeing measurements is wrong, so no estimator can recover "
+        "them (the identifiable nodes, below)."
+    )
+    scales = [r["sigma"] / r["true_sigma"] for r in found if r["estimate"] == "gnc (robust)"]
+    if scales:
+        text.append(
+            f"The default scale (`noise_scale`) is {min(scales):.2f}x to {max(scales):.2f}x "
+            "the true noise sd at every graph and fraction (detection table)."
+        )
+    twins = [
+        abs(_mean_ratio(rows, g, GNC, f) / _mean_ratio(rows, g, "gtsam-gnc tls", f) - 1)
+        for g in names
+        for f in sorted({r["fraction"] for r in rows})
+        if _ran(rows, g, GNC) and _ran(rows, g, "gtsam-gnc tls")
+    ]
+    if twins:
+        text.append(
+            "`gnc tls` and `gtsam-gnc tls` are the same algorithm: their mean ratios differ "
+            f"by at most {max(twins):.1%}."
+        )
+    return [" ".join(text)]
+
+
+def _within(rows: list[dict[str, Any]], graph: str, label: str, bound: float) -> float:
+    """The highest fraction up to which ``label``'s mean ratio stays within ``bound``."""
+    last = 0.0
+    for f in sorted({r["fraction"] for r in rows if r["graph"] == graph}):
+        if _mean_ratio(rows, graph, label, f) > bound:
+            break
+        last = f
+    return last
 
 
 def _accuracy_figure(
@@ -384,14 +666,17 @@ def _detection_figure(found: list[dict[str, Any]], names: list[str], out: Path):
     colours = ("tab:blue", "tab:red", "tab:green")
     for ax, metric in zip(axes, ("precision", "recall"), strict=True):
         for colour, graph in zip(colours, names, strict=False):
-            for estimate, style in (("gnc (robust)", "-"), ("least squares", ":")):
+            for estimate in DETECTION.values():
+                style, marker = DETECTION_STYLES.get(estimate, (":", "x"))
                 points = [r for r in found if r["graph"] == graph and r["estimate"] == estimate]
+                if not points:
+                    continue
                 ax.plot(
                     [100 * r["fraction"] for r in points],
                     [r[metric] for r in points],
                     color=colour,
                     linestyle=style,
-                    marker="o" if style == "-" else "x",
+                    marker=marker,
                     label=f"{graph}, {estimate}",
                 )
         ax.set_title(metric)

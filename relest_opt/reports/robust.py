@@ -438,8 +438,13 @@ def _targets_text(rows: list[dict[str, Any]]) -> list[str]:
             worst = max(points, key=lambda t: t["value"] / t["reference"])
             parts.append(
                 f"{graph} within {bound:g}x of the best error any estimator reaches over the "
-                f"identifiable nodes: holds at {_percent(held)}, not at {_percent(missed)} "
-                f"(at worst {worst['value'] / worst['reference']:.2f}x of the best, at "
+                f"identifiable nodes: "
+                + (
+                    f"holds at {_percent(held)}, not at {_percent(missed)} "
+                    if missed
+                    else "holds at every fraction "
+                )
+                + f"(at worst {worst['value'] / worst['reference']:.2f}x of the best, at "
                 f"{worst['fraction']:.0%}: {worst['value']:.2f}x clean least squares against "
                 f"{worst['reference']:.2f}x; over the identifiable nodes no estimator comes "
                 f"within {bound:g}x of clean least squares above "
@@ -519,7 +524,7 @@ def _timing_text(times: list[dict[str, Any]]) -> list[str]:
     parts = [
         f"{graph}: {seconds[graph, NEW]:.3f} s, "
         + ", ".join(
-            f"{seconds[graph, NEW] / seconds[graph, other]:.1f}x `{other}`'s"
+            f"{seconds[graph, NEW] / seconds[graph, other]:.2f}x `{other}`'s"
             for other in ("gtsam-gnc tls", GNC, "irls huber")
             if (graph, other) in seconds
         )
@@ -584,7 +589,7 @@ def _findings(
         "them, and `cycle-tls` grows its inlier set from the cycles that close.",
     ]
     within = [
-        f"`{label}` up to {_within(rows, graph, label, 1.5):.0%}"
+        f"{_within(rows, graph, label, 1.5):.0%} for `{label}`"
         for graph in names[1:2]
         for label in (GNC, NEW)
         if _ran(rows, graph, label)
@@ -592,7 +597,7 @@ def _findings(
     if within:
         text.append(
             f"On the {names[1]} graph (many short cycles) the error stays within 1.5x of clean "
-            "at every fraction for " + ", ".join(within) + "."
+            "at every fraction up to " + " and ".join(within) + "."
         )
     text.append(
         "On the road network, edges on chains and bridges are measured twice with no cycle "
@@ -606,15 +611,16 @@ def _findings(
             "the true noise sd at every graph and fraction (detection table)."
         )
     twins = [
-        abs(_mean_ratio(rows, g, GNC, f) / _mean_ratio(rows, g, "gtsam-gnc tls", f) - 1)
+        (abs(_mean_ratio(rows, g, GNC, f) / _mean_ratio(rows, g, "gtsam-gnc tls", f) - 1), g, f)
         for g in names
         for f in sorted({r["fraction"] for r in rows})
         if _ran(rows, g, GNC) and _ran(rows, g, "gtsam-gnc tls")
     ]
     if twins:
+        gap, g, f = max(twins)
         text.append(
             "`gnc tls` and `gtsam-gnc tls` are the same algorithm: their mean ratios differ "
-            f"by at most {max(twins):.1%}."
+            f"by at most {gap:.1%} ({g} at {f:.0%})."
         )
     return [" ".join(text)]
 

@@ -116,7 +116,7 @@ def test_an_anchor_makes_sigma0_converge_on_a_bipartite_ring():
 def test_auto_takes_anchored_problems_and_says_what_it_chose():
     """auto routes known nodes to the solvers that accept them: sparse-direct when small or
     planar, Jacobi cg on graphs that grow faster (its rule, ``solvers/auto.py``)."""
-    from solvers.auto import candidates
+    from relest_opt.solvers.auto import candidates
 
     assert candidates(100, None, anchored=True)[0] == "sparse-direct"
     assert candidates(10**5, [2.0, 2.1], anchored=True)[0] == "sparse-direct"

@@ -36,7 +36,7 @@ import scipy.sparse.csgraph as csgraph
 import scipy.sparse.linalg as spla
 
 from relest_opt.core.errors import InvalidOption, InvalidProblem
-from relest_opt.core.posefile import PoseGraph, _rot2
+from relest_opt.core.posefile import PoseGraph, rotation_2d
 from relest_opt.core.posefile import read as read_pose_graph
 
 ROTATION_WEIGHTS = ("gtsam", "information", "unit")
@@ -86,10 +86,7 @@ def orientations(
 
 
 def _check_connected(graph: PoseGraph) -> None:
-    adjacency = sp.coo_array(
-        (np.ones(graph.m), (graph.src, graph.dst)), shape=(graph.n, graph.n)
-    ).tocsr()
-    parts, label = csgraph.connected_components(adjacency, directed=False)
+    parts, label = csgraph.connected_components(graph.adjacency, directed=False)
     if parts > 1:
         lonely = int(np.flatnonzero(label != label[0])[0])
         raise InvalidProblem(
@@ -110,8 +107,7 @@ def _tree(graph: PoseGraph) -> tuple[np.ndarray, str]:
     if linked[1:].all():  # every pose i > 0 is measured against pose i - 1: a path
         parent = np.arange(-1, n - 1)
         return parent, "odometry"
-    adjacency = sp.coo_array((np.ones(graph.m), (graph.src, graph.dst)), shape=(n, n)).tocsr()
-    _, predecessors = csgraph.breadth_first_order(adjacency, 0, directed=False)
+    _, predecessors = csgraph.breadth_first_order(graph.adjacency, 0, directed=False)
     parent = predecessors.astype(np.int64)
     parent[0] = -1
     return parent, "breadth-first"
@@ -183,7 +179,7 @@ def _headings(graph: PoseGraph, solver: str, options: dict[str, Any]) -> Orienta
     heading = np.asarray(solution.x, dtype=float)
     heading = heading - heading[0]  # the gauge: pose 0's heading 0 (the optimum is unique up to it)
     return Orientations(
-        rotation=_rot2(heading),
+        rotation=rotation_2d(heading),
         angle=heading,
         root=0,
         tree=kind,

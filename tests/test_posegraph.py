@@ -1,6 +1,7 @@
 """Pose graphs end to end (issue 33): the reader against GTSAM's, LAGO headings and chordal
 rotations against closed forms, a dense least-squares solve and GTSAM's initialisers."""
 
+import dataclasses
 from pathlib import Path
 
 import numpy as np
@@ -72,7 +73,7 @@ def test_chordal_rotations_match_a_dense_solve_and_the_truth_without_noise(tmp_p
         graph.rotation
         @ Rotation.from_rotvec(0.05 * rng.standard_normal((len(edges), 3))).as_matrix()
     )
-    graph = posefile.PoseGraph(**{**graph.__dict__, "rotation": noisy})
+    graph = dataclasses.replace(graph, rotation=noisy)
     rows = []
     for k, (i, j) in enumerate(edges):
         row = np.zeros((3, 3 * n))

@@ -38,10 +38,12 @@ from __future__ import annotations
 
 from collections import Counter
 from dataclasses import dataclass
+from functools import cached_property
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+import scipy.sparse as sp
 
 from relest_opt.core.errors import InvalidProblem
 from relest_opt.core.files import POSE_EDGE_TAGS as EDGES
@@ -83,6 +85,12 @@ class PoseGraph:
     @property
     def m(self) -> int:
         return int(self.src.size)
+
+    @cached_property
+    def adjacency(self) -> sp.csr_array:
+        """The measured pairs' pattern (``n x n``, one entry per measurement, either way)."""
+        ones = np.ones(self.m)
+        return sp.coo_array((ones, (self.src, self.dst)), shape=(self.n, self.n)).tocsr()
 
     @property
     def translation_information(self) -> np.ndarray:
@@ -227,14 +235,14 @@ class _Rows:
             if self.city:
                 numbers = np.array([e[3] for e in self.edges])
                 translation, angle = numbers[:, :2], numbers[:, 2]
-                rotation = _rot2(angle)
+                rotation = rotation_2d(angle)
                 information = np.broadcast_to(CITY_INFORMATION, (lines.size, 3, 3)).copy()
                 origin_information = "diag(900, 900, 10000), GTSAM's iSAM2 City10000 example"
             elif d == 2:
                 numbers = np.array([e[3] for e in self.edges])
                 translation, angle = numbers[:, :2], numbers[:, 2]
-                rotation = _rot2(angle)
-                information = self._information_2d(lines, numbers[:, 3:])
+                rotation = rotation_2d(angle)
+                information = self._information_2d(numbers[:, 3:])
             else:
                 tail = [e[3] for e in self.edges]
                 translation = np.array([t[:3] for t in tail])
@@ -258,7 +266,7 @@ class _Rows:
                     else:
                         upper = np.array([t[6:] for t in tail])
                 information = _from_upper(upper, 6)
-        self._check_information(lines, information)
+        self._check_information(lines, information, numbers[:, 3:] if d == 2 else None)
         bad = np.flatnonzero(~np.isfinite(translation).all(axis=1))
         if bad.size:
             raise InvalidProblem(
@@ -273,7 +281,7 @@ class _Rows:
             values = np.array([v[1] for v in self.vertices.values()])
             position[where] = values[:, :d]
             if d == 2:
-                heading[where] = _rot2(values[:, 2])
+                heading[where] = rotation_2d(values[:, 2])
             elif self.family == "g2o":
                 vlines = np.array([v[0] for v in self.vertices.values()])
                 heading[where] = _quaternions(self.path, vlines, values[:, 3:7])
@@ -304,12 +312,15 @@ class _Rows:
             origin=origin,
         )
 
-    def _information_2d(self, lines: np.ndarray, six: np.ndarray) -> np.ndarray:
-        if self.family == "g2o" or self.order == "g2o":
-            return _from_upper(six, 3)
-        return _toro_2d(six)
+    def _information_2d(self, six: np.ndarray, order: str | None = None) -> np.ndarray:
+        """``(m, 3, 3)`` from each line's six information entries, in ``order`` (default:
+        g2o's for g2o lines, the file's ``order`` for TORO lines)."""
+        order = order or ("g2o" if self.family == "g2o" else self.order)
+        return _from_upper(six, 3) if order == "g2o" else _toro_2d(six)
 
-    def _check_information(self, lines: np.ndarray, information: np.ndarray) -> None:
+    def _check_information(
+        self, lines: np.ndarray, information: np.ndarray, six: np.ndarray | None
+    ) -> None:
         finite = np.isfinite(information).all(axis=(1, 2))
         definite = np.zeros(lines.size, dtype=bool)
         if finite.any():
@@ -321,33 +332,21 @@ class _Rows:
             return
         k = int(bad[0])
         hint = ""
-        if self.family == "toro" and self.dim == 2 and not self.city:
+        if self.family == "toro" and six is not None and np.isfinite(six[k]).all():
             other = "toro" if self.order == "g2o" else "g2o"
-            tokens = _edge_information_tokens(self.path, int(lines[k]))
-            if tokens is not None:
-                again = _toro_2d(tokens[None]) if other == "toro" else _from_upper(tokens[None], 3)
-                if np.linalg.eigvalsh(again)[0, 0] > 0:
-                    hint = (
-                        f"; it is positive definite read in {other} order: pass "
-                        f"order='{other}' (--order {other})"
-                    )
+            again = self._information_2d(six[k : k + 1], other)
+            if np.linalg.eigvalsh(again)[0, 0] > 0:
+                hint = (
+                    f"; it is positive definite read in {other} order: pass "
+                    f"order='{other}' (--order {other})"
+                )
         state = "not finite" if not finite[k] else "not positive definite"
         raise InvalidProblem(
             f"{self.where(int(lines[k]))}: the edge's information matrix is {state}{hint}"
         )
 
 
-def _edge_information_tokens(path: Path, line: int) -> np.ndarray | None:
-    for at, tokens in _lines(path):
-        if at == line:
-            try:
-                return np.array([float(t) for t in tokens[-6:]])
-            except ValueError:
-                return None
-    return None
-
-
-def _rot2(angle: np.ndarray) -> np.ndarray:
+def rotation_2d(angle: np.ndarray) -> np.ndarray:
     """``(m, 2, 2)`` rotations by ``angle``."""
     cos, sin = np.cos(angle), np.sin(angle)
     return np.stack([np.stack([cos, -sin], -1), np.stack([sin, cos], -1)], -2)

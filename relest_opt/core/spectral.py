@@ -274,12 +274,7 @@ def _block_sparse_extremes(
         return 1.0 / _top(_operator(N, pseudo_inverse))
 
     deflated = _operator(N, lambda v: M @ v + 2.0 * (kernel @ (kernel.T @ v)))
-    lam1, how1 = _first_of(geometric, lambda: _lanczos(deflated, "SA"), inverse_min)
-    if bipartite:
-        lam_max, how_max = 2.0, "exact"
-    else:
-        lam_max, how_max = _first_of(geometric, lambda: _lanczos(M, "LA"), inverse_max)
-    return lam1, lam_max, f"sparse blocks (l_1: {how1}, l_max: {how_max})"
+    return _ends(geometric, bipartite, deflated, M, inverse_min, inverse_max, "sparse blocks")
 
 
 def _is_regular(adjacency: sp.csr_array) -> bool:
@@ -388,12 +383,27 @@ def _sparse_extremes(
 
     # Moving the kernel to eigenvalue 2 makes l_1 the smallest eigenvalue of the deflated map.
     deflated = _operator(n, lambda v: lsym @ v + 2.0 * v0 * (v0 @ v))
+    return _ends(geometric, bipartite, deflated, lsym, inverse_min, inverse_max, "sparse")
+
+
+def _ends(
+    geometric: bool,
+    bipartite: bool,
+    deflated: Any,
+    operator: Any,
+    inverse_min: Callable[[], float],
+    inverse_max: Callable[[], float],
+    kind: str,
+) -> tuple[float, float, str]:
+    """``l_1`` (the smallest eigenvalue of ``deflated``, the kernel moved to 2) and
+    ``l_max`` (the largest of ``operator``; 2 exactly on a bipartite graph), each by Lanczos
+    or its shift-invert fallback (:func:`_first_of`), and how each was found."""
     lam1, how1 = _first_of(geometric, lambda: _lanczos(deflated, "SA"), inverse_min)
     if bipartite:
         lam_max, how_max = 2.0, "exact"
     else:
-        lam_max, how_max = _first_of(geometric, lambda: _lanczos(lsym, "LA"), inverse_max)
-    return lam1, lam_max, f"sparse (l_1: {how1}, l_max: {how_max})"
+        lam_max, how_max = _first_of(geometric, lambda: _lanczos(operator, "LA"), inverse_max)
+    return lam1, lam_max, f"{kind} (l_1: {how1}, l_max: {how_max})"
 
 
 def _first_of(

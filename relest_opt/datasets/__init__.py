@@ -221,6 +221,12 @@ def pose_graph(name: str) -> PoseGraph:
     every relative pose with its information, for :func:`relest_opt.posegraph.pose_graph`."""
     from relest_opt.core.posefile import read
 
+    return read(pose_graph_file(name))
+
+
+def pose_graph_file(name: str) -> Path:
+    """Where the file of the pose-graph data set ``name`` is (GTSAM's ``Data/``); refused for
+    a data set that is not a pose graph or whose package is missing."""
     dataset = info(name)
     if name not in POSE_GRAPHS:
         raise InvalidProblem(
@@ -229,7 +235,7 @@ def pose_graph(name: str) -> PoseGraph:
     reason = dataset.unavailable_reason()
     if reason:
         raise DatasetUnavailable(f"data set {name!r} {reason}")
-    return read(_gtsam_file(POSE_GRAPHS[name]))
+    return _gtsam_file(POSE_GRAPHS[name])
 
 
 def names() -> list[str]:

@@ -17,6 +17,7 @@ import numpy as np
 from relest_opt.bench.measures.base import Measurement, Reference
 from relest_opt.core import options as opt
 from relest_opt.core.errors import InvalidProblem
+from relest_opt.core.posefile import rotation_2d
 
 POSE_GRAPH = opt.Schema(
     "pose graph end to end",
@@ -45,7 +46,7 @@ def pose_graph(
     if not spec.startswith(DATASET_PREFIX):
         raise InvalidProblem(f"pose-graph measures a data set (dataset:NAME), not {spec!r}")
     name = spec[len(DATASET_PREFIX) :].partition(":")[0]
-    path = str(datasets._gtsam_file(datasets.POSE_GRAPHS.get(name, "")))
+    path = str(datasets.pose_graph_file(name))
     repeats = int(settings["timing_repeats"])
 
     ours_s, read_s = [], []
@@ -190,9 +191,7 @@ def _arrays(gtsam: Any, keys: list[int], values: Any, three: bool):
         )
     poses = [values.atPose2(key) for key in keys]
     position = np.array([[p.x(), p.y()] for p in poses])
-    theta = np.array([p.theta() for p in poses])
-    c, s = np.cos(theta), np.sin(theta)
-    return position, np.stack([np.stack([c, -s], -1), np.stack([s, c], -1)], -2)
+    return position, rotation_2d(np.array([p.theta() for p in poses]))
 
 
 def _distance(gtsam: Any, keys: list[int], a: Any, b: Any, three: bool) -> dict[str, float]:

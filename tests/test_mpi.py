@@ -168,16 +168,18 @@ def test_a_metis_partition_cuts_fewer_edges_and_changes_no_iterate(tmp_path):
     assert np.max(np.abs(xa - xb)) < 1e-12  # the same iterates, in the problem's node order
 
 
-def _small_mpi(sizes=(400, 1600), steps=50, **extra):
+def _small_mpi(sizes=(400, 1600), largest=900, steps=50, **extra):
     """The sweep ``mpi`` on smaller grids and fewer steps."""
     from relest_opt.bench.sweep import parse_definition, read_definition
 
     data, source = read_definition("mpi")
+    small = {"grid": list(sizes), "largest": [largest]}
     data["graphs"] = [
-        {**g, "sizes": list(sizes)} if g["family"] == "grid" else g for g in data["graphs"]
+        {**g, "sizes": small[g["family"]]} if g["family"] in small else g
+        for g in data["graphs"]
     ]
     for entry in data["solvers"]:
-        if entry["measure"] == "mpi-step":
+        if entry["measure"] == "mpi-step" and entry["options"]["solver"] != "cg":
             options = entry["options"]
             entry["options"] = {
                 **options,
@@ -193,7 +195,7 @@ def test_the_mpi_report_measures_and_models_a_step(tmp_path, local_runs):
 
     definition = _small_mpi()
     records = run_sweep(definition, ResultStore(tmp_path / "mpi.sqlite"), local_runs)
-    assert len(records) == 5 and all(r.status == "measured" for r in records), [
+    assert len(records) == 8 and all(r.status == "measured" for r in records), [
         (r.label, r.note) for r in records
     ]
     assert {r.n for r in records if r.info["measure"] == "mpi-step"} == {400, 1600}
@@ -201,7 +203,7 @@ def test_the_mpi_report_measures_and_models_a_step(tmp_path, local_runs):
     text = paths[0].read_text()
     assert "| 1600 | 2 |" in text and "## Extrapolated to clusters" in text
     assert "latency" in text and (tmp_path / "out" / "time_per_step.png").stat().st_size > 10_000
-    assert "for a fixed 50 steps" in text and "5 runs of the sweep `mpi`" in text
+    assert "for a fixed 50 steps" in text and "8 runs of the sweep `mpi`" in text
 
 
 def _ranks_alive():

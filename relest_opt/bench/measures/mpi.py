@@ -8,6 +8,7 @@ from __future__ import annotations
 import time
 from collections.abc import Mapping
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 from relest_opt.bench.measures.base import Measurement, Reference
@@ -28,7 +29,6 @@ class Drawn:
 
 def _bin(name: str) -> str:
     import sys
-    from pathlib import Path
 
     return str(Path(sys.executable).with_name(name))
 
@@ -113,32 +113,77 @@ def mpi_step(
 ) -> Measurement:
     """``mpiexec -n RANKS relest-opt mpi`` on the run's graph spec and seed: ``solver`` with
     ``solver_options`` (a fixed number of steps: ``max_iter`` with a tolerance it never
-    reaches), BLAS/OpenMP pinned to one thread; the seconds, messages and bytes per step (the
-    largest rank's), the edge cut, the set-up time and the largest rank's peak memory. The
-    ranks build their parts of the problem; this run builds none (``Measure.problem``)."""
+    reaches; or a solve to its tolerance, judged by the core over the ranks), BLAS/OpenMP
+    pinned to one thread; the seconds, messages and bytes per step (the largest rank's), the
+    edge cut, the set-up time, every rank's peak memory, the status and the error bound.
+    With ``output`` every rank writes its part of the estimate (``--output``, a temporary
+    folder), each part checked against the index (SHA-256, rows) and then removed. The ranks
+    build their parts of the problem; this run builds none (``Measure.problem``)."""
     import json
+    import shutil
+    import tempfile
 
     settings = MPI.merge(options)
     rank = ["cli", "mpi", "--graph", problem.spec, "--seed", str(problem.seed)]
     rank += ["--solver", settings["solver"], "--json"]
     for key, value in settings["solver_options"].items():
         rank += ["-o", f"{key}={value}"]
-    report = json.loads(_mpiexec(settings["ranks"], rank))
+    folder = Path(tempfile.mkdtemp(prefix="relest-mpi-")) if settings["output"] else None
+    try:
+        if folder is not None:
+            rank += ["--output", str(folder / "estimate")]
+        report = json.loads(_mpiexec(settings["ranks"], rank))
+        written = None if folder is None else check_parts(folder / "estimate", report["n"])
+    finally:
+        if folder is not None:
+            shutil.rmtree(folder, ignore_errors=True)
     costs = report["mpi"]
     info = {
         "n": report["n"],
         "edges": report.get("edges"),
         "ranks": settings["ranks"],
+        "solver": settings["solver"],
         "steps": report["iterations"],
         "status": report["status"],
+        "residual": report["residual"],
+        "error_bound": report["error_bound"],
+        "bound_steps": (report["info"].get("certificate") or {}).get("steps"),
+        "solve_s": report["solve_time"],
         "seconds_per_step": costs["seconds_per_iteration"],
         "messages_per_step": max(costs["messages_per_iteration_per_rank"]),
         "bytes_per_step": max(costs["bytes_per_iteration_per_rank"]),
         "edge_cut": costs["edge_cut"],
         "set_up_s": report["build_time"],
         "peak_mib": max(costs["peak_mib_per_rank"]),
+        "peak_mib_per_rank": costs["peak_mib_per_rank"],
+        "structure": costs.get("structure"),
+        "output_mib": written,
     }
     return Measurement(None, info)
+
+
+def check_parts(folder: Path, n: int) -> float:
+    """The MiB of the estimate's parts in ``folder`` (``relest-opt mpi --output``), each read
+    in chunks and checked against the index (its SHA-256 and rows); refused unless the parts
+    hold the ``n`` nodes."""
+    import hashlib
+
+    from relest_opt.parallel.files import read_index
+
+    index, rows, size = read_index(folder), 0, 0
+    for part in index["parts"]:
+        digest, lines = hashlib.sha256(), 0
+        with open(folder / part["file"], "rb") as handle:
+            for chunk in iter(lambda: handle.read(1 << 24), b""):
+                digest.update(chunk)
+                lines += chunk.count(b"\n")
+                size += len(chunk)
+        if digest.hexdigest() != part["sha256"] or lines - 1 != part["rows"]:
+            raise InvalidProblem(f"{part['file']}: not the part its index names")
+        rows += part["rows"]
+    if rows != n:
+        raise InvalidProblem(f"the parts hold {rows} nodes of {n}")
+    return size / 2**20
 
 
 def mpi_pingpong(
@@ -159,6 +204,7 @@ MPI = opt.Schema(
         "ranks": opt.Count(2, "MPI processes", low=1),
         "solver": opt.Text("sigma-eta", "the distributed scheme (relest-opt mpi --solver)"),
         "solver_options": opt.Table({}, "its options (relest-opt mpi -o)"),
+        "output": opt.Flag(False, "every rank writes its part (--output), checked, removed"),
     },
 )
 

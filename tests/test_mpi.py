@@ -175,8 +175,7 @@ def _small_mpi(sizes=(400, 1600), largest=900, steps=50, **extra):
     data, source = read_definition("mpi")
     small = {"grid": list(sizes), "largest": [largest]}
     data["graphs"] = [
-        {**g, "sizes": small[g["family"]]} if g["family"] in small else g
-        for g in data["graphs"]
+        {**g, "sizes": small[g["family"]]} if g["family"] in small else g for g in data["graphs"]
     ]
     for entry in data["solvers"]:
         if entry["measure"] == "mpi-step" and entry["options"]["solver"] != "cg":

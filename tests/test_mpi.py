@@ -173,7 +173,7 @@ def _small_mpi(sizes=(400, 1600), largest=900, steps=50, **extra):
     from relest_opt.bench.sweep import parse_definition, read_definition
 
     data, source = read_definition("mpi")
-    small = {"grid": list(sizes), "largest": [largest]}
+    small = {"grid": list(sizes), "solved": list(sizes[:1]), "largest": [largest]}
     data["graphs"] = [
         {**g, "sizes": small[g["family"]]} if g["family"] in small else g for g in data["graphs"]
     ]
@@ -194,7 +194,7 @@ def test_the_mpi_report_measures_and_models_a_step(tmp_path, local_runs):
 
     definition = _small_mpi()
     records = run_sweep(definition, ResultStore(tmp_path / "mpi.sqlite"), local_runs)
-    assert len(records) == 8 and all(r.status == "measured" for r in records), [
+    assert len(records) == 11 and all(r.status == "measured" for r in records), [
         (r.label, r.note) for r in records
     ]
     assert {r.n for r in records if r.info["measure"] == "mpi-step"} == {400, 1600}
@@ -202,7 +202,7 @@ def test_the_mpi_report_measures_and_models_a_step(tmp_path, local_runs):
     text = paths[0].read_text()
     assert "| 1600 | 2 |" in text and "## Extrapolated to clusters" in text
     assert "latency" in text and (tmp_path / "out" / "time_per_step.png").stat().st_size > 10_000
-    assert "for a fixed 50 steps" in text and "8 runs of the sweep `mpi`" in text
+    assert "for a fixed 50 steps" in text and "11 runs of the sweep `mpi`" in text
 
 
 def _ranks_alive():

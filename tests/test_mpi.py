@@ -197,11 +197,21 @@ def test_the_mpi_report_measures_and_models_a_step(tmp_path, local_runs):
     assert len(records) == 11 and all(r.status == "measured" for r in records), [
         (r.label, r.note) for r in records
     ]
-    assert {r.n for r in records if r.info["measure"] == "mpi-step"} == {400, 1600}
+    assert {r.n for r in records if r.info["measure"] == "mpi-step"} == {400, 900, 1600}
+    solved = [r.info for r in records if r.info.get("solver") == "cg"]
+    assert [i["status"] for i in solved] == ["converged"] * 4
+    assert all(i["error_bound"] is not None and i["output_mib"] > 0 for i in solved)
+    assert all(len(i["peak_mib_per_rank"]) == i["ranks"] for i in solved)
     paths = report.write(tmp_path / "out", records, "relest-opt mpi-report")
     text = paths[0].read_text()
-    assert "| 1600 | 2 |" in text and "## Extrapolated to clusters" in text
+    assert (
+        "| 1600 | 2 |" in text and "| 1600 | 4 |" in text and "## Extrapolated to clusters" in text
+    )
+    assert "## What a rank holds" in text and "| sigma-eta | 1600 |" in text
+    assert "The largest solved here: n = 900 on 4 ranks, converged" in text
+    assert "| 1e+10 | 100000 |" in text and "GiB per rank" in text
     assert "latency" in text and (tmp_path / "out" / "time_per_step.png").stat().st_size > 10_000
+    assert (tmp_path / "out" / "memory_per_rank.png").stat().st_size > 10_000
     assert "for a fixed 50 steps" in text and "11 runs of the sweep `mpi`" in text
 
 
@@ -577,3 +587,20 @@ def test_a_specs_size_is_read_before_it_is_built_and_checked_against_the_memory(
         ro.RelestError, match=r"needs at least 14 GiB on each of the 2 ranks.*has 16 GiB"
     ):
         sizes.check_fits("ring:100000000", ranks_here=2, memory=16 * 2**30)
+
+
+def test_the_report_reads_a_replicated_term_as_a_share_above_one():
+    """``reports.mpi.shares``: a rank holding its share of S beyond C reads 1; a term every
+    rank holds whole (here half the problem) reads above 1, growing towards P."""
+    from relest_opt.reports.mpi import shares
+
+    def row(n, ranks, peaks, solver="sigma-eta"):
+        return {"solver": solver, "n": n, "ranks": ranks, "peak_mib": max(peaks),
+                "peak_mib_per_rank": peaks}  # fmt: skip
+
+    rows = [row(10, 1, [100.0]), row(1000, 1, [900.0]), row(1000, 4, [300.0, 280.0, 290.0, 300.0])]
+    rows += [row(1000, 1, [900.0], "cg"), row(1000, 4, [100.0 + 400 + 200] * 4, "cg")]
+    split = shares(rows)
+    assert split[("sigma-eta", 1000)]["C"] == 100.0 and split[("sigma-eta", 1000)]["S"] == 800.0
+    assert split[("sigma-eta", 1000)]["ratio"] == {1: 1.0, 4: 1.0}
+    assert split[("cg", 1000)]["ratio"][4] == 3.0  # 400 held whole + its 200: 600 / 200

@@ -259,6 +259,96 @@ def test_refine_lago_equals_gtsam_lago_and_its_lm_iterations(name):
     assert iterations[0] == iterations[1]
 
 
+def _consistent_graph(tmp_path, dim, rng, n=10):
+    """Noise-free measurements of random poses (pose 0 at the identity) with full,
+    non-isotropic informations, and the poses."""
+    if dim == 2:
+        heading = np.r_[0.0, rng.uniform(-3, 3, n - 1)]
+        rotation = posefile.rotation_2d(heading)
+    else:
+        rotation = Rotation.random(n, random_state=rng).as_matrix()
+        rotation = rotation[0].T @ rotation
+    position = np.vstack([np.zeros(dim), rng.normal(size=(n - 1, dim)) * 3])
+    edges = [(i, i + 1) for i in range(n - 1)] + [(0, 5), (2, 8), (9, 3), (4, 7)]
+    D, lines = 3 * dim - 3, []
+    for i, j in edges:
+        t = rotation[i].T @ (position[j] - position[i])
+        L = np.tril(rng.normal(size=(D, D))) + 3 * np.eye(D)
+        upper = " ".join(f"{v:.17g}" for v in (L @ L.T)[np.triu_indices(D)])
+        if dim == 2:
+            turn = np.angle(np.exp(1j * (heading[j] - heading[i])))
+            lines.append(f"EDGE_SE2 {i} {j} {t[0]:.17g} {t[1]:.17g} {turn:.17g} {upper}")
+        else:
+            q = Rotation.from_matrix(rotation[i].T @ rotation[j]).as_quat()
+            pose = " ".join(f"{v:.17g}" for v in (*t, *q))
+            lines.append(f"EDGE_SE3:QUAT {i} {j} {pose} {upper}")
+    graph = posefile.read(_write(tmp_path, f"consistent{dim}.g2o", "\n".join(lines) + "\n"))
+    return graph, position, rotation
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_a_gauss_newton_step_converges_quadratically_to_consistent_poses(tmp_path, dim):
+    """With exact measurements the poses are the cost's zero; Gauss-Newton from poses moved
+    off them by ``h`` lands within ``O(h^2)``, which only the right Jacobians give (a wrong
+    term leaves an ``O(h)`` error)."""
+    rng = np.random.default_rng(10 + dim)
+    graph, position, rotation = _consistent_graph(tmp_path, dim, rng)
+    assert posegraph.pose_cost(graph, position, rotation) < 1e-20
+    for h in (1e-2, 1e-3):
+        moved = position + h * rng.normal(size=position.shape)
+        moved[0] = 0
+        if dim == 2:
+            turned = rotation @ posefile.rotation_2d(np.r_[0, h * rng.normal(size=graph.n - 1)])
+        else:
+            spin = np.vstack([np.zeros(3), h * rng.normal(size=(graph.n - 1, 3))])
+            turned = rotation @ Rotation.from_rotvec(spin).as_matrix()
+        p, R, info = posegraph.gauss_newton_step(graph, moved, turned)
+        assert info["residual"] < 1e-12 and info["cost_after"] < info["cost_before"]
+        assert np.max(np.abs(p - position)) < 30 * h**2
+        assert np.max(np.abs(R - rotation)) < 30 * h**2
+        p2, R2, _ = posegraph.gauss_newton_step(graph, p, R)  # and again: O(h^4)
+        assert max(np.max(np.abs(p2 - position)), np.max(np.abs(R2 - rotation))) < max(
+            1e3 * h**4, 1e-12
+        )
+
+
+@pytest.mark.parametrize(
+    "name", ["pose2example.txt", "w100_30.g2o", "pose3example-grid.txt", "sphere2500.txt"]
+)
+def test_refine_gauss_newton_lowers_gtsams_cost_and_lms_iterations_below_gtsams_start(name):
+    """``refine="gauss-newton"``: the cost is GTSAM's ``graph.error`` (to second order in
+    the errors), one step lowers it, and LM from there needs no more iterations than from
+    GTSAM's own initialiser (``lago.initialize``, ``InitializePose3.initialize``)."""
+    import gtsam
+
+    from relest_opt.bench.measures.posegraph import _factor_graph, _values
+
+    graph = posefile.read(_data() / name)
+    three = graph.dim == 3
+    factors = _factor_graph(gtsam, graph)
+    anchored = gtsam.NonlinearFactorGraph(factors)
+    Pose, Prior = (
+        (gtsam.Pose3, gtsam.PriorFactorPose3) if three else (gtsam.Pose2, gtsam.PriorFactorPose2)
+    )
+    anchored.add(
+        Prior(graph.nodes[0], Pose(), gtsam.noiseModel.Isotropic.Sigma(6 if three else 3, 1e-3))
+    )
+    plain = posegraph.pose_graph(graph)
+    poses = posegraph.pose_graph(graph, refine="gauss-newton")
+    assert poses.refined["method"] == "gauss-newton" and poses.refined["residual"] < 1e-10
+    before = factors.error(_values(gtsam, graph.nodes, plain.position, plain.rotation, three))
+    ours = _values(gtsam, graph.nodes, poses.position, poses.rotation, three)
+    assert abs(poses.refined["cost_before"] - before) < 1e-3 * before
+    assert factors.error(ours) < before
+    theirs = (gtsam.InitializePose3.initialize if three else gtsam.lago.initialize)(anchored)
+    iterations = []
+    for start in (ours, theirs):
+        optimizer = gtsam.LevenbergMarquardtOptimizer(anchored, start)
+        optimizer.optimize()
+        iterations.append(optimizer.iterations())
+    assert iterations[0] <= iterations[1], iterations
+
+
 def test_refine_and_anchor_weight_are_refused_where_they_do_not_apply(tmp_path):
     from relest_opt.core.errors import InvalidOption
 
@@ -267,7 +357,7 @@ def test_refine_and_anchor_weight_are_refused_where_they_do_not_apply(tmp_path):
     with pytest.raises(InvalidOption, match="2-D pose graphs"):
         posegraph.pose_graph(path, refine="lago")
     with pytest.raises(InvalidOption, match="refine must be one of"):
-        posegraph.pose_graph(path, refine="gauss-newton")
+        posegraph.pose_graph(path, refine="levenberg-marquardt")
     with pytest.raises(InvalidOption, match="anchor_weight must be"):
         posegraph.orientations(path, anchor_weight=0.0)
 
@@ -297,6 +387,24 @@ def test_solve_writes_every_pose_of_a_pose_graph_file(tmp_path, capsys):
     assert "sparse-direct" in capsys.readouterr().err
 
 
+def test_solve_refines_a_pose_graph_by_a_gauss_newton_step_and_refuses_it_elsewhere(
+    tmp_path, capsys
+):
+    from relest_opt.cli.app import main
+
+    text, _ = _loop_2d(30, turns=1, rng=np.random.default_rng(5), noise=0.05)
+    path, out = _write(tmp_path, "loop.g2o", text), tmp_path / "poses.csv"
+    assert main(["solve", "--measurements", str(path), "--solver", "sparse-direct",
+                 "--refine", "gauss-newton", "--output", str(out)]) == 0  # fmt: skip
+    assert "refine (gauss-newton)  not judged (nonlinear)" in capsys.readouterr().out
+    expected = posegraph.pose_graph(path, refine="gauss-newton")
+    table = np.loadtxt(out, delimiter=",", skiprows=1)
+    assert np.array_equal(table[:, 1:3], expected.position)
+    assert expected.refined["cost_after"] < expected.refined["cost_before"]
+    assert main(["solve", "--graph", "grid:4:4", "--solver", "auto", "--refine", "lago"]) == 2
+    assert "this problem is scalar" in capsys.readouterr().err
+
+
 def test_the_pose_graph_measurement_and_its_report(tmp_path):
     pytest.importorskip("gtsam", reason="the gtsam extra is not installed")
     from relest_opt.bench.measures import Drawn
@@ -318,12 +426,16 @@ def test_the_pose_graph_measurement_and_its_report(tmp_path):
         else:  # the chordal rotations with GTSAM's anchor are InitializePose3's
             assert info["rotation_vs_gtsam"]["gtsam_anchor"] < 1e-9
             assert info["rotation_vs_gtsam"]["chordal_minimum"] > 1e-4
+        # one Gauss-Newton step: a lower cost, LM no longer than from GTSAM's estimate
+        assert info["gn_step"]["cost_after"] < info["gn_step"]["cost_before"]
+        assert info["gn"]["lm_iterations"] <= info["gtsam"]["lm_iterations"]
         infos.append({**info, "measure": "pose-graph"})
     records = [Record(solver="", status="measured", info=info) for info in infos]
     written = pose_graphs.write(tmp_path, records, "relest-opt pose-graphs")
     readme = written[0].read_text()
     assert "| pose2example | 2 | 11 | 12 |" in readme and "| pose3example-grid | 3 | 27 |" in readme
-    assert "## relest-opt with GTSAM's choices" in readme
+    assert "## relest-opt with GTSAM's choices" in readme and "## One Gauss-Newton step" in readme
+    assert "LM takes no more iterations than from GTSAM's initialiser on 2 of 2" in readme
     assert (tmp_path / "results.csv").read_text().count("\n") == 3
 
 

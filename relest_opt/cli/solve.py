@@ -14,6 +14,7 @@ EXAMPLES = (
     "relest-opt solve --graph grid:30:30 --solver sigma-eta -o max_iter=5000",
     "relest-opt solve --measurements meas.csv --solver auto --output est.csv",
     "relest-opt solve --measurements w100.graph --solver sparse-direct --output poses.csv",
+    "relest-opt solve --measurements sphere2500.g2o --solver auto --refine gauss-newton",
 )
 # the Record fields of the table (the whole Record with --json)
 FIELDS = (
@@ -39,6 +40,12 @@ def register(parser: argparse.ArgumentParser) -> None:
     arguments.anchors(parser)
     parser.add_argument("--solver", required=True, help="solver name (relest-opt solvers)")
     parser.add_argument("--states", action="store_true", help="print the estimate")
+    parser.add_argument(
+        "--refine",
+        choices=("lago", "gauss-newton"),
+        help="pose graphs: after the linear stages, LAGO's second stage (2-D) or one "
+        "Gauss-Newton step on the full poses (2-D, 3-D) (default: neither)",
+    )
     arguments.output(parser, "node,estimate rows")
     arguments.options(parser)
     arguments.accuracy(parser)
@@ -55,6 +62,11 @@ def run(args: argparse.Namespace) -> int:
     helpers.check_output(args)
     if helpers.whole_pose_graph(args):
         return _poses(args)
+    if args.refine:
+        raise helpers.UsageError(
+            f"--refine {args.refine}: refines a pose graph's poses (a g2o or TORO file read "
+            "whole, without --coordinate); this problem is scalar"
+        )
     problem = helpers.problem_from(args, args.solver)
     options = helpers.options_by_solver(args.option, [args.solver])[args.solver]
     tier = get_solver(args.solver).tier_options(args.accuracy)
@@ -89,7 +101,11 @@ def _poses(args: argparse.Namespace) -> int:
         raise helpers.UsageError("--anchor: a pose graph is estimated with its first pose at "
                                  "the origin; give --coordinate for a scalar problem")  # fmt: skip
     poses = posegraph.pose_graph(
-        args.measurements, solver=args.solver, format=args.format, order=args.order
+        args.measurements,
+        solver=args.solver,
+        format=args.format,
+        order=args.order,
+        refine=args.refine,
     )
     stages = {"orientations": poses.orientations.solution, "positions": poses.solution}
     converged = all(s is None or s.converged for s in stages.values())
@@ -102,7 +118,7 @@ def _poses(args: argparse.Namespace) -> int:
         }
         helpers.print_json(
             {"poses": graph.n, "edges": graph.m, "dim": graph.dim, **records,
-             "seconds": poses.seconds, "origin": graph.origin}
+             "refined": poses.refined, "seconds": poses.seconds, "origin": graph.origin}
         )  # fmt: skip
         return 0 if converged else 1
     print(
@@ -117,6 +133,10 @@ def _poses(args: argparse.Namespace) -> int:
         bound = getattr(s.error_bound, "value", s.error_bound)
         rows.append([name, s.status, f"{s.residual:.3g}", f"{bound:.3g}" if bound is not None
                      else "-", f"{poses.seconds[name]:.3f}"])  # fmt: skip
+    if poses.refined:  # a nonlinear step after the judged stages: its own residual, no bound
+        refined, seconds = poses.refined, poses.seconds["refine"]
+        rows.append([f"refine ({refined['method']})", "not judged (nonlinear)",
+                     f"{refined['residual']:.3g}", "-", f"{seconds:.3f}"])  # fmt: skip
     print(format_table(["stage", "status", "residual", "error bound", "seconds"], rows))
     return 0 if converged else 1
 

@@ -40,10 +40,10 @@ def rows(records: Sequence[Record]) -> list[dict[str, Any]]:
                 "dataset", "file", "dim", "n", "edges", "information", "ours_read_s",
                 "gtsam_read_s", "ours_s", "gtsam_s", "orientations_status",
                 "positions_status", "positions_error_bound", "wrapped", "tree",
-                "optimum_from", "gtsam_note", "lago_s",
+                "optimum_from", "gtsam_note", "lago_s", "gn_s",
             )
         }  # fmt: skip
-        for side in ("ours", "gtsam", "lago"):
+        for side in ("ours", "gtsam", "lago", "gn", "gn_step"):
             for key, value in (
                 (info.get(side) or {}).items() if isinstance(info.get(side), dict) else ()
             ):
@@ -176,6 +176,31 @@ def write(out: Path, records: Sequence[Record], command: str) -> list[Path]:
             f"{_g(row.get('rotation_vs_gtsam_chordal_minimum'))} | "
             f"{_g(row.get('rotation_vs_gtsam_gtsam_anchor'))} |"
         )
+    lines += [
+        "",
+        "## One Gauss-Newton step",
+        "",
+        "The pipeline then one Gauss-Newton step on the full poses' nonlinear cost "
+        "(`ro.pose_graph(..., refine='gauss-newton')`: every edge's error linearised at the "
+        "pipeline's poses with its full information, one sparse solve in every pose's "
+        "tangent; `gtsam.InitializePose3` ends with such a step from the chordal rotations and "
+        "zero translations), end to end against GTSAM's initialiser; its cost and LM's "
+        "iterations from it.",
+        "",
+        "| data set | d | seconds: pipeline + step | seconds: GTSAM | cost: before the step | "
+        "after | cost: GTSAM | LM iterations: step | LM iterations: GTSAM | position from "
+        "the optimum: step | GTSAM |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for row in compared:
+        lines.append(
+            f"| {row['dataset']} | {row['dim']} | {_g(row.get('gn_s'))} | "
+            f"{_g(row.get('gtsam_s'))} | {_g(row.get('gn_step_cost_before'), '.6g')} | "
+            f"{_g(row.get('gn_step_cost_after'), '.6g')} | "
+            f"{_g(row.get('gtsam_initial_cost'), '.6g')} | "
+            f"{_g(row.get('gn_lm_iterations'), 'd')} | {row['gtsam_lm_iterations']} | "
+            f"{_g(row.get('gn_position_max'))} | {_g(row.get('gtsam_position_max'))} |"
+        )
     others = [row for row in table if row.get("gtsam_note")]
     anchored = [
         row["rotation_vs_gtsam_gtsam_anchor"]
@@ -211,8 +236,9 @@ def write(out: Path, records: Sequence[Record], command: str) -> list[Path]:
         "(city10000, w20000, whose headings differ by up to pi) its cause is not "
         "established: the priors' give, or other windings. "
         "`gtsam.InitializePose3` takes one Gauss-Newton step on the full 3-D poses from the "
-        "chordal rotations and zero translations; relest-opt has no such 3-D step, so in "
-        "3-D its positions are those with the rotations held.",
+        "chordal rotations and zero translations; relest-opt's default keeps the rotations "
+        "held, and `refine='gauss-newton'` takes that step from its own positions (the "
+        "table above).",
         *(
             f"- {row['dataset']}: {row['gtsam_note']}; GTSAM's side is not compared."
             for row in others
@@ -233,6 +259,9 @@ def _findings(table: Sequence[dict[str, Any]], compared: Sequence[dict[str, Any]
     lago_fewer = [r for r in lagos if r["lago_lm_iterations"] <= r["gtsam_lm_iterations"]]
     lago_close = 1e-5
     close = [r for r in lagos if r["lago_vs_gtsam_position_max"] < lago_close]
+    stepped = [row for row in compared if row.get("gn_lm_iterations") is not None]
+    step_fewer = [r for r in stepped if r["gn_lm_iterations"] <= r["gtsam_lm_iterations"]]
+    step_faster = [r for r in stepped if r.get("gtsam_s") and r["gn_s"] < r["gtsam_s"]]
     return [
         "Findings (from the tables below):",
         "",
@@ -250,6 +279,10 @@ def _findings(table: Sequence[dict[str, Any]], compared: Sequence[dict[str, Any]
         f"than from `gtsam.lago`'s estimate on {len(lago_fewer)} of {len(lagos)} 2-D data "
         f"sets; that estimate is within {_g(lago_close, '.1g')} of `gtsam.lago`'s in "
         f"position on {len(close)} of them.",
+        f"- With one Gauss-Newton step on the full poses (`refine='gauss-newton'`, 2-D and "
+        f"3-D) LM takes no more iterations than from GTSAM's initialiser on "
+        f"{len(step_fewer)} of {len(stepped)} data sets, and the pipeline with its step is "
+        f"faster than GTSAM's initialiser on {len(step_faster)} of {len(stepped)}.",
         "",
     ]  # fmt: skip
 

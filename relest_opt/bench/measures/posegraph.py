@@ -2,8 +2,9 @@
 pipeline of :mod:`relest_opt.posegraph` and ``gtsam.lago`` (2-D) or
 ``gtsam.InitializePose3`` (3-D), timed in one process, then GTSAM's Levenberg-Marquardt on
 Pose2/Pose3 started from each: the nonlinear cost at each initialiser's estimate, the
-iterations LM takes from it, and each estimate's distance from LM's optimum. In 2-D the
-pipeline with LAGO's second stage (``refine="lago"``) is a third start; in 3-D the chordal
+iterations LM takes from it, and each estimate's distance from LM's optimum. The pipeline
+with one Gauss-Newton step on the full poses (``refine="gauss-newton"``) is another start,
+and in 2-D the pipeline with LAGO's second stage (``refine="lago"``); in 3-D the chordal
 rotations are compared with GTSAM's, as the minimum and with GTSAM's anchor
 (``anchor_weight``).
 """
@@ -127,6 +128,14 @@ def pose_graph(
         info["lago_s"] = statistics.median(lago_s)
         lago = _values(gtsam, keys, refined.position, refined.rotation, three)
         starts.append(("lago", lago))
+    stepped_s = []  # one Gauss-Newton step on the full poses, timed as the pipeline
+    for _ in range(repeats):
+        start = time.perf_counter()
+        stepped = posegraph.pose_graph(graph, refine="gauss-newton")
+        stepped_s.append(time.perf_counter() - start)
+    info["gn_s"] = statistics.median(stepped_s)
+    info["gn_step"] = {k: stepped.refined[k] for k in ("cost_before", "cost_after", "residual")}
+    starts.append(("gn", _values(gtsam, keys, stepped.position, stepped.rotation, three)))
     params = gtsam.LevenbergMarquardtParams()
     params.setMaxIterations(int(settings["max_lm_iterations"]))
     runs = {}

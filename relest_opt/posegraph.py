@@ -326,7 +326,7 @@ def positions_problem(graph: PoseGraph, rotation: np.ndarray) -> Any:
 
 # ---------------------------------------------------------------------- LAGO's second stage
 def lago_step(
-    graph: PoseGraph, heading: np.ndarray
+    graph: PoseGraph, heading: np.ndarray, *, gtsam_sign: bool = False
 ) -> tuple[np.ndarray, np.ndarray, dict[str, float]]:
     """LAGO's second stage (Carlone et al. 2014, section 4; ``computePoses`` of
     ``gtsam/slam/lago.cpp``): the full 2-D poses linearised once around the headings
@@ -342,7 +342,16 @@ def lago_step(
     it by a prior of variance 1e-6 in x, y and 1e-8 in the heading). Solved by a sparse LU of
     the normal equations (not a relative-measurement problem: the core does not judge it);
     returns the positions ``(n, 2)``, the headings ``theta + delta`` and ``residual``, the
-    relative residual of the normal equations."""
+    relative residual of the normal equations.
+
+    ``gtsam_sign=True`` takes the heading rows' right-hand side as ``gtsam.lago``'s
+    ``computePoses`` does, ``wrap(theta_j - theta_i - dtheta_k)``: the negative of the
+    linearised residual. The two agree where the first stage's heading residuals are
+    orthogonal to the second stage's cycles (``pose2example``, ``w100``, ``w10000``) and
+    differ where they are not: on ``w20000`` up to 4.3 in position and pi in heading, and
+    with GTSAM's sign ``lago_step`` is ``gtsam.lago``'s estimate to 3e-6 there
+    (``tests/test_posegraph.py``); the residual's own sign (the default) has the lower
+    nonlinear cost (``pose_cost`` 60,013 against 60,324 on ``w20000``)."""
     n, m = graph.n, graph.m
     src, dst = graph.src, graph.dst
     c, s = np.cos(heading[src]), np.sin(heading[src])
@@ -350,7 +359,7 @@ def lago_step(
     world = np.stack([c * tx - s * ty, s * tx + c * ty], axis=1)  # R(theta_i) t_k
     lever = np.stack([-world[:, 1], world[:, 0]], axis=1)  # d/dtheta_i of R(theta_i) t_k
     turn = graph.angle - heading[dst] + heading[src]
-    turn = np.angle(np.exp(1j * turn))  # wrapped, as gtsam's Rot2(...).theta()
+    turn = np.angle(np.exp(1j * (-turn if gtsam_sign else turn)))  # wrapped, as Rot2.theta()
     # J (3m x 3n): rows 3k+a of edge k; columns 3i+a of pose i (x, y, delta)
     e = np.arange(m)
     rows = np.concatenate(

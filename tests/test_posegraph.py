@@ -349,6 +349,31 @@ def test_refine_gauss_newton_lowers_gtsams_cost_and_lms_iterations_below_gtsams_
     assert iterations[0] <= iterations[1], iterations
 
 
+def test_lago_step_with_gtsams_heading_sign_is_gtsam_lago_on_w20000():
+    """Where refine='lago' and gtsam.lago part (w20000: 4.3 in position), the cause is the
+    sign of the heading rows' right-hand side in GTSAM's computePoses: with its sign the step
+    is gtsam.lago's estimate; with the residual's own sign the nonlinear cost is lower."""
+    import gtsam
+
+    from relest_opt.bench.measures.posegraph import _factor_graph
+
+    graph = posefile.read(_data() / "w20000.txt")
+    factors = _factor_graph(gtsam, graph)
+    tight = gtsam.noiseModel.Isotropic.Sigma(3, 1e-8)
+    factors.add(gtsam.PriorFactorPose2(graph.nodes[0], gtsam.Pose2(), tight))
+    theirs = gtsam.lago.initialize(factors)
+    lago = np.array([[theirs.atPose2(k).x(), theirs.atPose2(k).y(), theirs.atPose2(k).theta()]
+                     for k in graph.nodes])  # fmt: skip
+    heading = posegraph.orientations(graph).angle
+    costs = []
+    for sign in (True, False):
+        position, turned, _ = posegraph.lago_step(graph, heading, gtsam_sign=sign)
+        apart = np.max(np.linalg.norm(position - lago[:, :2], axis=1))
+        assert (apart < 1e-5) if sign else (apart > 1.0), apart
+        costs.append(posegraph.pose_cost(graph, position, posefile.rotation_2d(turned)))
+    assert costs[1] < costs[0]
+
+
 def test_refine_and_anchor_weight_are_refused_where_they_do_not_apply(tmp_path):
     from relest_opt.core.errors import InvalidOption
 

@@ -59,6 +59,7 @@ from relest_opt.core.solve import solve
 
 ROTATION_WEIGHTS = ("gtsam", "information", "unit")
 REFINES = (None, "lago", "gauss-newton")
+HALVINGS = 20  # refine="gauss-newton": the step halved at most this many times
 __all__ = [
     "Orientations",
     "PoseGraph",
@@ -459,9 +460,11 @@ def gauss_newton_step(
     information. ``gtsam.InitializePose3.initialize`` ends with this step from the chordal
     rotations and zero translations (``computePoses``); from the pipeline's positions it
     starts nearer. Solved by a sparse LU of the normal equations (a nonlinear step: the core
-    does not judge it); returns the positions, the rotations and ``cost_before``,
-    ``cost_after`` (:func:`pose_cost`) and ``residual`` (the normal equations' relative
-    residual)."""
+    does not judge it). Far from the optimum the full step can raise the cost (``w20000``:
+    21,151 to 413,664): it is then halved until the cost does not rise (at most
+    ``HALVINGS`` times; else the poses are kept). Returns the positions, the rotations and
+    ``cost_before``, ``cost_after`` (:func:`pose_cost`), ``residual`` (the normal
+    equations' relative residual) and ``halvings`` (-1: the poses kept)."""
     d, n, m = graph.dim, graph.n, graph.m
     D = 3 if d == 2 else 6  # a pose's tangent: (dp, dtheta)
     e, Rij, tij = pose_errors(graph, position, rotation)
@@ -504,22 +507,30 @@ def gauss_newton_step(
     scale = float(np.linalg.norm(rhs)) or 1.0
     residual = float(np.linalg.norm(H @ step[D:] - rhs)) / scale
     step = step.reshape(n, D)
+    before = pose_cost(graph, position, rotation)
+    for halvings in range(HALVINGS + 1):  # the step, halved while the cost would rise
+        scaled = step / 2.0**halvings
+        moved, turned = _retract(position, rotation, scaled)
+        after = pose_cost(graph, moved, turned)
+        if after <= before:
+            break
+    else:  # no step along this direction lowers the cost: the poses are kept
+        moved, turned, after, halvings = position, rotation, before, -1
+    return moved, turned, {"cost_before": before, "cost_after": after, "residual": residual,
+                           "halvings": halvings}  # fmt: skip
+
+
+def _retract(
+    position: np.ndarray, rotation: np.ndarray, step: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """The poses moved by ``step`` (by pose: ``dp`` then ``dtheta``) in their own frames."""
+    d = position.shape[1]
     moved = position + np.einsum("kab,kb->ka", rotation, step[:, :d])
     if d == 2:
-        turned = rotation @ rotation_2d(step[:, 2])
-    else:
-        from scipy.spatial.transform import Rotation
+        return moved, rotation @ rotation_2d(step[:, 2])
+    from scipy.spatial.transform import Rotation
 
-        turned = rotation @ Rotation.from_rotvec(step[:, 3:]).as_matrix()
-    return (
-        moved,
-        turned,
-        {
-            "cost_before": pose_cost(graph, position, rotation),
-            "cost_after": pose_cost(graph, moved, turned),
-            "residual": residual,
-        },
-    )
+    return moved, rotation @ Rotation.from_rotvec(step[:, 3:]).as_matrix()
 
 
 def _block_solve(graph: PoseGraph, H: sp.csc_array, rhs: np.ndarray, D: int) -> np.ndarray:

@@ -372,6 +372,10 @@ def test_lago_step_with_gtsams_heading_sign_is_gtsam_lago_on_w20000():
         assert (apart < 1e-5) if sign else (apart > 1.0), apart
         costs.append(posegraph.pose_cost(graph, position, posefile.rotation_2d(turned)))
     assert costs[1] < costs[0]
+    # far from the optimum a full Gauss-Newton step raises the cost (21,151 to 413,664): halved
+    poses = posegraph.pose_graph(graph, refine="gauss-newton")
+    assert poses.refined["halvings"] > 0
+    assert poses.refined["cost_after"] < poses.refined["cost_before"]
 
 
 def test_refine_and_anchor_weight_are_refused_where_they_do_not_apply(tmp_path):

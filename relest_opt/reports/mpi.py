@@ -295,6 +295,8 @@ def _solves(
             f"{r['seconds_per_step']:.2e} | {predicted:.2e} | {peaks} | {written} |"
         )
     largest = max(solves, key=lambda r: (r["n"], r["ranks"]))
+    ones = [r for r in solves if r["ranks"] == 1 and r["solver"] == largest["solver"]]
+    one = max(ones, key=lambda r: r["n"], default=None)  # the whole problem on one rank
     took = [largest["solve_s"], largest["wall_s"] or float("nan")]
     took_text = [f"{t:.0f} s" if t < 120 else f"{t / 60:.0f} minutes" for t in took]
     per_node = _bytes_per_node(largest, _constant(steps))
@@ -306,12 +308,28 @@ def _solves(
         f"rank{'s' if largest['ranks'] > 1 else ''}, "
         f"{largest['status']}, error bound "
         + ("none" if largest["error_bound"] is None else f"{largest['error_bound']:.1e}")
-        + f"; its ranks hold {per_node:.0f} B per node beyond C together, so this machine's "
-        f"24 GiB (90% of it) would hold a grid of about {fits:.1e} nodes over 4 ranks, "
-        "memory-wise; time-wise the cg iterations grow like the grid's side (the solve at "
+        + f"; its ranks hold {per_node:.0f} B per node beyond C together"
+        + _share_at_one_rank(largest, one, _constant(steps))
+        + f", so this machine's 24 GiB (90% of it) would hold a grid of about {fits:.1e} "
+        "nodes over 4 ranks, memory-wise; time-wise Jacobi cg's iterations grow with the "
+        "grid's side (the solve at "
         f"{largest['n']} nodes took {took_text[0]} on {cores} cores, the whole run with its "
         f"set-up, bound and output {took_text[1]}).",
     ]
+
+
+def _share_at_one_rank(run: dict[str, Any], one: dict[str, Any] | None, constant: float) -> str:
+    """The largest rank of ``run`` against its share of the problem at ``one``'s bytes per
+    node (the same solver on one rank, holding the whole problem), as text."""
+    if one is None:
+        return ""
+    rate = _bytes_per_node(one, constant)
+    share = rate * run["n"] / run["ranks"] / 2**20
+    ratio = (max(run["peak_mib_per_rank"]) - constant) / share
+    return (
+        f" (one rank holding the whole problem at n = {one['n']}: {rate:.0f}; at that rate "
+        f"the largest rank holds {ratio:.2f}x its share)"
+    )
 
 
 def _constant(steps: list[dict[str, Any]]) -> float:

@@ -167,10 +167,12 @@ def check_parts(folder: Path, n: int) -> float:
     in chunks and checked against the index (its SHA-256 and rows); refused unless the parts
     hold the ``n`` nodes."""
     import hashlib
+    import json
 
-    from relest_opt.parallel.files import read_index
-
-    index, rows, size = read_index(folder), 0, 0
+    index_file = folder / "index.json"  # written last by rank 0 (relest-opt mpi --output)
+    if not index_file.is_file():
+        raise InvalidProblem(f"{folder} has no index.json: the run did not finish writing")
+    index, rows, size = json.loads(index_file.read_text(encoding="utf-8")), 0, 0
     for part in index["parts"]:
         digest, lines = hashlib.sha256(), 0
         with open(folder / part["file"], "rb") as handle:

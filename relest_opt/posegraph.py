@@ -536,8 +536,8 @@ def _retract(
 def _block_solve(graph: PoseGraph, H: sp.csc_array, rhs: np.ndarray, D: int) -> np.ndarray:
     """``H z = rhs`` for the normal equations of poses 1..n-1 (``D`` unknowns each) by a
     sparse LU in a minimum-degree order of the poses' graph, each pose's block kept
-    together (SuperLU's own order on the scalar matrix fills 5% more and factors 25-30%
-    slower on GTSAM's sphere and Manhattan files)."""
+    together (SuperLU's own order on the scalar matrix fills up to 5% more and takes 1.2-1.4x
+    the time on GTSAM's sphere, Manhattan and city files)."""
     pattern = (graph.adjacency + graph.adjacency.T).astype(bool).astype(float)
     degree = np.asarray(pattern.sum(axis=1)).ravel() + 1.0
     poses = (sp.diags_array(degree) - pattern).tocsc()[1:, :][:, 1:]  # SPD, for its order

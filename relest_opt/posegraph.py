@@ -507,7 +507,7 @@ def gauss_newton_step(
     scale = float(np.linalg.norm(rhs)) or 1.0
     residual = float(np.linalg.norm(H @ step[D:] - rhs)) / scale
     step = step.reshape(n, D)
-    before = pose_cost(graph, position, rotation)
+    before = 0.5 * float(np.einsum("ka,kab,kb->", e, W, e))  # pose_cost at the poses
     for halvings in range(HALVINGS + 1):  # the step, halved while the cost would rise
         scaled = step / 2.0**halvings
         moved, turned = _retract(position, rotation, scaled)

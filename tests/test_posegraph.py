@@ -232,19 +232,30 @@ def test_positions_equal_a_dense_solve_with_the_full_rotated_information(tmp_pat
     assert np.max(np.abs(poses.position - expected)) < 1e-9 * np.abs(expected).max()
 
 
-@pytest.mark.parametrize("name", ["pose2example.txt", "w100_30.g2o"])
-def test_refine_lago_equals_gtsam_lago_and_its_lm_iterations(name):
+def _gtsam_lago(graph):
+    """GTSAM's factors of ``graph`` with a tight prior on pose 0, ``gtsam.lago.initialize``'s
+    Values, and its poses as ``(n, 3)`` rows ``x, y, theta``."""
     import gtsam
 
-    from relest_opt.bench.measures.posegraph import _factor_graph, _values
+    from relest_opt.bench.measures.posegraph import _factor_graph
 
-    graph = posefile.read(_data() / name)
     factors = _factor_graph(gtsam, graph)
     tight = gtsam.noiseModel.Isotropic.Sigma(3, 1e-8)
     factors.add(gtsam.PriorFactorPose2(graph.nodes[0], gtsam.Pose2(), tight))
     theirs = gtsam.lago.initialize(factors)
     lago = np.array([[theirs.atPose2(k).x(), theirs.atPose2(k).y(), theirs.atPose2(k).theta()]
                      for k in graph.nodes])  # fmt: skip
+    return factors, theirs, lago
+
+
+@pytest.mark.parametrize("name", ["pose2example.txt", "w100_30.g2o"])
+def test_refine_lago_equals_gtsam_lago_and_its_lm_iterations(name):
+    import gtsam
+
+    from relest_opt.bench.measures.posegraph import _values
+
+    graph = posefile.read(_data() / name)
+    factors, theirs, lago = _gtsam_lago(graph)
     poses = posegraph.pose_graph(graph, refine="lago")
     assert poses.refined["residual"] < 1e-12
     assert np.max(np.abs(poses.position - lago[:, :2])) < 1e-6
@@ -353,17 +364,8 @@ def test_lago_step_with_gtsams_heading_sign_is_gtsam_lago_on_w20000():
     """Where refine='lago' and gtsam.lago part (w20000: 4.3 in position), the cause is the
     sign of the heading rows' right-hand side in GTSAM's computePoses: with its sign the step
     is gtsam.lago's estimate; with the residual's own sign the nonlinear cost is lower."""
-    import gtsam
-
-    from relest_opt.bench.measures.posegraph import _factor_graph
-
     graph = posefile.read(_data() / "w20000.txt")
-    factors = _factor_graph(gtsam, graph)
-    tight = gtsam.noiseModel.Isotropic.Sigma(3, 1e-8)
-    factors.add(gtsam.PriorFactorPose2(graph.nodes[0], gtsam.Pose2(), tight))
-    theirs = gtsam.lago.initialize(factors)
-    lago = np.array([[theirs.atPose2(k).x(), theirs.atPose2(k).y(), theirs.atPose2(k).theta()]
-                     for k in graph.nodes])  # fmt: skip
+    *_, lago = _gtsam_lago(graph)
     heading = posegraph.orientations(graph).angle
     costs = []
     for sign in (True, False):

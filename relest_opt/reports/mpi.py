@@ -190,7 +190,7 @@ def shares(rows: list[dict[str, Any]]) -> dict[tuple[str, int], dict[str, Any]]:
     any solver), ``S`` (the one-rank peak less ``C``) and per P the largest rank's
     ``(peak - C) / (S / P)``: 1 where a rank holds its share and nothing more."""
     ones = [r for r in rows if r["ranks"] == 1]
-    constant = min(ones, key=lambda r: r["n"])["peak_mib"]
+    constant = memory_constant(rows)
     out: dict[tuple[str, int], dict[str, Any]] = {}
     for one in ones:
         whole = one["peak_mib"] - constant
@@ -243,7 +243,7 @@ def _memory(rows: list[dict[str, Any]]) -> list[str]:
         ),
         default=None,
     )
-    constant = next(iter(split.values()))["C"]
+    constant = memory_constant(rows)
     summary = (
         "no run's problem is 4 C or more"
         if worst is None
@@ -299,8 +299,9 @@ def _solves(
     one = max(ones, key=lambda r: r["n"], default=None)  # the whole problem on one rank
     took = [largest["solve_s"], largest["wall_s"] or float("nan")]
     took_text = [f"{t:.0f} s" if t < 120 else f"{t / 60:.0f} minutes" for t in took]
-    per_node = _bytes_per_node(largest, _constant(steps))
-    fits = 4 * (24 * 2**30 * 0.9 / 4 - _constant(steps) * 2**20) / per_node
+    constant = memory_constant([*steps, *solves])
+    per_node = _bytes_per_node(largest, constant)
+    fits = 4 * (24 * 2**30 * 0.9 / 4 - constant * 2**20) / per_node
     return [
         *lines,
         "",
@@ -309,7 +310,7 @@ def _solves(
         f"{largest['status']}, error bound "
         + ("none" if largest["error_bound"] is None else f"{largest['error_bound']:.1e}")
         + f"; its ranks hold {per_node:.0f} B per node beyond C together"
-        + _share_at_one_rank(largest, one, _constant(steps))
+        + _share_at_one_rank(largest, one, constant)
         + f", so this machine's 24 GiB (90% of it) would hold a grid of about {fits:.1e} "
         "nodes over 4 ranks, memory-wise; time-wise Jacobi cg's iterations grow with the "
         "grid's side (the solve at "
@@ -332,9 +333,9 @@ def _share_at_one_rank(run: dict[str, Any], one: dict[str, Any] | None, constant
     )
 
 
-def _constant(steps: list[dict[str, Any]]) -> float:
-    """C: the one-rank peak at the smallest n."""
-    return min((r for r in steps if r["ranks"] == 1), key=lambda r: r["n"])["peak_mib"]
+def memory_constant(rows: list[dict[str, Any]]) -> float:
+    """C, what every rank holds whatever the problem: the one-rank peak at the smallest n."""
+    return min((r for r in rows if r["ranks"] == 1), key=lambda r: r["n"])["peak_mib"]
 
 
 def _bytes_per_node(run: dict[str, Any], constant: float) -> float:
@@ -346,7 +347,7 @@ def _clusters(fit: tuple[float, float], rows: list[dict[str, Any]]) -> list[str]
     """The model's step and a rank's memory for 10^8-10^10 nodes on 10^2-10^5 ranks."""
     big = max((r for r in rows if r["solver"] == "sigma-eta" and r["ranks"] == 1),
               key=lambda r: r["n"])  # fmt: skip
-    constant = _constant([r for r in rows if r["solver"] == "sigma-eta"])
+    constant = memory_constant(rows)
     per_node = (big["peak_mib"] - constant) * 2**20 / big["n"]
     solved = sorted({(r["n"], r["steps"]) for r in rows if r["solver"] == "cg"})
     iterations = ", ".join(f"{steps} at n = {n}" for n, steps in solved)

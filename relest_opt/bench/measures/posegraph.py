@@ -134,7 +134,8 @@ def pose_graph(
         stepped = posegraph.pose_graph(graph, refine="gauss-newton")
         stepped_s.append(time.perf_counter() - start)
     info["gn_s"] = statistics.median(stepped_s)
-    info["gn_step"] = {k: stepped.refined[k] for k in ("cost_before", "cost_after", "residual")}
+    kept = ("cost_before", "cost_after", "residual", "halvings")
+    info["gn_step"] = {k: stepped.refined[k] for k in kept}
     starts.append(("gn", _values(gtsam, keys, stepped.position, stepped.rotation, three)))
     params = gtsam.LevenbergMarquardtParams()
     params.setMaxIterations(int(settings["max_lm_iterations"]))

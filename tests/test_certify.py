@@ -292,3 +292,35 @@ def test_each_way_of_summing_the_residual_bounds_its_own_round_off(seed):
         pairs = zip(residual, exact, strict=True)
         error = np.array([abs(Fraction(r) - e) for r, e in pairs], dtype=float)
         assert np.all(error <= eta), (how, float(np.max(error / eta)))
+
+
+def test_the_next_look_is_where_the_seen_decay_reaches_the_aim():
+    """``_due``: from a loose term of 1000 at step 0 to 100 at step 4 (10x in 4 steps), an
+    aim of 1 is 8 steps on, capped at the steps taken so far (4); no decay seen: that many;
+    already at the aim: the next step."""
+    from relest_opt.core.certify import _due
+
+    assert _due((0, 1000.0), (4, 100.0), 10.0) == 4
+    assert _due((0, 1000.0), (8, 10.0), 1.0) == 4  # 100x in 8: 10x more is 4 steps
+    assert _due((0, 1000.0), (4, 100.0), 1.0) == 4  # 8 at the seen rate, capped at 4
+    assert _due((4, 100.0), (5, 100.0), 1.0) == 5  # no progress: as many as so far
+    assert _due((4, 100.0), (6, 1.0), 2.0) == 1  # at the aim already
+
+
+def test_further_steps_stop_near_their_aim_and_the_bound_holds():
+    """Past the budget (the loose term over LOOSE times the estimate), the steps look again
+    where the seen decay reaches AIM times the estimate and stop within LOOSE of it; the bound
+    stays above the true error (Jacobi steps on a 60 x 60 grid, a budget of 8: 16 steps, the
+    bound 46x its estimate, 42x the true error, where chasing SHARP took 32)."""
+    from relest_opt.core.certify import AIM, EXTEND, LOOSE, MIN_STEPS
+    from relest_opt.graphs import index_from_spec
+
+    problem = ro.Problem.simulate(index_from_spec("grid:60:60"), seed=0)
+    reference = ro.solve(problem, "sparse-direct").x
+    x = ro.solve(problem, "cg", tol=1e-8).x
+    inverse = 1.0 / problem.normal.L.diagonal()
+    bound = ro.error_bound(problem, x, preconditioner=lambda v: inverse * v, iterations=1)
+    error = _relative_error(problem, x, reference)
+    assert error <= bound.value <= (1.0 + LOOSE) * bound.estimate * 1.01
+    assert MIN_STEPS < bound.steps < EXTEND * MIN_STEPS  # extended, and stopped on its aim
+    assert bound.value > (1.0 + AIM) / 10 * bound.estimate  # not chased to SHARP

@@ -76,6 +76,7 @@ MIN_STEPS = 8  # correction steps any answer gets (a factorization needs 1 or 2)
 STEP_SHARE = 0.25  # ... and this share of the solver's own iterations, where it has more
 EXTEND = 4  # where the verdict hinges on the loose term, up to this times as many
 LOOSE = 50.0  # ... or where the loose term is more than this multiple of the estimate
+AIM = 20.0  # ... those further steps looking again where the loose term would be this multiple
 IN_REACH = 0.9  # ... or where the bound is over the limit and the estimate below this of it
 ROUNDING_SHARP = (
     1.0  # the residual is summed more finely where its round-off is this x the estimate
@@ -289,7 +290,7 @@ def _parts(
     (their roots add: a weighted 2-norm of sums), with room for the sums' own round-off."""
     return round_off(
         residual, eta, flux, d, loose,
-        rows=_row_count(problem), diagonal=K.diagonal(), matvec=lambda v: K @ v,
+        rows=_row_count(problem), diagonal=_diagonal(problem, K, rows), matvec=lambda v: K @ v,
         absolute_flow=lambda q: _flow_norm(tree, q, rows, True),
         weight=_weight(tree, rows), n=tree.n,
     )  # fmt: skip
@@ -389,7 +390,7 @@ def _product_residual(problem: Problem, x: np.ndarray) -> tuple[np.ndarray, np.n
     residual = L @ x
     residual -= 0.5 * normal.xt
     size = np.abs(x)
-    absolute = 2.0 * _diagonal(problem) * size - L @ size
+    absolute = 2.0 * _diagonal(problem, L) * size - L @ size
     count = _counts(problem).astype(float)
     with np.errstate(over="ignore", invalid="ignore"):
         eta = (3.0 * count + 4.0) * absolute
@@ -411,11 +412,12 @@ def _product_safe(problem: Problem) -> bool:
     return low > 1e6 * SAFE_LOW and high <= PRODUCT_SPREAD * low
 
 
-def _diagonal(problem: Problem) -> np.ndarray:
-    """``L``'s diagonal (the degrees), kept."""
-    return problem.derived(
-        CheckKey.DIAGONAL, lambda: problem.normal.L.diagonal(), keep=True, graph=True
-    )
+def _diagonal(problem: Problem, K: sp.csr_array, rows: np.ndarray | None = None) -> np.ndarray:
+    """The diagonal of ``K``: ``L``'s (the degrees, kept), or on an anchored problem
+    (``rows``: the free nodes) the reduced matrix's, which is ``L``'s on those rows."""
+    if rows is not None:
+        return K.diagonal()
+    return problem.derived(CheckKey.DIAGONAL, lambda: K.diagonal(), keep=True, graph=True)
 
 
 def residual_sums(
@@ -504,16 +506,19 @@ def incidence_of(src: np.ndarray, dst: np.ndarray, n: int) -> sp.csc_array:
 
 
 def _counts(problem: Problem) -> np.ndarray:
-    """The measurements at each node (the terms of its sum)."""
-    return problem.derived(
-        CheckKey.COUNTS,
-        lambda: (
-            np.bincount(problem.dst, minlength=problem.n)
-            + np.bincount(problem.src, minlength=problem.n)
-        ),
-        keep=True,
-        graph=True,
-    )
+    """The measurements at each node (the terms of its sum): the adjacency's row lengths
+    where no pair of nodes is measured twice (its ``2 m`` entries then each one measurement),
+    else counted."""
+
+    def compute() -> np.ndarray:
+        adjacency = problem.adjacency
+        if adjacency.nnz == 2 * problem.src.size:
+            return np.diff(adjacency.indptr)
+        return np.bincount(problem.dst, minlength=problem.n) + np.bincount(
+            problem.src, minlength=problem.n
+        )
+
+    return problem.derived(CheckKey.COUNTS, compute, keep=True, graph=True)
 
 
 @dataclass(frozen=True)
@@ -586,18 +591,20 @@ def corrected(
 ) -> tuple[float, float, np.ndarray, int]:
     """Preconditioned CG on ``K d = r`` from 0 for at most ``steps`` steps. Every ``d`` gives
     a sound bound, but its loose term costs a pass over the tree, so it is evaluated at 0,
-    where the loose term predicted from the preconditioned residual (``loose_0 sqrt(r^T z /
-    r_0^T z_0)``) falls to :data:`SHARP` of the estimate, and at the last step; the smallest
-    bound is kept. Stops once the evaluated loose term is within :data:`SHARP` of the
-    estimate (unless the bound is over the limit while the estimate is below
-    :data:`IN_REACH` of it: a certificate in reach but not had), or far below what matters
-    (a millionth of the limit times the spread). Where the budget is spent with the verdict
-    hinging on the loose term (that case, or the bound above half the limit and the estimate
-    below a tenth of it), or with the loose term above :data:`LOOSE` times the estimate (the
-    bound far above the error), it goes on to :data:`EXTEND` times the budget, until neither
-    holds. The vectors and their
-    operations are ``space``'s (:class:`Space`); ``weight`` is :func:`tree_weight`. Returns
-    the kept bound's estimate (``max |d - mean d|``), loose term, ``d`` and steps."""
+    first where the loose term predicted from the preconditioned residual (``loose_0
+    sqrt(r^T z / r_0^T z_0)``) falls to :data:`SHARP` of the estimate, then at the step
+    where the decay seen between the last two evaluations would bring it to its aim
+    (:func:`_due`), and at the last step; the smallest bound is kept. Stops once the
+    evaluated loose term is within :data:`SHARP` of the estimate (unless the bound is over
+    the limit while the estimate is below :data:`IN_REACH` of it: a certificate in reach
+    but not had), or far below what matters (a millionth of the limit times the spread).
+    Where the budget is spent with the verdict hinging on the loose term (that case, or the
+    bound above half the limit and the estimate below a tenth of it), or with the loose term
+    above :data:`LOOSE` times the estimate (the bound far above the error), it goes on to
+    :data:`EXTEND` times the budget, aiming at :data:`AIM` times the estimate (or at what
+    settles the verdict), until neither holds. The vectors and their operations are
+    ``space``'s (:class:`Space`); ``weight`` is :func:`tree_weight`. Returns the kept
+    bound's estimate (``max |d - mean d|``), loose term, ``d`` and steps."""
     d = np.zeros_like(residual)
     flow, matvec, dot = space.flow, space.matvec, space.dot
     first = weight * flow(residual)
@@ -609,9 +616,10 @@ def corrected(
     z = apply(r)
     p = z.copy()
     rz = rz0 = dot(r, z)
-    target = SHARP  # the predicted share at which the next evaluation is made
     limit = ERROR_BOUND_LIMIT * spread
     cap, step = steps, 0
+    due = None  # the step of the next evaluation (None: where the prediction falls to SHARP)
+    last = (0, first)  # the last evaluation's step and loose term
     while step < cap:
         step += 1
         Kp = matvec(p)
@@ -624,8 +632,11 @@ def corrected(
         z = apply(r)
         rz_next = dot(r, z)
         estimate = space.largest(d)
-        predicted = first * math.sqrt(max(rz_next, 0.0) / rz0)
-        if predicted <= target * estimate or step == cap:
+        if due is None:
+            ready = first * math.sqrt(max(rz_next, 0.0) / rz0) <= SHARP * estimate
+        else:
+            ready = step >= due
+        if ready or step == cap:
             loose = weight * flow(residual - matvec(d))
             if estimate + loose < best[0] + best[1]:
                 best = (estimate, loose, d.copy(), step)
@@ -639,11 +650,30 @@ def corrected(
                 cap = EXTEND * steps  # the bound is far above the error: take more steps
             elif cap > steps and not wanting:
                 break  # certified with room, within LOOSE of the estimate: enough
-            # look again once the prediction is 4x lower (sharper only where the verdict asks)
-            target = 0.25 * target if at_stake or step < steps else min(LOOSE, target) / 4
+            aim = (SHARP if cap == steps else AIM) * estimate
+            if at_stake:  # what settles the verdict: the bound below half the limit, or it
+                aim = min(aim, 0.4 * (limit - estimate))
+            due = step + _due(last, (step, loose), aim)
+            last = (step, loose)
         p = z + (rz_next / rz) * p
         rz = rz_next
     return best
+
+
+def _due(before: tuple[int, float], now: tuple[int, float], aim: float) -> int:
+    """Steps from ``now`` until the loose term would reach ``aim`` at the geometric rate
+    seen from ``before`` to ``now`` (each a step and its loose term): at least 1, and at most
+    as many as taken so far (no progress seen: that many), so a rate that speeds up is
+    caught by the next look (the loose term falls by the preconditioned CG rate, 1.5-2 a
+    step on meshes, faster as it goes on)."""
+    (i, a), (j, b) = before, now
+    most = max(1, j)
+    if not (b > aim > 0.0) or j <= i:
+        return 1
+    if not (a > b * 1.05):
+        return most
+    rate = math.log(a / b) / (j - i)
+    return int(min(most, max(1, math.ceil(math.log(b / aim) / rate))))
 
 
 def _largest(d: np.ndarray, anchored: bool, block: int = 0) -> float:
@@ -696,7 +726,7 @@ def _preconditioner(
             return GroundedFactorization(K).solve
 
         return problem.derived(CheckKey.FACTOR, factor, keep=True, graph=True), "exact LU"
-    inverse = 1.0 / K.diagonal()
+    inverse = 1.0 / _diagonal(problem, K, problem.free_index if problem.anchored else None)
     return (lambda v: inverse * v), "Jacobi"
 
 

@@ -78,9 +78,8 @@ EXTEND = 4  # where the verdict hinges on the loose term, up to this times as ma
 LOOSE = 50.0  # ... or where the loose term is more than this multiple of the estimate
 AIM = 20.0  # ... those further steps looking again where the loose term would be this multiple
 IN_REACH = 0.9  # ... or where the bound is over the limit and the estimate below this of it
-ROUNDING_SHARP = (
-    1.0  # the residual is summed more finely where its round-off is this x the estimate
-)
+ROUNDING_SHARE = 0.5  # the residual is summed more finely where its round-off is over this
+# share of the rest of the bound (a third of it: a finer sum would sharpen it 1.5x or more)
 NOISE = 1e-2  # ... and from the fluxes at once where the product's round-off is this near it
 PRODUCT_SPREAD = 100.0  # ... or where the weights spread beyond this
 FACTOR_MAX_NODES = 5000  # without a preconditioner from the solver: LU up to here, else Jacobi
@@ -190,7 +189,7 @@ def error_bound(
     for finer in Sums:  # where the round-off matters, sum the residual again, more finely
         if finer.value <= how.value:
             continue
-        if not _rounding_matters(estimate, loose, rounding, spread):
+        if not rounding_matters(estimate, loose, rounding, spread):
             break
         if finer is Sums.EXTENDED and LONG_EPS >= EPS:  # no longer type than float64 here
             break
@@ -201,18 +200,19 @@ def error_bound(
     return verdict(estimate, missed, loose, rounding, spread, source, taken)
 
 
-def _rounding_matters(estimate: float, loose: float, rounding: float, spread: float) -> bool:
+def rounding_matters(estimate: float, loose: float, rounding: float, spread: float) -> bool:
     """Whether to sum the residual again, more finely (:class:`Sums`): where its round-off part
-    is over a tenth of the bound and either over :data:`ROUNDING_SHARP` times the estimate
-    (the bound would be well above the error itself) or the verdict may hinge on it (the
-    bound above half the limit: a finer sum may certify, or show the problem beyond double
-    precision)."""
+    is over a tenth of the rest of the bound and either over :data:`ROUNDING_SHARE` of it (a
+    third of the bound: it would be well above what the correction reached) or the verdict
+    may hinge on it (the bound above half the limit: a finer sum may certify, or show the
+    problem beyond double precision)."""
     if not math.isfinite(rounding):
         return True
-    if rounding <= 0.1 * (estimate + loose):
+    rest = estimate + loose
+    if rounding <= 0.1 * rest:
         return False
-    total = estimate + loose + rounding
-    return rounding > ROUNDING_SHARP * estimate or total >= 0.5 * ERROR_BOUND_LIMIT * spread
+    total = rest + rounding
+    return rounding > ROUNDING_SHARE * rest or total >= 0.5 * ERROR_BOUND_LIMIT * spread
 
 
 def verdict(
@@ -244,7 +244,7 @@ class Sums(Enum):
     takes the first, the fluxes at once where the product's round-off is within
     :data:`NOISE` of the residual itself (an answer at float64's own accuracy, whose
     correction would only chase that noise), and sums again more finely where its round-off
-    part matters (:func:`_rounding_matters`): at the default tolerances the product's
+    part matters (:func:`rounding_matters`): at the default tolerances the product's
     suffices, at a fifth to a third of the fluxes' cost (10^5-10^6 nodes)."""
 
     PRODUCT = 0

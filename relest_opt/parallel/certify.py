@@ -54,6 +54,7 @@ from relest_opt.core.certify import (
     incidence_of,
     residual_sums,
     round_off,
+    rounding_matters,
     tree_weight,
     verdict,
 )
@@ -398,7 +399,7 @@ def error_bound_over_ranks(
         space, residual, weight, lambda v: inverse * v, steps, spread
     )
     loose, rounding = parts(residual, eta, flux, d, loose)
-    if rounding > 0.1 * (estimate + loose) and LONG_EPS < EPS:  # as the core: sums longer
+    if rounding_matters(estimate, loose, rounding, spread) and LONG_EPS < EPS:  # as the core
         residual, eta, flux = residual_of(True)
         loose = weight * flow(residual - matvec(d))
         loose, rounding = parts(residual, eta, flux, d, loose)

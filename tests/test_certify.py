@@ -324,3 +324,18 @@ def test_further_steps_stop_near_their_aim_and_the_bound_holds():
     assert error <= bound.value <= (1.0 + LOOSE) * bound.estimate * 1.01
     assert MIN_STEPS < bound.steps < EXTEND * MIN_STEPS  # extended, and stopped on its aim
     assert bound.value > (1.0 + AIM) / 10 * bound.estimate  # not chased to SHARP
+
+
+def test_a_bound_without_a_floor_keeps_correcting_so_auto_can_continue():
+    """On a 150 x 150 anisotropic grid at the low tier approx-chol's answer is 20-30% off: a
+    bound over half the spread has no floor on ``x*``'s and reads infinite, from which auto
+    cannot size a tighter tolerance. The correction goes on until it has one (it had stopped
+    at 8 steps, within LOOSE of the estimate, and auto said inaccurate); auto then certifies."""
+    from relest_opt.graphs import index_from_spec
+
+    problem = ro.Problem.simulate(index_from_spec("aniso:150:150"), seed=0)
+    solution = ro.solve(problem, "auto", accuracy="low")
+    assert solution.status is ro.Status.CONVERGED
+    reference = ro.solve(problem, "sparse-direct").x
+    error = _relative_error(problem, solution.x, reference)
+    assert error <= solution.error_bound <= ERROR_BOUND_LIMIT

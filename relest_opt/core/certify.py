@@ -600,9 +600,11 @@ def corrected(
     but not had), or far below what matters (a millionth of the limit times the spread).
     Where the budget is spent with the verdict hinging on the loose term (that case, or the
     bound above half the limit and the estimate below a tenth of it), or with the loose term
-    above :data:`LOOSE` times the estimate (the bound far above the error), it goes on to
+    above :data:`LOOSE` times the estimate (the bound far above the error), or with the bound
+    over half the spread while the estimate is below 0.4 of it (no floor on ``x*``'s spread:
+    a continuation could not size a tighter tolerance from it), it goes on to
     :data:`EXTEND` times the budget, aiming at :data:`AIM` times the estimate (or at what
-    settles the verdict), until neither holds. The vectors and their operations are
+    settles the verdict, or gives the floor), until none holds. The vectors and their operations are
     ``space``'s (:class:`Space`); ``weight`` is :func:`tree_weight`. Returns the kept
     bound's estimate (``max |d - mean d|``), loose term, ``d`` and steps."""
     d = np.zeros_like(residual)
@@ -645,7 +647,10 @@ def corrected(
             if (loose <= SHARP * estimate and not undecided) or loose <= enough:
                 break
             at_stake = undecided or (estimate + loose > 0.5 * limit and estimate < 0.1 * limit)
-            wanting = at_stake or loose > LOOSE * estimate
+            # no floor on x*'s spread (the relative bound infinite, or above 1) while the
+            # estimate leaves room: a continuation (auto's) could not size a tighter tolerance
+            floorless = estimate + loose >= 0.5 * spread and estimate < 0.4 * spread
+            wanting = at_stake or floorless or loose > LOOSE * estimate
             if step == cap == steps and wanting:  # the verdict hinges on the loose term, or
                 cap = EXTEND * steps  # the bound is far above the error: take more steps
             elif cap > steps and not wanting:
@@ -653,6 +658,8 @@ def corrected(
             aim = (SHARP if cap == steps else AIM) * estimate
             if at_stake:  # what settles the verdict: the bound below half the limit, or it
                 aim = min(aim, 0.4 * (limit - estimate))
+            if floorless:  # ... or a floor: the bound below half the spread
+                aim = min(aim, 0.45 * spread - estimate)
             due = step + _due(last, (step, loose), aim)
             last = (step, loose)
         p = z + (rz_next / rz) * p

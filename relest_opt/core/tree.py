@@ -259,7 +259,9 @@ def _level_counts(parent_position: np.ndarray, limit: int) -> np.ndarray | None:
 
 
 SMALL_WORLD = 2.0  # depth of the search from node 0 at most this times log2(n): node 0 will do
-WALK = 100_000  # parents walked one by one to the middle of a path; beyond, binary lifting
+WALK_SHARE = 0.2  # parents walked one by one up to this share of the nodes (0.3 us a hop);
+# beyond, pointer jumping and binary lifting (6.6 ms at 10^5 nodes, where walking a path's
+# 10^5 hops took 30 ms)
 
 
 def _central(
@@ -278,13 +280,14 @@ def _central(
     far = int(order[-1])
     order, parent = _bfs(adjacency, far)
     end = int(order[-1])
-    steps = _walk_depth(parent, end, WALK)
+    walk = max(1000, int(WALK_SHARE * n))
+    steps = _walk_depth(parent, end, walk)
     if steps is None:
         parent[far] = far
         is_root = np.zeros(n, dtype=bool)
         is_root[far] = True
         steps = int(_depths(parent, is_root)[end])
-    return _ancestor(parent, end, steps // 2), None
+    return _ancestor(parent, end, steps // 2, walk), None
 
 
 def _walk_depth(parent: np.ndarray, node: int, limit: int) -> int | None:
@@ -297,9 +300,9 @@ def _walk_depth(parent: np.ndarray, node: int, limit: int) -> int | None:
     return hops
 
 
-def _ancestor(parent: np.ndarray, node: int, steps: int) -> int:
-    """The ``steps``-th ancestor of ``node``: walked, or by binary lifting when far."""
-    if steps <= WALK:
+def _ancestor(parent: np.ndarray, node: int, steps: int, walk: int) -> int:
+    """The ``steps``-th ancestor of ``node``: walked, or by binary lifting beyond ``walk``."""
+    if steps <= walk:
         for _ in range(steps):
             node = int(parent[node])
         return node

@@ -341,11 +341,11 @@ def test_a_bound_without_a_floor_keeps_correcting_so_auto_can_continue():
     assert error <= solution.error_bound <= ERROR_BOUND_LIMIT
 
 
-@pytest.mark.parametrize("n", [800, 40_000])
+@pytest.mark.parametrize("n", [60, 40_000])
 def test_a_long_path_is_rooted_at_its_middle_walked_or_lifted(n):
     """The tree's root on a path is its middle, whether the double sweep's depth is walked
-    (800 hops, within the walk) or found by pointer jumping and binary lifting (40,000 hops,
-    beyond a fifth of the nodes): every node's resistance to it at most ``n / 2``."""
+    (59 hops, within the walk's 64) or found by pointer jumping and binary lifting (39,999
+    hops, beyond a fifth of the nodes): every node's resistance to it at most ``n / 2``."""
     from relest_opt.core.tree import spanning_tree
 
     problem = ro.Problem.simulate(nx.path_graph(n), seed=0)

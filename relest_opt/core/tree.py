@@ -259,9 +259,9 @@ def _level_counts(parent_position: np.ndarray, limit: int) -> np.ndarray | None:
 
 
 SMALL_WORLD = 2.0  # depth of the search from node 0 at most this times log2(n): node 0 will do
-WALK_SHARE = 0.2  # parents walked one by one up to this share of the nodes (0.3 us a hop);
-# beyond, pointer jumping and binary lifting (6.6 ms at 10^5 nodes, where walking a path's
-# 10^5 hops took 30 ms)
+WALK_SHARE = 0.2  # parents walked one by one up to this share of the nodes, at least 64
+# (0.3 us a hop); beyond, pointer jumping and binary lifting (6.6 ms at 10^5 nodes, where
+# walking a path's 10^5 hops took 30 ms)
 
 
 def _central(
@@ -280,7 +280,7 @@ def _central(
     far = int(order[-1])
     order, parent = _bfs(adjacency, far)
     end = int(order[-1])
-    walk = max(1000, int(WALK_SHARE * n))
+    walk = max(64, int(WALK_SHARE * n))
     steps = _walk_depth(parent, end, walk)
     if steps is None:
         parent[far] = far

@@ -33,12 +33,13 @@ and costs an energy of order ``eps^2``; the sums into the nodes, and the round-o
 perturbation within those bounds can have (:meth:`SpanningTree.absolute_flow_norm`). The
 first term is an estimate of the error itself, the second a rigorous but loose bound on what
 the estimate misses; the correction steps stop once the second is within :data:`SHARP`
-times the first or the step budget is spent (extended where the verdict hinges on it or it
-is over :data:`LOOSE` times the first), so the bound is within about ``1 + SHARP`` of the
-estimated error where the budget allows. Dividing by ``max |x - mean x| - bound`` (a floor
-on the spread of ``x*``) gives the relative bound. Where the round-off part that no smaller
-residual removes exceeds the limit, no float64 answer can be certified: the problem is
-beyond double precision.
+times the first or the step budget is spent (extended where the verdict hinges on it, where
+the bound has no floor, or where it is over :data:`LOOSE` times the first, the further steps
+aiming at :data:`AIM` times it), so the bound is within about ``1 + SHARP`` of the estimated
+error where the budget allows, and within ``1 + LOOSE`` past it where the further steps
+suffice. Dividing by ``max |x - mean x| - bound`` (a floor on the spread of ``x*``) gives
+the relative bound. Where the round-off part that no smaller residual removes exceeds the
+limit, no float64 answer can be certified: the problem is beyond double precision.
 """
 
 from __future__ import annotations

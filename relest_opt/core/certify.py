@@ -291,7 +291,7 @@ def _parts(
     (their roots add: a weighted 2-norm of sums), with room for the sums' own round-off."""
     return round_off(
         residual, eta, flux, d, loose,
-        rows=_row_count(problem), diagonal=_diagonal(problem, K, rows), matvec=lambda v: K @ v,
+        rows=_row_count(problem), diagonal=_diagonal(problem, K), matvec=lambda v: K @ v,
         absolute_flow=lambda q: _flow_norm(tree, q, rows, True),
         weight=_weight(tree, rows), n=tree.n,
     )  # fmt: skip
@@ -413,10 +413,10 @@ def _product_safe(problem: Problem) -> bool:
     return low > 1e6 * SAFE_LOW and high <= PRODUCT_SPREAD * low
 
 
-def _diagonal(problem: Problem, K: sp.csr_array, rows: np.ndarray | None = None) -> np.ndarray:
-    """The diagonal of ``K``: ``L``'s (the degrees, kept), or on an anchored problem
-    (``rows``: the free nodes) the reduced matrix's, which is ``L``'s on those rows."""
-    if rows is not None:
+def _diagonal(problem: Problem, K: sp.csr_array) -> np.ndarray:
+    """The diagonal of ``K``: ``L``'s (the degrees) kept on the problem; any other matrix's
+    (an anchored problem's reduced ``L_FF``) computed."""
+    if K is not problem.normal.L:
         return K.diagonal()
     return problem.derived(CheckKey.DIAGONAL, lambda: K.diagonal(), keep=True, graph=True)
 
@@ -734,7 +734,7 @@ def _preconditioner(
             return GroundedFactorization(K).solve
 
         return problem.derived(CheckKey.FACTOR, factor, keep=True, graph=True), "exact LU"
-    inverse = 1.0 / _diagonal(problem, K, problem.free_index if problem.anchored else None)
+    inverse = 1.0 / _diagonal(problem, K)
     return (lambda v: inverse * v), "Jacobi"
 
 
